@@ -1,0 +1,1 @@
+"""flatlab: differential flatness for differential-drive robots."""

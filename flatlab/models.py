@@ -1,0 +1,221 @@
+"""Differential-drive robot models: kinematics, dynamic extension, dynamics, friction.
+
+All functions are vectorised: a state array has its components on the **last**
+axis and any leading shape, e.g. ``(batch, robots, 4)``.
+
+State conventions
+-----------------
+- kinematic unicycle, eq. (1):       ``q = [x, y, theta]``, inputs ``[v, omega]``
+- dynamic extension, eq. (19):       ``[x, y, theta, v]``, inputs ``[u_bar, omega]``
+  with ``u_bar = dv/dt``
+- dynamic model, eqs. (4)-(7):       ``[x, y, theta, v, omega]``, inputs wheel
+  torques ``[tau_r, tau_l]``
+
+The dynamic model is the Lagrange-d'Alembert reduction with the centre of mass a
+distance ``d`` ahead of the axle midpoint (x, y)::
+
+    m  (dv/dt - d omega^2)          = (tau_r + tau_l) / r
+    (I + m d^2) domega/dt + m d v omega = b (tau_r - tau_l) / r
+
+The paper's eq. (6)/(7) print both torque terms with a minus sign (a positive
+torque sum would then slow the robot down); the form above is derived in
+``tests/test_dynamics.py`` with sympy and listed in the errata notebook.
+Wheel friction (viscous + smoothed Coulomb) opposes each wheel's rotation.
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from .params import RobotParams
+
+__all__ = [
+    "unicycle_rhs",
+    "extended_rhs",
+    "wheel_speeds",
+    "body_velocity",
+    "nonholonomic_residual",
+    "friction_torque",
+    "dynamic_rhs",
+    "inverse_dynamics",
+    "kinematic_nlsys",
+    "extended_nlsys",
+    "dynamic_nlsys",
+]
+
+
+def unicycle_rhs(q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Kinematic unicycle, eq. (1): ``dq/dt = S(q) [v, omega]``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 3)
+        Pose ``[x, y, theta]``.
+    u : array_like, shape (..., 2)
+        ``[v, omega]``, m/s and rad/s.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
+    q = np.asarray(q, dtype=float)
+    u = np.asarray(u, dtype=float)
+    theta, v, omega = q[..., 2], u[..., 0], u[..., 1]
+    return np.stack([v * np.cos(theta), v * np.sin(theta), omega], axis=-1)
+
+
+def extended_rhs(z: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Unicycle with dynamic extension, eq. (19).
+
+    Parameters
+    ----------
+    z : array_like, shape (..., 4)
+        ``[x, y, theta, v]``.
+    w : array_like, shape (..., 2)
+        ``[u_bar, omega]`` with ``u_bar = dv/dt``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+    """
+    z = np.asarray(z, dtype=float)
+    w = np.asarray(w, dtype=float)
+    theta, v = z[..., 2], z[..., 3]
+    return np.stack([v * np.cos(theta), v * np.sin(theta), w[..., 1], w[..., 0]], axis=-1)
+
+
+def wheel_speeds(v, omega, params: RobotParams) -> np.ndarray:
+    """Wheel angular speeds from body velocities, eq. (2).
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        ``[right, left]`` wheel speeds, rad/s:
+        ``(v + b omega) / r`` and ``(v - b omega) / r``.
+    """
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    return np.stack([(v + params.b * omega) / params.r, (v - params.b * omega) / params.r], -1)
+
+
+def body_velocity(wheels: np.ndarray, params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`wheel_speeds`: ``(v, omega)`` from ``[right, left]`` wheel speeds."""
+    wheels = np.asarray(wheels, dtype=float)
+    wr, wl = wheels[..., 0], wheels[..., 1]
+    return params.r * (wr + wl) / 2.0, params.r * (wr - wl) / (2.0 * params.b)
+
+
+def nonholonomic_residual(q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    """Left side of the constraint (3), ``A(q) dq/dt = xdot sin(theta) - ydot cos(theta)``.
+
+    Zero (to integration accuracy) along any trajectory of the unicycle; use it
+    to check a simulated or measured trajectory, e.g. with velocities obtained
+    by ``numpy.gradient``.
+    """
+    q = np.asarray(q, dtype=float)
+    qdot = np.asarray(qdot, dtype=float)
+    return qdot[..., 0] * np.sin(q[..., 2]) - qdot[..., 1] * np.cos(q[..., 2])
+
+
+def friction_torque(wheel_speed, params: RobotParams) -> np.ndarray:
+    """Friction torque opposing a wheel turning at ``wheel_speed`` (rad/s).
+
+    ``viscous * w + coulomb * tanh(w / coulomb_smoothing)``: the Coulomb term is
+    smoothed so the model stays Lipschitz at ``w = 0`` (a true signum would make
+    fixed-step integration chatter at rest-to-rest stops).
+    """
+    w = np.asarray(wheel_speed, dtype=float)
+    return params.viscous * w + params.coulomb * np.tanh(w / params.coulomb_smoothing)
+
+
+def dynamic_rhs(s: np.ndarray, tau: np.ndarray, params: RobotParams) -> np.ndarray:
+    """Reduced dynamic model (corrected eqs. (6)-(7)) with wheel friction.
+
+    Parameters
+    ----------
+    s : array_like, shape (..., 5)
+        ``[x, y, theta, v, omega]``.
+    tau : array_like, shape (..., 2)
+        Motor torques ``[tau_r, tau_l]``, N m (before friction).
+    params : RobotParams
+
+    Returns
+    -------
+    ndarray, shape (..., 5)
+    """
+    s = np.asarray(s, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    theta, v, omega = s[..., 2], s[..., 3], s[..., 4]
+    p = params
+    net = tau - friction_torque(wheel_speeds(v, omega, p), p)
+    vdot = p.d * omega**2 + (net[..., 0] + net[..., 1]) / (p.r * p.m)
+    wdot = (p.b * (net[..., 0] - net[..., 1]) / p.r - p.m * p.d * v * omega) / p.yaw_inertia_axle
+    return np.stack([v * np.cos(theta), v * np.sin(theta), omega, vdot, wdot], axis=-1)
+
+
+def inverse_dynamics(s: np.ndarray, accel: np.ndarray, params: RobotParams) -> np.ndarray:
+    """Torques that give the body accelerations ``accel = [dv/dt, domega/dt]`` (computed torque).
+
+    Exact inverse of :func:`dynamic_rhs` for the same ``params`` (friction
+    included), so ``dynamic_rhs(s, inverse_dynamics(s, a, p), p)[..., 3:] == a``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        ``[tau_r, tau_l]``, N m.
+    """
+    s = np.asarray(s, dtype=float)
+    accel = np.asarray(accel, dtype=float)
+    v, omega = s[..., 3], s[..., 4]
+    p = params
+    total = p.r * p.m * (accel[..., 0] - p.d * omega**2)
+    diff = p.r * (p.yaw_inertia_axle * accel[..., 1] + p.m * p.d * v * omega) / p.b
+    tau = np.stack([(total + diff) / 2.0, (total - diff) / 2.0], axis=-1)
+    return tau + friction_torque(wheel_speeds(v, omega, p), p)
+
+
+# --- python-control exports -------------------------------------------------------------
+
+
+def kinematic_nlsys(name: str = "unicycle") -> ct.NonlinearIOSystem:
+    """The kinematic unicycle (1) as a ``control.nlsys`` (states x, y, theta; inputs v, omega)."""
+    return ct.nlsys(
+        lambda t, x, u, params: unicycle_rhs(x, u),
+        None,
+        inputs=["v", "omega"],
+        states=["x", "y", "theta"],
+        outputs=["x", "y", "theta"],
+        name=name,
+    )
+
+
+def extended_nlsys(name: str = "unicycle_ext") -> ct.NonlinearIOSystem:
+    """The dynamically extended unicycle (19) as a ``control.nlsys``.
+
+    States ``x, y, theta, v``; inputs ``u_bar, omega``; outputs the full state.
+    """
+    return ct.nlsys(
+        lambda t, x, u, params: extended_rhs(x, u),
+        None,
+        inputs=["u_bar", "omega"],
+        states=["x", "y", "theta", "v"],
+        outputs=["x", "y", "theta", "v"],
+        name=name,
+    )
+
+
+def dynamic_nlsys(params: RobotParams | None = None, name: str = "ddwmr") -> ct.NonlinearIOSystem:
+    """The dynamic model with friction as a ``control.nlsys``.
+
+    States ``x, y, theta, v, omega``; inputs ``tau_r, tau_l``; outputs the full state.
+    """
+    p = RobotParams() if params is None else params
+    return ct.nlsys(
+        lambda t, x, u, _: dynamic_rhs(x, u, p),
+        None,
+        inputs=["tau_r", "tau_l"],
+        states=["x", "y", "theta", "v", "omega"],
+        outputs=["x", "y", "theta", "v", "omega"],
+        name=name,
+    )

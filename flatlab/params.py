@@ -1,0 +1,141 @@
+"""Physical parameters of a differential-drive robot, validated on construction.
+
+The paper (Sect. 2) names the parameters but gives no values; the defaults below
+describe a small laboratory robot and are an assumption of flatlab, stated here
+once. Every consumer (models, controllers, scenarios) reads them from a
+:class:`RobotParams` instance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+__all__ = ["RobotParams", "check_finite", "check_positive", "check_nonnegative"]
+
+
+def check_finite(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise ``ValueError`` if it is not a finite real."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite real number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be a finite real number, got {value!r}")
+    return x
+
+
+def check_positive(name: str, value: float, *, allow_inf: bool = False) -> float:
+    """Return ``value`` as float, or raise ``ValueError`` unless ``0 < value`` (``< inf``)."""
+    if allow_inf:
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a real number in (0, inf], got {value!r}") from None
+        if math.isnan(x) or x <= 0:
+            raise ValueError(f"{name} must be in (0, inf], got {value!r}")
+        return x
+    x = check_finite(name, value)
+    if x <= 0:
+        raise ValueError(f"{name} must be in (0, inf), got {value!r}")
+    return x
+
+
+def check_nonnegative(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise ``ValueError`` unless ``0 <= value < inf``."""
+    x = check_finite(name, value)
+    if x < 0:
+        raise ValueError(f"{name} must be in [0, inf), got {value!r}")
+    return x
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Parameters of one differential-drive robot (SI units).
+
+    Parameters
+    ----------
+    r : float
+        Wheel radius, m, in (0, inf).
+    b : float
+        Half the axle length (wheel-to-centre distance), m, in (0, inf).
+    d : float
+        Distance from the axle midpoint (the point (x, y)) forward to the centre
+        of mass, m, in [0, inf).
+    m : float
+        Mass, kg, in (0, inf).
+    I : float
+        Yaw moment of inertia about the centre of mass, kg m^2, in (0, inf).
+    wheel_speed_max : float
+        Wheel angular-speed limit, rad/s, in (0, inf]; ``inf`` means unlimited.
+    torque_max : float
+        Motor torque limit per wheel, N m, in (0, inf].
+    viscous : float
+        Viscous friction coefficient per wheel, N m s/rad, in [0, inf).
+    coulomb : float
+        Coulomb friction torque per wheel, N m, in [0, inf).
+    coulomb_smoothing : float
+        Wheel speed, rad/s, over which Coulomb friction is smoothed by
+        ``tanh(omega / coulomb_smoothing)``, in (0, inf).
+
+    Examples
+    --------
+    >>> p = RobotParams(r=0.05, b=0.2)
+    >>> p.r, p.b
+    (0.05, 0.2)
+    >>> RobotParams(r=0.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: RobotParams.r (wheel radius, m) must be in (0, inf), got 0.0
+    """
+
+    r: float = 0.05
+    b: float = 0.15
+    d: float = 0.05
+    m: float = 10.0
+    I: float = 0.2  # noqa: E741 - the paper's symbol
+    wheel_speed_max: float = 20.0
+    torque_max: float = math.inf
+    viscous: float = 0.0
+    coulomb: float = 0.0
+    coulomb_smoothing: float = 0.05
+
+    _DESCRIPTIONS = {
+        "r": "wheel radius, m",
+        "b": "half axle length, m",
+        "d": "centre-of-mass offset, m",
+        "m": "mass, kg",
+        "I": "yaw inertia, kg m^2",
+        "wheel_speed_max": "wheel-speed limit, rad/s",
+        "torque_max": "wheel torque limit, N m",
+        "viscous": "viscous friction, N m s/rad",
+        "coulomb": "Coulomb friction torque, N m",
+        "coulomb_smoothing": "Coulomb smoothing speed, rad/s",
+    }
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            name = f"RobotParams.{f.name} ({self._DESCRIPTIONS[f.name]})"
+            value = getattr(self, f.name)
+            if isinstance(value, bool):
+                raise ValueError(f"{name} must be a real number, got {value!r}")
+            if f.name in ("d", "viscous", "coulomb"):
+                x = check_nonnegative(name, value)
+            elif f.name in ("wheel_speed_max", "torque_max"):
+                x = check_positive(name, value, allow_inf=True)
+            else:
+                x = check_positive(name, value)
+            object.__setattr__(self, f.name, x)
+
+    @property
+    def yaw_inertia_axle(self) -> float:
+        """Inertia about the axle midpoint, ``I + m d^2`` (kg m^2)."""
+        return self.I + self.m * self.d**2
+
+    def with_(self, **changes: float) -> RobotParams:
+        """Return a copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def scaled(self, **factors: float) -> RobotParams:
+        """Return a copy with fields multiplied by factors, e.g. ``scaled(r=1.02)``."""
+        return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
