@@ -1,0 +1,314 @@
+"""Fixed-step closed-loop simulation, vectorised over robots (and trials).
+
+Every array carries robots (and optionally a batch of trials) on its leading
+axes: a kinematic plant's state is ``(..., 4)`` = ``[x, y, theta, v]`` (``v``
+is the state of the dynamic extension), a dynamic plant's ``(..., 5)`` =
+``[x, y, theta, v, omega]``. One RK4 step advances all of them with a handful of
+numpy operations; nothing in the step loops over robots.
+
+Time-dependent inputs (reference flags) are evaluated once, before the loop, on
+the half-step grid ``t0, t0 + h/2, t1, ...`` that RK4 visits, so the step loop
+does only the arithmetic of the closed loop. Inputs, errors and guard flags are
+recomputed after integration, vectorised over all samples at once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .models import dynamic_rhs, extended_rhs, inverse_dynamics, wheel_speeds
+from .params import RobotParams, check_positive
+from .tracking import ControllerConfig, FlatGains, tracking_inputs
+from .trajectory import PolynomialTrajectory
+
+__all__ = [
+    "rk4",
+    "time_grid",
+    "half_step_grid",
+    "Plant",
+    "TrackingResult",
+    "closed_loop_rhs",
+    "simulate_tracking",
+    "PLANTS",
+]
+
+PLANTS = ("kinematic", "dynamic")
+
+
+def time_grid(duration: float, dt: float, t0: float = 0.0) -> np.ndarray:
+    """Uniform grid from ``t0`` to ``t0 + duration`` with step ``dt`` (duration a multiple of dt).
+
+    Raises ``ValueError`` unless ``duration > 0``, ``0 < dt <= duration``.
+    """
+    T = check_positive("duration", duration)
+    h = check_positive("dt", dt)
+    if h > T:
+        raise ValueError(f"dt must be in (0, duration] = (0, {T}], got {h}")
+    n = int(round(T / h))
+    if abs(n * h - T) > 1e-9 * T:
+        raise ValueError(f"duration {T} must be a whole number of steps dt = {h}")
+    return t0 + h * np.arange(n + 1)
+
+
+def half_step_grid(t: np.ndarray) -> np.ndarray:
+    """``[t0, (t0 + t1)/2, t1, ...]``: the times RK4 evaluates, shape ``(2 len(t) - 1,)``."""
+    out = np.empty(2 * len(t) - 1)
+    out[0::2] = t
+    out[1::2] = 0.5 * (t[:-1] + t[1:])
+    return out
+
+
+def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Classical fixed-step Runge-Kutta 4 on an array state of any shape.
+
+    Parameters
+    ----------
+    f : callable ``f(j, x) -> dx/dt``
+        Right-hand side evaluated at half-step index ``j`` (time
+        ``half_step_grid(t)[j]``): ``2k`` at ``t[k]``, ``2k + 1`` at the midpoint.
+    x0 : ndarray, any shape
+    t : ndarray, shape (n,)
+        Increasing sample times.
+
+    Returns
+    -------
+    ndarray, shape (n,) + x0.shape
+
+    Raises
+    ------
+    FloatingPointError
+        If the state stops being finite (names the step and time).
+    """
+    x = np.array(x0, dtype=float)
+    out = np.empty((len(t),) + x.shape)
+    out[0] = x
+    for k in range(len(t) - 1):
+        h = t[k + 1] - t[k]
+        k1 = f(2 * k, x)
+        k2 = f(2 * k + 1, x + 0.5 * h * k1)
+        k3 = f(2 * k + 1, x + 0.5 * h * k2)
+        k4 = f(2 * k + 2, x + h * k3)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        out[k + 1] = x
+    if not np.all(np.isfinite(out[-1])):
+        bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
+        raise FloatingPointError(f"simulation state became non-finite at step {bad}, t = {t[bad]}")
+    return out
+
+
+@dataclass(frozen=True)
+class Plant:
+    """What the controller drives.
+
+    Parameters
+    ----------
+    kind : {"kinematic", "dynamic"}
+        ``"kinematic"``: the unicycle with dynamic extension, eq. (19).
+        ``"dynamic"``: the torque-driven model with friction; the flat law's
+        ``(u_bar, omega)`` is realised by computed torque using the
+        controller's ``nominal`` parameters, with ``d omega/dt`` commanded as
+        ``omega_bandwidth * (omega_cmd - omega)``.
+    params : RobotParams
+        The true robot (integration).
+    nominal : RobotParams, optional
+        The controller's model of the robot; default ``params``.
+    omega_bandwidth : float
+        Inner turn-rate loop bandwidth, rad/s (dynamic plant only).
+    """
+
+    kind: str = "kinematic"
+    params: RobotParams = field(default_factory=RobotParams)
+    nominal: RobotParams | None = None
+    omega_bandwidth: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in PLANTS:
+            raise ValueError(f"plant kind must be one of {PLANTS}, got {self.kind!r}")
+        check_positive("omega_bandwidth", self.omega_bandwidth)
+
+    @property
+    def model(self) -> RobotParams:
+        return self.params if self.nominal is None else self.nominal
+
+    @property
+    def n_states(self) -> int:
+        return 4 if self.kind == "kinematic" else 5
+
+    def rhs(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """State derivative for the controller's ``inputs = [u_bar, omega_cmd]``."""
+        if self.kind == "kinematic":
+            return extended_rhs(x, inputs)
+        return dynamic_rhs(x, self.torques(x, inputs), self.params)
+
+    def torques(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Computed torques ``[tau_r, tau_l]`` (dynamic plant), clipped to ``torque_max``."""
+        accel = np.stack(
+            [inputs[..., 0], self.omega_bandwidth * (inputs[..., 1] - x[..., 4])], axis=-1
+        )
+        tau = inverse_dynamics(x, accel, self.model)
+        return np.clip(tau, -self.params.torque_max, self.params.torque_max)
+
+
+def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: ControllerConfig):
+    """RHS ``f(j, x)`` for :func:`rk4`: reference flags ``refs[j]`` tracked by the flat law.
+
+    ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid.
+    """
+    model = plant.model
+
+    def f(j: int, x: np.ndarray) -> np.ndarray:
+        inputs, _, _ = tracking_inputs(x, refs[j], rho0, rho1, config, model)
+        return plant.rhs(x, inputs)
+
+    return f
+
+
+@dataclass(frozen=True)
+class TrackingResult:
+    """Sampled closed-loop run. Leading axis time, then the robot/batch axes ``...``.
+
+    Attributes
+    ----------
+    t : (n,)
+    state : (n, ..., 4 or 5)
+    inputs : (n, ..., 2)            ``[u_bar, omega]`` commanded by the flat law
+    reference : (n, ..., 2, 3)      desired flat flag
+    error : (n, ..., 2)             ``F_d - F`` (eq. 25)
+    wheel_speeds : (n, ..., 2)      right, left, rad/s (of the commanded ``v, omega``)
+    guarded : (n, ...) bool         the ``1/v`` guard was active (``|v| < v_floor``)
+    clipped : (n, ...) bool         ``omega`` clipped or ``u_bar`` held by a limit
+    torques : (n, ..., 2) or None   dynamic plant only
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    inputs: np.ndarray
+    reference: np.ndarray
+    error: np.ndarray
+    wheel_speeds: np.ndarray
+    guarded: np.ndarray
+    clipped: np.ndarray
+    torques: np.ndarray | None = None
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """Euclidean position error ``|F_d - F|``, m, shape (n, ...)."""
+        return np.hypot(self.error[..., 0], self.error[..., 1])
+
+    @property
+    def final_error(self) -> np.ndarray:
+        return self.tracking_error[-1]
+
+    @property
+    def max_error(self) -> np.ndarray:
+        return self.tracking_error.max(axis=0)
+
+    @property
+    def rms_error(self) -> np.ndarray:
+        return np.sqrt(np.mean(self.tracking_error**2, axis=0))
+
+    @property
+    def guard_times(self) -> np.ndarray:
+        """Sample times at which the guard was active for any robot."""
+        g = self.guarded.reshape(len(self.t), -1).any(axis=1)
+        return self.t[g]
+
+
+def _stack_references(trajectories, times: np.ndarray) -> np.ndarray:
+    if isinstance(trajectories, PolynomialTrajectory):
+        return trajectories.flag(times, 2)
+    return np.stack([tr.flag(times, 2) for tr in trajectories], axis=-3)
+
+
+def simulate_tracking(
+    trajectory: PolynomialTrajectory | Sequence[PolynomialTrajectory],
+    gains: FlatGains | Sequence[FlatGains],
+    *,
+    duration: float | None = None,
+    dt: float = 0.01,
+    initial=None,
+    plant: Plant | str = "kinematic",
+    config: ControllerConfig = ControllerConfig(),
+) -> TrackingResult:
+    """Simulate robots tracking flat trajectories with the flatness law.
+
+    Parameters
+    ----------
+    trajectory : PolynomialTrajectory or sequence of them (one per robot)
+    gains : FlatGains or sequence of them (one per robot)
+    duration : float, optional
+        Simulated time from the trajectory's ``t0``; default its duration.
+    dt : float
+        RK4 step, s.
+    initial : array_like, shape (..., 3) / (..., 4) / (..., 5), optional
+        Initial pose ``[x, y, theta]`` (``v``, ``omega`` then start from the plan)
+        or a full plant state. Default: on the trajectory.
+    plant : Plant or {"kinematic", "dynamic"}
+    config : ControllerConfig
+
+    Returns
+    -------
+    TrackingResult
+    """
+    plant = Plant(plant) if isinstance(plant, str) else plant
+    single = isinstance(trajectory, PolynomialTrajectory)
+    trajs = [trajectory] if single else list(trajectory)
+    glist = [gains] * len(trajs) if isinstance(gains, FlatGains) else list(gains)
+    if len(glist) != len(trajs):
+        raise ValueError(f"gains: expected {len(trajs)} (one per trajectory), got {len(glist)}")
+    t0 = trajs[0].t0
+    T = max(tr.tf for tr in trajs) - t0 if duration is None else duration
+    t = time_grid(T, dt, t0)
+    refs = _stack_references(trajectory if single else trajs, half_step_grid(t))
+    rho0 = np.array([g.rho0 for g in glist])
+    rho1 = np.array([g.rho1 for g in glist])
+    if single:
+        rho0, rho1 = rho0[0], rho1[0]
+    x0 = _initial_state(trajs, initial, plant.n_states, t0, single)
+    X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t)
+    return _record(plant, t, X, refs[0::2], rho0, rho1, config)
+
+
+def _initial_state(trajs, initial, n_states: int, t0: float, single: bool) -> np.ndarray:
+    planned = []
+    for tr in trajs:
+        s, u = tr.state(np.array([t0]))
+        planned.append(np.concatenate([s[0], u[0, 1:]]))  # x, y, theta, v, omega
+    planned = np.array(planned)
+    if initial is not None:
+        init = np.asarray(initial, dtype=float)
+        init = np.broadcast_to(init, (len(trajs), init.shape[-1])) if init.ndim == 1 else init
+        if init.shape[-1] not in (3, n_states) or init.shape[0] != len(trajs):
+            raise ValueError(
+                f"initial must have shape ({len(trajs)}, 3) pose or ({len(trajs)}, {n_states}) "
+                f"state, got {np.shape(initial)}"
+            )
+        if not np.all(np.isfinite(init)):
+            raise ValueError("initial must be finite")
+        planned = planned.copy()
+        planned[:, : init.shape[-1]] = init
+    x0 = planned[:, :n_states]
+    return x0[0] if single else x0
+
+
+def _record(plant: Plant, t, X, refs, rho0, rho1, config) -> TrackingResult:
+    inputs, guarded, clipped = tracking_inputs(X, refs, rho0, rho1, config, plant.model)
+    v = X[..., 3]
+    actual = np.stack([X[..., 0], X[..., 1]], -1)
+    error = refs[..., 0] - actual
+    omega = inputs[..., 1] if plant.kind == "kinematic" else X[..., 4]
+    torques = plant.torques(X, inputs) if plant.kind == "dynamic" else None
+    return TrackingResult(
+        t=t,
+        state=X,
+        inputs=inputs,
+        reference=refs,
+        error=error,
+        wheel_speeds=wheel_speeds(v, omega, plant.params),
+        guarded=guarded,
+        clipped=clipped,
+        torques=torques,
+    )

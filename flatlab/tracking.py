@@ -1,0 +1,311 @@
+"""Flatness-based tracking law (eqs. 25-29), gains <-> poles, the v = 0 guard.
+
+The law works in flat space: for each flat output with error ``e = F_d - F``
+(eq. 25) the new input is ``delta = F_d'' + rho1 e' + rho0 e`` (eq. 27), so that
+``e'' + rho1 e' + rho0 e = 0`` (eq. 29). The endogenous transformation inverts
+eq. (20), ``F'' = [[cos, -v sin], [sin, v cos]] [u_bar, omega]``::
+
+    u_bar = delta . e_theta,     omega = (delta . e_perp) / v
+
+The v = 0 singularity
+---------------------
+The decoupling matrix of eq. (20) has determinant ``v``: at rest (the start and
+the end of every rest-to-rest motion) ``omega`` is undefined. flatlab replaces
+``1 / v`` by the bounded, odd, continuous ``v / max(v^2, v_floor^2)``:
+
+- for ``|v| >= v_floor`` it is exactly ``1 / v`` (the linear error dynamics hold);
+- below it ``omega`` fades linearly to 0 at ``v = 0`` (the heading is frozen at a
+  standstill while ``u_bar`` accelerates the robot along its heading), and
+  ``|omega| <= |delta . e_perp| / v_floor``;
+- ``omega`` is further clipped to ``[-omega_max, omega_max]``.
+
+The controller's ``v`` is the state of the dynamic extension; it starts from
+the speed the plan has at the initial time (0 for rest-to-rest), never from a
+division. Every sample where the guard or a clip was active is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from .params import RobotParams, check_finite, check_positive
+
+__all__ = [
+    "Gains",
+    "FlatGains",
+    "ControllerConfig",
+    "flat_feedback",
+    "endogenous_inputs",
+    "tracking_inputs",
+]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains ``(rho0, rho1)`` of one flat output's error dynamics ``e'' + rho1 e' + rho0 e = 0``.
+
+    Raises ``ValueError`` unless both are finite and positive (the Hurwitz
+    condition for a second-order polynomial); ``rho1 = 0`` is marginally stable
+    (poles on the imaginary axis) and also rejected.
+
+    Examples
+    --------
+    >>> g = Gains(9.0, 6.0)
+    >>> g.poles
+    array([-3., -3.])
+    >>> round(g.damping_ratio, 6), round(g.natural_frequency, 6)
+    (1.0, 3.0)
+    """
+
+    rho0: float
+    rho1: float
+
+    def __post_init__(self) -> None:
+        r0 = check_finite("rho0", self.rho0)
+        r1 = check_finite("rho1", self.rho1)
+        if r0 <= 0 or r1 <= 0:
+            kind = "marginally stable" if (r0 >= 0 and r1 >= 0) else "unstable"
+            raise ValueError(
+                f"gains rho0 = {r0}, rho1 = {r1} give {kind} error dynamics "
+                f"e'' + rho1 e' + rho0 e = 0 (poles {np.round(np.roots([1, r1, r0]), 4)}); "
+                "both must be in (0, inf) for the poles to lie in the open left half-plane"
+            )
+        object.__setattr__(self, "rho0", r0)
+        object.__setattr__(self, "rho1", r1)
+
+    # --- python-control views ---------------------------------------------------------
+    def error_system(self) -> ct.StateSpace:
+        """Error dynamics as a state-space system.
+
+        State ``[e, e']``; input ``w``, an acceleration disturbance entering as
+        ``e'' = -rho0 e - rho1 e' - w``; output ``e``. Its autonomous part is
+        eq. (29); ``dcgain() = -1 / rho0`` is the steady error per unit
+        constant disturbance.
+        """
+        A = [[0.0, 1.0], [-self.rho0, -self.rho1]]
+        return ct.ss(A, [[0.0], [-1.0]], [[1.0, 0.0]], [[0.0]], inputs="w", outputs="e",
+                     states=["e", "e_dot"])
+
+    def closed_loop_tf(self) -> ct.TransferFunction:
+        """Reference-to-output transfer function of a double integrator under this PD law.
+
+        ``(rho1 s + rho0) / (s^2 + rho1 s + rho0)``: the flat output's response
+        to the desired flat output when the feedforward ``F_d''`` is left out.
+        """
+        return ct.tf([self.rho1, self.rho0], [1.0, self.rho1, self.rho0])
+
+    @property
+    def poles(self) -> np.ndarray:
+        """Closed-loop error poles, the roots of ``s^2 + rho1 s + rho0`` (exact, sorted).
+
+        Equal to ``control.poles(self.error_system())`` up to rounding (a double
+        pole is returned exactly here, where an eigenvalue solver splits it).
+        """
+        half, disc = -self.rho1 / 2.0, self.rho1**2 / 4.0 - self.rho0
+        if disc >= 0:
+            return np.array([half - math.sqrt(disc), half + math.sqrt(disc)])
+        return np.array([complex(half, -math.sqrt(-disc)), complex(half, math.sqrt(-disc))])
+
+    @property
+    def natural_frequency(self) -> float:
+        """``omega_n = sqrt(rho0)``, rad/s."""
+        return math.sqrt(self.rho0)
+
+    @property
+    def damping_ratio(self) -> float:
+        """``zeta = rho1 / (2 sqrt(rho0))``; > 1 for real, distinct (overdamped) poles."""
+        return self.rho1 / (2.0 * math.sqrt(self.rho0))
+
+    def damp(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``control.damp`` of the error system: per-pole (wn, zeta, poles)."""
+        return ct.damp(self.error_system(), doprint=False)
+
+    @property
+    def decay_rate(self) -> float:
+        """``-max Re(pole)``, 1/s: the error envelope decays like ``exp(-decay_rate t)``."""
+        return float(-np.max(np.real(self.poles)))
+
+    # --- constructors ---------------------------------------------------------------
+    @classmethod
+    def from_poles(cls, poles) -> Gains:
+        """Gains placing the two error poles (a real pair or a complex-conjugate pair).
+
+        Uses ``control.place`` (``control.acker`` for a double pole) on the double integrator ``e'' = delta`` written
+        in state-space form; ``K = [rho0, rho1]``.
+        """
+        p = np.asarray(poles, dtype=complex).ravel()
+        if p.size != 2:
+            raise ValueError(f"poles must be 2 values, got {p.size}")
+        if np.any(p.real >= 0):
+            raise ValueError(f"poles must lie in the open left half-plane, got {p}")
+        A = np.array([[0.0, 1.0], [0.0, 0.0]])
+        B = np.array([[0.0], [1.0]])
+        try:
+            K = ct.place(A, B, p)
+        except ValueError:  # place cannot assign a pole of multiplicity > rank(B) = 1
+            K = ct.acker(A, B, p)
+        K = np.real(np.asarray(K)).ravel()
+        return cls(float(K[0]), float(K[1]))
+
+    @classmethod
+    def from_damping(cls, damping_ratio: float, natural_frequency: float) -> Gains:
+        """Gains ``rho0 = wn^2``, ``rho1 = 2 zeta wn`` for ``zeta > 0``, ``wn > 0``."""
+        z = check_positive("damping_ratio", damping_ratio)
+        wn = check_positive("natural_frequency", natural_frequency)
+        return cls(wn**2, 2 * z * wn)
+
+    def error_response(self, t, e0: float, de0: float) -> np.ndarray:
+        """Analytic solution ``e(t)`` of eq. (29) from ``e(0) = e0``, ``e'(0) = de0``."""
+        sys = self.error_system()
+        t = np.asarray(t, dtype=float)
+        resp = ct.initial_response(sys, t, [e0, de0])
+        return np.asarray(resp.outputs).reshape(t.shape)
+
+
+@dataclass(frozen=True)
+class FlatGains:
+    """Gains of both flat outputs: ``x`` is the paper's ``(rho0, rho1)``, ``y`` its ``(rho0~, rho1~)``."""
+
+    x: Gains
+    y: Gains
+
+    @classmethod
+    def from_pairs(cls, x, y) -> FlatGains:
+        """From two ``[rho0, rho1]`` pairs."""
+        return cls(Gains(*map(float, x)), Gains(*map(float, y)))
+
+    @property
+    def rho0(self) -> np.ndarray:
+        """``[rho0_x, rho0_y]``, shape (2,)."""
+        return np.array([self.x.rho0, self.y.rho0])
+
+    @property
+    def rho1(self) -> np.ndarray:
+        """``[rho1_x, rho1_y]``, shape (2,)."""
+        return np.array([self.x.rho1, self.y.rho1])
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Settings of the endogenous transformation and its guards.
+
+    Parameters
+    ----------
+    v_floor : float
+        Speed (m/s) below which ``1/v`` is regularised (see module docstring), > 0.
+    omega_max : float
+        Turn-rate clip, rad/s, in (0, inf].
+    saturate_wheels : bool
+        Keep the commanded wheel speeds within ``RobotParams.wheel_speed_max``
+        by limiting ``omega`` and stopping ``|v|`` from growing past the limit.
+    """
+
+    v_floor: float = 0.01
+    omega_max: float = 5.0
+    saturate_wheels: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "v_floor", check_positive("v_floor", self.v_floor))
+        object.__setattr__(
+            self, "omega_max", check_positive("omega_max", self.omega_max, allow_inf=True)
+        )
+
+
+def flat_feedback(ref: np.ndarray, actual: np.ndarray, rho0, rho1) -> np.ndarray:
+    """New inputs ``delta = F_d'' + rho1 (F_d' - F') + rho0 (F_d - F)`` (eq. 27).
+
+    Parameters
+    ----------
+    ref : array_like, shape (..., 2, >=3)
+        Desired flat flag ``(F_d, F_d', F_d'')``.
+    actual : array_like, shape (..., 2, >=2)
+        Actual flat flag ``(F, F')``.
+    rho0, rho1 : array_like, broadcastable to (..., 2)
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    ref = np.asarray(ref, dtype=float)
+    actual = np.asarray(actual, dtype=float)
+    e = ref[..., 0] - actual[..., 0]
+    de = ref[..., 1] - actual[..., 1]
+    return ref[..., 2] + rho1 * de + rho0 * e
+
+
+def endogenous_inputs(
+    delta: np.ndarray,
+    state: np.ndarray,
+    config: ControllerConfig = ControllerConfig(),
+    params: RobotParams | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Invert eq. (20): ``(u_bar, omega)`` that realise ``F'' = delta``, with the guards.
+
+    Parameters
+    ----------
+    delta : array_like, shape (..., 2)
+    state : array_like, shape (..., >=4)
+        ``[x, y, theta, v, ...]``.
+    config : ControllerConfig
+    params : RobotParams, optional
+        Needed only for ``config.saturate_wheels``.
+
+    Returns
+    -------
+    inputs : ndarray, shape (..., 2)
+        ``[u_bar, omega]``.
+    guarded : ndarray of bool, shape (...)
+        ``|v| < v_floor``: the regularised ``1/v`` was in use.
+    clipped : ndarray of bool, shape (...)
+        ``omega`` was clipped (``omega_max`` or wheel saturation) or ``u_bar`` held.
+    """
+    delta = np.asarray(delta, dtype=float)
+    state = np.asarray(state, dtype=float)
+    theta, v = state[..., 2], state[..., 3]
+    c, s = np.cos(theta), np.sin(theta)
+    u_bar = delta[..., 0] * c + delta[..., 1] * s
+    perp = delta[..., 1] * c - delta[..., 0] * s
+    vf2 = config.v_floor**2
+    v2 = v * v
+    guarded = v2 < vf2
+    omega_raw = perp * v / np.maximum(v2, vf2)
+    limit = np.full_like(v, config.omega_max)
+    if config.saturate_wheels:
+        p = RobotParams() if params is None else params
+        v_max = p.wheel_speed_max * p.r
+        limit = np.minimum(limit, np.maximum(v_max - np.abs(v), 0.0) / p.b)
+        hold = (np.abs(v) >= v_max) & (u_bar * v > 0)
+        u_bar = np.where(hold, 0.0, u_bar)
+    else:
+        hold = np.zeros_like(guarded)
+    omega = np.clip(omega_raw, -limit, limit)
+    clipped = (omega != omega_raw) | hold
+    return np.stack([u_bar, omega], axis=-1), guarded, clipped
+
+
+def tracking_inputs(
+    state: np.ndarray,
+    ref: np.ndarray,
+    rho0,
+    rho1,
+    config: ControllerConfig = ControllerConfig(),
+    params: RobotParams | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The whole law: flat flag of ``state``, eq. (27), then :func:`endogenous_inputs`.
+
+    ``state`` has shape ``(..., >=4)`` (``[x, y, theta, v, ...]``), ``ref`` shape
+    ``(..., 2, >=3)``. Returns ``(inputs, guarded, clipped)`` as
+    :func:`endogenous_inputs`.
+    """
+    state = np.asarray(state, dtype=float)
+    theta, v = state[..., 2], state[..., 3]
+    actual = np.stack(
+        [np.stack([state[..., 0], v * np.cos(theta)], -1),
+         np.stack([state[..., 1], v * np.sin(theta)], -1)], -2
+    )
+    delta = flat_feedback(ref, actual, rho0, rho1)
+    return endogenous_inputs(delta, state, config, params)
