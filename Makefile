@@ -1,0 +1,62 @@
+# Developer tasks. Needs only python3 (with venv and pip) and GNU make; everything else is
+# installed into .venv from pyproject.toml. Run `make help` for the list of targets.
+
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+# Reinstall whenever pyproject.toml is newer than the stamp (edited, or changed by a checkout).
+STAMP := $(VENV)/.installed
+
+LINT_PATHS := $(wildcard flatlab tests benchmarks)
+NOTEBOOKS := $(sort $(wildcard notebooks/*.ipynb))
+PYTEST := $(PY) -m pytest -p no:cacheprovider
+NBVAL := --nbval --nbval-current-env --nbval-sanitize-with .nbval_sanitize.cfg
+
+.DEFAULT_GOAL := help
+.PHONY: help venv test lint format report clean
+
+help:
+	@echo "make venv     create .venv and install flatlab with the test and notebook extras"
+	@echo "make test     ruff, the unit tests and nbval on notebooks/*.ipynb (what .ci/run runs)"
+	@echo "make report   execute every notebook and render HTML into reports/"
+	@echo "make lint     ruff check and ruff format --check"
+	@echo "make format   ruff format and ruff check --fix"
+	@echo "make clean    remove generated HTML and caches (keeps .venv)"
+
+$(PY):
+	$(PYTHON) -m venv $(VENV) || { echo "could not create $(VENV): install the venv module (e.g. apt-get install python3-venv)" >&2; exit 1; }
+
+$(STAMP): pyproject.toml | $(PY)
+	$(PY) -m pip install --upgrade pip
+	$(PY) -m pip install -e '.[test,notebooks]'
+	touch $@
+
+venv: $(STAMP)
+
+# The unit tests run with the non-interactive Agg backend. The notebook kernels get the inline
+# backend instead: under Agg, figures would vanish from the outputs nbval compares.
+test: $(STAMP)
+	$(PY) -m ruff check $(LINT_PATHS)
+	MPLBACKEND=Agg $(PYTEST) tests
+ifneq ($(NOTEBOOKS),)
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(PYTEST) $(NBVAL) $(NOTEBOOKS)
+else
+	@echo "no notebooks/*.ipynb yet: nothing for nbval to check"
+endif
+
+report: $(STAMP)
+	$(PY) -m flatlab.report --out reports
+
+lint: $(STAMP)
+	$(PY) -m ruff check $(LINT_PATHS)
+	$(PY) -m ruff format --check $(LINT_PATHS)
+
+format: $(STAMP)
+	$(PY) -m ruff format $(LINT_PATHS)
+	$(PY) -m ruff check --fix $(LINT_PATHS)
+
+clean:
+	rm -f reports/*.html
+	rm -rf .report-* .pytest_cache .ruff_cache .hypothesis build dist
+	find . -path ./$(VENV) -prune -o \( -name __pycache__ -o -name .ipynb_checkpoints \) -type d -prune -exec rm -rf {} +

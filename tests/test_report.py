@@ -1,0 +1,133 @@
+"""Tests for flatlab.report: executing notebooks and rendering the HTML report."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+pytest.importorskip("nbclient")
+pytest.importorskip("nbconvert")
+
+from flatlab.report import (  # noqa: E402
+    NotebookExecutionError,
+    ReportError,
+    build_report,
+    describe_notebook,
+    main,
+)
+
+new_md, new_code = nbformat.v4.new_markdown_cell, nbformat.v4.new_code_cell
+
+
+def _write(path: Path, *cells) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nbformat.v4.new_notebook(cells=list(cells)), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """Two small notebooks rendered once for all the success-path tests."""
+    root = tmp_path_factory.mktemp("report")
+    nb_dir = root / "nbdir-cwd-check"
+    first = _write(
+        nb_dir / "01-a.ipynb",
+        new_md("# Alpha *notebook*\n\nFirst [summary](https://example.org) with `code`.\n\nMore."),
+        new_code("print(sum(range(1000)))"),
+    )
+    _write(
+        nb_dir / "02-b.ipynb",
+        new_md("# Beta\n\n## Setup"),
+        new_md("Second summary."),
+        new_code("from pathlib import Path\nprint(Path.cwd().name.upper())"),
+    )
+    _write(nb_dir / "scratch.ipynb", new_code("raise RuntimeError('not a numbered notebook')"))
+    before = first.read_bytes()
+    written = build_report(nb_dir, root / "out", timeout=120)
+    return root / "out", written, first, before
+
+
+def test_pages_and_index_in_order(built):
+    out, written, _, _ = built
+    assert [p.name for p in written] == ["01-a.html", "02-b.html", "index.html"]
+    assert sorted(p.name for p in out.iterdir()) == ["01-a.html", "02-b.html", "index.html"]
+    index = (out / "index.html").read_text(encoding="utf-8")
+    links = re.findall(r'<a href="([^"]+)">([^<]+)</a>', index)
+    assert links == [("01-a.html", "Alpha notebook"), ("02-b.html", "Beta")]
+    assert "First summary with code." in index
+    assert "Second summary." in index
+    assert index.index("First summary") < index.index("Second summary")
+    assert "More." not in index  # only the first paragraph
+
+
+def test_pages_contain_executed_output(built):
+    out, _, _, _ = built
+    assert "499500" in (out / "01-a.html").read_text(encoding="utf-8")
+    # cells run with the notebook's folder as working directory
+    assert "NBDIR-CWD-CHECK" in (out / "02-b.html").read_text(encoding="utf-8")
+
+
+def test_source_notebook_not_rewritten(built):
+    _, _, first, before = built
+    assert first.read_bytes() == before
+    assert all(not c.get("outputs") for c in nbformat.read(first, as_version=4).cells)
+
+
+def test_describe_notebook_without_kernel():
+    long = " ".join(["word"] * 100)
+    nb = nbformat.v4.new_notebook(
+        cells=[new_code("x = 1"), new_md(f"Intro\n\n# The **Title**\n\n> {long}")]
+    )
+    title, summary = describe_notebook(nb)
+    assert title == "The Title"
+    assert summary.startswith("word word") and summary.endswith("…")
+    assert len(summary) <= 201
+    untitled = nbformat.v4.new_notebook(cells=[new_md("no heading here")])
+    assert describe_notebook(untitled, fallback="03-x") == ("03-x", "")
+
+
+def test_failing_notebook_fails_without_partial_report(tmp_path, capsys):
+    nb_dir = tmp_path / "nbs"
+    _write(nb_dir / "01-ok.ipynb", new_md("# Ok"), new_code("print('fine')"))
+    bad = _write(
+        nb_dir / "02-bad.ipynb",
+        new_md("# Bad"),
+        new_code("x = 1"),
+        new_code("raise ValueError('boom 17')"),
+        new_code("print('never')"),
+    )
+    out = tmp_path / "out"
+    with pytest.raises(NotebookExecutionError) as info:
+        build_report(nb_dir, out, timeout=120)
+    message = str(info.value)
+    assert "02-bad.ipynb" in message
+    assert "cell 2" in message
+    assert "ValueError: boom 17" in message
+    assert info.value.notebook == bad and info.value.cell_index == 2
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["nbs"]  # scratch folder removed
+
+    (bad.parent / "01-ok.ipynb").unlink()
+    assert main(["--notebooks", str(nb_dir), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "02-bad.ipynb" in err and "cell 2" in err and "ValueError: boom 17" in err
+    assert "Traceback" not in err
+    assert not (out / "index.html").exists()
+
+
+def test_missing_or_empty_notebooks_dir_exits_2(tmp_path, capsys):
+    out = tmp_path / "out"
+    missing = tmp_path / "nope"
+    assert main(["--notebooks", str(missing), "--out", str(out)]) == 2
+    assert str(missing) in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.ipynb").write_text("{}")  # not an NN-*.ipynb notebook
+    assert main(["--notebooks", str(empty), "--out", str(out)]) == 2
+    assert "no notebooks" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(ReportError):
+        build_report(missing, out)
