@@ -1,0 +1,859 @@
+"""Scenario files: loading and validating leader-follower formation scenarios.
+
+A scenario describes one closed-loop experiment: the leader's rest-to-rest
+manoeuvre, the followers (each keeping a distance and bearing to the robot it
+follows), the formation geometry, the robot parameters and controller options.
+It is written in TOML (read with the standard library's :mod:`tomllib`) or
+built directly in Python; either way the result is a tree of frozen, validated
+dataclasses rooted at :class:`Scenario`.
+
+Every problem is reported as a :class:`ScenarioError` whose message is one line
+naming the file, the key path (``followers[1].distance``; array indices count
+from 0) and what is accepted, for example::
+
+    examples/x.toml: followers[1].distance: must be a number in (0, inf) m, got -0.5
+
+The file format is documented key by key in ``docs/scenario.md``.
+
+Examples
+--------
+>>> sc = loads_scenario('''
+... duration = 15.0
+... [leader]
+... start = [0.0, 0.0]
+... goal = [1.5, 0.5]
+... gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
+... [[followers]]
+... name = "f1"
+... distance = 0.52
+... bearing = 0.2276
+... gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
+... ''')
+>>> sc.robot_names
+('leader', 'f1')
+>>> sc.followers[0].leader
+'leader'
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import numbers
+import re
+import tomllib
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import KW_ONLY, dataclass, field, fields, replace
+from os import PathLike
+from pathlib import Path
+from typing import Any, Literal, NoReturn
+
+from flatlab.params import RobotParams
+
+__all__ = [
+    "ScenarioError",
+    "GainSpec",
+    "LeaderSpec",
+    "FollowerSpec",
+    "FormationSpec",
+    "ControllerSpec",
+    "Scenario",
+    "load_scenario",
+    "loads_scenario",
+    "parse_scenario",
+    "BEARING_FRAMES",
+    "REFERENCES",
+]
+
+#: Accepted values of ``[formation] bearing_frame``.
+BEARING_FRAMES: tuple[str, ...] = ("leader", "follower")
+#: Accepted values of ``[formation] reference``.
+REFERENCES: tuple[str, ...] = ("planned", "measured")
+
+_PYTHON = "<python>"  # source of errors raised by dataclasses built in Python
+_LEADER_ALIAS = "leader"  # a follower's ``leader`` key may always name the leader this way
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario: names the source, the key path and what is accepted.
+
+    Parameters
+    ----------
+    source : str
+        File path, or ``"<string>"`` / ``"<python>"`` when there is no file.
+    key : str
+        Key path such as ``"followers[1].distance"``; ``""`` for file-level
+        problems (unreadable file, malformed TOML).
+    message : str
+        What is wrong and what is accepted.
+    line : int or None, optional
+        Line number in the file, when known (malformed TOML).
+
+    Examples
+    --------
+    >>> str(ScenarioError("x.toml", "followers[1].distance", "must be > 0, got -0.5"))
+    'x.toml: followers[1].distance: must be > 0, got -0.5'
+    """
+
+    def __init__(self, source: str, key: str, message: str, *, line: int | None = None):
+        super().__init__(source, key, message)
+        self.source = source
+        self.key = key
+        self.message = message
+        self.line = line
+
+    def __str__(self) -> str:
+        if self.key:
+            return f"{self.source}: {self.key}: {self.message}"
+        return f"{self.source}: {self.message}"
+
+    def __reduce__(self):  # keep ``line`` when pickled (e.g. across processes)
+        return (_rebuild_error, (self.source, self.key, self.message, self.line))
+
+    def relocated(self, source: str, prefix: str) -> ScenarioError:
+        """Return a copy with ``source`` set and ``prefix`` prepended to the key path."""
+        return ScenarioError(source, _join(prefix, self.key), self.message, line=self.line)
+
+
+def _rebuild_error(source: str, key: str, message: str, line: int | None) -> ScenarioError:
+    return ScenarioError(source, key, message, line=line)
+
+
+# --------------------------------------------------------------------------- specs
+
+
+@dataclass(frozen=True)
+class GainSpec:
+    """Tracking gains ``[rho0, rho1]`` for each flat output.
+
+    The flat-space error ``e`` of each output obeys ``e'' + rho1 e' + rho0 e = 0``;
+    this is exponentially stable (both poles of ``s^2 + rho1 s + rho0`` in the open
+    left half-plane, i.e. Hurwitz) exactly when ``rho0 > 0`` and ``rho1 > 0``.
+
+    Parameters
+    ----------
+    x : tuple of 2 floats
+        ``[rho0, rho1]`` for the flat output ``F1 = x``.
+    y : tuple of 2 floats
+        ``[rho0, rho1]`` for the flat output ``F2 = y``.
+
+    Examples
+    --------
+    >>> GainSpec(x=[2, 1], y=[9, 6]).y
+    (9.0, 6.0)
+    >>> GainSpec(x=[2, 0], y=[9, 6])  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    flatlab.scenario.ScenarioError: <python>: x: [rho0, rho1] = [2.0, 0.0] is marginally stable ...
+    """
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y"):
+            pair = _vector(getattr(self, name), name, ("rho0", "rho1"), ("1/s^2", "1/s"))
+            _check_hurwitz(pair, name)
+            object.__setattr__(self, name, pair)
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """The leader: a rest-to-rest quintic manoeuvre from ``start`` to ``goal``.
+
+    All parameters but ``name`` are keyword-only.
+
+    Parameters
+    ----------
+    name : str, default "leader"
+        Robot name (non-empty, unique in the scenario).
+    start, goal : tuple of 2 floats
+        Start and goal positions ``[x, y]``, m.
+    gains : GainSpec
+        Tracking gains.
+    initial : tuple of 3 floats or None
+        Actual start pose ``[x, y, theta]`` (m, m, rad); ``None`` starts the robot
+        on its reference.
+    """
+
+    name: str = "leader"
+    _: KW_ONLY
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    gains: GainSpec
+    initial: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", _name(self.name, "name"))
+        object.__setattr__(self, "start", _vector(self.start, "start", ("x", "y"), ("m", "m")))
+        object.__setattr__(self, "goal", _vector(self.goal, "goal", ("x", "y"), ("m", "m")))
+        _instance(self.gains, GainSpec, "gains")
+        object.__setattr__(self, "initial", _pose(self.initial, "initial"))
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    """A follower keeping ``distance`` and ``bearing`` to the robot it follows.
+
+    Its reference position is ``p_leader - distance * (cos(bearing + theta),
+    sin(bearing + theta))``, with ``theta`` the heading named by
+    :attr:`FormationSpec.bearing_frame`.
+
+    Parameters
+    ----------
+    name : str
+        Robot name (non-empty, unique, not ``"leader"``).
+    leader : str
+        Name of the robot this one follows (the leader or another follower);
+        ``"leader"`` always means the leader robot.
+    distance : float
+        Desired separation ``l_ref``, m, in (0, inf).
+    bearing : float
+        Desired bearing ``phi_ref``, rad, any finite value.
+    gains : GainSpec
+        Tracking gains.
+    initial : tuple of 3 floats or None, optional
+        Actual start pose ``[x, y, theta]``; ``None`` starts it on its reference.
+    """
+
+    name: str
+    leader: str
+    distance: float
+    bearing: float
+    gains: GainSpec
+    initial: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        name = _name(self.name, "name")
+        if name == _LEADER_ALIAS:
+            _fail(
+                "name",
+                f'{name!r} is reserved for the leader robot (a follower\'s leader = "leader" '
+                "always means the leader); choose another follower name",
+            )
+        object.__setattr__(self, "name", name)
+        object.__setattr__(self, "leader", _name(self.leader, "leader"))
+        object.__setattr__(self, "distance", _real(self.distance, "distance", lo=0.0, unit="m"))
+        object.__setattr__(self, "bearing", _real(self.bearing, "bearing", unit="rad"))
+        _instance(self.gains, GainSpec, "gains")
+        object.__setattr__(self, "initial", _pose(self.initial, "initial"))
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """Formation geometry options.
+
+    Parameters
+    ----------
+    bearing_frame : {"leader", "follower"}, default "leader"
+        Heading the bearing is measured from: the leader's (the standard
+        ``l-phi`` geometry) or the follower's own (the paper's eq. (10) read
+        literally).
+    reference : {"planned", "measured"}, default "planned"
+        Whether follower references are built from the planned flat trajectory
+        of the robot they follow, or from its measured (simulated) state.
+    """
+
+    bearing_frame: Literal["leader", "follower"] = "leader"
+    reference: Literal["planned", "measured"] = "planned"
+
+    def __post_init__(self) -> None:
+        _choice(self.bearing_frame, "bearing_frame", BEARING_FRAMES)
+        _choice(self.reference, "reference", REFERENCES)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Controller options shared by all robots.
+
+    Parameters
+    ----------
+    v_floor : float, default 0.01
+        Smallest forward speed, m/s, in (0, inf), used where the flat-to-input
+        map divides by ``v`` (it is singular at rest).
+    omega_max : float, default 5.0
+        Turn-rate limit, rad/s, in (0, inf]; ``inf`` means unlimited.
+    saturate_wheels : bool, default False
+        Clip commanded wheel speeds to ``RobotParams.wheel_speed_max``.
+    """
+
+    v_floor: float = 0.01
+    omega_max: float = 5.0
+    saturate_wheels: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "v_floor", _real(self.v_floor, "v_floor", lo=0.0, unit="m/s"))
+        omega = _real(self.omega_max, "omega_max", lo=0.0, hi_closed=True, unit="rad/s")
+        object.__setattr__(self, "omega_max", omega)
+        _boolean(self.saturate_wheels, "saturate_wheels")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated formation scenario.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time, s, in (0, inf).
+    dt : float or None
+        Integration step, s, in (0, duration]; ``None`` lets the simulator choose.
+    leader : LeaderSpec
+        The leader robot.
+    followers : tuple of FollowerSpec, default ()
+        The followers, in file order. Each follows the leader or another
+        follower; chains are allowed, cycles are not.
+    formation : FormationSpec, default FormationSpec()
+        Formation geometry options.
+    robot : RobotParams, default RobotParams()
+        Physical parameters (shared by all robots).
+    controller : ControllerSpec, default ControllerSpec()
+        Controller options.
+    source : str, default "<python>"
+        Where the scenario came from (file path or ``"<string>"``).
+    name : str or None, default None
+        Optional short title.
+    description : str, default ""
+        Optional free text.
+
+    Examples
+    --------
+    >>> g = GainSpec(x=(2, 1), y=(9, 6))
+    >>> sc = Scenario(15.0, None, LeaderSpec(start=(0, 0), goal=(1.5, 0.5), gains=g),
+    ...               (FollowerSpec("a", "leader", 0.5, 0.0, g),
+    ...                FollowerSpec("b", "a", 0.5, 0.0, g)))
+    >>> sc.robot_names, sc.topological_order(), sc.parent_indices
+    (('leader', 'a', 'b'), (0, 1), (0, 1))
+    """
+
+    duration: float
+    dt: float | None
+    leader: LeaderSpec
+    followers: tuple[FollowerSpec, ...] = ()
+    formation: FormationSpec = field(default_factory=FormationSpec)
+    robot: RobotParams = field(default_factory=RobotParams)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    source: str = _PYTHON
+    name: str | None = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        with _located(self.source, ""):
+            self._validate_fields()
+            self._validate_graph()
+
+    def _validate_fields(self) -> None:
+        duration = _real(self.duration, "duration", lo=0.0, unit="s")
+        object.__setattr__(self, "duration", duration)
+        if self.dt is not None:
+            interval = f"(0, duration] = (0, {duration!r}]"
+            dt = _real(
+                self.dt, "dt", lo=0.0, hi=duration, hi_closed=True, unit="s", interval=interval
+            )
+            object.__setattr__(self, "dt", dt)
+        _instance(self.leader, LeaderSpec, "leader")
+        if isinstance(self.followers, (str, bytes, Mapping)) or not isinstance(
+            self.followers, Sequence
+        ):
+            _fail(
+                "followers", f"must be a sequence of FollowerSpec, got {_describe(self.followers)}"
+            )
+        object.__setattr__(self, "followers", tuple(self.followers))
+        for i, f in enumerate(self.followers):
+            _instance(f, FollowerSpec, f"followers[{i}]")
+        _instance(self.formation, FormationSpec, "formation")
+        _instance(self.robot, RobotParams, "robot")
+        _instance(self.controller, ControllerSpec, "controller")
+        if self.name is not None and not isinstance(self.name, str):
+            _fail("name", f"must be a string, got {_describe(self.name)}")
+        if not isinstance(self.description, str):
+            _fail("description", f"must be a string, got {_describe(self.description)}")
+
+    def _validate_graph(self) -> None:
+        owner = {self.leader.name: "leader"}
+        for i, f in enumerate(self.followers):
+            if f.name in owner:
+                _fail(
+                    f"followers[{i}].name",
+                    f"duplicate robot name {f.name!r} (already used by {owner[f.name]}); "
+                    "robot names must be unique",
+                )
+            owner[f.name] = f"followers[{i}]"
+        resolved = tuple(
+            replace(f, leader=self.leader.name) if f.leader == _LEADER_ALIAS else f
+            for f in self.followers
+        )
+        object.__setattr__(self, "followers", resolved)
+        names = self.robot_names
+        for i, f in enumerate(resolved):
+            if f.leader not in owner:
+                hint = _did_you_mean(f.leader, names)
+                _fail(
+                    f"followers[{i}].leader",
+                    f"unknown robot {f.leader!r}{hint} (accepted: the name of the leader or of "
+                    f"another follower: {', '.join(map(repr, names))})",
+                )
+        _check_acyclic(self.leader.name, resolved)
+
+    @property
+    def robot_names(self) -> tuple[str, ...]:
+        """Names of all robots: the leader first, then the followers in file order."""
+        return (self.leader.name, *(f.name for f in self.followers))
+
+    @property
+    def parent_indices(self) -> tuple[int, ...]:
+        """For each follower, the robot index (into :attr:`robot_names`) it follows."""
+        index = {n: k for k, n in enumerate(self.robot_names)}
+        return tuple(index[f.leader] for f in self.followers)
+
+    def topological_order(self) -> tuple[int, ...]:
+        """Follower indices ordered so each follower comes after the robot it follows.
+
+        File order is kept wherever it already satisfies the constraint.
+
+        Returns
+        -------
+        tuple of int
+            A permutation of ``range(len(self.followers))``.
+        """
+        parents = self.parent_indices
+        order: list[int] = []
+        placed: set[int] = set()
+        for i in range(len(parents)):
+            pending = []  # i and its not-yet-placed ancestors, nearest first
+            j = i
+            while j >= 0 and j not in placed:  # j = -1 is the leader
+                pending.append(j)
+                j = parents[j] - 1
+            placed.update(pending)
+            order.extend(reversed(pending))
+        return tuple(order)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def load_scenario(path: str | PathLike[str]) -> Scenario:
+    """Read and validate a scenario TOML file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The ``.toml`` file.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario, with ``source`` set to ``str(path)``.
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read, is not valid UTF-8 TOML, or any value is invalid.
+    """
+    source = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(source, "", "cannot read scenario file: no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(
+            source, "", "cannot read scenario file: it is a directory, expected a .toml file"
+        ) from None
+    except OSError as err:
+        reason = err.strerror or str(err)
+        raise ScenarioError(source, "", f"cannot read scenario file: {reason}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioError(
+            source, "", f"not UTF-8 text (invalid byte at offset {err.start}); TOML files are UTF-8"
+        ) from None
+    return loads_scenario(text, source)
+
+
+def loads_scenario(text: str, source: str = "<string>") -> Scenario:
+    """Parse and validate a scenario from TOML text.
+
+    Parameters
+    ----------
+    text : str
+        TOML document.
+    source : str, default "<string>"
+        Name used in error messages and stored as :attr:`Scenario.source`.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        On malformed TOML (the message includes the line number) or invalid values.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = str(err)
+        match = re.search(r"line (\d+)", msg)
+        line = int(match.group(1)) if match else None
+        raise ScenarioError(source, "", f"malformed TOML: {msg}", line=line) from None
+    return parse_scenario(data, source)
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenario:
+    """Validate a scenario given as nested mappings (e.g. the output of ``tomllib``).
+
+    Parameters
+    ----------
+    data : Mapping
+        Top-level table.
+    source : str, default "<string>"
+        Name used in error messages and stored as :attr:`Scenario.source`.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Naming the key path of the first invalid value and what is accepted.
+    """
+    with _located(source, ""):
+        top = _table(data, "", _TOP_KEYS)
+        leader = _parse_leader(top["leader"])
+        followers = _parse_followers(top.get("followers", []), leader.name)
+        formation = _parse_simple(top.get("formation", {}), "formation", FormationSpec)
+        controller = _parse_simple(top.get("controller", {}), "controller", ControllerSpec)
+        robot = _parse_robot(top.get("robot", {}))
+    return Scenario(
+        duration=top["duration"],
+        dt=top.get("dt"),
+        leader=leader,
+        followers=followers,
+        formation=formation,
+        robot=robot,
+        controller=controller,
+        source=source,
+        name=top.get("name"),
+        description=top.get("description", ""),
+    )
+
+
+# --------------------------------------------------------------------------- table schemas
+# Each schema maps a key to (required, description); the description is shown when
+# the key is missing and lists what is accepted.
+
+_Schema = Mapping[str, tuple[bool, str]]
+
+_TOP_KEYS: _Schema = {
+    "duration": (True, "simulated time, a number in (0, inf) s"),
+    "dt": (False, "integration step, a number in (0, duration] s"),
+    "name": (False, "a string"),
+    "description": (False, "a string"),
+    "leader": (True, "the [leader] table"),
+    "followers": (False, "an array of tables [[followers]]"),
+    "formation": (False, "the [formation] table"),
+    "controller": (False, "the [controller] table"),
+    "robot": (False, "the [robot] table"),
+}
+_GAIN_TEXT = "a table { x = [rho0, rho1], y = [rho0, rho1] } with all gains > 0"
+_POSE_TEXT = "an array of 3 numbers [x, y, theta] in m, m, rad"
+_LEADER_KEYS: _Schema = {
+    "name": (False, "a non-empty string"),
+    "start": (True, "an array of 2 numbers [x, y] in m"),
+    "goal": (True, "an array of 2 numbers [x, y] in m"),
+    "gains": (True, _GAIN_TEXT),
+    "initial": (False, _POSE_TEXT),
+}
+_FOLLOWER_KEYS: _Schema = {
+    "name": (True, "a non-empty string, unique among the robots"),
+    "leader": (False, "the name of the robot followed (default the leader)"),
+    "distance": (True, "l_ref, a number in (0, inf) m"),
+    "bearing": (True, "phi_ref, a finite number in rad"),
+    "gains": (True, _GAIN_TEXT),
+    "initial": (False, _POSE_TEXT),
+}
+_GAINS_KEYS: _Schema = {
+    "x": (True, "[rho0, rho1] for the x output, both > 0"),
+    "y": (True, "[rho0, rho1] for the y output, both > 0"),
+}
+_FORMATION_KEYS: _Schema = {
+    "bearing_frame": (False, f"one of {', '.join(map(repr, BEARING_FRAMES))}"),
+    "reference": (False, f"one of {', '.join(map(repr, REFERENCES))}"),
+}
+_CONTROLLER_KEYS: _Schema = {
+    "v_floor": (False, "a number in (0, inf) m/s"),
+    "omega_max": (False, "a number in (0, inf] rad/s"),
+    "saturate_wheels": (False, "a boolean"),
+}
+_ROBOT_TEXT: Mapping[str, str] = getattr(RobotParams, "_DESCRIPTIONS", {})
+_ROBOT_KEYS: _Schema = {
+    f.name: (False, _ROBOT_TEXT.get(f.name, "a number")) for f in fields(RobotParams)
+}
+_SIMPLE_SCHEMAS: dict[type, _Schema] = {
+    FormationSpec: _FORMATION_KEYS,
+    ControllerSpec: _CONTROLLER_KEYS,
+}
+
+
+def _parse_leader(data: Any) -> LeaderSpec:
+    table = _table(data, "leader", _LEADER_KEYS)
+    kwargs = dict(table)
+    kwargs["gains"] = _parse_gains(table["gains"], "leader.gains")
+    with _located(None, "leader"):
+        return LeaderSpec(**kwargs)
+
+
+def _parse_followers(data: Any, leader_name: str) -> tuple[FollowerSpec, ...]:
+    if isinstance(data, Mapping):
+        _fail("followers", "must be an array of tables ([[followers]] sections), got a table")
+    if not isinstance(data, list):
+        _fail("followers", f"must be an array of tables ([[followers]]), got {_describe(data)}")
+    followers = []
+    for i, item in enumerate(data):
+        path = f"followers[{i}]"
+        table = _table(item, path, _FOLLOWER_KEYS)
+        kwargs = {"leader": leader_name, **table}
+        kwargs["gains"] = _parse_gains(table["gains"], f"{path}.gains")
+        with _located(None, path):
+            followers.append(FollowerSpec(**kwargs))
+    return tuple(followers)
+
+
+def _parse_gains(data: Any, path: str) -> GainSpec:
+    table = _table(data, path, _GAINS_KEYS)
+    with _located(None, path):
+        return GainSpec(**table)
+
+
+def _parse_simple(data: Any, path: str, cls: type) -> Any:
+    table = _table(data, path, _SIMPLE_SCHEMAS[cls])
+    with _located(None, path):
+        return cls(**table)
+
+
+def _parse_robot(data: Any) -> RobotParams:
+    table = _table(data, "robot", _ROBOT_KEYS)
+    for key, value in table.items():
+        if not _is_real(value):
+            desc = _ROBOT_KEYS[key][1]
+            _fail(f"robot.{key}", f"must be a number ({desc}), got {_describe(value)}")
+        try:
+            RobotParams(**{key: value})
+        except ValueError as err:
+            _fail(f"robot.{key}", _robot_message(str(err)))
+    return RobotParams(**table)
+
+
+def _robot_message(text: str) -> str:
+    """Reword RobotParams' ``"RobotParams.r (wheel radius, m) must be ..."`` for a key path."""
+    match = re.fullmatch(
+        r"RobotParams\.\w+ \((?P<desc>[^)]*)\) must be (?P<rule>.*), got (?P<got>.*)", text
+    )
+    if match is None:
+        return text
+    return f"must be {match['rule']} ({match['desc']}), got {match['got']}"
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _join(prefix: str, key: str) -> str:
+    if not prefix:
+        return key
+    if not key:
+        return prefix
+    return prefix + key if key.startswith("[") else f"{prefix}.{key}"
+
+
+def _fail(key: str, message: str) -> NoReturn:
+    raise ScenarioError(_PYTHON, key, message)
+
+
+@contextmanager
+def _located(source: str | None, prefix: str) -> Iterator[None]:
+    """Re-raise ScenarioErrors from the block under ``prefix`` (and ``source`` if given)."""
+    try:
+        yield
+    except ScenarioError as err:
+        raise err.relocated(err.source if source is None else source, prefix) from None
+
+
+def _describe(value: Any) -> str:
+    """Describe a value the way a TOML author would recognise it."""
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    if isinstance(value, Mapping):
+        return "a table"
+    if isinstance(value, (list, tuple)):
+        return f"an array of {len(value)} item{'s' if len(value) != 1 else ''}"
+    if value is None:
+        return "nothing (None)"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _did_you_mean(word: str, options: Sequence[str]) -> str:
+    """Return ``"; did you mean 'x'?"`` for the closest option, or ``""``."""
+    match = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f"; did you mean {match[0]!r}?" if match else ""
+
+
+def _table(data: Any, path: str, schema: _Schema) -> Mapping[str, Any]:
+    """Check that ``data`` is a table with no unknown and no missing keys."""
+    if not isinstance(data, Mapping):
+        where = f"[{path}]" if path else "a TOML document"
+        _fail(path, f"must be a table ({where}), got {_describe(data)}")
+    for key in data:
+        if key not in schema:
+            hint = _did_you_mean(str(key), tuple(schema))
+            accepted = ", ".join(schema)
+            _fail(_join(path, str(key)), f"unknown key{hint} (accepted keys: {accepted})")
+    for key, (required, text) in schema.items():
+        if required and key not in data:
+            _fail(_join(path, key), f"missing required key ({text})")
+    return data
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _fmt(x: float) -> str:
+    return {math.inf: "inf", -math.inf: "-inf"}.get(x, f"{x:g}")
+
+
+def _real(
+    value: Any,
+    key: str,
+    *,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    hi_closed: bool = False,
+    unit: str,
+    interval: str | None = None,
+) -> float:
+    """Return ``value`` as a float if it is a real number in ``(lo, hi)``.
+
+    ``hi_closed`` also accepts ``hi`` itself (with ``hi = inf`` this is how ``inf``
+    is allowed); ``interval`` overrides how the range is shown in messages.
+    Booleans, strings and other non-finite values are rejected.
+    """
+    if interval is None and (lo != -math.inf or hi != math.inf):
+        interval = f"({_fmt(lo)}, {_fmt(hi)}{']' if hi_closed else ')'}"
+    accepted = f"number in {interval} {unit}" if interval else f"number in {unit}"
+    if not _is_real(value):
+        _fail(key, f"must be a {accepted}, got {_describe(value)}")
+    x = float(value)
+    if math.isnan(x) or (math.isinf(x) and not (hi_closed and x == hi)):
+        _fail(key, f"must be a finite {accepted}, got {_fmt(x) if math.isinf(x) else 'nan'}")
+    if not (lo < x < hi or (hi_closed and x == hi)):
+        _fail(key, f"must be a {accepted}, got {_describe(value)}")
+    return x
+
+
+def _vector(value: Any, key: str, labels: Sequence[str], units: Sequence[str]) -> tuple[float, ...]:
+    """Return an array of ``len(labels)`` finite numbers as a tuple of floats."""
+    n = len(labels)
+    unit = units[0] if len(set(units)) == 1 else ", ".join(units)
+    accepted = f"an array of {n} numbers [{', '.join(labels)}] in {unit}"
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+        _fail(key, f"must be {accepted}, got {_describe(value)}")
+    items = list(value)
+    if len(items) != n:
+        _fail(key, f"must be {accepted}, got {_describe(items)}")
+    return tuple(
+        _real(v, f"{key}[{i}]", unit=f"{units[i]} ({labels[i]})") for i, v in enumerate(items)
+    )
+
+
+def _pose(value: Any, key: str) -> tuple[float, float, float] | None:
+    if value is None:
+        return None
+    return _vector(value, key, ("x", "y", "theta"), ("m", "m", "rad"))
+
+
+def _name(value: Any, key: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        _fail(key, f"must be a non-empty string, got {_describe(value)}")
+    return value
+
+
+def _choice(value: Any, key: str, options: Sequence[str]) -> str:
+    if not isinstance(value, str) or value not in options:
+        hint = _did_you_mean(value, options) if isinstance(value, str) else ""
+        _fail(
+            key,
+            f"must be one of {', '.join(map(repr, options))}, got {_describe(value)}{hint}",
+        )
+    return value
+
+
+def _boolean(value: Any, key: str) -> bool:
+    if not isinstance(value, bool):
+        _fail(key, f"must be a boolean (true or false), got {_describe(value)}")
+    return value
+
+
+def _instance(value: Any, cls: type, key: str) -> None:
+    if not isinstance(value, cls):
+        _fail(key, f"must be a {cls.__name__}, got {_describe(value)}")
+
+
+def _check_hurwitz(pair: tuple[float, ...], key: str) -> None:
+    """Raise unless ``s^2 + rho1 s + rho0`` is Hurwitz (``rho0 > 0`` and ``rho1 > 0``)."""
+    rho0, rho1 = pair
+    if rho0 > 0 and rho1 > 0:
+        return
+    disc = complex(rho1 * rho1 - 4.0 * rho0) ** 0.5
+    poles = ((-rho1 + disc) / 2.0, (-rho1 - disc) / 2.0)
+    shown = ", ".join(_fmt_pole(p) for p in poles)
+    if rho0 == 0 and rho1 == 0:
+        verdict = "unstable (double pole at s = 0: the error grows linearly)"
+    elif rho0 < 0 or rho1 < 0:
+        verdict = f"unstable (a pole in the right half-plane: s = {shown})"
+    elif rho1 == 0:
+        verdict = f"marginally stable (poles on the imaginary axis: s = {shown})"
+    else:
+        verdict = "marginally stable (a pole at s = 0: a constant error never decays)"
+    _fail(
+        key,
+        f"[rho0, rho1] = [{rho0!r}, {rho1!r}] is {verdict}; accepted: rho0 > 0 and rho1 > 0 "
+        "(Hurwitz: both poles of s^2 + rho1 s + rho0 in the open left half-plane)",
+    )
+
+
+def _fmt_pole(p: complex) -> str:
+    re_, im = round(p.real, 3) + 0.0, round(p.imag, 3) + 0.0
+    if im == 0:
+        return f"{re_:g}"
+    return f"{re_:g}{im:+g}j"
+
+
+def _check_acyclic(leader_name: str, followers: Sequence[FollowerSpec]) -> None:
+    """Raise if following the ``leader`` links from some follower never reaches the leader."""
+    index = {f.name: i for i, f in enumerate(followers)}
+    done: set[str] = set()
+    for f in followers:
+        chain: list[str] = []
+        name = f.name
+        while name != leader_name and name not in done and name not in chain:
+            chain.append(name)
+            name = followers[index[name]].leader
+        if name in chain:
+            cycle = chain[chain.index(name) :] + [name]
+            first = min(index[n] for n in cycle)
+            _fail(
+                f"followers[{first}].leader",
+                f"cyclic leader chain {' -> '.join(cycle)}; every chain of leader references "
+                f"must end at the leader robot {leader_name!r}",
+            )
+        done.update(chain)
