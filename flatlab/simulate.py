@@ -33,6 +33,8 @@ __all__ = [
     "closed_loop_rhs",
     "simulate_tracking",
     "PLANTS",
+    "FormationResult",
+    "simulate_formation",
 ]
 
 PLANTS = ("kinematic", "dynamic")
@@ -231,7 +233,7 @@ def simulate_tracking(
     dt: float = 0.01,
     initial=None,
     plant: Plant | str = "kinematic",
-    config: ControllerConfig = ControllerConfig(),
+    config: ControllerConfig | None = None,
 ) -> TrackingResult:
     """Simulate robots tracking flat trajectories with the flatness law.
 
@@ -247,13 +249,14 @@ def simulate_tracking(
         Initial pose ``[x, y, theta]`` (``v``, ``omega`` then start from the plan)
         or a full plant state. Default: on the trajectory.
     plant : Plant or {"kinematic", "dynamic"}
-    config : ControllerConfig
+    config : ControllerConfig, optional
 
     Returns
     -------
     TrackingResult
     """
     plant = Plant(plant) if isinstance(plant, str) else plant
+    config = ControllerConfig() if config is None else config
     single = isinstance(trajectory, PolynomialTrajectory)
     trajs = [trajectory] if single else list(trajectory)
     glist = [gains] * len(trajs) if isinstance(gains, FlatGains) else list(gains)
@@ -312,3 +315,185 @@ def _record(plant: Plant, t, X, refs, rho0, rho1, config) -> TrackingResult:
         clipped=clipped,
         torques=torques,
     )
+
+
+# --- formations -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FormationResult(TrackingResult):
+    """A formation run: :class:`TrackingResult` plus formation errors.
+
+    Robot axis ordered as ``names`` (leader first). Extra attributes:
+    ``names``, ``parent`` (index of each robot's parent, -1 for the leader),
+    ``distance_error`` and ``bearing_error`` (n, ..., robots): ``l - l_ref`` in m
+    and ``wrap(phi - phi_ref)`` in rad, 0 for the leader.
+    """
+
+    names: tuple[str, ...] = ()
+    parent: np.ndarray | None = None
+    distance_error: np.ndarray | None = None
+    bearing_error: np.ndarray | None = None
+
+
+def _formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1):
+    """``stage(refs_leader_frame, theta_dd, x) -> (refs, inputs, guarded, clipped)``.
+
+    Evaluates the references level by level (a chain's links in order), each
+    level as one vectorised operation over its robots.
+    """
+    from .jets import jet_sin_cos
+
+    model = plant.model
+    par = formation.parent
+    dist = np.nan_to_num(formation.distances)
+    bear = np.nan_to_num(formation.bearings)
+    measured = formation.reference == "measured"
+    own_frame = formation.bearing_frame == "follower"
+
+    def stage(planned, theta_dd, x):
+        refs = planned.copy() if (measured or own_frame) else planned
+        shape = x.shape[:-1]
+        inputs = np.empty(shape + (2,))
+        guarded = np.empty(shape, dtype=bool)
+        clipped = np.empty(shape, dtype=bool)
+        for k, level in enumerate(formation.levels):
+            if k > 0 and (measured or own_frame):
+                p = par[level]
+                if measured:
+                    xp, up = x[..., p, :], inputs[..., p, :]
+                    th, v = xp[..., 2], xp[..., 3]
+                    c, s = np.cos(th), np.sin(th)
+                    acc_par, acc_perp = up[..., 0], v * up[..., 1]
+                    src = np.stack(
+                        [np.stack([xp[..., 0], v * c, acc_par * c - acc_perp * s], -1),
+                         np.stack([xp[..., 1], v * s, acc_par * s + acc_perp * c], -1)], -2
+                    )
+                    omega_p = up[..., 1]
+                else:
+                    src = refs[..., p, :, :]
+                if own_frame:
+                    zero = np.zeros(shape)[..., level]
+                    frame = np.stack([x[..., level, 2], zero, zero], -1)
+                else:
+                    frame = np.stack([th, omega_p, np.broadcast_to(theta_dd[..., p], th.shape)], -1)
+                frame = frame + np.stack([bear[level], 0 * bear[level], 0 * bear[level]], -1)
+                sn, cs = jet_sin_cos(frame)
+                refs[..., level, 0, :] = src[..., 0, :] - dist[level, None] * cs
+                refs[..., level, 1, :] = src[..., 1, :] - dist[level, None] * sn
+            u, g, cl = tracking_inputs(
+                x[..., level, :], refs[..., level, :, :], rho0[level], rho1[level], config, model
+            )
+            inputs[..., level, :], guarded[..., level], clipped[..., level] = u, g, cl
+        return refs, inputs, guarded, clipped
+
+    return stage
+
+
+def simulate_formation(
+    formation,
+    *,
+    duration: float | None = None,
+    dt: float = 0.01,
+    initial=None,
+    plant: Plant | str = "kinematic",
+    config: ControllerConfig | None = None,
+) -> FormationResult:
+    """Simulate a whole formation, optionally many trials at once.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+    duration : float, optional
+        From the leader trajectory's ``t0``; default its duration.
+    dt : float
+        RK4 step, s.
+    initial : array_like, shape (robots, 3|4|5) or (batch, robots, 3|4|5), optional
+        Initial poses (or full states) in :attr:`Formation.names` order.
+        Default: every robot on its planned reference. A leading batch axis
+        runs independent trials in the same integration.
+    plant : Plant or {"kinematic", "dynamic"}
+    config : ControllerConfig, optional
+
+    Returns
+    -------
+    FormationResult
+        Arrays shaped ``(n, [batch,] robots, ...)``.
+    """
+    plant = Plant(plant) if isinstance(plant, str) else plant
+    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
+    tr = formation.trajectory
+    t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
+    th = half_step_grid(t)
+    jets = formation.planned_jets(th, 3)
+    planned = jets[..., :3]
+    theta_dd = _planned_heading_accel(jets, formation.v_floor, th >= tr.tf)
+    x0 = _formation_initial(formation, planned[0], initial, plant.n_states)
+    nb = x0.ndim - 2  # batch dims
+    planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
+    theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
+    rho0 = formation.rho0
+    rho1 = formation.rho1
+    stage = _formation_stage(formation, plant, config, rho0, rho1)
+    if formation.reference == "planned" and formation.bearing_frame == "leader":
+        f = closed_loop_rhs(plant, planned, rho0, rho1, config)
+    else:
+
+        def f(j, x):
+            return plant.rhs(x, stage(planned[j], theta_dd[j], x)[1])
+
+    X = rk4(f, x0, t)
+    refs, inputs, guarded, clipped = stage(planned[0::2], theta_dd[0::2], X)
+    derr, berr = formation.formation_errors(X)
+    v = X[..., 3]
+    omega = inputs[..., 1] if plant.kind == "kinematic" else X[..., 4]
+    return FormationResult(
+        t=t,
+        state=X,
+        inputs=inputs,
+        reference=refs,
+        error=refs[..., 0] - X[..., :2],
+        wheel_speeds=wheel_speeds(v, omega, plant.params),
+        guarded=guarded,
+        clipped=clipped,
+        torques=plant.torques(X, inputs) if plant.kind == "dynamic" else None,
+        names=formation.names,
+        parent=formation.parent,
+        distance_error=derr,
+        bearing_error=berr,
+    )
+
+
+def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.ndarray:
+    """theta'' of every robot's planned motion, shape (n, robots) (nan where unavailable)."""
+    from .jets import heading_jet
+
+    h = heading_jet(jets[..., 0, :], jets[..., 1, :], v_floor=v_floor, stopping=stopping[:, None])
+    return np.nan_to_num(h[..., 2]) if h.shape[-1] > 2 else np.zeros(h.shape[:-1])
+
+
+def _formation_initial(formation, planned0, initial, n_states: int) -> np.ndarray:
+    """Initial states (…, robots, n_states) from poses or states; default on the plan."""
+    from .flatness import flat_to_state
+
+    R = formation.n_robots
+    s, u = flat_to_state(planned0)
+    theta0 = np.array(
+        [formation.trajectory.state(np.array([formation.trajectory.t0]))[0][0, 2]] * R
+    )
+    rest = np.abs(s[:, 3]) <= 1e-12
+    s[:, 2] = np.where(rest, theta0, s[:, 2])
+    base = np.concatenate([s, u[:, 1:]], axis=-1)[:, :n_states]
+    if initial is None:
+        return base
+    init = np.asarray(initial, dtype=float)
+    if init.ndim < 2 or init.shape[-2] != R or init.shape[-1] not in (3, 4, n_states):
+        raise ValueError(
+            f"initial must have shape ([batch,] {R}, 3) poses or ([batch,] {R}, {n_states}) "
+            f"states in the order {formation.names}, got {init.shape}"
+        )
+    if not np.all(np.isfinite(init)):
+        raise ValueError("initial must be finite")
+    x0 = np.broadcast_to(base, init.shape[:-2] + base.shape).copy()
+    x0[..., : init.shape[-1]] = init
+    return x0

@@ -134,8 +134,8 @@ class Gains:
     def from_poles(cls, poles) -> Gains:
         """Gains placing the two error poles (a real pair or a complex-conjugate pair).
 
-        Uses ``control.place`` (``control.acker`` for a double pole) on the double integrator ``e'' = delta`` written
-        in state-space form; ``K = [rho0, rho1]``.
+        Uses ``control.place`` (``control.acker`` for a double pole) on the
+        double integrator ``e'' = delta`` in state-space form; ``K = [rho0, rho1]``.
         """
         p = np.asarray(poles, dtype=complex).ravel()
         if p.size != 2:
@@ -168,7 +168,10 @@ class Gains:
 
 @dataclass(frozen=True)
 class FlatGains:
-    """Gains of both flat outputs: ``x`` is the paper's ``(rho0, rho1)``, ``y`` its ``(rho0~, rho1~)``."""
+    """Gains of both flat outputs.
+
+    ``x`` holds the paper's ``(rho0, rho1)``, ``y`` its ``(rho0~, rho1~)``.
+    """
 
     x: Gains
     y: Gains
@@ -240,7 +243,7 @@ def flat_feedback(ref: np.ndarray, actual: np.ndarray, rho0, rho1) -> np.ndarray
 def endogenous_inputs(
     delta: np.ndarray,
     state: np.ndarray,
-    config: ControllerConfig = ControllerConfig(),
+    config: ControllerConfig | None = None,
     params: RobotParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Invert eq. (20): ``(u_bar, omega)`` that realise ``F'' = delta``, with the guards.
@@ -250,7 +253,8 @@ def endogenous_inputs(
     delta : array_like, shape (..., 2)
     state : array_like, shape (..., >=4)
         ``[x, y, theta, v, ...]``.
-    config : ControllerConfig
+    config : ControllerConfig, optional
+        Default ``ControllerConfig()``.
     params : RobotParams, optional
         Needed only for ``config.saturate_wheels``.
 
@@ -263,6 +267,7 @@ def endogenous_inputs(
     clipped : ndarray of bool, shape (...)
         ``omega`` was clipped (``omega_max`` or wheel saturation) or ``u_bar`` held.
     """
+    config = ControllerConfig() if config is None else config
     delta = np.asarray(delta, dtype=float)
     state = np.asarray(state, dtype=float)
     theta, v = state[..., 2], state[..., 3]
@@ -292,7 +297,7 @@ def tracking_inputs(
     ref: np.ndarray,
     rho0,
     rho1,
-    config: ControllerConfig = ControllerConfig(),
+    config: ControllerConfig | None = None,
     params: RobotParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The whole law: flat flag of ``state``, eq. (27), then :func:`endogenous_inputs`.

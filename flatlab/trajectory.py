@@ -337,6 +337,8 @@ def feasibility(
     )
 
 
-def fit_to_limits(traj: PolynomialTrajectory, params: RobotParams, **kwargs) -> PolynomialTrajectory:
+def fit_to_limits(
+    traj: PolynomialTrajectory, params: RobotParams, **kwargs
+) -> PolynomialTrajectory:
     """Stretch ``traj`` in time just enough for its wheel speeds to respect the limit."""
     return traj.stretched(feasibility(traj, params, **kwargs).stretch_needed)

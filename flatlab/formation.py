@@ -1,0 +1,305 @@
+"""Leader-follower formations: follower references, formation errors.
+
+A follower keeps a distance ``l`` and a bearing ``phi`` to the robot it follows
+(its *parent*: the leader, or another follower in a chain). Its reference
+position is eq. (10)::
+
+    p_ref = p_parent - l (cos(phi + theta), sin(phi + theta))
+
+where ``theta`` is chosen by the bearing frame:
+
+- ``"leader"`` (default): the parent's heading — the standard separation-bearing
+  geometry. The references are explicit functions of the parent's motion; their
+  derivatives (eqs. 11-12 with ``theta_i`` replaced by ``theta_j``) come from the
+  parent's flat-output derivatives through :mod:`flatlab.jets`, one order being
+  used up per link of a chain.
+- ``"follower"``: the follower's own heading, eq. (10) read literally. The
+  reference then depends on the follower's state and, through ``theta_i'``, on
+  its own control: an implicit definition. flatlab evaluates it with the
+  follower's measured heading and omits the terms in ``theta_i'`` and
+  ``theta_i''`` of eqs. (11)-(12), which would need the input being computed.
+
+The inverse of eq. (10) is ``l = |p_parent - p_i|``,
+``phi = atan2(y_parent - y_i, x_parent - x_i) - theta``; the paper's eq. (9),
+``phi = pi - atan2(y_i - y_j, x_i - x_j) - theta_j``, evaluates to
+``-phi - 2 theta`` on the geometry of eq. (10) and is not used.
+
+Reference source: ``"planned"`` builds follower references from the leader's
+planned flat trajectory (what Fig. 5 and Table 2 show: references and terminal
+conditions known in advance); ``"measured"`` from the parent's measured pose,
+velocity and acceleration (what eq. (30) writes, ``F_1`` being the leader's
+actual flat output), with the heading acceleration taken from the plan.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .jets import heading_jet, jet_sin_cos
+from .params import check_finite, check_positive
+from .tracking import FlatGains
+from .trajectory import PolynomialTrajectory
+
+__all__ = [
+    "BEARING_FRAMES",
+    "REFERENCE_SOURCES",
+    "Follower",
+    "Formation",
+    "slot_position",
+    "separation_bearing",
+    "wrap_angle",
+]
+
+BEARING_FRAMES = ("leader", "follower")
+REFERENCE_SOURCES = ("planned", "measured")
+
+
+def wrap_angle(a):
+    """Wrap angles to ``(-pi, pi]``."""
+    a = np.asarray(a, dtype=float)
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def slot_position(parent_xy, theta, distance, bearing) -> np.ndarray:
+    """Eq. (10): ``p_parent - l (cos(phi + theta), sin(phi + theta))``, shape (..., 2)."""
+    parent_xy = np.asarray(parent_xy, dtype=float)
+    a = np.asarray(bearing) + np.asarray(theta)
+    return parent_xy - np.asarray(distance)[..., None] * np.stack([np.cos(a), np.sin(a)], -1)
+
+
+def separation_bearing(parent_xy, follower_xy, theta) -> tuple[np.ndarray, np.ndarray]:
+    """Actual separation ``l`` and bearing ``phi`` (inverse of eq. 10), bearing wrapped.
+
+    ``theta`` is the heading of the bearing frame (parent's or follower's).
+    """
+    dp = np.asarray(parent_xy, dtype=float) - np.asarray(follower_xy, dtype=float)
+    dist = np.hypot(dp[..., 0], dp[..., 1])
+    return dist, wrap_angle(np.arctan2(dp[..., 1], dp[..., 0]) - theta)
+
+
+@dataclass(frozen=True)
+class Follower:
+    """One follower: its slot relative to its parent and its tracking gains.
+
+    Parameters
+    ----------
+    name : str
+    distance : float
+        ``l_ref``, m, > 0.
+    bearing : float
+        ``phi_ref``, rad.
+    gains : FlatGains
+    leader : str
+        Name of the robot it follows (the formation's leader by default).
+    """
+
+    name: str
+    distance: float
+    bearing: float
+    gains: FlatGains
+    leader: str = "leader"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"follower name must be a non-empty string, got {self.name!r}")
+        object.__setattr__(
+            self, "distance", check_positive(f"{self.name}.distance (m)", self.distance)
+        )
+        object.__setattr__(self, "bearing", check_finite(f"{self.name}.bearing (rad)", self.bearing))
+
+
+@dataclass(frozen=True)
+class Formation:
+    """A leader on a flat trajectory and followers keeping distance and bearing.
+
+    Robots are indexed leader first, then followers in dependency order (every
+    follower after its parent); :attr:`names` gives that order.
+
+    Parameters
+    ----------
+    trajectory : PolynomialTrajectory
+        The leader's planned flat trajectory.
+    leader_gains : FlatGains
+    followers : sequence of Follower
+    bearing_frame : {"leader", "follower"}
+    reference : {"planned", "measured"}
+    leader_name : str
+    v_floor : float
+        Speed floor of the heading-rate regularisation near rest, m/s.
+    """
+
+    trajectory: PolynomialTrajectory
+    leader_gains: FlatGains
+    followers: Sequence[Follower] = ()
+    bearing_frame: str = "leader"
+    reference: str = "planned"
+    leader_name: str = "leader"
+    v_floor: float = 0.01
+    _order: tuple[int, ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "followers", tuple(self.followers))
+        if self.bearing_frame not in BEARING_FRAMES:
+            raise ValueError(
+                f"bearing_frame must be one of {BEARING_FRAMES}, got {self.bearing_frame!r}"
+            )
+        if self.reference not in REFERENCE_SOURCES:
+            raise ValueError(f"reference must be one of {REFERENCE_SOURCES}, got {self.reference!r}")
+        check_positive("v_floor", self.v_floor)
+        names = [self.leader_name] + [f.name for f in self.followers]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"robot names must be unique, repeated: {sorted(dup)}")
+        by_name = {f.name: f for f in self.followers}
+        for f in self.followers:
+            if f.leader not in names:
+                raise ValueError(f"follower {f.name!r} follows unknown robot {f.leader!r}")
+        order: list[int] = []
+        placed = {self.leader_name}
+        pending = list(range(len(self.followers)))
+        while pending:
+            ready = [i for i in pending if self.followers[i].leader in placed]
+            if not ready:
+                cyc = self.followers[pending[0]].name
+                chain = [cyc]
+                while by_name[chain[-1]].leader not in chain:
+                    chain.append(by_name[chain[-1]].leader)
+                chain.append(by_name[chain[-1]].leader)
+                raise ValueError(f"followers form a cycle: {' -> '.join(chain)}")
+            order += ready
+            placed |= {self.followers[i].name for i in ready}
+            pending = [i for i in pending if i not in ready]
+        object.__setattr__(self, "_order", tuple(order))
+
+    # --- structure --------------------------------------------------------------------
+    @property
+    def ordered_followers(self) -> tuple[Follower, ...]:
+        return tuple(self.followers[i] for i in self._order)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (self.leader_name,) + tuple(f.name for f in self.ordered_followers)
+
+    @property
+    def n_robots(self) -> int:
+        return 1 + len(self.followers)
+
+    @property
+    def parent(self) -> np.ndarray:
+        """Index of each robot's parent (-1 for the leader), shape (n_robots,)."""
+        idx = {n: i for i, n in enumerate(self.names)}
+        return np.array([-1] + [idx[f.leader] for f in self.ordered_followers])
+
+    @property
+    def depth(self) -> np.ndarray:
+        """Links from the leader: 0 for the leader, 1 for its followers, ..."""
+        par = self.parent
+        depth = np.zeros(len(par), dtype=int)
+        for i in range(1, len(par)):
+            depth[i] = depth[par[i]] + 1
+        return depth
+
+    @property
+    def levels(self) -> list[np.ndarray]:
+        """Robot indices grouped by depth (the evaluation order of the references)."""
+        d = self.depth
+        return [np.flatnonzero(d == k) for k in range(d.max() + 1)]
+
+    @property
+    def distances(self) -> np.ndarray:
+        """``l_ref`` per robot (nan for the leader)."""
+        return np.array([np.nan] + [f.distance for f in self.ordered_followers])
+
+    @property
+    def bearings(self) -> np.ndarray:
+        """``phi_ref`` per robot (nan for the leader)."""
+        return np.array([np.nan] + [f.bearing for f in self.ordered_followers])
+
+    @property
+    def gains(self) -> tuple[FlatGains, ...]:
+        return (self.leader_gains,) + tuple(f.gains for f in self.ordered_followers)
+
+    @property
+    def rho0(self) -> np.ndarray:
+        """Gains per robot, shape (n_robots, 2)."""
+        return np.array([g.rho0 for g in self.gains])
+
+    @property
+    def rho1(self) -> np.ndarray:
+        return np.array([g.rho1 for g in self.gains])
+
+    # --- references -------------------------------------------------------------------
+    def planned_jets(self, t, order: int = 2) -> np.ndarray:
+        """Planned position jets of every robot (leader-frame geometry).
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+        order : int
+            Highest derivative returned for every robot.
+
+        Returns
+        -------
+        ndarray, shape (n, n_robots, 2, order + 1)
+            Flat flags: the leader's plan, and each follower's slot computed
+            from its parent's planned motion with the parent's heading.
+        """
+        t = np.asarray(t, dtype=float)
+        tr = self.trajectory
+        depth = self.depth
+        top = order + int(depth.max())
+        jets = np.zeros(t.shape + (self.n_robots, 2, top + 1))
+        # Evaluate inside [t0, tf] (headings at rest are limits there), extend outside below.
+        tc = np.clip(t, tr.t0, tr.tf)
+        stopping = tc >= tr.tf
+        jets[..., 0, :, :] = tr.flag(tc, top)
+        par = self.parent
+        for level in self.levels[1:]:
+            p = par[level]
+            parent = jets[..., p, :, :]
+            theta = heading_jet(
+                parent[..., 0, :], parent[..., 1, :], v_floor=self.v_floor,
+                stopping=stopping[..., None],
+            )
+            a = theta + self.bearings[level][..., None] * (np.arange(theta.shape[-1]) == 0)
+            s, c = jet_sin_cos(a)
+            l_ref = self.distances[level][:, None]
+            k = theta.shape[-1]
+            jets[..., level, 0, :k] = parent[..., 0, :k] - l_ref * c
+            jets[..., level, 1, :k] = parent[..., 1, :k] - l_ref * s
+            jets[..., level, :, k:] = np.nan  # orders this depth cannot provide
+        outside = (t - tc)[..., None, None]  # constant-velocity extension, as the leader's
+        jets[..., 0] += outside * jets[..., 1]
+        jets[..., 2:] *= (outside == 0)[..., None]
+        return jets[..., : order + 1]
+
+    def planned_references(self, t) -> np.ndarray:
+        """Reference flags ``(F, F', F'')`` of all robots, shape (n, n_robots, 2, 3)."""
+        return self.planned_jets(t, 2)
+
+    def formation_errors(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance and bearing errors of every robot to its parent.
+
+        Parameters
+        ----------
+        state : ndarray, shape (..., n_robots, >=3)
+
+        Returns
+        -------
+        distance_error, bearing_error : ndarray, shape (..., n_robots)
+            ``l - l_ref`` (m) and ``wrap(phi - phi_ref)`` (rad); 0 for the leader.
+            The bearing is measured in :attr:`bearing_frame`.
+        """
+        state = np.asarray(state, dtype=float)
+        par = np.where(self.parent < 0, 0, self.parent)
+        frame = par if self.bearing_frame == "leader" else np.arange(self.n_robots)
+        dist, bear = separation_bearing(
+            state[..., par, :2], state[..., :, :2], state[..., frame, 2]
+        )
+        is_f = self.parent >= 0
+        derr = np.where(is_f, dist - np.nan_to_num(self.distances), 0.0)
+        berr = np.where(is_f, wrap_angle(bear - np.nan_to_num(self.bearings)), 0.0)
+        return derr, berr

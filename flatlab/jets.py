@@ -1,0 +1,100 @@
+"""Truncated Taylor arithmetic ("jets") on arrays of time derivatives.
+
+A jet is an array whose **last** axis holds a signal and its time derivatives,
+``a[..., k] = d^k a / dt^k``. Products, quotients and sin/cos of jets follow
+the Leibniz rule, so derived signals (a heading from a velocity, an offset
+rotated by that heading) get exact higher derivatives without symbolic algebra
+or finite differences. The formation module uses them to differentiate
+follower references to whatever order a chain of followers needs.
+"""
+
+from __future__ import annotations
+
+from math import comb
+
+import numpy as np
+
+__all__ = ["jet_mul", "jet_div", "jet_sin_cos", "heading_jet"]
+
+
+def jet_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Derivatives of the product: ``(ab)^(k) = sum_i C(k, i) a^(i) b^(k-i)``."""
+    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+    out = np.zeros_like(a)
+    for k in range(a.shape[-1]):
+        for i in range(k + 1):
+            out[..., k] += comb(k, i) * a[..., i] * b[..., k - i]
+    return out
+
+
+def jet_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Derivatives of ``a / b`` (``b[..., 0]`` must be non-zero)."""
+    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+    out = np.zeros_like(a)
+    for k in range(a.shape[-1]):
+        acc = a[..., k].copy()
+        for i in range(1, k + 1):
+            acc -= comb(k, i) * b[..., i] * out[..., k - i]
+        out[..., k] = acc / b[..., 0]
+    return out
+
+
+def jet_sin_cos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Jets of ``sin(a)`` and ``cos(a)``, from ``s' = c a'`` and ``c' = -s a'``."""
+    a = np.asarray(a, float)
+    s = np.zeros_like(a)
+    c = np.zeros_like(a)
+    s[..., 0], c[..., 0] = np.sin(a[..., 0]), np.cos(a[..., 0])
+    for k in range(1, a.shape[-1]):
+        for i in range(k):
+            w = comb(k - 1, i) * a[..., k - i]
+            s[..., k] += w * c[..., i]
+            c[..., k] -= w * s[..., i]
+    return s, c
+
+
+def heading_jet(
+    px: np.ndarray,
+    py: np.ndarray,
+    *,
+    v_floor: float = 0.0,
+    rest_tol: float = 1e-12,
+    stopping=False,
+) -> np.ndarray:
+    """Jet of the heading ``theta = atan2(y', x')`` of a planar motion.
+
+    Parameters
+    ----------
+    px, py : ndarray, shape (..., K + 1)
+        Position jets.
+    v_floor : float
+        ``|p'|^2`` is replaced by ``max(|p'|^2, v_floor^2)`` in the heading
+        rate ``theta' = (x' y'' - y' x'') / |p'|^2`` (the same regularisation as
+        the tracking law's ``1/v``); 0 leaves it exact (and singular at rest).
+    rest_tol : float
+        At rest (``|p'| <= rest_tol``) the heading is taken from the first
+        non-zero higher derivative ``p^(k)``, the limit of the direction of
+        motion: ``p^(k)`` itself when starting, ``(-1)^(k-1) p^(k)`` where
+        ``stopping`` (the motion comes to rest there).
+    stopping : bool or ndarray of bool, broadcastable to the sample shape
+
+    Returns
+    -------
+    ndarray, shape (..., K)
+    """
+    vx, vy = np.asarray(px, float)[..., 1:], np.asarray(py, float)[..., 1:]
+    hx, hy = vx[..., 0].copy(), vy[..., 0].copy()
+    for k in range(1, vx.shape[-1]):
+        use = (np.hypot(hx, hy) <= rest_tol) & (np.hypot(vx[..., k], vy[..., k]) > rest_tol)
+        sign = np.where(stopping, (-1.0) ** k, 1.0)  # p^(k+1) is velocity's k-th derivative
+        hx = np.where(use, sign * vx[..., k], hx)
+        hy = np.where(use, sign * vy[..., k], hy)
+    out = np.zeros_like(vx)
+    out[..., 0] = np.arctan2(hy, hx)
+    if vx.shape[-1] > 1:
+        d = lambda j: j[..., 1:]  # noqa: E731 - derivative of a jet drops one order
+        cross = jet_mul(vx[..., :-1], d(vy)) - jet_mul(vy[..., :-1], d(vx))
+        speed2 = jet_mul(vx[..., :-1], vx[..., :-1]) + jet_mul(vy[..., :-1], vy[..., :-1])
+        speed2[..., 0] = np.maximum(speed2[..., 0], max(v_floor**2, 1e-300))
+        out[..., 1:] = jet_div(cross, speed2)
+    return out
