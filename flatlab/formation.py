@@ -108,7 +108,8 @@ class Follower:
         object.__setattr__(
             self, "distance", check_positive(f"{self.name}.distance (m)", self.distance)
         )
-        object.__setattr__(self, "bearing", check_finite(f"{self.name}.bearing (rad)", self.bearing))
+        bearing = check_finite(f"{self.name}.bearing (rad)", self.bearing)
+        object.__setattr__(self, "bearing", bearing)
 
 
 @dataclass(frozen=True)
@@ -147,7 +148,9 @@ class Formation:
                 f"bearing_frame must be one of {BEARING_FRAMES}, got {self.bearing_frame!r}"
             )
         if self.reference not in REFERENCE_SOURCES:
-            raise ValueError(f"reference must be one of {REFERENCE_SOURCES}, got {self.reference!r}")
+            raise ValueError(
+                f"reference must be one of {REFERENCE_SOURCES}, got {self.reference!r}"
+            )
         check_positive("v_floor", self.v_floor)
         names = [self.leader_name] + [f.name for f in self.followers]
         dup = {n for n in names if names.count(n) > 1}

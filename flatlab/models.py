@@ -18,8 +18,9 @@ distance ``d`` ahead of the axle midpoint (x, y)::
     (I + m d^2) domega/dt + m d v omega = b (tau_r - tau_l) / r
 
 The paper's eq. (6)/(7) print both torque terms with a minus sign (a positive
-torque sum would then slow the robot down); the form above is derived in
-``tests/test_dynamics.py`` with sympy and listed in the errata notebook.
+torque sum would then slow the robot down); the form above is derived with
+sympy in ``flatlab.derivations`` (checked in ``tests/test_derivations.py``) and
+listed in the errata notebook.
 Wheel friction (viscous + smoothed Coulomb) opposes each wheel's rotation.
 """
 
