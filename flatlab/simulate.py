@@ -35,6 +35,7 @@ __all__ = [
     "PLANTS",
     "FormationResult",
     "simulate_formation",
+    "simulate_open_loop",
 ]
 
 PLANTS = ("kinematic", "dynamic")
@@ -497,3 +498,53 @@ def _formation_initial(formation, planned0, initial, n_states: int) -> np.ndarra
     x0 = np.broadcast_to(base, init.shape[:-2] + base.shape).copy()
     x0[..., : init.shape[-1]] = init
     return x0
+
+
+# --- open loop ----------------------------------------------------------------------------
+
+
+def simulate_open_loop(
+    trajectories: PolynomialTrajectory | Sequence[PolynomialTrajectory],
+    *,
+    duration: float | None = None,
+    dt: float = 0.01,
+    initial=None,
+    true_params: RobotParams | None = None,
+    nominal: RobotParams | None = None,
+    wheel_scale=(1.0, 1.0),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Drive robots with the plan's feedforward wheel speeds only (no feedback).
+
+    The wheel speeds are computed from each trajectory's ``(v, omega)`` with the
+    ``nominal`` parameters; the robot then moves with the ``true_params`` and
+    right/left wheel radii scaled by ``wheel_scale`` (array broadcastable to
+    ``(..., robots, 2)``), starting from ``initial`` poses ``(..., robots, 3)``.
+    This is the "open-loop response" of the paper's Figs. 3 and 6-8.
+
+    Returns
+    -------
+    t : ndarray, shape (n,)
+    poses : ndarray, shape (n, ..., robots, 3)
+    """
+    from .models import body_velocity, unicycle_rhs
+
+    trajs = [trajectories] if isinstance(trajectories, PolynomialTrajectory) else trajectories
+    nom = RobotParams() if nominal is None else nominal
+    true = nom if true_params is None else true_params
+    t0 = trajs[0].t0
+    t = time_grid(max(tr.tf for tr in trajs) - t0 if duration is None else duration, dt, t0)
+    th = half_step_grid(t)
+    plan = [tr.state(th) for tr in trajs]
+    wheels = np.stack([wheel_speeds(s[:, 3], u[:, 1], nom) for s, u in plan], axis=1)
+    scale = np.asarray(wheel_scale, dtype=float)
+    start = np.stack([s[0, :3] for s, _ in plan])
+    x0 = start if initial is None else np.asarray(initial, dtype=float)
+    if x0.shape[-2:] != (len(trajs), 3) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"initial must be finite poses of shape (..., {len(trajs)}, 3)")
+    x0 = np.broadcast_to(x0, np.broadcast_shapes(x0.shape, scale.shape[:-1] + (1,))).copy()
+
+    def f(j, x):
+        v, omega = body_velocity(wheels[j] * scale, true)
+        return unicycle_rhs(x, np.stack([v, omega], -1))
+
+    return t, rk4(f, x0, t)
