@@ -36,24 +36,26 @@ __all__ = [
     "FormationResult",
     "simulate_formation",
     "simulate_open_loop",
+    "formation_initial_state",
 ]
 
 PLANTS = ("kinematic", "dynamic")
 
 
 def time_grid(duration: float, dt: float, t0: float = 0.0) -> np.ndarray:
-    """Uniform grid from ``t0`` to ``t0 + duration`` with step ``dt`` (duration a multiple of dt).
+    """Grid from ``t0`` to ``t0 + duration`` with step ``dt``.
 
-    Raises ``ValueError`` unless ``duration > 0``, ``0 < dt <= duration``.
+    When ``duration`` is not a whole number of steps the last step is shorter.
+    Raises ``ValueError`` unless ``duration > 0`` and ``0 < dt <= duration``.
     """
     T = check_positive("duration", duration)
     h = check_positive("dt", dt)
     if h > T:
         raise ValueError(f"dt must be in (0, duration] = (0, {T}], got {h}")
-    n = int(round(T / h))
-    if abs(n * h - T) > 1e-9 * T:
-        raise ValueError(f"duration {T} must be a whole number of steps dt = {h}")
-    return t0 + h * np.arange(n + 1)
+    n = int(np.ceil(T / h - 1e-9))
+    t = t0 + h * np.arange(n + 1)
+    t[-1] = t0 + T
+    return t
 
 
 def half_step_grid(t: np.ndarray) -> np.ndarray:
@@ -429,7 +431,7 @@ def simulate_formation(
     jets = formation.planned_jets(th, 3)
     planned = jets[..., :3]
     theta_dd = _planned_heading_accel(jets, formation.v_floor, th >= tr.tf)
-    x0 = _formation_initial(formation, planned[0], initial, plant.n_states)
+    x0 = formation_initial_state(formation, initial, plant.n_states)
     nb = x0.ndim - 2  # batch dims
     planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
     theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
@@ -473,10 +475,15 @@ def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.nda
     return np.nan_to_num(h[..., 2]) if h.shape[-1] > 2 else np.zeros(h.shape[:-1])
 
 
-def _formation_initial(formation, planned0, initial, n_states: int) -> np.ndarray:
-    """Initial states (…, robots, n_states) from poses or states; default on the plan."""
+def formation_initial_state(formation, initial=None, n_states: int = 4) -> np.ndarray:
+    """Initial states ``([batch,] robots, n_states)`` from poses or states.
+
+    Robots without a given state start on their planned reference (heading at
+    rest from the plan's direction of motion).
+    """
     from .flatness import flat_to_state
 
+    planned0 = formation.planned_references(np.array([formation.trajectory.t0]))[0]
     R = formation.n_robots
     s, u = flat_to_state(planned0)
     theta0 = np.array(

@@ -1,0 +1,147 @@
+"""Run a scenario: build its formation, simulate it, write its outputs.
+
+The glue between :mod:`flatlab.scenario` (validated input), the simulators and
+the ``flatlab simulate`` command.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .formation import Follower, Formation
+from .metrics import robot_summaries
+from .simulate import FormationResult, Plant, formation_initial_state, simulate_formation
+from .tracking import ControllerConfig, FlatGains
+from .trajectory import rest_to_rest
+
+__all__ = ["DEFAULT_DT", "scenario_formation", "run_scenario", "summary", "write_outputs"]
+
+#: RK4 step used when a scenario gives none, s. With the error poles of typical
+#: gains (|p| < 10 rad/s) the integration error is far below the tracking error.
+DEFAULT_DT = 0.01
+
+
+def _gains(spec) -> FlatGains:
+    return FlatGains.from_pairs(spec.x, spec.y)
+
+
+def scenario_formation(sc) -> Formation:
+    """The :class:`~flatlab.formation.Formation` a scenario describes."""
+    traj = rest_to_rest(sc.leader.start, sc.leader.goal, sc.duration)
+    followers = [
+        Follower(f.name, f.distance, f.bearing, _gains(f.gains), leader=f.leader)
+        for f in sc.followers
+    ]
+    return Formation(
+        traj,
+        _gains(sc.leader.gains),
+        followers,
+        bearing_frame=sc.formation.bearing_frame,
+        reference=sc.formation.reference,
+        leader_name=sc.leader.name,
+        v_floor=sc.controller.v_floor,
+    )
+
+
+def run_scenario(sc) -> tuple[Formation, FormationResult]:
+    """Simulate a scenario; returns the formation and its result."""
+    fm = scenario_formation(sc)
+    x0 = formation_initial_state(fm)
+    given = {sc.leader.name: sc.leader.initial} | {f.name: f.initial for f in sc.followers}
+    for i, name in enumerate(fm.names):
+        if given.get(name) is not None:
+            x0[i, :3] = given[name]
+            x0[i, 3] = 0.0  # a robot placed by hand starts at rest
+    config = ControllerConfig(
+        v_floor=sc.controller.v_floor,
+        omega_max=sc.controller.omega_max,
+        saturate_wheels=sc.controller.saturate_wheels,
+    )
+    res = simulate_formation(
+        fm,
+        dt=DEFAULT_DT if sc.dt is None else sc.dt,
+        initial=x0,
+        plant=Plant("kinematic", sc.robot),
+        config=config,
+    )
+    return fm, res
+
+
+def summary(sc, result: FormationResult) -> dict:
+    """The ``--json`` document: ``{"scenario": ..., "robots": [...]}``."""
+    return {
+        "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
+                     "dt": float(result.t[1] - result.t[0]), "robots": len(result.names),
+                     "bearing_frame": sc.formation.bearing_frame,
+                     "reference": sc.formation.reference},
+        "robots": robot_summaries(result),
+    }
+
+
+_COLUMNS = [
+    ("x", "m"), ("y", "m"), ("theta", "rad"), ("v", "m/s"), ("x_ref", "m"), ("y_ref", "m"),
+    ("e_x", "m"), ("e_y", "m"), ("u_bar", "m/s^2"), ("omega", "rad/s"),
+    ("wheel_right", "rad/s"), ("wheel_left", "rad/s"), ("distance_error", "m"),
+    ("bearing_error", "rad"), ("guard", "0/1"),
+]
+
+
+def _table(result: FormationResult) -> tuple[list[str], np.ndarray]:
+    cols = [result.state[..., 0], result.state[..., 1], result.state[..., 2],
+            result.state[..., 3], result.reference[..., 0, 0], result.reference[..., 1, 0],
+            result.error[..., 0], result.error[..., 1], result.inputs[..., 0],
+            result.inputs[..., 1], result.wheel_speeds[..., 0], result.wheel_speeds[..., 1],
+            result.distance_error, result.bearing_error, result.guarded.astype(float)]
+    data = np.stack(cols, axis=-1)  # (n, robots, columns)
+    header = ["t [s]"] + [f"{name}.{c} [{u}]" for name in result.names for c, u in _COLUMNS]
+    return header, np.concatenate([result.t[:, None], data.reshape(len(result.t), -1)], axis=1)
+
+
+def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike) -> list[Path]:
+    """Write ``trajectories.csv``, ``summary.json`` and the standard PNG figures.
+
+    Everything is written to a temporary folder first and moved into
+    ``out_dir`` only when complete, so a failure leaves nothing half-written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .plotting import (
+        plot_formation_errors,
+        plot_paths,
+        plot_tracking_errors,
+        save_figure,
+        style,
+    )
+
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".flatlab-", dir=out.parent))
+    try:
+        header, table = _table(result)
+        with open(tmp / "trajectories.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            w.writerows(np.round(table, 9).tolist())
+        (tmp / "summary.json").write_text(json.dumps(summary(sc, result), indent=2) + "\n")
+        style()
+        save_figure(plot_paths(result, title=f"Paths ({sc.name or Path(sc.source).stem})"),
+                    tmp / "paths.png")
+        save_figure(plot_tracking_errors(result), tmp / "tracking_errors.png")
+        if len(result.names) > 1:
+            save_figure(plot_formation_errors(result), tmp / "formation_errors.png")
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        for f in sorted(tmp.iterdir()):
+            os.replace(f, out / f.name)
+            written.append(out / f.name)
+        return written
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
