@@ -34,7 +34,13 @@ def _gains(spec) -> FlatGains:
 
 def scenario_formation(sc) -> Formation:
     """The :class:`~flatlab.formation.Formation` a scenario describes."""
-    traj = rest_to_rest(sc.leader.start, sc.leader.goal, sc.duration)
+    traj = rest_to_rest(
+        sc.leader.start,
+        sc.leader.goal,
+        sc.duration,
+        heading0=sc.leader.start_heading,
+        headingf=sc.leader.goal_heading,
+    )
     followers = [
         Follower(f.name, f.distance, f.bearing, _gains(f.gains), leader=f.leader)
         for f in sc.followers

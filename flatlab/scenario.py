@@ -175,6 +175,11 @@ class LeaderSpec:
     initial : tuple of 3 floats or None
         Actual start pose ``[x, y, theta]`` (m, m, rad); ``None`` starts the robot
         on its reference.
+    start_heading, goal_heading : float or None
+        Headings (rad) at the rest points. Without them the trajectory is the
+        straight-line quintic of the paper's eq. (23); with either, a degree-7
+        polynomial that leaves/arrives along the given heading
+        (:func:`flatlab.trajectory.rest_to_rest`).
     """
 
     name: str = "leader"
@@ -183,6 +188,8 @@ class LeaderSpec:
     goal: tuple[float, float]
     gains: GainSpec
     initial: tuple[float, float, float] | None = None
+    start_heading: float | None = None
+    goal_heading: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "name", _name(self.name, "name"))
@@ -190,6 +197,9 @@ class LeaderSpec:
         object.__setattr__(self, "goal", _vector(self.goal, "goal", ("x", "y"), ("m", "m")))
         _instance(self.gains, GainSpec, "gains")
         object.__setattr__(self, "initial", _pose(self.initial, "initial"))
+        for key in ("start_heading", "goal_heading"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _real(getattr(self, key), key, unit="rad"))
 
 
 @dataclass(frozen=True)
@@ -567,6 +577,8 @@ _LEADER_KEYS: _Schema = {
     "goal": (True, "an array of 2 numbers [x, y] in m"),
     "gains": (True, _GAIN_TEXT),
     "initial": (False, _POSE_TEXT),
+    "start_heading": (False, "a number in rad (heading when leaving start at rest)"),
+    "goal_heading": (False, "a number in rad (heading when arriving at goal at rest)"),
 }
 _FOLLOWER_KEYS: _Schema = {
     "name": (True, "a non-empty string, unique among the robots"),

@@ -90,7 +90,10 @@ def test_paper_example_values():
     sc = load_scenario(EXAMPLES / "paper.toml")
     assert sc.duration == 15.0 and sc.dt is None
     assert sc.leader == LeaderSpec(
-        start=(0.0, 0.0), goal=(1.5, 0.5), gains=GainSpec(x=(2.0, 1.0), y=(9.0, 6.0))
+        start=(0.0, 0.0),
+        goal=(1.5, 0.5),
+        gains=GainSpec(x=(2.0, 1.0), y=(9.0, 6.0)),
+        initial=(0.0, 0.0, 0.0),  # Table 1's start pose, heading 0
     )
     f1, f2 = sc.followers
     assert (f1.name, f1.leader, f1.distance, f1.bearing) == ("follower1", "leader", 0.52, 0.2276)
@@ -108,9 +111,10 @@ def test_paper_example_values():
 def test_chain_example_is_a_chain():
     sc = load_scenario(EXAMPLES / "chain.toml")
     assert sc.robot_names == ("leader", "follower1", "follower2", "follower3")
-    assert [f.leader for f in sc.followers] == ["leader", "follower1", "follower2"]
-    assert sc.parent_indices == (0, 1, 2)
+    assert [f.leader for f in sc.followers] == ["leader", "leader", "follower1"]
+    assert sc.parent_indices == (0, 0, 1)
     assert sc.topological_order() == (0, 1, 2)
+    assert all(f.initial is not None for f in sc.followers)  # every follower starts off its slot
 
 
 def test_large_formation_example_is_a_wedge():
