@@ -127,7 +127,11 @@ def friction_torque(wheel_speed, params: RobotParams) -> np.ndarray:
     fixed-step integration chatter at rest-to-rest stops).
     """
     w = np.asarray(wheel_speed, dtype=float)
-    return params.viscous * w + params.coulomb * np.tanh(w / params.coulomb_smoothing)
+    # Parameters may be arrays over robots/trials (shape (...,)); one value serves both wheels.
+    visc = np.asarray(params.viscous)[..., None]
+    coul = np.asarray(params.coulomb)[..., None]
+    smooth = np.asarray(params.coulomb_smoothing)[..., None]
+    return visc * w + coul * np.tanh(w / smooth)
 
 
 def dynamic_rhs(s: np.ndarray, tau: np.ndarray, params: RobotParams) -> np.ndarray:
@@ -139,7 +143,9 @@ def dynamic_rhs(s: np.ndarray, tau: np.ndarray, params: RobotParams) -> np.ndarr
         ``[x, y, theta, v, omega]``.
     tau : array_like, shape (..., 2)
         Motor torques ``[tau_r, tau_l]``, N m (before friction).
-    params : RobotParams
+    params : RobotParams or ParamArrays
+        Scalars, or arrays broadcastable to the leading shape ``...`` (one value
+        per robot/trial, see :meth:`flatlab.params.RobotParams.perturbed`).
 
     Returns
     -------

@@ -11,7 +11,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
-__all__ = ["RobotParams", "check_finite", "check_positive", "check_nonnegative"]
+import numpy as np
+
+__all__ = [
+    "RobotParams",
+    "ParamArrays",
+    "PERTURBABLE",
+    "check_finite",
+    "check_positive",
+    "check_nonnegative",
+]
+
+#: Parameters that :meth:`RobotParams.perturbed` may scale.
+PERTURBABLE = ("r", "b", "d", "m", "I", "viscous", "coulomb")
 
 
 def check_finite(name: str, value: float) -> float:
@@ -139,3 +151,63 @@ class RobotParams:
     def scaled(self, **factors: float) -> RobotParams:
         """Return a copy with fields multiplied by factors, e.g. ``scaled(r=1.02)``."""
         return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
+
+    def perturbed(self, relative: dict[str, np.ndarray], shape: tuple[int, ...]) -> ParamArrays:
+        """Parameters as arrays of ``shape`` with relative errors applied.
+
+        ``relative[name]`` (broadcastable to ``shape``) multiplies parameter
+        ``name`` by ``1 + relative[name]``; names must be in :data:`PERTURBABLE`
+        and every result must stay valid (r, b, m, I > 0; d, friction >= 0).
+        """
+        values = {}
+        for f in fields(self):
+            base = np.full(shape, getattr(self, f.name), dtype=float)
+            if f.name in relative:
+                if f.name not in PERTURBABLE:
+                    raise ValueError(
+                        f"cannot perturb RobotParams.{f.name}; perturbable: {PERTURBABLE}"
+                    )
+                base = base * (1.0 + np.asarray(relative[f.name], dtype=float))
+            values[f.name] = base
+        for name in relative:
+            if name not in values:
+                raise ValueError(f"unknown parameter {name!r}; perturbable: {PERTURBABLE}")
+        pa = ParamArrays(**values)
+        for name in ("r", "b", "m", "I"):
+            if not np.all(getattr(pa, name) > 0):
+                raise ValueError(
+                    f"perturbed RobotParams.{name} ({self._DESCRIPTIONS[name]}) must stay in "
+                    f"(0, inf); relative errors of -100% or less are not accepted"
+                )
+        for name in ("d", "viscous", "coulomb"):
+            if not np.all(getattr(pa, name) >= 0):
+                raise ValueError(f"perturbed RobotParams.{name} must stay in [0, inf)")
+        return pa
+
+
+@dataclass(frozen=True)
+class ParamArrays:
+    """:class:`RobotParams` fields as arrays, one value per robot/trial.
+
+    Built by :meth:`RobotParams.perturbed`; accepted wherever the models take
+    parameters (attribute access broadcasts over the leading axes).
+    """
+
+    r: np.ndarray
+    b: np.ndarray
+    d: np.ndarray
+    m: np.ndarray
+    I: np.ndarray  # noqa: E741
+    wheel_speed_max: np.ndarray
+    torque_max: np.ndarray
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    coulomb_smoothing: np.ndarray
+
+    @property
+    def yaw_inertia_axle(self) -> np.ndarray:
+        return self.I + self.m * self.d**2
+
+    def take(self, index) -> ParamArrays:
+        """Select along the leading axes (e.g. a chunk of trials)."""
+        return ParamArrays(**{f.name: getattr(self, f.name)[index] for f in fields(self)})

@@ -26,6 +26,8 @@ from .trajectory import PolynomialTrajectory
 
 __all__ = [
     "rk4",
+    "rk4_step",
+    "formation_stage",
     "time_grid",
     "half_step_grid",
     "Plant",
@@ -91,17 +93,21 @@ def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarra
     out = np.empty((len(t),) + x.shape)
     out[0] = x
     for k in range(len(t) - 1):
-        h = t[k + 1] - t[k]
-        k1 = f(2 * k, x)
-        k2 = f(2 * k + 1, x + 0.5 * h * k1)
-        k3 = f(2 * k + 1, x + 0.5 * h * k2)
-        k4 = f(2 * k + 2, x + h * k3)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x = rk4_step(f, x, t[k + 1] - t[k], 2 * k)
         out[k + 1] = x
     if not np.all(np.isfinite(out[-1])):
         bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
         raise FloatingPointError(f"simulation state became non-finite at step {bad}, t = {t[bad]}")
     return out
+
+
+def rk4_step(f: Callable[[int, np.ndarray], np.ndarray], x: np.ndarray, h: float, j: int = 0):
+    """One RK4 step of size ``h`` from half-step index ``j`` (see :func:`rk4`)."""
+    k1 = f(j, x)
+    k2 = f(j + 1, x + 0.5 * h * k1)
+    k3 = f(j + 1, x + 0.5 * h * k2)
+    k4 = f(j + 2, x + h * k3)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 @dataclass(frozen=True)
@@ -339,8 +345,8 @@ class FormationResult(TrackingResult):
     bearing_error: np.ndarray | None = None
 
 
-def _formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1):
-    """``stage(refs_leader_frame, theta_dd, x) -> (refs, inputs, guarded, clipped)``.
+def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1):
+    """``stage(planned, theta_dd, x, extra=None) -> (refs, inputs, guarded, clipped)``.
 
     Evaluates the references level by level (a chain's links in order), each
     level as one vectorised operation over its robots.
@@ -354,7 +360,7 @@ def _formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rh
     measured = formation.reference == "measured"
     own_frame = formation.bearing_frame == "follower"
 
-    def stage(planned, theta_dd, x):
+    def stage(planned, theta_dd, x, extra=None):
         refs = planned.copy() if (measured or own_frame) else planned
         shape = x.shape[:-1]
         inputs = np.empty(shape + (2,))
@@ -385,7 +391,8 @@ def _formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rh
                 refs[..., level, 0, :] = src[..., 0, :] - dist[level, None] * cs
                 refs[..., level, 1, :] = src[..., 1, :] - dist[level, None] * sn
             u, g, cl = tracking_inputs(
-                x[..., level, :], refs[..., level, :, :], rho0[level], rho1[level], config, model
+                x[..., level, :], refs[..., level, :, :], rho0[level], rho1[level], config, model,
+                None if extra is None else extra[..., level, :],
             )
             inputs[..., level, :], guarded[..., level], clipped[..., level] = u, g, cl
         return refs, inputs, guarded, clipped
@@ -437,7 +444,7 @@ def simulate_formation(
     theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
     rho0 = formation.rho0
     rho1 = formation.rho1
-    stage = _formation_stage(formation, plant, config, rho0, rho1)
+    stage = formation_stage(formation, plant, config, rho0, rho1)
     if formation.reference == "planned" and formation.bearing_frame == "leader":
         f = closed_loop_rhs(plant, planned, rho0, rho1, config)
     else:

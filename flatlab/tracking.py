@@ -299,11 +299,13 @@ def tracking_inputs(
     rho1,
     config: ControllerConfig | None = None,
     params: RobotParams | None = None,
+    extra: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The whole law: flat flag of ``state``, eq. (27), then :func:`endogenous_inputs`.
 
     ``state`` has shape ``(..., >=4)`` (``[x, y, theta, v, ...]``), ``ref`` shape
-    ``(..., 2, >=3)``. Returns ``(inputs, guarded, clipped)`` as
+    ``(..., 2, >=3)``. ``extra`` (shape ``(..., 2)``) is added to ``delta``
+    (e.g. an integral term). Returns ``(inputs, guarded, clipped)`` as
     :func:`endogenous_inputs`.
     """
     state = np.asarray(state, dtype=float)
@@ -313,4 +315,6 @@ def tracking_inputs(
          np.stack([state[..., 1], v * np.sin(theta)], -1)], -2
     )
     delta = flat_feedback(ref, actual, rho0, rho1)
+    if extra is not None:
+        delta = delta + extra
     return endogenous_inputs(delta, state, config, params)
