@@ -28,6 +28,8 @@ PERTURBABLE = ("r", "b", "d", "m", "I", "viscous", "coulomb")
 
 def check_finite(name: str, value: float) -> float:
     """Return ``value`` as float, or raise ``ValueError`` if it is not a finite real."""
+    if isinstance(value, str | bytes | bool | np.bool_):
+        raise ValueError(f"{name} must be a finite real number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError):
@@ -40,6 +42,8 @@ def check_finite(name: str, value: float) -> float:
 def check_positive(name: str, value: float, *, allow_inf: bool = False) -> float:
     """Return ``value`` as float, or raise ``ValueError`` unless ``0 < value`` (``< inf``)."""
     if allow_inf:
+        if isinstance(value, str | bytes | bool | np.bool_):
+            raise ValueError(f"{name} must be a real number in (0, inf], got {value!r}")
         try:
             x = float(value)
         except (TypeError, ValueError):

@@ -134,20 +134,23 @@ class Gains:
     def from_poles(cls, poles) -> Gains:
         """Gains placing the two error poles (a real pair or a complex-conjugate pair).
 
-        Uses ``control.place`` (``control.acker`` for a double pole) on the
-        double integrator ``e'' = delta`` in state-space form; ``K = [rho0, rho1]``.
+        Uses ``control.acker`` (pole placement by Ackermann's formula, exact
+        for this single-input system, including double poles, where
+        ``control.place`` is ill-conditioned) on the double integrator
+        ``e'' = delta`` in state-space form; ``K = [rho0, rho1]``.
         """
         p = np.asarray(poles, dtype=complex).ravel()
         if p.size != 2:
             raise ValueError(f"poles must be 2 values, got {p.size}")
+        real_pair = np.all(np.abs(p.imag) <= 1e-12 * np.maximum(1.0, np.abs(p.real)))
+        conj_pair = np.isclose(p[0], np.conj(p[1]), rtol=1e-12, atol=0.0)
+        if not (real_pair or conj_pair):
+            raise ValueError(f"poles must be two real values or a complex-conjugate pair, got {p}")
         if np.any(p.real >= 0):
             raise ValueError(f"poles must lie in the open left half-plane, got {p}")
         A = np.array([[0.0, 1.0], [0.0, 0.0]])
         B = np.array([[0.0], [1.0]])
-        try:
-            K = ct.place(A, B, p)
-        except ValueError:  # place cannot assign a pole of multiplicity > rank(B) = 1
-            K = ct.acker(A, B, p)
+        K = ct.acker(A, B, p.real if real_pair else p)
         K = np.real(np.asarray(K)).ravel()
         return cls(float(K[0]), float(K[1]))
 
@@ -159,11 +162,17 @@ class Gains:
         return cls(wn**2, 2 * z * wn)
 
     def error_response(self, t, e0: float, de0: float) -> np.ndarray:
-        """Analytic solution ``e(t)`` of eq. (29) from ``e(0) = e0``, ``e'(0) = de0``."""
+        """Analytic solution ``e(t)`` of eq. (29) from ``e(0) = e0``, ``e'(0) = de0``.
+
+        ``e(t) = C expm(A t) [e0, de0]`` at any times ``t`` (scalar or array).
+        """
+        from scipy.linalg import expm
+
         sys = self.error_system()
         t = np.asarray(t, dtype=float)
-        resp = ct.initial_response(sys, t, [e0, de0])
-        return np.asarray(resp.outputs).reshape(t.shape)
+        x0 = np.array([e0, de0], dtype=float)
+        out = [(sys.C @ expm(sys.A * ti) @ x0)[0] for ti in t.ravel()]
+        return np.array(out).reshape(t.shape)
 
 
 @dataclass(frozen=True)
@@ -213,6 +222,8 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "v_floor", check_positive("v_floor", self.v_floor))
+        if not isinstance(self.saturate_wheels, bool | np.bool_):
+            raise ValueError(f"saturate_wheels must be True or False, got {self.saturate_wheels!r}")
         object.__setattr__(
             self, "omega_max", check_positive("omega_max", self.omega_max, allow_inf=True)
         )

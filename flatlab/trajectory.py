@@ -102,12 +102,21 @@ class PolynomialTrajectory:
             raise ValueError(f"tf must be greater than t0 = {t0}, got {tf}")
         k0, kf = start.shape[1], end.shape[1]
         n = k0 + kf
-        rows = [_derivative_row(0.0, j, n) for j in range(k0)]
-        rows += [_derivative_row(T, j, n) for j in range(kf)]
-        A = np.array(rows)
-        rhs = np.concatenate([start, end], axis=1)
-        coeffs = np.linalg.solve(A, rhs.T).T
-        return cls(coeffs, t0, tf)
+        # The start conditions fix the low coefficients exactly (c_j = F^(j)(t0) / j!);
+        # the end conditions then determine the upper ones.
+        low = start / np.array([factorial(j) for j in range(k0)])
+        A = np.array([_derivative_row(T, j, n) for j in range(kf)])
+        rhs = end - (A[:, :k0] @ low.T).T
+        high = np.linalg.solve(A[:, k0:], rhs.T).T
+        return cls(np.concatenate([low, high], axis=1), t0, tf)
+
+    @property
+    def speed_scale(self) -> float:
+        """Peak ``|F'|`` over [t0, tf] on 257 samples (m/s; 1 for a trajectory at rest)."""
+        t = np.linspace(self.t0, self.tf, 257)
+        d1 = self.flag(t, 1)[..., 1]
+        peak = float(np.max(np.linalg.norm(d1, axis=-1)))
+        return peak if peak > 0 else 1.0
 
     @property
     def n_outputs(self) -> int:
@@ -137,6 +146,8 @@ class PolynomialTrajectory:
         """
         if order < 0:
             raise ValueError(f"order must be >= 0, got {order}")
+        if order == 0:  # the extension outside [t0, tf] needs the velocity
+            return self.flag(t, 1)[..., :1]
         t = np.asarray(t, dtype=float)
         tau = np.clip(t - self.t0, 0.0, self.duration)
         ncoef = self.coefficients.shape[1]
@@ -177,13 +188,16 @@ class PolynomialTrajectory:
         motion actually starts and ends with.
         """
         t = np.asarray(t, dtype=float)
-        flag = self.flag(t, self.degree if self.degree >= 2 else 2)
+        flag = self.flag(t, 2)
         h0, hf = heading_at_rest(self, direction=direction)
         at_end = t >= self.tf - 0.5 * self.duration
         fallback = np.where(at_end, hf, h0)
-        state, inputs = flat_to_state(flag[..., :3], direction=direction)
+        # Speeds below 1e-9 of the peak are rest: there F' is round-off, and its
+        # direction (and omega = cross / v^2) would be noise.
+        tol = 1e-9 * self.speed_scale
+        state, inputs = flat_to_state(flag, direction=direction, rest_tol=tol)
         # At rest the end-aware limit replaces the start-of-motion one of flat_to_state.
-        at_rest = np.abs(state[..., 3]) <= 1e-12
+        at_rest = np.abs(state[..., 3]) <= tol
         state[..., 2] = np.where(at_rest, fallback, state[..., 2])
         return state, inputs
 
@@ -289,7 +303,8 @@ class Feasibility:
 
     @property
     def feasible(self) -> bool:
-        return self.peak_wheel_speed <= self.wheel_speed_max
+        """Peak wheel speed within the limit (to a relative 1e-9, for exact fits)."""
+        return self.peak_wheel_speed <= self.wheel_speed_max * (1.0 + 1e-9)
 
     def __str__(self) -> str:
         rest = ", ".join(f"{t:.3g}" for t in self.rest_times) or "none"

@@ -104,20 +104,12 @@ def test_non_numbers_rejected(name, value):
         RobotParams(**{name: value})
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="check_finite() uses float(value), which silently converts numeric strings",
-)
 @pytest.mark.parametrize("name", ["r", "m", "wheel_speed_max"])
 def test_numeric_strings_rejected(name):
     with pytest.raises(ValueError, match=rf"RobotParams\.{name} \("):
         RobotParams(**{name: "0.5"})
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the bool check is isinstance(value, bool); numpy.bool_ is converted to 1.0",
-)
 def test_numpy_bool_rejected():
     with pytest.raises(ValueError, match=r"RobotParams\.r \("):
         RobotParams(r=np.bool_(True))

@@ -140,11 +140,6 @@ def test_from_poles_rejects_wrong_count(poles):
         Gains.from_poles(poles)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="control.place is ill-conditioned for nearly repeated poles (the acker fallback "
-    "only catches exactly equal ones); rho0 = p1 p2, rho1 = -(p1 + p2) is exact",
-)
 @pytest.mark.parametrize(
     "poles", [[-0.2251737410686307, -0.225173741068631], [-0.09799974899866776,
                                                           -0.09799974899866798]]
@@ -155,11 +150,6 @@ def test_from_poles_nearly_repeated(poles):
     assert g.rho1 == pytest.approx(-(poles[0] + poles[1]), rel=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="from_poles does not check that complex poles form a conjugate pair; it returns "
-    "the real part of the gains of an unrealisable placement",
-)
 def test_from_poles_rejects_non_conjugate_pair():
     with pytest.raises(ValueError):
         Gains.from_poles([-1 + 1j, -2 + 1j])
@@ -257,11 +247,6 @@ def test_error_response_is_closed_form_solution(rho, e0, de0):
     assert e[0] == e0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="error_response passes t to control.initial_response, which puts the initial "
-    "condition at t[0]: for a grid not starting at 0 the result is e(t - t[0]), not e(t)",
-)
 def test_error_response_time_origin():
     g = Gains(2.0, 1.0)
     t = np.linspace(1.0, 5.0, 41)
@@ -269,11 +254,6 @@ def test_error_response_time_origin():
                                atol=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="error_response uses a sampled simulation: non-uniform grids raise "
-    "('time values must be equally spaced') and scalar t cannot be reshaped",
-)
 @pytest.mark.parametrize("t", [np.array([0.0, 0.1, 1.0, 3.0]), np.float64(2.0)])
 def test_error_response_arbitrary_times(t):
     g = Gains(9.0, 6.0)

@@ -222,11 +222,6 @@ def test_outside_interval_extends_with_constant_velocity(moving_ends):
     np.testing.assert_allclose(u, 0.0, atol=1e-12)  # coasting: no acceleration, no turning
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="flag(t, 0) (and __call__) clamps the position outside [t0, tf] instead of "
-    "extrapolating with the boundary velocity as flag(t, >=1) does",
-)
 def test_position_outside_interval_independent_of_order(moving_ends):
     t = np.array([-1.0, 3.0])
     np.testing.assert_allclose(moving_ends(t), moving_ends.flag(t, 1)[..., 0], atol=1e-12)
@@ -319,12 +314,6 @@ def test_table1_heading_trajectory_omega_bounded_near_ends(paper7):
     assert np.all(s[:, 3] >= 0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="round-off in from_boundary's low-order coefficients (~1e-16 instead of 0) and "
-    "in evaluating the polynomial near tf swamps v ~ 1e-12 at 1e-5 s from the ends; omega "
-    "= cross / v^2 then reaches tens to hundreds of rad/s (exact value ~0.1 rad/s)",
-)
 def test_table1_heading_trajectory_omega_bounded_everywhere(paper7):
     t = _near_end_times(np.geomspace(1e-8, 1e-3, 61))
     _, u = paper7.state(t)
