@@ -42,7 +42,7 @@ def _fail(message: str) -> int:
 
 
 def _simulate(args) -> int:
-    from .run import run_scenario, summary, write_outputs
+    from .run import run_monte_carlo, run_scenario, summary, write_outputs
     from .scenario import ScenarioError, load_scenario
 
     try:
@@ -54,6 +54,8 @@ def _simulate(args) -> int:
     except ValueError as exc:  # e.g. dt vs duration, caught by the simulator
         return _fail(f"{args.scenario}: {exc}")
     doc = summary(sc, result)
+    if sc.monte_carlo is not None:
+        doc["monte_carlo"] = run_monte_carlo(sc).to_json()
     if args.out:
         try:
             files = write_outputs(sc, result, args.out)
@@ -73,9 +75,23 @@ def _simulate(args) -> int:
         b = f"{r['final_bearing_error']:15.2e}" if "final_bearing_error" in r else " " * 15
         print(f"{r['name']:<12} {r['final_tracking_error']:14.2e} {r['max_tracking_error']:12.4f}"
               f" {r['rms_tracking_error']:12.4f} {d} {b}")
+    if "monte_carlo" in doc:
+        _print_monte_carlo(doc["monte_carlo"])
     for f in doc.get("files", []):
         print(f"wrote {f}")
     return 0
+
+
+def _print_monte_carlo(mc: dict) -> None:
+    print(f"\nMonte Carlo: {mc['trials']} trials (seed {mc['seed']}), formation kept in "
+          f"{100 * mc['fraction_kept_formation']:.1f}% (every follower within tolerance)")
+    print(f"{'robot':<12} {'quantity':<22} {'p50':>10} {'p95':>10} {'max':>10}")
+    for r in mc["robots"]:
+        for key in ("final_tracking_error", "final_distance_error", "final_bearing_error"):
+            if key in r:
+                p = r[key]
+                print(f"{r['name']:<12} {key:<22} {p['p50']:10.2e} {p['p95']:10.2e} "
+                      f"{p['max']:10.2e}")
 
 
 def _fmt(v) -> str:

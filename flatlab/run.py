@@ -21,7 +21,15 @@ from .simulate import FormationResult, Plant, formation_initial_state, simulate_
 from .tracking import ControllerConfig, FlatGains
 from .trajectory import rest_to_rest
 
-__all__ = ["DEFAULT_DT", "scenario_formation", "run_scenario", "summary", "write_outputs"]
+__all__ = [
+    "DEFAULT_DT",
+    "scenario_formation",
+    "robust_setup",
+    "run_scenario",
+    "run_monte_carlo",
+    "summary",
+    "write_outputs",
+]
 
 #: RK4 step used when a scenario gives none, s. With the error poles of typical
 #: gains (|p| < 10 rad/s) the integration error is far below the tracking error.
@@ -56,28 +64,84 @@ def scenario_formation(sc) -> Formation:
     )
 
 
-def run_scenario(sc) -> tuple[Formation, FormationResult]:
-    """Simulate a scenario; returns the formation and its result."""
-    fm = scenario_formation(sc)
-    x0 = formation_initial_state(fm)
-    given = {sc.leader.name: sc.leader.initial} | {f.name: f.initial for f in sc.followers}
-    for i, name in enumerate(fm.names):
-        if given.get(name) is not None:
-            x0[i, :3] = given[name]
-            x0[i, 3] = 0.0  # a robot placed by hand starts at rest
-    config = ControllerConfig(
+def robust_setup(sc, fm: Formation | None = None):
+    """The :class:`flatlab.robust.RobustSetup` of a scenario with ``[plant] model = "dynamic"``."""
+    from .robust import Integral, RobustSetup, Uncertainty
+
+    fm = scenario_formation(sc) if fm is None else fm
+    u = sc.uncertainty
+    c = sc.controller
+    mc = sc.monte_carlo
+    return RobustSetup(
+        fm,
+        nominal=sc.robot,
+        true=sc.true_robot,
+        uncertainty=Uncertainty(u.r, u.b, u.d, u.m, u.I, u.viscous, u.coulomb, u.distribution),
+        pose_noise=sc.noise.pose,
+        delay=sc.plant.delay,
+        actuation=sc.plant.actuation,
+        omega_bandwidth=sc.plant.omega_bandwidth,
+        wheel_pi=sc.plant.wheel_pi,
+        integral=Integral(c.integral, c.integral_limit) if c.variant == "pid" else None,
+        config=_config(sc),
+        dt=DEFAULT_DT if sc.dt is None else sc.dt,
+        duration=sc.duration,
+        tolerance=(0.01, 0.02) if mc is None else mc.tolerance,
+    )
+
+
+def _config(sc) -> ControllerConfig:
+    return ControllerConfig(
         v_floor=sc.controller.v_floor,
         omega_max=sc.controller.omega_max,
         saturate_wheels=sc.controller.saturate_wheels,
     )
+
+
+def _initial(sc, fm: Formation, n_states: int = 4) -> np.ndarray:
+    x0 = formation_initial_state(fm, None, n_states)
+    given = {sc.leader.name: sc.leader.initial} | {f.name: f.initial for f in sc.followers}
+    for i, name in enumerate(fm.names):
+        if given.get(name) is not None:
+            x0[i, :3] = given[name]
+            x0[i, 3:] = 0.0  # a robot placed by hand starts at rest
+    return x0
+
+
+def run_scenario(sc) -> tuple[Formation, FormationResult]:
+    """Simulate a scenario; returns the formation and its result.
+
+    With ``[plant] model = "dynamic"`` this is trial 0 of the scenario's
+    perturbations (:func:`flatlab.robust.simulate_robust`); see
+    :func:`run_monte_carlo` for the sweep.
+    """
+    fm = scenario_formation(sc)
+    if sc.plant.model == "dynamic":
+        from .robust import simulate_robust
+
+        seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
+        res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5))
+        return fm, res.trial(0, fm.parent)
     res = simulate_formation(
         fm,
         dt=DEFAULT_DT if sc.dt is None else sc.dt,
-        initial=x0,
+        initial=_initial(sc, fm),
         plant=Plant("kinematic", sc.robot),
-        config=config,
+        config=_config(sc),
     )
     return fm, res
+
+
+def run_monte_carlo(sc, client=None):
+    """The scenario's ``[monte_carlo]`` sweep (:func:`flatlab.robust.monte_carlo`)."""
+    from .robust import monte_carlo
+
+    if sc.monte_carlo is None:
+        raise ValueError("the scenario has no [monte_carlo] table")
+    fm = scenario_formation(sc)
+    mc = sc.monte_carlo
+    return monte_carlo(robust_setup(sc, fm), mc.trials, seed=mc.seed, chunk_size=mc.chunk_size,
+                       initial=_initial(sc, fm, 5), client=client)
 
 
 def summary(sc, result: FormationResult) -> dict:
@@ -85,6 +149,7 @@ def summary(sc, result: FormationResult) -> dict:
     return {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
                      "dt": float(result.t[1] - result.t[0]), "robots": len(result.names),
+                     "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,
                      "reference": sc.formation.reference},
         "robots": robot_summaries(result),

@@ -58,6 +58,10 @@ __all__ = [
     "FollowerSpec",
     "FormationSpec",
     "ControllerSpec",
+    "PlantSpec",
+    "UncertaintySpec",
+    "NoiseSpec",
+    "MonteCarloSpec",
     "Scenario",
     "load_scenario",
     "loads_scenario",
@@ -70,6 +74,12 @@ __all__ = [
 BEARING_FRAMES: tuple[str, ...] = ("leader", "follower")
 #: Accepted values of ``[formation] reference``.
 REFERENCES: tuple[str, ...] = ("planned", "measured")
+#: Accepted values of ``[plant] model``, ``[plant] actuation``, ``[controller] variant``
+#: and ``[uncertainty] distribution``.
+PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
+ACTUATIONS: tuple[str, ...] = ("computed_torque", "wheel_pi")
+VARIANTS: tuple[str, ...] = ("pd", "pid")
+DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal")
 
 _PYTHON = "<python>"  # source of errors raised by dataclasses built in Python
 _LEADER_ALIAS = "leader"  # a follower's ``leader`` key may always name the leader this way
@@ -291,12 +301,128 @@ class ControllerSpec:
     v_floor: float = 0.01
     omega_max: float = 5.0
     saturate_wheels: bool = False
+    variant: Literal["pd", "pid"] = "pd"
+    integral: tuple[float, float] = (1.0, 1.0)
+    integral_limit: float = 2.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "v_floor", _real(self.v_floor, "v_floor", lo=0.0, unit="m/s"))
         omega = _real(self.omega_max, "omega_max", lo=0.0, hi_closed=True, unit="rad/s")
         object.__setattr__(self, "omega_max", omega)
         _boolean(self.saturate_wheels, "saturate_wheels")
+        _choice(self.variant, "variant", VARIANTS)
+        ki = _vector(self.integral, "integral", ("ki_x", "ki_y"), ("1/s^3", "1/s^3"))
+        for i, k in enumerate(ki):
+            if k <= 0:
+                _fail(f"integral[{i}]", f"must be a number in (0, inf) 1/s^3, got {_fmt(k)}")
+        object.__setattr__(self, "integral", ki)
+        lim = _real(self.integral_limit, "integral_limit", lo=0.0, hi_closed=True, unit="m s")
+        object.__setattr__(self, "integral_limit", lim)
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """What is simulated (``[plant]``).
+
+    ``model = "kinematic"`` is the unicycle with dynamic extension (the paper's
+    setting). ``"dynamic"`` is the torque-driven model with friction, driven by
+    ``actuation`` (``"computed_torque"`` or ``"wheel_pi"``) with the controller's
+    nominal ``[robot]`` parameters while the simulated robot has
+    ``[true_robot]`` (default: the same) perturbed by ``[uncertainty]``.
+    ``delay`` (s) delays the torques; ``omega_bandwidth`` (rad/s) is the
+    computed-torque turn-rate loop, ``wheel_pi = [kp, ki]`` the wheel PI gains.
+    """
+
+    model: Literal["kinematic", "dynamic"] = "kinematic"
+    actuation: Literal["computed_torque", "wheel_pi"] = "computed_torque"
+    omega_bandwidth: float = 20.0
+    wheel_pi: tuple[float, float] = (0.5, 5.0)
+    delay: float = 0.0
+
+    def __post_init__(self) -> None:
+        _choice(self.model, "model", PLANT_MODELS)
+        _choice(self.actuation, "actuation", ACTUATIONS)
+        bw = _real(self.omega_bandwidth, "omega_bandwidth", lo=0.0, unit="rad/s")
+        object.__setattr__(self, "omega_bandwidth", bw)
+        pi = _vector(self.wheel_pi, "wheel_pi", ("kp", "ki"), ("N m s/rad", "N m/rad"))
+        for i, k in enumerate(pi):
+            if k < 0:
+                _fail(f"wheel_pi[{i}]", f"must be a number in [0, inf), got {_fmt(k)}")
+        object.__setattr__(self, "wheel_pi", pi)
+        delay = _real(self.delay, "delay", lo=-1e-300, unit="s", interval="[0, inf)")
+        object.__setattr__(self, "delay", max(delay, 0.0))
+
+
+@dataclass(frozen=True)
+class UncertaintySpec:
+    """Relative errors of the true robot parameters (``[uncertainty]``), each in [0, 1).
+
+    ``distribution = "uniform"``: error uniform in ``[-spread, spread]``;
+    ``"normal"``: standard deviation ``spread``. Drawn per robot and trial.
+    """
+
+    r: float = 0.0
+    b: float = 0.0
+    d: float = 0.0
+    m: float = 0.0
+    I: float = 0.0  # noqa: E741
+    viscous: float = 0.0
+    coulomb: float = 0.0
+    distribution: Literal["uniform", "normal"] = "uniform"
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name == "distribution":
+                _choice(self.distribution, "distribution", DISTRIBUTIONS)
+                continue
+            x = _real(getattr(self, f.name), f.name, lo=-1e-300, hi=1.0, unit="(relative)",
+                      interval="[0, 1)")
+            object.__setattr__(self, f.name, max(x, 0.0))
+
+    @property
+    def active(self) -> bool:
+        return any(getattr(self, f.name) > 0 for f in fields(self) if f.name != "distribution")
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """Measurement noise (``[noise]``): ``pose = [sx, sy, stheta]`` standard deviations."""
+
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        pose = _vector(self.pose, "pose", ("x", "y", "theta"), ("m", "m", "rad"))
+        for i, v in enumerate(pose):
+            if v < 0:
+                _fail(f"pose[{i}]", f"must be a standard deviation in [0, inf), got {_fmt(v)}")
+        object.__setattr__(self, "pose", pose)
+
+
+@dataclass(frozen=True)
+class MonteCarloSpec:
+    """A Monte Carlo sweep (``[monte_carlo]``): ``trials`` >= 1, integer ``seed``.
+
+    ``chunk_size`` trials run as one vectorised batch; ``tolerance =
+    [distance m, bearing rad]`` decides whether a trial kept the formation.
+    """
+
+    trials: int = 1
+    seed: int = 0
+    chunk_size: int = 500
+    tolerance: tuple[float, float] = (0.01, 0.02)
+
+    def __post_init__(self) -> None:
+        for key, lo in (("trials", 1), ("seed", 0), ("chunk_size", 1)):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int):
+                _fail(key, f"must be an integer >= {lo}, got {_describe(value)}")
+            if value < lo:
+                _fail(key, f"must be an integer >= {lo}, got {value}")
+        tol = _vector(self.tolerance, "tolerance", ("distance", "bearing"), ("m", "rad"))
+        for i, v in enumerate(tol):
+            if v <= 0:
+                _fail(f"tolerance[{i}]", f"must be a number in (0, inf), got {_fmt(v)}")
+        object.__setattr__(self, "tolerance", tol)
 
 
 @dataclass(frozen=True)
@@ -344,6 +470,11 @@ class Scenario:
     formation: FormationSpec = field(default_factory=FormationSpec)
     robot: RobotParams = field(default_factory=RobotParams)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    true_robot: RobotParams | None = None
+    uncertainty: UncertaintySpec = field(default_factory=UncertaintySpec)
+    noise: NoiseSpec = field(default_factory=NoiseSpec)
+    monte_carlo: MonteCarloSpec | None = None
     source: str = _PYTHON
     name: str | None = None
     description: str = ""
@@ -375,10 +506,40 @@ class Scenario:
         _instance(self.formation, FormationSpec, "formation")
         _instance(self.robot, RobotParams, "robot")
         _instance(self.controller, ControllerSpec, "controller")
+        self._validate_robustness()
         if self.name is not None and not isinstance(self.name, str):
             _fail("name", f"must be a string, got {_describe(self.name)}")
         if not isinstance(self.description, str):
             _fail("description", f"must be a string, got {_describe(self.description)}")
+
+    def _validate_robustness(self) -> None:
+        dynamic_only = {
+            "true_robot": self.true_robot is not None,
+            "uncertainty": self.uncertainty.active,
+            "noise.pose": any(self.noise.pose),
+            "plant.delay": self.plant.delay > 0,
+            "monte_carlo": self.monte_carlo is not None,
+            "controller.variant": self.controller.variant != "pd",
+        }
+        if self.plant.model != "dynamic":
+            for key, used in dynamic_only.items():
+                if used:
+                    _fail(key, 'needs the dynamic plant: set [plant] model = "dynamic" '
+                          '(the kinematic plant has no torques, friction or sensors to perturb)')
+        if self.dt is not None and self.plant.delay > 0 and self.plant.delay < self.dt / 2:
+            _fail("plant.delay", f"must be 0 or at least dt/2 = {_fmt(self.dt / 2)} s "
+                  "(delays are whole control periods)")
+        if self.controller.variant == "pid":
+            gains = [("leader.gains", self.leader.gains)] + [
+                (f"followers[{i}].gains", f.gains) for i, f in enumerate(self.followers)]
+            for path, g in gains:
+                for i, (axis, pair) in enumerate((("x", g.x), ("y", g.y))):
+                    ki = self.controller.integral[i]
+                    if not pair[1] * pair[0] > ki:
+                        _fail(f"controller.integral[{i}]",
+                              f"ki = {_fmt(ki)} makes the PID error dynamics of {path}.{axis} "
+                              f"unstable (Hurwitz needs ki < rho1 * rho0 = "
+                              f"{_fmt(pair[1] * pair[0])})")
 
     def _validate_graph(self) -> None:
         owner = {self.leader.name: "leader"}
@@ -538,6 +699,13 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         formation = _parse_simple(top.get("formation", {}), "formation", FormationSpec)
         controller = _parse_simple(top.get("controller", {}), "controller", ControllerSpec)
         robot = _parse_robot(top.get("robot", {}))
+        plant = _parse_simple(top.get("plant", {}), "plant", PlantSpec)
+        true_robot = (_parse_robot(top["true_robot"], "true_robot")
+                      if "true_robot" in top else None)
+        uncertainty = _parse_simple(top.get("uncertainty", {}), "uncertainty", UncertaintySpec)
+        noise = _parse_simple(top.get("noise", {}), "noise", NoiseSpec)
+        monte_carlo = (_parse_simple(top["monte_carlo"], "monte_carlo", MonteCarloSpec)
+                       if "monte_carlo" in top else None)
     return Scenario(
         duration=top["duration"],
         dt=top.get("dt"),
@@ -546,6 +714,11 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         formation=formation,
         robot=robot,
         controller=controller,
+        plant=plant,
+        true_robot=true_robot,
+        uncertainty=uncertainty,
+        noise=noise,
+        monte_carlo=monte_carlo,
         source=source,
         name=top.get("name"),
         description=top.get("description", ""),
@@ -568,6 +741,11 @@ _TOP_KEYS: _Schema = {
     "formation": (False, "the [formation] table"),
     "controller": (False, "the [controller] table"),
     "robot": (False, "the [robot] table"),
+    "plant": (False, "the [plant] table"),
+    "true_robot": (False, "the [true_robot] table (same keys as [robot])"),
+    "uncertainty": (False, "the [uncertainty] table"),
+    "noise": (False, "the [noise] table"),
+    "monte_carlo": (False, "the [monte_carlo] table"),
 }
 _GAIN_TEXT = "a table { x = [rho0, rho1], y = [rho0, rho1] } with all gains > 0"
 _POSE_TEXT = "an array of 3 numbers [x, y, theta] in m, m, rad"
@@ -600,6 +778,28 @@ _CONTROLLER_KEYS: _Schema = {
     "v_floor": (False, "a number in (0, inf) m/s"),
     "omega_max": (False, "a number in (0, inf] rad/s"),
     "saturate_wheels": (False, "a boolean"),
+    "variant": (False, f"one of {', '.join(map(repr, VARIANTS))}"),
+    "integral": (False, "[ki_x, ki_y], numbers in (0, inf) 1/s^3"),
+    "integral_limit": (False, "a number in (0, inf] m s"),
+}
+_PLANT_KEYS: _Schema = {
+    "model": (False, f"one of {', '.join(map(repr, PLANT_MODELS))}"),
+    "actuation": (False, f"one of {', '.join(map(repr, ACTUATIONS))}"),
+    "omega_bandwidth": (False, "a number in (0, inf) rad/s"),
+    "wheel_pi": (False, "[kp, ki], numbers in [0, inf)"),
+    "delay": (False, "a number in [0, inf) s"),
+}
+_UNCERTAINTY_KEYS: _Schema = {
+    **{k: (False, "a relative spread in [0, 1)") for k in ("r", "b", "d", "m", "I", "viscous",
+                                                           "coulomb")},
+    "distribution": (False, f"one of {', '.join(map(repr, DISTRIBUTIONS))}"),
+}
+_NOISE_KEYS: _Schema = {"pose": (False, "[sx, sy, stheta] standard deviations in m, m, rad")}
+_MONTE_CARLO_KEYS: _Schema = {
+    "trials": (False, "an integer >= 1"),
+    "seed": (False, "an integer >= 0"),
+    "chunk_size": (False, "an integer >= 1"),
+    "tolerance": (False, "[distance m, bearing rad], numbers > 0"),
 }
 _ROBOT_TEXT: Mapping[str, str] = getattr(RobotParams, "_DESCRIPTIONS", {})
 _ROBOT_KEYS: _Schema = {
@@ -608,6 +808,10 @@ _ROBOT_KEYS: _Schema = {
 _SIMPLE_SCHEMAS: dict[type, _Schema] = {
     FormationSpec: _FORMATION_KEYS,
     ControllerSpec: _CONTROLLER_KEYS,
+    PlantSpec: _PLANT_KEYS,
+    UncertaintySpec: _UNCERTAINTY_KEYS,
+    NoiseSpec: _NOISE_KEYS,
+    MonteCarloSpec: _MONTE_CARLO_KEYS,
 }
 
 
@@ -647,16 +851,16 @@ def _parse_simple(data: Any, path: str, cls: type) -> Any:
         return cls(**table)
 
 
-def _parse_robot(data: Any) -> RobotParams:
-    table = _table(data, "robot", _ROBOT_KEYS)
+def _parse_robot(data: Any, path: str = "robot") -> RobotParams:
+    table = _table(data, path, _ROBOT_KEYS)
     for key, value in table.items():
         if not _is_real(value):
             desc = _ROBOT_KEYS[key][1]
-            _fail(f"robot.{key}", f"must be a number ({desc}), got {_describe(value)}")
+            _fail(f"{path}.{key}", f"must be a number ({desc}), got {_describe(value)}")
         try:
             RobotParams(**{key: value})
         except ValueError as err:
-            _fail(f"robot.{key}", _robot_message(str(err)))
+            _fail(f"{path}.{key}", _robot_message(str(err)))
     return RobotParams(**table)
 
 

@@ -1,0 +1,611 @@
+"""Robustness studies: the dynamic plant under friction, model errors, noise, delay, saturation.
+
+The paper closes with friction, modelling errors and perturbations as open
+questions. This module simulates the torque-driven robot of
+:func:`flatlab.models.dynamic_rhs` (true parameters, per robot and per trial)
+while the flat controller works with its own nominal parameters, and runs
+Monte Carlo sweeps over all of it as one vectorised batch per chunk.
+
+Controller structure (sampled at ``dt``, zero-order hold)
+---------------------------------------------------------
+1. Measurements: pose ``(x, y, theta)`` plus Gaussian noise; ``v, omega`` from
+   the wheel encoders (true wheel speeds) converted with the **nominal** ``r, b``.
+2. Flat law (eq. 27) on the measured flat flag, optionally with integral action
+   ``+ k_i int(e) dt`` (:class:`Integral`, with anti-windup), and the guarded
+   endogenous transformation of :mod:`flatlab.tracking`: ``(u_bar, omega_cmd)``.
+3. Actuation (``RobustSetup.actuation``):
+
+   - ``"computed_torque"`` (default): inverse dynamics with the nominal
+     parameters for ``dv/dt = u_bar`` and ``domega/dt = bandwidth (omega_cmd - omega)``.
+     Exact when the model is right; friction it does not know becomes a
+     disturbance.
+   - ``"wheel_pi"``: the commanded ``v`` (integral of ``u_bar``) and
+     ``omega_cmd`` become wheel-speed set points tracked by a PI loop per wheel
+     — needs no model beyond ``r, b``, rejects constant friction in the loop.
+
+4. Torques clipped to the true ``torque_max`` and applied after ``delay`` s.
+
+All randomness for trial ``i`` comes from ``numpy.random.default_rng([seed, i])``,
+so a trial's numbers do not depend on how trials are chunked or where they run
+(:func:`monte_carlo` with a ``dask.distributed`` client gives the local result).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .formation import Formation
+from .models import body_velocity, dynamic_rhs, friction_torque, inverse_dynamics, wheel_speeds
+from .params import PERTURBABLE, RobotParams, check_finite, check_nonnegative, check_positive
+from .simulate import (
+    FormationResult,
+    Plant,
+    formation_initial_state,
+    formation_stage,
+    rk4_step,
+    time_grid,
+)
+from .tracking import ControllerConfig, FlatGains
+
+__all__ = [
+    "ACTUATIONS",
+    "DISTRIBUTIONS",
+    "Uncertainty",
+    "Integral",
+    "RobustSetup",
+    "RobustResult",
+    "simulate_robust",
+    "MonteCarloResult",
+    "monte_carlo",
+    "friction_disturbance",
+    "steady_error",
+]
+
+ACTUATIONS = ("computed_torque", "wheel_pi")
+DISTRIBUTIONS = ("uniform", "normal")
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """Relative errors of the true robot parameters, drawn per robot and trial.
+
+    Each field is a spread in [0, 1): with ``distribution="uniform"`` the
+    relative error is uniform in ``[-spread, spread]``, with ``"normal"`` it has
+    standard deviation ``spread`` (clipped to +-3 sigma). ``r`` is applied to
+    each wheel independently (right and left radii differ), the others per robot.
+    """
+
+    r: float = 0.0
+    b: float = 0.0
+    d: float = 0.0
+    m: float = 0.0
+    I: float = 0.0  # noqa: E741
+    viscous: float = 0.0
+    coulomb: float = 0.0
+    distribution: str = "uniform"
+
+    def __post_init__(self) -> None:
+        for name in PERTURBABLE:
+            x = check_nonnegative(f"uncertainty.{name} (relative spread)", getattr(self, name))
+            if x >= 1.0:
+                raise ValueError(f"uncertainty.{name} (relative spread) must be in [0, 1), got {x}")
+            object.__setattr__(self, name, x)
+        if self.distribution not in DISTRIBUTIONS:
+            raise ValueError(
+                f"uncertainty.distribution must be one of {DISTRIBUTIONS}, "
+                f"got {self.distribution!r}"
+            )
+
+    @property
+    def active(self) -> bool:
+        return any(getattr(self, n) > 0 for n in PERTURBABLE)
+
+    def sample(self, rng: np.random.Generator, robots: int) -> dict[str, np.ndarray]:
+        """Relative errors for one trial: ``{name: (robots,)}``, ``r`` as ``(robots, 2)``."""
+        out = {}
+        for name in PERTURBABLE:
+            spread = getattr(self, name)
+            size = (robots, 2) if name == "r" else (robots,)
+            if self.distribution == "uniform":
+                out[name] = rng.uniform(-1.0, 1.0, size) * spread
+            else:
+                out[name] = np.clip(rng.standard_normal(size), -3, 3) * spread
+        return out
+
+
+@dataclass(frozen=True)
+class Integral:
+    """Integral action in flat space: ``delta += k_i int(F_d - F) dt`` per flat output.
+
+    With the PD gains the error obeys ``e''' + rho1 e'' + rho0 e' + k_i e = 0``
+    (Hurwitz iff all > 0 and ``rho1 rho0 > k_i``), so a constant acceleration
+    disturbance leaves no steady error. Anti-windup: the integrator stops while
+    the turn rate is clipped (``omega_max`` or wheel saturation) and
+    ``|int e| <= limit``. It keeps integrating while the ``1/v`` guard is on:
+    a robot held at rest by friction is exactly the case it must resolve.
+
+    Parameters
+    ----------
+    ki : tuple of 2 floats
+        ``(k_i_x, k_i_y)``, 1/s^3, > 0.
+    limit : float
+        Clamp of each integrator state, m s, in (0, inf].
+    """
+
+    ki: tuple[float, float]
+    limit: float = 2.0
+
+    def __post_init__(self) -> None:
+        ki = tuple(check_positive(f"integral.ki[{i}]", k) for i, k in enumerate(self.ki))
+        if len(ki) != 2:
+            raise ValueError(f"integral.ki must be 2 numbers (x, y), got {self.ki!r}")
+        object.__setattr__(self, "ki", ki)
+        object.__setattr__(self, "limit", check_positive("integral.limit", self.limit,
+                                                         allow_inf=True))
+
+    def check(self, gains: FlatGains, who: str = "") -> None:
+        """Raise ``ValueError`` if the third-order error dynamics are not Hurwitz."""
+        for i, g in enumerate((gains.x, gains.y)):
+            if not g.rho1 * g.rho0 > self.ki[i]:
+                raise ValueError(
+                    f"{who}integral.ki[{i}] = {self.ki[i]} makes e''' + {g.rho1} e'' + "
+                    f"{g.rho0} e' + ki e = 0 unstable: need ki < rho1 * rho0 = {g.rho1 * g.rho0}"
+                )
+
+    @staticmethod
+    def from_poles(poles_x, poles_y, limit: float = 2.0) -> tuple[FlatGains, Integral]:
+        """PD gains and integral gains placing three error poles per flat output.
+
+        Uses ``control.place`` on the chain ``[int e, e, e']`` (``control.acker``
+        for repeated poles): ``K = [k_i, rho0, rho1]``.
+        """
+        import control as ct
+
+        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+        B = np.array([[0.0], [0.0], [1.0]])
+        ks = []
+        for poles in (poles_x, poles_y):
+            p = np.asarray(poles, dtype=complex)
+            if p.size != 3 or np.any(p.real >= 0):
+                raise ValueError(f"need 3 poles in the open left half-plane, got {poles!r}")
+            try:
+                K = ct.place(A, B, p)
+            except ValueError:
+                K = ct.acker(A, B, p)
+            ks.append(np.real(np.asarray(K)).ravel())
+        gains = FlatGains.from_pairs(ks[0][1:], ks[1][1:])
+        return gains, Integral((float(ks[0][0]), float(ks[1][0])), limit)
+
+
+@dataclass(frozen=True)
+class RobustSetup:
+    """Everything a robustness run needs besides the trial count and seed.
+
+    Parameters
+    ----------
+    formation : Formation
+        The robots, their references and PD gains.
+    nominal : RobotParams
+        The controller's model (computed torque, encoder conversion).
+    true : RobotParams, optional
+        The real robot before per-trial errors (friction is set here); default
+        ``nominal``.
+    uncertainty : Uncertainty
+        Relative errors of the true parameters, per robot and trial.
+    pose_noise : (float, float, float)
+        Standard deviation of the pose measurement noise, m, m, rad.
+    delay : float
+        Actuation delay, s (rounded to whole steps ``dt``).
+    actuation : {"computed_torque", "wheel_pi"}
+    omega_bandwidth : float
+        Turn-rate loop of computed torque, rad/s.
+    wheel_pi : (float, float)
+        ``(kp, ki)`` of the wheel-speed PI loops, N m s/rad and N m/rad.
+    integral : Integral, optional
+        Integral action (the disturbance-rejecting variant); ``None`` is the
+        paper's PD law.
+    config : ControllerConfig
+    dt : float
+        Control period and RK4 step, s.
+    duration : float, optional
+        Default: the leader trajectory's duration.
+    tolerance : (float, float)
+        Formation kept when ``|distance error| <= tolerance[0]`` m and
+        ``|bearing error| <= tolerance[1]`` rad at the final time.
+    """
+
+    formation: Formation
+    nominal: RobotParams = field(default_factory=RobotParams)
+    true: RobotParams | None = None
+    uncertainty: Uncertainty = field(default_factory=Uncertainty)
+    pose_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    delay: float = 0.0
+    actuation: str = "computed_torque"
+    omega_bandwidth: float = 20.0
+    wheel_pi: tuple[float, float] = (0.5, 5.0)
+    integral: Integral | None = None
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+    dt: float = 0.01
+    duration: float | None = None
+    tolerance: tuple[float, float] = (0.01, 0.02)
+
+    def __post_init__(self) -> None:
+        if self.actuation not in ACTUATIONS:
+            raise ValueError(f"actuation must be one of {ACTUATIONS}, got {self.actuation!r}")
+        noise = tuple(check_nonnegative(f"pose_noise[{i}]", s)
+                      for i, s in enumerate(self.pose_noise))
+        if len(noise) != 3:
+            raise ValueError(f"pose_noise must be 3 numbers (m, m, rad), got {self.pose_noise!r}")
+        object.__setattr__(self, "pose_noise", noise)
+        object.__setattr__(self, "delay", check_nonnegative("delay (s)", self.delay))
+        check_positive("omega_bandwidth", self.omega_bandwidth)
+        for i, k in enumerate(self.wheel_pi):
+            check_nonnegative(f"wheel_pi[{i}]", k)
+        check_positive("dt", self.dt)
+        tol = tuple(check_positive(f"tolerance[{i}]", x) for i, x in enumerate(self.tolerance))
+        object.__setattr__(self, "tolerance", tol)
+        if self.integral is not None:
+            for name, g in zip(self.formation.names, self.formation.gains, strict=True):
+                self.integral.check(g, f"{name}: ")
+
+    @property
+    def true_params(self) -> RobotParams:
+        return self.nominal if self.true is None else self.true
+
+    @property
+    def delay_steps(self) -> int:
+        return int(round(self.delay / self.dt))
+
+
+@dataclass(frozen=True)
+class RobustResult:
+    """A robustness run. Per-trial metrics ``(trials, robots)``; histories if recorded.
+
+    ``metrics`` keys: ``final/max/rms_tracking_error`` (m),
+    ``final/max/rms_distance_error`` (m), ``final/max/rms_bearing_error`` (rad),
+    ``peak_wheel_speed`` (rad/s), ``effort`` (integral of the squared torques,
+    N^2 m^2 s), ``guard_time`` (s), ``kept_formation`` (bool). Histories
+    (``record=True``): ``t (n,)``, ``state (n, trials, robots, 5)``,
+    ``reference (n, trials, robots, 2, 3)``, ``torques``, ``inputs`` (``u_bar``,
+    ``omega_cmd``), ``wheel_speeds`` ``(n, trials, robots, 2)``, ``distance_error``,
+    ``bearing_error``, ``guarded``, ``clipped`` ``(n, trials, robots)``.
+    """
+
+    names: tuple[str, ...]
+    trials: np.ndarray
+    metrics: dict[str, np.ndarray]
+    t: np.ndarray | None = None
+    state: np.ndarray | None = None
+    reference: np.ndarray | None = None
+    torques: np.ndarray | None = None
+    inputs: np.ndarray | None = None
+    wheel_speeds: np.ndarray | None = None
+    distance_error: np.ndarray | None = None
+    bearing_error: np.ndarray | None = None
+    guarded: np.ndarray | None = None
+    clipped: np.ndarray | None = None
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """``|F_d - F|`` history, m, shape (n, trials, robots)."""
+        return np.linalg.norm(self.reference[..., 0] - self.state[..., :2], axis=-1)
+
+    def trial(self, j: int, parent: np.ndarray) -> FormationResult:
+        """Histories of the ``j``-th trial of this run as a :class:`FormationResult`.
+
+        ``parent`` is :attr:`Formation.parent`. Needs ``record=True``.
+        """
+        if self.state is None:
+            raise ValueError("this run was not recorded (record=False)")
+        ref = self.reference[:, j]
+        return FormationResult(
+            t=self.t, state=self.state[:, j], inputs=self.inputs[:, j], reference=ref,
+            error=ref[..., 0] - self.state[:, j, :, :2], wheel_speeds=self.wheel_speeds[:, j],
+            guarded=self.guarded[:, j], clipped=self.clipped[:, j], torques=self.torques[:, j],
+            names=self.names, parent=parent, distance_error=self.distance_error[:, j],
+            bearing_error=self.bearing_error[:, j],
+        )
+
+
+def _trial_draws(setup: RobustSetup, trials: np.ndarray, seed: int, n: int, robots: int):
+    """Relative parameter errors and noise of each trial, from its own generator."""
+    rel = {name: [] for name in PERTURBABLE}
+    noise = np.zeros((n, len(trials), robots, 3)) if any(setup.pose_noise) else None
+    for j, i in enumerate(trials):
+        rng = np.random.default_rng([int(seed), int(i)])
+        draw = setup.uncertainty.sample(rng, robots)
+        for name in PERTURBABLE:
+            rel[name].append(draw[name])
+        if noise is not None:
+            noise[:, j] = rng.standard_normal((n, robots, 3)) * np.array(setup.pose_noise)
+    return {k: np.array(v) for k, v in rel.items()}, noise
+
+
+def simulate_robust(
+    setup: RobustSetup,
+    trials: int | Sequence[int] = 1,
+    *,
+    seed: int = 0,
+    initial=None,
+    record: bool = True,
+) -> RobustResult:
+    """Simulate ``trials`` perturbed copies of the formation on the dynamic plant.
+
+    Parameters
+    ----------
+    setup : RobustSetup
+    trials : int or sequence of int
+        Number of trials, or the trial indices to run (a chunk of a sweep).
+    seed : int
+        Seed of the whole sweep; trial ``i`` uses ``default_rng([seed, i])``.
+    initial : array_like, shape (robots, 3|5) or (trials, robots, 3|5), optional
+        Start states; default every robot on its planned reference.
+    record : bool
+        Keep the full histories (memory ``~ n * trials * robots * 80`` bytes).
+
+    Returns
+    -------
+    RobustResult
+    """
+    fm = setup.formation
+    idx = np.arange(trials) if isinstance(trials, int | np.integer) else np.asarray(trials)
+    if idx.ndim != 1 or idx.size == 0:
+        raise ValueError(f"trials must be a positive count or a list of indices, got {trials!r}")
+    B, R, h = idx.size, fm.n_robots, setup.dt
+    t = time_grid(fm.trajectory.duration if setup.duration is None else setup.duration, h,
+                  fm.trajectory.t0)
+    n = len(t)
+    jets = fm.planned_jets(t, 3)
+    planned = jets[..., :3][:, None]  # (n, 1, R, 2, 3): shared by all trials
+    from .simulate import _planned_heading_accel
+
+    theta_dd = _planned_heading_accel(jets, fm.v_floor, t >= fm.trajectory.tf)[:, None]
+    rel, noise = _trial_draws(setup, idx, seed, n, R)
+    nominal = setup.nominal
+    # Right and left wheels of one robot may differ in radius: keep both radii,
+    # and their mean as the robot's r.
+    true = setup.true_params.perturbed({k: v.mean(-1) if k == "r" else v
+                                        for k, v in rel.items()}, (B, R))
+    r_wheels = setup.true_params.r * (1.0 + rel["r"])  # (B, R, 2)
+    equal_wheels = not np.any(rel["r"][..., 0] != rel["r"][..., 1])
+    stage = formation_stage(fm, Plant("dynamic", nominal), setup.config, fm.rho0, fm.rho1)
+    x = np.broadcast_to(formation_initial_state(fm, initial, 5), (B, R, 5)).copy()
+
+    integ = np.zeros((B, R, 2))
+    ki = None if setup.integral is None else np.array(setup.integral.ki)
+    v_cmd = x[..., 3].copy()
+    pi_state = np.zeros((B, R, 2))
+    nd = setup.delay_steps
+    pending = [np.zeros((B, R, 2)) for _ in range(nd)]
+    acc = _Accumulator(n, B, R, record)
+
+    def plant_rhs(tau):
+        def f(_j, s):
+            if equal_wheels:
+                return dynamic_rhs(s, tau, true)
+            return _dynamic_rhs_wheels(s, tau, true, r_wheels)
+
+        return f
+
+    for k in range(n):
+        wheels = _wheel_rates(x, true, r_wheels)  # what the encoders measure, rad/s
+        v_m, om_m = body_velocity(wheels, nominal)
+        meas = np.concatenate([x[..., :3], v_m[..., None], om_m[..., None]], axis=-1)
+        if noise is not None:
+            meas[..., :3] += noise[k]
+        extra = None if ki is None else ki * integ
+        refs, inputs, guarded, clipped = stage(planned[k], theta_dd[k], meas, extra)
+        if ki is not None:  # conditional integration + clamp (anti-windup)
+            e = refs[..., 0] - meas[..., :2]
+            hold = clipped[..., None]
+            integ = np.clip(integ + np.where(hold, 0.0, h * e), -setup.integral.limit,
+                            setup.integral.limit)
+        if setup.actuation == "computed_torque":
+            accel = np.stack([inputs[..., 0],
+                              setup.omega_bandwidth * (inputs[..., 1] - om_m)], axis=-1)
+            tau = inverse_dynamics(meas, accel, nominal)
+        else:
+            target = wheel_speeds(v_cmd, inputs[..., 1], nominal)
+            err = target - wheels
+            kp, kip = setup.wheel_pi
+            tau = kp * err + kip * pi_state
+            pi_state = pi_state + h * err
+            v_cmd = v_cmd + h * inputs[..., 0]
+        tau = np.clip(tau, -true.torque_max[..., None], true.torque_max[..., None])
+        if nd:
+            pending.append(tau)
+            tau = pending.pop(0)
+        derr, berr = fm.formation_errors(x)
+        acc.add(k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped)
+        if k < n - 1:
+            x = rk4_step(plant_rhs(tau), x, t[k + 1] - t[k])
+    if not np.all(np.isfinite(x)):
+        raise FloatingPointError("robust simulation became non-finite; check gains and limits")
+    return acc.result(fm.names, idx, t, setup.tolerance)
+
+
+def _wheel_rates(x, true, r_wheels):
+    """True wheel angular rates for unequal right/left radii, shape (..., 2)."""
+    v, omega = x[..., 3], x[..., 4]
+    return np.stack([v + true.b * omega, v - true.b * omega], -1) / r_wheels
+
+
+def _dynamic_rhs_wheels(s, tau, true, r_wheels):
+    """dynamic_rhs with separate right/left wheel radii (radius errors per wheel)."""
+    # Wheel forces F = tau / r_wheel: replace the common-radius terms.
+    theta, v, omega = s[..., 2], s[..., 3], s[..., 4]
+    wheels = _wheel_rates(s, true, r_wheels)
+    force = (tau - friction_torque(wheels, true)) / r_wheels
+    vdot = true.d * omega**2 + (force[..., 0] + force[..., 1]) / true.m
+    wdot = (true.b * (force[..., 0] - force[..., 1]) - true.m * true.d * v * omega) / (
+        true.yaw_inertia_axle
+    )
+    return np.stack([v * np.cos(theta), v * np.sin(theta), omega, vdot, wdot], axis=-1)
+
+
+class _Accumulator:
+    """Streaming metrics (and optional histories) of a robust run."""
+
+    def __init__(self, n, B, R, record):
+        self.n, self.record = n, record
+        z = np.zeros((B, R))
+        self.sum2 = {"tracking": z.copy(), "distance": z.copy(), "bearing": z.copy()}
+        self.max = {"tracking": z.copy(), "distance": z.copy(), "bearing": z.copy()}
+        self.final = {}
+        self.peak_wheel = z.copy()
+        self.effort = z.copy()
+        self.guard = z.copy()
+        if record:
+            shapes = {"state": (5,), "reference": (2, 3), "torques": (2,), "inputs": (2,),
+                      "wheel_speeds": (2,), "distance_error": (), "bearing_error": (),
+                      "guarded": (), "clipped": ()}
+            self.hist = {key: np.empty((n, B, R) + shape, dtype=bool if key in
+                                       ("guarded", "clipped") else float)
+                         for key, shape in shapes.items()}
+
+    def add(self, k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped):
+        h = (t[k + 1] - t[k]) if k < self.n - 1 else 0.0
+        values = {"tracking": np.linalg.norm(refs[..., 0] - x[..., :2], axis=-1),
+                  "distance": np.abs(derr), "bearing": np.abs(berr)}
+        for key, val in values.items():
+            self.sum2[key] += val**2
+            np.maximum(self.max[key], val, out=self.max[key])
+            self.final[key] = val
+        np.maximum(self.peak_wheel, np.abs(wheels).max(axis=-1), out=self.peak_wheel)
+        self.effort += h * (tau**2).sum(axis=-1)
+        self.guard += h * guarded
+        if self.record:
+            for key, val in (("state", x), ("reference", refs), ("torques", tau),
+                             ("distance_error", derr), ("bearing_error", berr),
+                             ("inputs", inputs), ("wheel_speeds", wheels),
+                             ("guarded", guarded), ("clipped", clipped)):
+                self.hist[key][k] = val
+
+    def result(self, names, idx, t, tolerance) -> RobustResult:
+        m = {}
+        for key in ("tracking", "distance", "bearing"):
+            m[f"final_{key}_error"] = self.final[key]
+            m[f"max_{key}_error"] = self.max[key]
+            m[f"rms_{key}_error"] = np.sqrt(self.sum2[key] / self.n)
+        m["peak_wheel_speed"] = self.peak_wheel
+        m["effort"] = self.effort
+        m["guard_time"] = self.guard
+        m["kept_formation"] = ((m["final_distance_error"] <= tolerance[0])
+                               & (m["final_bearing_error"] <= tolerance[1]))
+        hist = self.hist if self.record else {}
+        return RobustResult(names=tuple(names), trials=idx, metrics=m,
+                            t=t if self.record else None, **hist)
+
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    """Per-trial metrics of a sweep, ``metrics[name]`` shaped (trials, robots)."""
+
+    names: tuple[str, ...]
+    seed: int
+    metrics: dict[str, np.ndarray]
+
+    @property
+    def trials(self) -> int:
+        return next(iter(self.metrics.values())).shape[0]
+
+    def percentiles(self, name: str, q=(50, 95, 100)) -> np.ndarray:
+        """Percentiles over trials, shape (len(q), robots); 100 is the maximum."""
+        return np.percentile(self.metrics[name], q, axis=0)
+
+    def fraction_kept(self) -> float:
+        """Fraction of trials in which every follower ends within the tolerance."""
+        return float(np.mean(np.all(self.metrics["kept_formation"][:, 1:], axis=1)))
+
+    def to_json(self) -> dict:
+        """The ``"monte_carlo"`` object of ``flatlab simulate --json``."""
+        keys = ("final_tracking_error", "max_tracking_error", "final_distance_error",
+                "max_distance_error", "final_bearing_error", "max_bearing_error",
+                "peak_wheel_speed")
+        robots = []
+        for i, name in enumerate(self.names):
+            row = {"name": name}
+            for key in keys:
+                if "distance" in key or "bearing" in key:
+                    if i == 0:
+                        continue
+                p = self.percentiles(key)[:, i]
+                row[key] = {"p50": float(p[0]), "p95": float(p[1]), "max": float(p[2])}
+            robots.append(row)
+        return {"trials": self.trials, "seed": self.seed,
+                "fraction_kept_formation": self.fraction_kept(), "robots": robots}
+
+
+def _chunk_metrics(setup: RobustSetup, trials: np.ndarray, seed: int, initial=None):
+    return simulate_robust(setup, trials, seed=seed, initial=initial, record=False).metrics
+
+
+def monte_carlo(
+    setup: RobustSetup,
+    trials: int,
+    *,
+    seed: int = 0,
+    chunk_size: int = 500,
+    initial=None,
+    client=None,
+) -> MonteCarloResult:
+    """Run ``trials`` perturbed trials in chunks, locally or on a Dask cluster.
+
+    Parameters
+    ----------
+    setup : RobustSetup
+    trials : int
+        Number of trials, >= 1.
+    seed : int
+        Sweep seed (trial ``i`` draws from ``default_rng([seed, i])``).
+    chunk_size : int
+        Trials per vectorised batch (memory and parallelism granularity).
+    initial : array_like, shape (robots, 3|5), optional
+        Start states shared by all trials (default on the plan).
+    client : dask.distributed.Client, optional
+        Run the chunks on this cluster (``pip install flatlab[dask]``); the
+        result is identical to the local run with the same seed.
+
+    Returns
+    -------
+    MonteCarloResult
+    """
+    if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
+        raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    check_finite("seed", seed)
+    chunks = [np.arange(s, min(s + chunk_size, trials)) for s in range(0, trials, chunk_size)]
+    if client is None:
+        parts = [_chunk_metrics(setup, c, seed, initial) for c in chunks]
+    else:
+        n = len(chunks)
+        futures = client.map(_chunk_metrics, [setup] * n, chunks, [seed] * n, [initial] * n,
+                             pure=False)
+        parts = client.gather(futures)
+    metrics = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
+    return MonteCarloResult(setup.formation.names, int(seed), metrics)
+
+
+def friction_disturbance(params: RobotParams, speed: float) -> float:
+    """Deceleration (m/s^2) that uncompensated wheel friction causes at a steady ``speed``.
+
+    Both wheels turn at ``speed / r``; each resists with
+    :func:`flatlab.models.friction_torque`, i.e. a force ``tau_f / r`` at the
+    ground: ``w = 2 tau_f / (r m)``.
+    """
+    tau_f = float(friction_torque(np.array([speed / params.r]), params)[0])
+    return 2.0 * tau_f / (params.r * params.m)
+
+
+def steady_error(disturbance: float, rho0: float) -> float:
+    """Steady flat-space error of the PD law under a constant acceleration disturbance.
+
+    From ``e'' + rho1 e' + rho0 e = w``: ``e_ss = w / rho0`` (m). Integral action
+    makes it zero.
+    """
+    return float(disturbance) / check_positive("rho0", rho0)
+
