@@ -85,7 +85,7 @@ def robust_setup(sc, fm: Formation | None = None):
         integral=Integral(c.integral, c.integral_limit) if c.variant == "pid" else None,
         config=_config(sc),
         dt=DEFAULT_DT if sc.dt is None else sc.dt,
-        duration=sc.duration,
+        duration=sc.duration + sc.settle,
         tolerance=(0.01, 0.02) if mc is None else mc.tolerance,
     )
 
@@ -124,6 +124,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         return fm, res.trial(0, fm.parent)
     res = simulate_formation(
         fm,
+        duration=sc.duration + sc.settle,
         dt=DEFAULT_DT if sc.dt is None else sc.dt,
         initial=_initial(sc, fm),
         plant=Plant("kinematic", sc.robot),
@@ -148,6 +149,7 @@ def summary(sc, result: FormationResult) -> dict:
     """The ``--json`` document: ``{"scenario": ..., "robots": [...]}``."""
     return {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
+                     "settle": sc.settle,
                      "dt": float(result.t[1] - result.t[0]), "robots": len(result.names),
                      "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,

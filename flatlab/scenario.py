@@ -475,6 +475,7 @@ class Scenario:
     uncertainty: UncertaintySpec = field(default_factory=UncertaintySpec)
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     monte_carlo: MonteCarloSpec | None = None
+    settle: float = 0.0
     source: str = _PYTHON
     name: str | None = None
     description: str = ""
@@ -506,6 +507,8 @@ class Scenario:
         _instance(self.formation, FormationSpec, "formation")
         _instance(self.robot, RobotParams, "robot")
         _instance(self.controller, ControllerSpec, "controller")
+        settle = _real(self.settle, "settle", lo=-1e-300, unit="s", interval="[0, inf)")
+        object.__setattr__(self, "settle", max(settle, 0.0))
         self._validate_robustness()
         if self.name is not None and not isinstance(self.name, str):
             _fail("name", f"must be a string, got {_describe(self.name)}")
@@ -709,6 +712,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
     return Scenario(
         duration=top["duration"],
         dt=top.get("dt"),
+        settle=top.get("settle", 0.0),
         leader=leader,
         followers=followers,
         formation=formation,
@@ -734,6 +738,7 @@ _Schema = Mapping[str, tuple[bool, str]]
 _TOP_KEYS: _Schema = {
     "duration": (True, "simulated time, a number in (0, inf) s"),
     "dt": (False, "integration step, a number in (0, duration] s"),
+    "settle": (False, "time simulated after the leader arrives, a number in [0, inf) s"),
     "name": (False, "a string"),
     "description": (False, "a string"),
     "leader": (True, "the [leader] table"),
