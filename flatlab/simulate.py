@@ -454,6 +454,7 @@ def simulate_formation(
 
     X = rk4(f, x0, t)
     refs, inputs, guarded, clipped = stage(planned[0::2], theta_dd[0::2], X)
+    refs = np.broadcast_to(refs, X.shape[:-1] + refs.shape[-2:])  # one copy per trial
     derr, berr = formation.formation_errors(X)
     v = X[..., 3]
     omega = inputs[..., 1] if plant.kind == "kinematic" else X[..., 4]

@@ -13,8 +13,12 @@ throughout (0.3218 rad for the paper) and Table 1's ``theta = 0`` at both ends
 cannot hold. :func:`rest_to_rest` with ``heading0`` / ``headingf`` builds a
 degree-7 polynomial that also prescribes the jerk at each end along the wanted
 heading: starting from rest the velocity grows like ``F''' t^2 / 2``, so the
-heading tends to ``atan2(F''')`` — the prescribed one — while ``v``, ``u_bar``
-and ``omega`` stay zero and bounded at the ends.
+heading tends to ``atan2(F''')`` (the prescribed one) while ``v`` and
+``u_bar`` are zero at the ends. ``omega`` stays bounded but does not vanish:
+just after the start it tends to ``cross(F''', F'''') / (3 |F'''|^2)`` (the
+snap across the heading), while :func:`flatlab.flatness.flat_to_state`
+reports ``omega = 0`` at the rest instant itself; adding ``snap = 0``
+conditions (degree 9, :meth:`PolynomialTrajectory.from_boundary`) removes the jump.
 """
 
 from __future__ import annotations
