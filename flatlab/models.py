@@ -127,11 +127,14 @@ def friction_torque(wheel_speed, params: RobotParams) -> np.ndarray:
     fixed-step integration chatter at rest-to-rest stops).
     """
     w = np.asarray(wheel_speed, dtype=float)
-    # Parameters may be arrays over robots/trials (shape (...,)); one value serves both wheels.
-    visc = np.asarray(params.viscous)[..., None]
-    coul = np.asarray(params.coulomb)[..., None]
-    smooth = np.asarray(params.coulomb_smoothing)[..., None]
-    return visc * w + coul * np.tanh(w / smooth)
+    # Parameters may be arrays over robots/trials, shape (...,), for wheel speeds of shape
+    # (..., 2): one value serves both wheels. Scalars broadcast as they are.
+    def per_wheel(value):
+        a = np.asarray(value, dtype=float)
+        return a[..., None] if a.ndim else a
+
+    visc, coul = per_wheel(params.viscous), per_wheel(params.coulomb)
+    return visc * w + coul * np.tanh(w / per_wheel(params.coulomb_smoothing))
 
 
 def dynamic_rhs(s: np.ndarray, tau: np.ndarray, params: RobotParams) -> np.ndarray:
