@@ -12,6 +12,8 @@ import json
 import sys
 from collections.abc import Sequence
 
+import numpy as np
+
 __all__ = ["main"]
 
 
@@ -50,12 +52,17 @@ def _simulate(args) -> int:
     except ScenarioError as exc:
         return _fail(str(exc))
     try:
-        _, result = run_scenario(sc)
+        with np.errstate(over="ignore", invalid="ignore"):
+            _, result = run_scenario(sc)
+            mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
+    except FloatingPointError as exc:
+        return _fail(f"{args.scenario}: dt: the simulation diverged ({exc}); use a smaller dt "
+                     "or slower gains (fastest error pole * dt should stay well below 1)")
     except ValueError as exc:  # e.g. dt vs duration, caught by the simulator
         return _fail(f"{args.scenario}: {exc}")
     doc = summary(sc, result)
-    if sc.monte_carlo is not None:
-        doc["monte_carlo"] = run_monte_carlo(sc).to_json()
+    if mc is not None:
+        doc["monte_carlo"] = mc.to_json()
     if args.out:
         try:
             files = write_outputs(sc, result, args.out)

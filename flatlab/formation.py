@@ -166,12 +166,12 @@ class Formation:
         while pending:
             ready = [i for i in pending if self.followers[i].leader in placed]
             if not ready:
-                cyc = self.followers[pending[0]].name
-                chain = [cyc]
+                chain = [self.followers[pending[0]].name]
                 while by_name[chain[-1]].leader not in chain:
                     chain.append(by_name[chain[-1]].leader)
-                chain.append(by_name[chain[-1]].leader)
-                raise ValueError(f"followers form a cycle: {' -> '.join(chain)}")
+                start = chain.index(by_name[chain[-1]].leader)
+                cycle = chain[start:] + [chain[start]]
+                raise ValueError(f"followers form a cycle: {' -> '.join(cycle)}")
             order += ready
             placed |= {self.followers[i].name for i in ready}
             pending = [i for i in pending if i not in ready]
@@ -250,14 +250,22 @@ class Formation:
             Flat flags: the leader's plan, and each follower's slot computed
             from its parent's planned motion with the parent's heading.
         """
+        if order < 1:  # the extension outside [t0, tf] needs the velocity
+            return self.planned_jets(t, 1)[..., :1]
         t = np.asarray(t, dtype=float)
         tr = self.trajectory
         depth = self.depth
-        top = order + int(depth.max())
+        # Headings at rest come from the first non-zero derivative: keep every order the
+        # polynomial has, plus one per link of the deepest chain.
+        top = max(order, tr.degree) + int(depth.max())
         jets = np.zeros(t.shape + (self.n_robots, 2, top + 1))
-        # Evaluate inside [t0, tf] (headings at rest are limits there), extend outside below.
-        tc = np.clip(t, tr.t0, tr.tf)
-        stopping = tc >= tr.tf
+        # Outside [t0, tf]: a plan that ends (or starts) moving is extended at constant
+        # velocity and the slots follow it; one at rest holds every robot where it is.
+        speed = np.linalg.norm(tr.flag(np.array([tr.t0, tr.tf]), 1)[..., 1], axis=-1)
+        moving = speed > 1e-9 * tr.speed_scale
+        direct = ((t > tr.tf) & moving[1]) | ((t < tr.t0) & moving[0])
+        tc = np.where(direct, t, np.clip(t, tr.t0, tr.tf))
+        stopping = (tc >= tr.tf) & ~moving[1]
         jets[..., 0, :, :] = tr.flag(tc, top)
         par = self.parent
         for level in self.levels[1:]:
@@ -274,7 +282,7 @@ class Formation:
             jets[..., level, 0, :k] = parent[..., 0, :k] - l_ref * c
             jets[..., level, 1, :k] = parent[..., 1, :k] - l_ref * s
             jets[..., level, :, k:] = np.nan  # orders this depth cannot provide
-        outside = (t - tc)[..., None, None]  # constant-velocity extension, as the leader's
+        outside = (t - tc)[..., None, None]  # hold at a rest end (velocities are zero there)
         jets[..., 0] += outside * jets[..., 1]
         jets[..., 2:] *= (outside == 0)[..., None]
         return jets[..., : order + 1]

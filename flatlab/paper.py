@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -28,6 +29,7 @@ __all__ = [
     "GAINS",
     "TABLE2",
     "OPEN_LOOP_END",
+    "gains",
     "leader_trajectory",
     "formation",
     "table2_initial_poses",
@@ -92,7 +94,10 @@ TABLE2 = {
 OPEN_LOOP_END = Reported((0.78, 1.25), "m", "Sect. 4A text on Fig. 3: 'reached is 0.78m', '1.25m'")
 
 
-def _gains(robot: str) -> FlatGains:
+def gains(robot: str) -> FlatGains:
+    """The Sect. 4 gains of ``robot`` ("leader", "follower1", "follower2") as :class:`FlatGains`."""
+    if robot not in GAINS:
+        raise ValueError(f"robot must be one of {tuple(GAINS)}, got {robot!r}")
     g = GAINS[robot].value
     return FlatGains.from_pairs(g["x"], g["y"])
 
@@ -112,12 +117,12 @@ def formation(
 ) -> Formation:
     """The paper's three-robot formation (Table 2 slots, Sect. 4 gains)."""
     followers = [
-        Follower(name, TABLE2[name].value["distance"], TABLE2[name].value["bearing"], _gains(name))
+        Follower(name, TABLE2[name].value["distance"], TABLE2[name].value["bearing"], gains(name))
         for name in ("follower1", "follower2")
     ]
     return Formation(
         leader_trajectory(**trajectory_kwargs),
-        _gains("leader"),
+        gains("leader"),
         followers,
         bearing_frame=bearing_frame,
         reference=reference,
@@ -203,13 +208,15 @@ class OpenLoopFit:
     residual: float
 
 
+@lru_cache(maxsize=8)
 def fit_open_loop(model: str = "heading+radius", *, dt: float = 0.01) -> OpenLoopFit:
     """Fit a two-parameter perturbation to the reported open-loop end point (0.78, 1.25) m.
 
     The paper does not state why its open-loop run drifts. Each model has two
     unknowns for the two reported coordinates; they are found with
     ``scipy.optimize.least_squares`` on flatlab's open-loop simulation (the
-    plan's wheel speeds applied to the perturbed robot).
+    plan's wheel speeds applied to the perturbed robot). The fit is
+    deterministic and cached.
     """
     from scipy.optimize import least_squares
 
@@ -304,7 +311,7 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
                      f"fitted: heading error {fit.parameters[0]:.4f} rad, wheel radius x "
                      f"{fit.parameters[1]:.4f} (assumption; the paper gives no cause)"))
     for robot in GAINS:
-        g = _gains(robot)
+        g = gains(robot)
         poles = [complex(round(p.real, 4), round(p.imag, 4)) for p in
                  np.concatenate([g.x.poles, g.y.poles])]
         rows.append(_row(f"{robot} gains -> error poles (x, x, y, y)", GAINS[robot].value,

@@ -17,7 +17,13 @@ import numpy as np
 
 from .formation import Follower, Formation
 from .metrics import robot_summaries
-from .simulate import FormationResult, Plant, formation_initial_state, simulate_formation
+from .simulate import (
+    DEFAULT_DT,
+    FormationResult,
+    Plant,
+    formation_initial_state,
+    simulate_formation,
+)
 from .tracking import ControllerConfig, FlatGains
 from .trajectory import rest_to_rest
 
@@ -31,9 +37,7 @@ __all__ = [
     "write_outputs",
 ]
 
-#: RK4 step used when a scenario gives none, s. With the error poles of typical
-#: gains (|p| < 10 rad/s) the integration error is far below the tracking error.
-DEFAULT_DT = 0.01
+
 
 
 def _gains(spec) -> FlatGains:
@@ -125,7 +129,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
     res = simulate_formation(
         fm,
         duration=sc.duration + sc.settle,
-        dt=DEFAULT_DT if sc.dt is None else sc.dt,
+        dt=sc.dt,
         initial=_initial(sc, fm),
         plant=Plant("kinematic", sc.robot),
         config=_config(sc),

@@ -42,6 +42,11 @@ __all__ = [
 ]
 
 PLANTS = ("kinematic", "dynamic")
+#: Default RK4 step, s; with error poles of typical gains (|p| < 10 rad/s) its
+#: integration error is far below the tracking errors of interest.
+DEFAULT_DT = 0.01
+#: Default step for ``bearing_frame="follower"`` formations (see simulate_formation).
+FOLLOWER_FRAME_DT = 0.002
 
 
 def time_grid(duration: float, dt: float, t0: float = 0.0) -> np.ndarray:
@@ -361,7 +366,10 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     own_frame = formation.bearing_frame == "follower"
 
     def stage(planned, theta_dd, x, extra=None):
-        refs = planned.copy() if (measured or own_frame) else planned
+        if measured or own_frame:  # written per level below: one copy per trial
+            refs = np.broadcast_to(planned, x.shape[:-1] + planned.shape[-2:]).copy()
+        else:
+            refs = planned
         shape = x.shape[:-1]
         inputs = np.empty(shape + (2,))
         guarded = np.empty(shape, dtype=bool)
@@ -404,7 +412,7 @@ def simulate_formation(
     formation,
     *,
     duration: float | None = None,
-    dt: float = 0.01,
+    dt: float | None = None,
     initial=None,
     plant: Plant | str = "kinematic",
     config: ControllerConfig | None = None,
@@ -416,8 +424,11 @@ def simulate_formation(
     formation : flatlab.formation.Formation
     duration : float, optional
         From the leader trajectory's ``t0``; default its duration.
-    dt : float
-        RK4 step, s.
+    dt : float, optional
+        RK4 step, s. Default 0.01; 0.002 with ``bearing_frame="follower"``,
+        whose reference moves with the follower's own heading: that loop is
+        stiff near ``v = v_floor`` and RK4 at 0.01 s lets on-slot followers
+        drift by about 1 cm.
     initial : array_like, shape (robots, 3|4|5) or (batch, robots, 3|4|5), optional
         Initial poses (or full states) in :attr:`Formation.names` order.
         Default: every robot on its planned reference. A leading batch axis
@@ -433,6 +444,8 @@ def simulate_formation(
     plant = Plant(plant) if isinstance(plant, str) else plant
     config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
     tr = formation.trajectory
+    if dt is None:
+        dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
     th = half_step_grid(t)
     jets = formation.planned_jets(th, 3)

@@ -78,7 +78,7 @@ class Gains:
         object.__setattr__(self, "rho1", r1)
 
     # --- python-control views ---------------------------------------------------------
-    def error_system(self) -> ct.StateSpace:
+    def error_system(self, name: str = "error_dynamics") -> ct.StateSpace:
         """Error dynamics as a state-space system.
 
         State ``[e, e']``; input ``w``, an acceleration disturbance entering as
@@ -88,15 +88,15 @@ class Gains:
         """
         A = [[0.0, 1.0], [-self.rho0, -self.rho1]]
         return ct.ss(A, [[0.0], [-1.0]], [[1.0, 0.0]], [[0.0]], inputs="w", outputs="e",
-                     states=["e", "e_dot"])
+                     states=["e", "e_dot"], name=name)
 
-    def closed_loop_tf(self) -> ct.TransferFunction:
+    def closed_loop_tf(self, name: str = "flat_closed_loop") -> ct.TransferFunction:
         """Reference-to-output transfer function of a double integrator under this PD law.
 
         ``(rho1 s + rho0) / (s^2 + rho1 s + rho0)``: the flat output's response
         to the desired flat output when the feedforward ``F_d''`` is left out.
         """
-        return ct.tf([self.rho1, self.rho0], [1.0, self.rho1, self.rho0])
+        return ct.tf([self.rho1, self.rho0], [1.0, self.rho1, self.rho0], name=name)
 
     @property
     def poles(self) -> np.ndarray:

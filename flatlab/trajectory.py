@@ -203,6 +203,7 @@ class PolynomialTrajectory:
         # At rest the end-aware limit replaces the start-of-motion one of flat_to_state.
         at_rest = np.abs(state[..., 3]) <= tol
         state[..., 2] = np.where(at_rest, fallback, state[..., 2])
+        state[..., 3] = np.where(at_rest, 0.0, state[..., 3])
         return state, inputs
 
 

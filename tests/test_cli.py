@@ -417,13 +417,6 @@ initial = [0.1, 0.0, 0.0]
 """
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=(FloatingPointError, AssertionError),
-    reason="a valid file whose dt is too coarse for its gains makes RK4 diverge: "
-    "FloatingPointError escapes cli._simulate (traceback, exit 1) and numpy "
-    "overflow warnings are printed",
-)
 def test_diverging_simulation_is_a_clean_error(capsys, tmp_path):
     path = tmp_path / "div.toml"
     path.write_text(DIVERGING)

@@ -292,12 +292,6 @@ def test_planned_jets_leave_no_nan_up_to_the_requested_order():
         assert np.all(np.isfinite(J))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planned_jets(t, 0): the deepest robots' velocity jet is "
-    "nan (not computed) and the extension step adds (t - tc) * velocity, so "
-    "0 * nan makes their positions nan at every t",
-)
 def test_planned_positions_with_order_zero():
     fm = paper.formation()
     t = np.array([0.0, 7.0, 15.0])
@@ -311,12 +305,6 @@ def _start_heading_free():
     return rest_to_rest((0.0, 0.0), (1.5, 0.5), 15.0, headingf=1.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the heading at a rest point is taken from derivatives "
-    "up to order + depth only; when they vanish there (zero jerk at t0, or "
-    "order < 2 on the quintic) the slot is built with a round-off heading",
-)
 @pytest.mark.parametrize("plan", ["quintic", "start_heading_free"])
 def test_planned_positions_do_not_depend_on_the_requested_order(plan):
     tr = paper_straight() if plan == "quintic" else _start_heading_free()
@@ -329,12 +317,6 @@ def test_planned_positions_do_not_depend_on_the_requested_order(plan):
         )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="formation_initial_state uses planned_references "
-    "(order 2): with zero jerk at t0 the followers' default start is built with "
-    "heading 0, not the plan's 0.095 rad, 48 mm off the references they track",
-)
 def test_default_start_is_on_the_reference_for_a_goal_heading_only_plan():
     fm = Formation(_start_heading_free(), G, [Follower("a", 0.5, 0.0, G)])
     r = simulate_formation(fm, dt=0.01, duration=1.0)
@@ -370,19 +352,15 @@ def test_constant_velocity_extension_beyond_tf_keeps_velocity_and_zeroes_acceler
     at_tf = fm.planned_jets(np.array([5.0]), 2)[0]
     later = fm.planned_jets(np.array([7.0]), 2)[0]
     assert np.hypot(*at_tf[:, :, 1].T).min() > 0.1 and abs(at_tf[0, 1, 2]) > 0.01  # moving, turning
-    np.testing.assert_allclose(later[..., 0], at_tf[..., 0] + 2.0 * at_tf[..., 1], atol=1e-12)
-    np.testing.assert_allclose(later[..., 1], at_tf[..., 1], atol=1e-12)
+    # the leader moves on at constant velocity; its followers keep their slots on it
+    # (test_references_stay_on_their_slots_beyond_tf), at its now constant heading
+    np.testing.assert_allclose(later[0, :, 0], at_tf[0, :, 0] + 2.0 * at_tf[0, :, 1], atol=1e-12)
+    np.testing.assert_allclose(later[..., 1], np.broadcast_to(at_tf[0, :, 1], (2, 2)), atol=1e-12)
     np.testing.assert_allclose(later[..., 2], 0.0, atol=1e-15)
     # the leader's extension is its polynomial's own extension
     np.testing.assert_allclose(later[0], fm.trajectory.flag(7.0, 2), atol=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="beyond tf each follower is extended with its own velocity "
-    "at tf instead of being kept on the slot of the extended leader; with a leader "
-    "that ends moving and turning the reference leaves the slot",
-)
 def test_references_stay_on_their_slots_beyond_tf():
     fm = Formation(_moving_turning_end(), G, [Follower("a", 0.5, 0.3, G)])
     t = np.array([5.0, 6.0, 7.0])
@@ -546,17 +524,20 @@ def test_follower_frame_on_slot_stays_on_slot_straight_path():
     assert own.max_error.max() < 1e-9
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="with the default dt = 0.01 s, RK4 does not resolve the "
-    "stiff own-heading loop of bearing_frame='follower' near v = v_floor: on-slot "
-    "followers drift ~12 mm / 12 mrad on the straight paper path",
-)
 def test_follower_frame_on_slot_stays_on_slot_at_default_dt():
+    # the default step of the follower frame (FOLLOWER_FRAME_DT) resolves its stiff loop
     x0 = formation_initial_state(paper.formation())
-    own = simulate_formation(paper.formation(bearing_frame="follower"), initial=x0, dt=0.01)
+    own = simulate_formation(paper.formation(bearing_frame="follower"), initial=x0)
+    assert own.t[1] - own.t[0] == pytest.approx(0.002)
     assert np.abs(own.bearing_error).max() < 1e-6
     assert np.abs(own.distance_error).max() < 1e-6
+
+
+def test_follower_frame_at_dt_001_drifts_by_about_a_centimetre():
+    # why the follower frame has its own default step: at 0.01 s on-slot followers drift
+    x0 = formation_initial_state(paper.formation())
+    own = simulate_formation(paper.formation(bearing_frame="follower"), initial=x0, dt=0.01)
+    assert 1e-3 < np.abs(own.distance_error).max() < 5e-2
 
 
 def test_follower_frame_from_table2_start_differs_and_follower1_does_not_converge(paper_run):
@@ -633,12 +614,6 @@ def test_batch_of_one_equals_a_single_run_with_per_step_references(kw):
     np.testing.assert_allclose(batch.reference[:, 0], one.reference, atol=1e-12, rtol=0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="with reference='measured' (or bearing_frame='follower') "
-    "and a batch of B > 1 trials, the per-step stage writes (B, ...) references "
-    "into the (1, ...) planned array: ValueError shape mismatch",
-)
 def test_batch_equals_separate_runs_measured():
     B = 4
     init = _batch_initial(B, seed=2)
