@@ -1,0 +1,386 @@
+"""Figures of the formation study (the paper's Figs. 5-10) and the open-loop data behind them.
+
+Plot functions take a formation run (:class:`flatlab.simulate.FormationResult`
+or :class:`OpenLoopFormation`, anything with ``t``, ``names``, ``state``,
+``reference``, ``distance_error`` and ``bearing_error``) or plain arrays, draw a
+new figure with the paper's axes (t in s, F1/F2 in m, errors in m and rad) and
+return it.
+
+Two small data helpers feed the open-loop figures (Figs. 6-8):
+:func:`slot_trajectories` turns the planned follower references of a formation
+whose slots are fixed translations of the leader's plan into exact
+:class:`~flatlab.trajectory.PolynomialTrajectory` objects, so that
+:func:`flatlab.simulate.simulate_open_loop` can drive every robot with its
+plan's wheel speeds; :func:`open_loop_formation` runs that open loop for the
+whole formation and computes the distance and bearing errors.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.lines import Line2D
+
+from ..trajectory import PolynomialTrajectory, heading_at_rest
+from .core import plot_paths
+
+__all__ = [
+    "OpenLoopFormation",
+    "slot_trajectories",
+    "open_loop_formation",
+    "plot_reference_trajectories",
+    "plot_flat_tracking",
+    "plot_separation_errors",
+    "plot_paths_compare",
+    "plot_formation_overview",
+    "plot_table2_check",
+]
+
+_FLAT = ("$F_1 = x$ (m)", "$F_2 = y$ (m)")
+
+
+# --- data for the open-loop figures ------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OpenLoopFormation:
+    """A formation driven open loop: every robot replays its plan's wheel speeds.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+    names : tuple of str
+        Robot names, leader first (:attr:`flatlab.formation.Formation.names`).
+    parent : ndarray, shape (robots,)
+        Index of the robot each one follows (-1 for the leader).
+    state : ndarray, shape (n, robots, 3)
+        Actual poses ``[x, y, theta]``.
+    reference : ndarray, shape (n, robots, 2, 3)
+        Planned flat flags ``(F, F', F'')`` (the desired trajectories).
+    distance_error, bearing_error : ndarray, shape (n, robots)
+        ``l - l_ref`` (m) and ``wrap(phi - phi_ref)`` (rad) to the actual
+        parent, 0 for the leader.
+    initial_heading : ndarray, shape (robots,)
+        Start headings used, rad.
+    """
+
+    t: np.ndarray
+    names: tuple
+    parent: np.ndarray
+    state: np.ndarray
+    reference: np.ndarray
+    distance_error: np.ndarray
+    bearing_error: np.ndarray
+    initial_heading: np.ndarray
+
+    @property
+    def error(self) -> np.ndarray:
+        """``F_d - F``, shape (n, robots, 2), m."""
+        return self.reference[..., 0] - self.state[..., :2]
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """``|F_d - F|``, shape (n, robots), m."""
+        e = self.error
+        return np.hypot(e[..., 0], e[..., 1])
+
+
+def slot_trajectories(formation, *, samples: int = 301, tol: float = 1e-9) -> list:
+    """Planned references of all robots as polynomial trajectories (leader first).
+
+    When the leader's plan is a straight line (as the rest-to-rest quintic of
+    eq. (24)) and bearings are measured from the leader's heading, every slot is
+    a constant translation of the leader's plan, so a follower's planned
+    reference is the leader's polynomial with a shifted constant term, exactly.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+    samples : int
+        Times at which the offsets are checked to be constant.
+    tol : float
+        Largest accepted variation of an offset, m.
+
+    Returns
+    -------
+    list of PolynomialTrajectory
+        In :attr:`Formation.names` order.
+
+    Raises
+    ------
+    ValueError
+        If some slot moves relative to the leader (a turning leader path).
+    """
+    tr = formation.trajectory
+    t = np.linspace(tr.t0, tr.tf, samples)
+    pos = formation.planned_references(t)[..., 0]  # (n, robots, 2)
+    offset = pos - pos[:, :1]
+    spread = float(np.ptp(offset, axis=0).max())
+    if spread > tol:
+        raise ValueError(
+            f"the slots move relative to the leader along its plan (offsets vary by "
+            f"{spread:.3g} m): their references are not translated copies of the plan"
+        )
+    out = []
+    for off in offset[0]:
+        c = np.array(tr.coefficients)
+        c[:, 0] += off
+        out.append(PolynomialTrajectory(c, tr.t0, tr.tf))
+    return out
+
+
+def open_loop_formation(formation, *, initial_xy=None, heading_error: float = 0.0,
+                        wheel_scale=(1.0, 1.0), dt: float = 0.01) -> OpenLoopFormation:
+    """Drive every robot of a formation with its planned wheel speeds only.
+
+    Each robot starts at ``initial_xy`` with its own path heading plus
+    ``heading_error`` and has its wheel radii scaled by ``wheel_scale`` (the
+    same perturbation for every robot: the robots are identical). Distance and
+    bearing errors are measured to the *actual* parent.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+        Leader-frame formation on a straight plan (see :func:`slot_trajectories`).
+    initial_xy : array_like, shape (robots, 2), optional
+        Start positions; default the planned ones.
+    heading_error : float
+        Start heading minus the path heading, rad.
+    wheel_scale : (float, float)
+        True/nominal radius of the right and left wheels.
+    dt : float
+        RK4 step, s.
+
+    Returns
+    -------
+    OpenLoopFormation
+    """
+    from ..simulate import simulate_open_loop
+
+    trajs = slot_trajectories(formation)
+    headings = np.array([heading_at_rest(tr)[0] + heading_error for tr in trajs])
+    start = np.array([tr(np.array(tr.t0)) for tr in trajs])
+    xy = start if initial_xy is None else np.asarray(initial_xy, dtype=float)
+    if xy.shape != start.shape:
+        raise ValueError(f"initial_xy must have shape {start.shape}, got {xy.shape}")
+    poses0 = np.column_stack([xy, headings])
+    scale = np.broadcast_to(np.asarray(wheel_scale, dtype=float), (len(trajs), 2))
+    t, poses = simulate_open_loop(trajs, dt=dt, initial=poses0, wheel_scale=scale)
+    derr, berr = formation.formation_errors(poses)
+    return OpenLoopFormation(
+        t=t,
+        names=formation.names,
+        parent=formation.parent,
+        state=poses,
+        reference=formation.planned_references(t),
+        distance_error=derr,
+        bearing_error=berr,
+        initial_heading=headings,
+    )
+
+
+# --- figures ---------------------------------------------------------------------------
+
+
+def _index(result, robots: Sequence[str] | None) -> list[int]:
+    names = list(result.names)
+    if robots is None:
+        return [i for i in range(len(names)) if result.parent[i] >= 0]
+    missing = [r for r in robots if r not in names]
+    if missing:
+        raise ValueError(f"unknown robots {missing}; the run has {names}")
+    return [names.index(r) for r in robots]
+
+
+def plot_reference_trajectories(t, references, names: Sequence[str], *,
+                                printed: Mapping[str, Mapping] | None = None,
+                                title: str = "Formation reference trajectories"):
+    """Reference flat outputs ``F1(t)``, ``F2(t)`` of every robot (the paper's Fig. 5).
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Time, s.
+    references : array_like, shape (n, robots, 2, >=1)
+        Flat flags (position used) or positions, shape (n, robots, 2).
+    names : sequence of str
+        One per robot.
+    printed : mapping name -> {"initial": (F1, F2), "final": (F1, F2)}, optional
+        Terminal values as printed (Table 1/2), drawn as hollow markers at the
+        first and last time.
+    """
+    ref = np.asarray(references, dtype=float)
+    pos = ref[..., 0] if ref.ndim == 4 else ref
+    t = np.asarray(t, dtype=float)
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), sharex=True)
+    for i, name in enumerate(names):
+        for c, ax in enumerate(axes):
+            (line,) = ax.plot(t, pos[:, i, c], label=name)
+            if printed and name in printed:
+                spec = printed[name]
+                ax.plot([t[0], t[-1]], [spec["initial"][c], spec["final"][c]], "o", mfc="none",
+                        color=line.get_color(), ms=7, mew=1.5)
+    if printed:
+        axes[0].plot([], [], "o", mfc="none", color="0.3", label="Table 1/2 as printed")
+    for c, ax in enumerate(axes):
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(_FLAT[c])
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_flat_tracking(result, *, robots: Sequence[str] | None = None,
+                       title: str = "Desired and actual flat outputs"):
+    """Desired (dashed) and actual (solid) ``F1``, ``F2`` of the given robots (Figs. 6, 9).
+
+    ``robots`` defaults to every follower.
+    """
+    idx = _index(result, robots)
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), sharex=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i in idx:
+        col = colors[i % len(colors)]
+        for c, ax in enumerate(axes):
+            ax.plot(result.t, result.reference[:, i, c, 0], "--", color=col, lw=1.2,
+                    label=f"{result.names[i]} desired")
+            ax.plot(result.t, result.state[:, i, c], color=col, label=f"{result.names[i]} actual")
+    for c, ax in enumerate(axes):
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(_FLAT[c])
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
+                           title: str = "Separation distance and bearing errors"):
+    """Distance error ``l - l_ref`` (m) and bearing error ``phi - phi_ref`` (rad) (Figs. 7, 8, 10).
+
+    ``robots`` defaults to every follower.
+    """
+    idx = _index(result, robots)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.6), sharex=True)
+    for i in idx:
+        col = colors[i % len(colors)]
+        axes[0].plot(result.t, result.distance_error[:, i], color=col, label=result.names[i])
+        axes[1].plot(result.t, result.bearing_error[:, i], color=col, label=result.names[i])
+    for ax in axes:
+        ax.axhline(0.0, color="0.5", lw=0.8)
+        ax.set_xlabel("t (s)")
+    axes[0].set_ylabel(r"distance error $l - l^{ref}$ (m)")
+    axes[1].set_ylabel(r"bearing error $\phi - \phi^{ref}$ (rad)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def _path_legend(fig, names: Sequence[str], *, ncol: int | None = None) -> None:
+    """One legend for path panels: a colour per robot and the dashed reference style."""
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    handles = [Line2D([], [], color=colors[i % len(colors)], label=n) for i, n in enumerate(names)]
+    handles.append(Line2D([], [], color="0.35", ls="--", lw=1, label="reference"))
+    fig.legend(handles=handles, loc="lower center", ncol=ncol or len(handles), fontsize=9)
+
+
+def plot_paths_compare(results: Mapping[str, object], *, title: str = "Paths"):
+    """Paths of several runs side by side, one panel per run.
+
+    ``results`` maps a panel title to a result, or to ``(result, trial)`` for
+    one trial of a batched run. Solid: actual paths (circle at the start,
+    square at the end); dashed: references. The robots of the first run name
+    the shared legend.
+    """
+    items = [(label, run if isinstance(run, tuple) else (run, None))
+             for label, run in results.items()]
+    fig, axes = plt.subplots(1, len(items), figsize=(5.2 * len(items), 5.0), squeeze=False)
+    for ax, (label, (res, trial)) in zip(axes[0], items, strict=True):
+        plot_paths(res, ax=ax, title=label, trial=trial)
+        ax.get_legend().remove()
+    _path_legend(fig, items[0][1][0].names)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    return fig
+
+
+def plot_formation_overview(result, *, title: str = "Formation", floor: float = 1e-9):
+    """Paths (left) and every robot's tracking error ``|F_d - F|`` on a log axis (right).
+
+    Errors below ``floor`` (m) are drawn at ``floor``.
+    """
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.6),
+                                   gridspec_kw={"width_ratios": [1.2, 1]})
+    plot_paths(result, ax=ax0, title="paths (dashed: references)")
+    ax0.get_legend().remove()
+    err = np.maximum(result.tracking_error, floor)
+    for i, name in enumerate(result.names):
+        ax1.semilogy(result.t, err[:, i], label=name)
+    ax1.set_ylim(floor / 2, None)
+    ax1.set_xlabel("t (s)")
+    ax1.set_ylabel(r"tracking error $|F^d - F|$ (m)")
+    ax1.set_title(f"tracking errors (floor {floor:g} m)")
+    ax1.legend(fontsize=8, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_table2_check(rows: Sequence[Mapping], leader: Mapping[str, Sequence[float]], *,
+                      title: str = "Table 2: printed positions against the slots of eq. (10)"):
+    """Printed Table 2 positions (crosses) against the slots implied by their l, phi columns.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        :func:`flatlab.paper.table2_consistency` rows (``robot``, ``end``,
+        ``theta``, ``printed_position``, ``slot_position``, ``consistent``).
+    leader : mapping end -> (x, y)
+        The leader's position at ``"initial"`` and ``"final"``.
+
+    One panel per end; slots computed with each leader heading in ``rows``
+    (circle: the first heading, square: the second); each printed position is
+    joined to its slots by a solid line where the row is consistent, a dotted
+    one where it is not.
+    """
+    ends = ("initial", "final")
+    robots = list(dict.fromkeys(r["robot"] for r in rows))
+    headings = list(dict.fromkeys((r["leader_heading"], r["theta"]) for r in rows))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    marks = ("o", "s", "D", "^")
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.6))
+    for ax, end in zip(axes, ends, strict=True):
+        lx, ly = leader[end]
+        ax.plot(lx, ly, "k*", ms=11, label="leader")
+        for i, name in enumerate(robots, start=1):
+            col = colors[i % len(colors)]
+            for r in rows:
+                if r["robot"] != name or r["end"] != end:
+                    continue
+                k = headings.index((r["leader_heading"], r["theta"]))
+                px, py = r["printed_position"]
+                sx, sy = r["slot_position"]
+                ax.plot(sx, sy, marks[k % len(marks)], color=col, mfc="none", ms=8, mew=1.5)
+                ax.plot([px, sx], [py, sy], "-" if r["consistent"] else ":", color=col, lw=1)
+            px, py = next(r["printed_position"] for r in rows
+                          if r["robot"] == name and r["end"] == end)
+            ax.plot(px, py, "x", color=col, ms=9, mew=2, label=f"{name} printed")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"{end} positions")
+        ax.set_aspect("equal", adjustable="datalim")
+    handles, labels = axes[0].get_legend_handles_labels()
+    for k, (label, _) in enumerate(headings):
+        handles.append(Line2D([], [], marker=marks[k % len(marks)], color="0.3", mfc="none",
+                              ls="none", label=f"slot, {label}"))
+        labels.append(f"slot, {label}")
+    fig.legend(handles, labels, loc="lower center", ncol=len(handles), fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    return fig
