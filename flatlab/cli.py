@@ -127,7 +127,7 @@ def _paper(args) -> int:
             print(f"    note: {r['note']}")
     n_no = sum(r["agrees"] is False for r in rows)
     print(f"\n{len(rows)} quantities, {n_no} disagree with the paper as printed "
-          "(each explained in its note and in notebooks/08-errata.ipynb)")
+          "(each explained in its note and in notebooks/08-reproduction-and-errata.ipynb)")
     return 0
 
 
