@@ -253,12 +253,54 @@ class Formation:
         if order < 1:  # the extension outside [t0, tf] needs the velocity
             return self.planned_jets(t, 1)[..., :1]
         t = np.asarray(t, dtype=float)
+        tc, stopping, lead = self._leader_flag(t, order)
+        K = lead.shape[-1]
+        out = np.empty(t.shape + (self.n_robots, 2, order + 1))
+        out[..., 0, :, :] = lead[..., : order + 1]
+        par = self.parent
+        full = {0: lead}  # every order, for the robots others follow
+        for level in self.levels[1:]:
+            # One heading per distinct parent (a level often has a single one: the leader).
+            up, inv = np.unique(par[level], return_inverse=True)
+            src = np.stack([full[q] for q in up], axis=-3)
+            theta = heading_jet(
+                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None]
+            )
+            k = theta.shape[-1]
+            followed = np.isin(level, par)
+            # Followed robots keep every order (k, then nan: the orders this depth cannot
+            # provide); the others only those returned.
+            for sel, keep in ((followed, True), (~followed, False)):
+                if not sel.any():
+                    continue
+                width = k if keep else order + 1
+                robots, j = level[sel], inv[sel]
+                a = theta[..., j, :width] + self.bearings[robots][..., None] * (
+                    np.arange(width) == 0
+                )
+                s, c = jet_sin_cos(a)
+                l_ref = self.distances[robots][:, None]
+                jets = np.full(t.shape + (len(robots), 2, max(width, order + 1)), np.nan)
+                jets[..., 0, :width] = src[..., j, 0, :width] - l_ref * c
+                jets[..., 1, :width] = src[..., j, 1, :width] - l_ref * s
+                if keep:
+                    jets = np.concatenate([jets, np.full(jets.shape[:-1] + (K - k,), np.nan)], -1)
+                    full.update({r: jets[..., i, :, :] for i, r in enumerate(robots)})
+                out[..., robots, :, :] = jets[..., : order + 1]
+        _extend_outside(out, t, tc)
+        return out
+
+    def _leader_flag(self, t: np.ndarray, order: int):
+        """The leader's flag on ``t`` before the extension outside [t0, tf].
+
+        Returns ``(tc, stopping, flag)``: the times the plan is evaluated at, where
+        it comes to rest (headings at rest are limits), and the flag, shape
+        ``t.shape + (2, top + 1)`` with every order the followers' headings need.
+        """
         tr = self.trajectory
-        depth = self.depth
         # Headings at rest come from the first non-zero derivative: keep every order the
         # polynomial has, plus one per link of the deepest chain.
-        top = max(order, tr.degree) + int(depth.max())
-        jets = np.zeros(t.shape + (self.n_robots, 2, top + 1))
+        top = max(order, tr.degree) + int(self.depth.max())
         # Outside [t0, tf]: a plan that ends (or starts) moving is extended at constant
         # velocity and the slots follow it; one at rest holds every robot where it is.
         speed = np.linalg.norm(tr.flag(np.array([tr.t0, tr.tf]), 1)[..., 1], axis=-1)
@@ -266,26 +308,35 @@ class Formation:
         direct = ((t > tr.tf) & moving[1]) | ((t < tr.t0) & moving[0])
         tc = np.where(direct, t, np.clip(t, tr.t0, tr.tf))
         stopping = (tc >= tr.tf) & ~moving[1]
-        jets[..., 0, :, :] = tr.flag(tc, top)
-        par = self.parent
-        for level in self.levels[1:]:
-            p = par[level]
-            parent = jets[..., p, :, :]
-            theta = heading_jet(
-                parent[..., 0, :], parent[..., 1, :], v_floor=self.v_floor,
-                stopping=stopping[..., None],
-            )
-            a = theta + self.bearings[level][..., None] * (np.arange(theta.shape[-1]) == 0)
-            s, c = jet_sin_cos(a)
-            l_ref = self.distances[level][:, None]
-            k = theta.shape[-1]
-            jets[..., level, 0, :k] = parent[..., 0, :k] - l_ref * c
-            jets[..., level, 1, :k] = parent[..., 1, :k] - l_ref * s
-            jets[..., level, :, k:] = np.nan  # orders this depth cannot provide
-        outside = (t - tc)[..., None, None]  # hold at a rest end (velocities are zero there)
-        jets[..., 0] += outside * jets[..., 1]
-        jets[..., 2:] *= (outside == 0)[..., None]
-        return jets[..., : order + 1]
+        return tc, stopping, tr.flag(tc, top)
+
+    def _slot_basis(self, t, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """The leader's flag and the jets of ``cos``/``sin`` of its planned heading.
+
+        Every depth-1 slot is an affine function of them: with ``a = l cos(phi)``,
+        ``b = l sin(phi)``, its flag is ``(P_x - a C + b S, P_y - b C - a S)``
+        (eq. 10 with the angle-addition formulas), equal to :meth:`planned_jets`
+        up to rounding. Used by the fused simulation kernel, which never stores
+        per-robot references.
+
+        Returns
+        -------
+        P : ndarray, shape (n, 2, order + 1)
+        CS : ndarray, shape (n, 2, order + 1)
+            ``CS[:, 0]`` the jet of ``cos(theta)``, ``CS[:, 1]`` of ``sin(theta)``.
+        """
+        t = np.asarray(t, dtype=float)
+        tc, stopping, lead = self._leader_flag(t, order)
+        theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
+                            stopping=stopping)
+        s, c = jet_sin_cos(theta)
+        P = np.ascontiguousarray(lead[..., : order + 1])
+        CS = np.zeros(t.shape + (2, order + 1))  # (a leader alone may have fewer orders)
+        k = min(order + 1, theta.shape[-1])
+        CS[..., 0, :k], CS[..., 1, :k] = c[..., :k], s[..., :k]
+        _extend_outside(P, t, tc)
+        _extend_outside(CS, t, tc)
+        return P, CS
 
     def planned_references(self, t) -> np.ndarray:
         """Reference flags ``(F, F', F'')`` of all robots, shape (n, n_robots, 2, 3)."""
@@ -314,3 +365,15 @@ class Formation:
         derr = np.where(is_f, dist - np.nan_to_num(self.distances), 0.0)
         berr = np.where(is_f, wrap_angle(bear - np.nan_to_num(self.bearings)), 0.0)
         return derr, berr
+
+
+def _extend_outside(jets: np.ndarray, t: np.ndarray, tc: np.ndarray) -> None:
+    """Outside [t0, tf], in place: position from the boundary velocity, higher orders zero.
+
+    ``jets`` has shape ``t.shape + (..., 2, K)``, ``tc`` (shape of ``t``) the
+    times the plan was evaluated at. At a rest end the velocity is zero: every
+    robot holds where it is.
+    """
+    outside = (t - tc).reshape(t.shape + (1,) * (jets.ndim - t.ndim - 1))
+    jets[..., 0] += outside * jets[..., 1]
+    jets[..., 2:] *= (outside == 0)[..., None]

@@ -17,40 +17,46 @@ import numpy as np
 __all__ = ["jet_mul", "jet_div", "jet_sin_cos", "heading_jet"]
 
 
+def _orders_first(*arrays: np.ndarray) -> list[np.ndarray]:
+    """Broadcast, then copy with the derivative axis first: every order a contiguous slab."""
+    arrays = np.broadcast_arrays(*(np.asarray(x, float) for x in arrays))
+    return [np.ascontiguousarray(np.moveaxis(x, -1, 0)) for x in arrays]
+
+
 def jet_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Derivatives of the product: ``(ab)^(k) = sum_i C(k, i) a^(i) b^(k-i)``."""
-    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+    a, b = _orders_first(a, b)
     out = np.zeros_like(a)
-    for k in range(a.shape[-1]):
+    for k in range(a.shape[0]):
         for i in range(k + 1):
-            out[..., k] += comb(k, i) * a[..., i] * b[..., k - i]
-    return out
+            out[k] += comb(k, i) * a[i] * b[k - i]
+    return np.moveaxis(out, 0, -1)
 
 
 def jet_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Derivatives of ``a / b`` (``b[..., 0]`` must be non-zero)."""
-    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+    a, b = _orders_first(a, b)
     out = np.zeros_like(a)
-    for k in range(a.shape[-1]):
-        acc = a[..., k].copy()
+    for k in range(a.shape[0]):
+        acc = a[k].copy()
         for i in range(1, k + 1):
-            acc -= comb(k, i) * b[..., i] * out[..., k - i]
-        out[..., k] = acc / b[..., 0]
-    return out
+            acc -= comb(k, i) * b[i] * out[k - i]
+        out[k] = acc / b[0]
+    return np.moveaxis(out, 0, -1)
 
 
 def jet_sin_cos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Jets of ``sin(a)`` and ``cos(a)``, from ``s' = c a'`` and ``c' = -s a'``."""
-    a = np.asarray(a, float)
+    (a,) = _orders_first(a)
     s = np.zeros_like(a)
     c = np.zeros_like(a)
-    s[..., 0], c[..., 0] = np.sin(a[..., 0]), np.cos(a[..., 0])
-    for k in range(1, a.shape[-1]):
+    s[0], c[0] = np.sin(a[0]), np.cos(a[0])
+    for k in range(1, a.shape[0]):
         for i in range(k):
-            w = comb(k - 1, i) * a[..., k - i]
-            s[..., k] += w * c[..., i]
-            c[..., k] -= w * s[..., i]
-    return s, c
+            w = comb(k - 1, i) * a[k - i]
+            s[k] += w * c[i]
+            c[k] -= w * s[i]
+    return np.moveaxis(s, 0, -1), np.moveaxis(c, 0, -1)
 
 
 def heading_jet(
