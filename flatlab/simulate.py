@@ -21,7 +21,7 @@ import numpy as np
 
 from .models import dynamic_rhs, extended_rhs, inverse_dynamics, wheel_speeds
 from .params import RobotParams, check_positive
-from .tracking import ControllerConfig, FlatGains, tracking_inputs
+from .tracking import ControllerConfig, FlatGains, _tracking, tracking_inputs
 from .trajectory import PolynomialTrajectory
 
 __all__ = [
@@ -174,6 +174,13 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
     ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid.
     """
     model = plant.model
+    if plant.kind == "kinematic":  # eq. (19): dx/dt, dy/dt are the law's F' = v (cos, sin)
+
+        def f(j: int, x: np.ndarray) -> np.ndarray:
+            inputs, _, _, vel = _tracking(x, refs[j], rho0, rho1, config, model)
+            return np.concatenate([vel, inputs[..., ::-1]], axis=-1)
+
+        return f
 
     def f(j: int, x: np.ndarray) -> np.ndarray:
         inputs, _, _ = tracking_inputs(x, refs[j], rho0, rho1, config, model)
@@ -285,7 +292,15 @@ def simulate_tracking(
     if single:
         rho0, rho1 = rho0[0], rho1[0]
     x0 = _initial_state(trajs, initial, plant.n_states, t0, single)
-    X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t)
+    if _use_fused(plant, config):
+        R = len(trajs)
+        table = _TableReferences(refs.reshape(len(refs), R, 2, -1)[..., :3],
+                                 np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2)),
+                                 np.arange(R))
+        X = _fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
+                       np.broadcast_to(rho1, (R, 2)), config).reshape((len(t),) + x0.shape)
+    else:
+        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t)
     return _record(plant, t, X, refs[0::2], rho0, rho1, config)
 
 
@@ -447,26 +462,37 @@ def simulate_formation(
     if dt is None:
         dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
-    th = half_step_grid(t)
-    jets = formation.planned_jets(th, 3)
-    planned = jets[..., :3]
-    theta_dd = _planned_heading_accel(jets, formation.v_floor, th >= tr.tf)
     x0 = formation_initial_state(formation, initial, plant.n_states)
     nb = x0.ndim - 2  # batch dims
-    planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
-    theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
     rho0 = formation.rho0
     rho1 = formation.rho1
     stage = formation_stage(formation, plant, config, rho0, rho1)
-    if formation.reference == "planned" and formation.bearing_frame == "leader":
-        f = closed_loop_rhs(plant, planned, rho0, rho1, config)
+    planned_frame = formation.reference == "planned" and formation.bearing_frame == "leader"
+    fused = planned_frame and _use_fused(plant, config)
+    # The fused kernel builds its references itself: the jets are needed on the samples only.
+    samples = t if fused else half_step_grid(t)
+    jets = formation.planned_jets(samples, 3)
+    planned = jets[..., :3]
+    # theta'' of the plan: only measured references in the leader frame use it
+    if formation.reference == "measured" and formation.bearing_frame == "leader":
+        theta_dd = _planned_heading_accel(jets, formation.v_floor, samples >= tr.tf)
     else:
+        theta_dd = np.zeros(jets.shape[:2])
+    planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
+    theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
+    if fused:
+        X = _fused_formation(formation, x0, t, config)
+    else:
+        if planned_frame:
+            f = closed_loop_rhs(plant, planned, rho0, rho1, config)
+        else:
 
-        def f(j, x):
-            return plant.rhs(x, stage(planned[j], theta_dd[j], x)[1])
+            def f(j, x):
+                return plant.rhs(x, stage(planned[j], theta_dd[j], x)[1])
 
-    X = rk4(f, x0, t)
-    refs, inputs, guarded, clipped = stage(planned[0::2], theta_dd[0::2], X)
+        X = rk4(f, x0, t)
+        planned, theta_dd = planned[0::2], theta_dd[0::2]
+    refs, inputs, guarded, clipped = stage(planned, theta_dd, X)
     refs = np.broadcast_to(refs, X.shape[:-1] + refs.shape[-2:])  # one copy per trial
     derr, berr = formation.formation_errors(X)
     v = X[..., 3]
@@ -486,6 +512,23 @@ def simulate_formation(
         distance_error=derr,
         bearing_error=berr,
     )
+
+
+def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig):
+    """States ``(n, [batch,] robots, 4)`` of a planned, leader-frame formation (fused kernel)."""
+    R = formation.n_robots
+    agents = x0.reshape(-1, 4)
+    robot = np.tile(np.arange(R), len(agents) // R)
+    rho0, rho1 = formation.rho0, formation.rho1
+    th = half_step_grid(t)
+    if formation.depth.max() <= 1:  # slots of the leader: affine in its heading's cos, sin
+        P, CS = formation._slot_basis(th, 3)
+        refs = _SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(formation.distances),
+                               np.nan_to_num(formation.bearings), rho0, rho1, robot)
+    else:
+        refs = _TableReferences(formation.planned_jets(th, 3)[..., :3], rho0, rho1, robot)
+    X = _fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config)
+    return X.reshape((len(t),) + x0.shape)
 
 
 def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.ndarray:
@@ -576,3 +619,218 @@ def simulate_open_loop(
         return unicycle_rhs(x, np.stack([v, omega], -1))
 
     return t, rk4(f, x0, t)
+
+
+# --- fused kernel -------------------------------------------------------------------------
+#
+# The common case -- kinematic plant, references known in advance, no wheel saturation --
+# runs through one specialised RK4 loop instead of closed_loop_rhs + rk4_step: the state is
+# held transposed, (4, agents), so every quantity is a contiguous row; every operation
+# writes into a preallocated array (no temporaries, no np.stack); cos and sin of the heading
+# come from one tan of the half angle (numpy's tan is vectorised, its cos and sin are not);
+# v cos(theta), v sin(theta) serve both the tracking law and the plant; and the reference
+# enters only through K = F_d'' + rho1 F_d' + rho0 F_d, the part of eq. (27) that does not
+# depend on the state. Agents are integrated in cache-sized chunks, on all cores (numpy
+# releases the GIL inside each operation; chunks never interact). The results equal the
+# general path's to rounding (~1e-15).
+
+#: Agents (robots x trials) per chunk: enough to amortise numpy's per-call overhead, few
+#: enough for the chunk's ~50 rows of work arrays to stay in a 2 MB L2 cache.
+_CHUNK = 4096
+#: Fewer agents than this run on one thread (below it the GIL, not arithmetic, limits).
+_THREADS_FROM = 2048
+
+
+def _use_fused(plant: Plant, config: ControllerConfig) -> bool:
+    return plant.kind == "kinematic" and not config.saturate_wheels
+
+
+def _gain_weights(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
+    """``(agents, 2, 3)`` weights of ``(F_d, F_d', F_d'')`` in ``K``: ``(rho0, rho1, 1)``."""
+    return np.stack([r0, r1, np.ones_like(r0)], axis=-1)
+
+
+class _TableReferences:
+    """``K`` tabulated per robot on the half-step grid, shape ``(2 n - 1, 2, robots)``."""
+
+    def __init__(self, refs: np.ndarray, r0: np.ndarray, r1: np.ndarray, robot: np.ndarray):
+        # refs (m, robots, 2, 3); r0, r1 (robots, 2); robot: robot index of every agent
+        self.K = np.ascontiguousarray(np.einsum("mrok,rok->mor", refs, _gain_weights(r0, r1)))
+        self.robot = robot
+
+    def chunk(self, lo: int, hi: int):
+        idx = self.robot[lo:hi]
+        K = self.K
+
+        def fill(j0: int, j1: int, out: np.ndarray) -> None:
+            np.take(K[j0:j1], idx, axis=2, out=out)
+
+        return fill
+
+
+class _SlotReferences:
+    """``K`` of depth-1 leader-frame slots from the leader's basis (see Formation._slot_basis).
+
+    ``K(j)`` of every agent is ``Q[j] @ W``: ``Q`` (half-steps, 12) holds the leader's
+    ``P_x, P_y`` and the ``cos, sin`` jets of its heading (orders 0-2), ``W`` (12, 2, robots)
+    each robot's slot ``a = l cos(phi)``, ``b = l sin(phi)`` and gains.
+    """
+
+    def __init__(self, P, CS, distance, bearing, r0, r1, robot):
+        self.Q = np.ascontiguousarray(np.concatenate([P[:, 0], P[:, 1], CS[:, 0], CS[:, 1]], -1))
+        a, b = distance * np.cos(bearing), distance * np.sin(bearing)
+        g = _gain_weights(r0, r1)  # (robots, 2, 3)
+        gx, gy = g[:, 0], g[:, 1]
+        z = np.zeros_like(gx)
+        wx = np.concatenate([gx, z, -a[:, None] * gx, b[:, None] * gx], -1)
+        wy = np.concatenate([z, gy, -b[:, None] * gy, -a[:, None] * gy], -1)
+        self.W = np.stack([wx, wy], axis=1).transpose(2, 1, 0)  # (12, 2, robots)
+        self.robot = robot
+
+    def chunk(self, lo: int, hi: int):
+        W = np.ascontiguousarray(self.W[:, :, self.robot[lo:hi]]).reshape(12, -1)
+        Q = self.Q
+
+        def fill(j0: int, j1: int, out: np.ndarray) -> None:
+            np.dot(Q[j0:j1], W, out=out.reshape(j1 - j0, -1))
+
+        return fill
+
+
+def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, threads=None,
+               chunk: int = _CHUNK, out: np.ndarray | None = None) -> np.ndarray:
+    """RK4 of kinematic robots under the flat law: the fused equivalent of ``rk4(closed_loop_rhs)``.
+
+    Parameters
+    ----------
+    x0 : ndarray, shape (agents, 4)
+    t : ndarray, shape (n,)
+    references : _TableReferences or _SlotReferences
+    r0, r1 : ndarray, shape (agents, 2)
+        Gains of every agent.
+    threads : int, optional
+        Worker threads; default all cores for large runs, 1 below ``_THREADS_FROM`` agents.
+    chunk : int
+        Agents per chunk (upper bound).
+    out : ndarray, shape (n, agents, 4), optional
+        Where to write the states (e.g. a buffer reused across runs: the first write to
+        fresh memory costs page faults, on some machines more than the arithmetic).
+
+    Returns
+    -------
+    ndarray, shape (n, agents, 4)
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    N = x0.shape[0]
+    out = np.empty((len(t), N, 4)) if out is None else out
+    if threads is None:
+        threads = (os.cpu_count() or 1) if N >= _THREADS_FROM else 1
+    n_chunks = -(-N // chunk)
+    threads = max(1, min(threads, N))
+    n_chunks = -(-n_chunks // threads) * threads  # equal work per thread
+    size = -(-N // n_chunks)
+    bounds = [(lo, min(lo + size, N)) for lo in range(0, N, size)]
+
+    def work(b):
+        lo, hi = b
+        _fused_chunk(x0[lo:hi], t, references.chunk(lo, hi), r0[lo:hi], r1[lo:hi], config,
+                     out[:, lo:hi])
+
+    if threads > 1 and len(bounds) > 1:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            list(pool.map(work, bounds))
+    else:
+        for b in bounds:
+            work(b)
+    if not np.all(np.isfinite(out[-1])):
+        bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
+        raise FloatingPointError(f"simulation state became non-finite at step {bad}, t = {t[bad]}")
+    return out
+
+
+def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
+    """Integrate one chunk of agents; ``out`` (n, agents, 4) receives the states."""
+    mul, add, sub, div, tan = np.multiply, np.add, np.subtract, np.divide, np.tan
+    C = x0.shape[0]
+    S = np.ascontiguousarray(np.asarray(x0, dtype=float).T)  # (4, C): x, y, theta, v
+    Sst = np.empty_like(S)  # RK stage state
+    acc = np.empty_like(S)  # k1 + 2 k2 + 2 k3 + k4; derivative rows: vx, vy, omega, u_bar
+    kb = np.empty_like(S)  # k2, k3, k4
+    cs = np.empty((2, C))
+    c, s = cs
+    t1, t2 = np.empty((2, C))
+    dxy, txy = np.empty((2, 2, C))
+    dx, dy = dxy
+    R0 = np.ascontiguousarray(r0.T)
+    R1 = np.ascontiguousarray(r1.T)
+    Kb = np.empty((3, 2, C))  # K at half-steps 2k, 2k + 1, 2k + 2
+    vf2 = config.v_floor**2
+    wmax = config.omega_max
+    clip = np.isfinite(wmax)
+
+    def law(src, dst):
+        xy, th, v = src[:2], src[2], src[3]
+        vxy, vx, vy, om, ub = dst[:2], dst[0], dst[1], dst[2], dst[3]
+
+        def rhs(K):
+            # cos, sin from tau = tan(theta / 2): c = 2 / (1 + tau^2) - 1, s = tau (1 + c)
+            mul(th, 0.5, out=t1)
+            tan(t1, out=s)
+            mul(s, s, out=t1)
+            add(t1, 1.0, out=t1)
+            div(2.0, t1, out=t1)
+            sub(t1, 1.0, out=c)
+            mul(s, t1, out=s)
+            mul(v, c, out=vx)  # F' = v (cos, sin): also the plant's (dx/dt, dy/dt)
+            mul(v, s, out=vy)
+            # delta = K - rho1 F' - rho0 F  (eq. 27)
+            mul(R1, vxy, out=txy)
+            sub(K, txy, out=dxy)
+            mul(R0, xy, out=txy)
+            sub(dxy, txy, out=dxy)
+            # u_bar = delta . e_theta, omega = (delta . e_perp) v / max(v^2, v_floor^2)
+            mul(dx, c, out=ub)
+            mul(dy, s, out=t1)
+            add(ub, t1, out=ub)
+            mul(dy, c, out=t2)
+            mul(dx, s, out=t1)
+            sub(t2, t1, out=t2)
+            mul(t2, v, out=t2)
+            mul(v, v, out=t1)
+            np.maximum(t1, vf2, out=t1)
+            div(t2, t1, out=om)
+            if clip:
+                np.minimum(om, wmax, out=om)
+                np.maximum(om, -wmax, out=om)
+
+        return rhs
+
+    first = law(S, acc)
+    stage = law(Sst, kb)
+    out[0] = x0
+    fill(0, 1, Kb[0:1])
+    K0, K1, K2 = Kb
+    for k in range(len(t) - 1):
+        h = float(t[k + 1] - t[k])
+        fill(2 * k + 1, 2 * k + 3, Kb[1:3])
+        first(K0)
+        mul(acc, 0.5 * h, out=Sst)
+        add(Sst, S, out=Sst)
+        stage(K1)
+        add(acc, kb, out=acc)
+        add(acc, kb, out=acc)
+        mul(kb, 0.5 * h, out=Sst)
+        add(Sst, S, out=Sst)
+        stage(K1)
+        add(acc, kb, out=acc)
+        add(acc, kb, out=acc)
+        mul(kb, h, out=Sst)
+        add(Sst, S, out=Sst)
+        stage(K2)
+        add(acc, kb, out=acc)
+        mul(acc, h / 6.0, out=acc)
+        add(S, acc, out=S)
+        K0[...] = K2
+        out[k + 1] = S.T

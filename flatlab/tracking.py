@@ -278,28 +278,32 @@ def endogenous_inputs(
     clipped : ndarray of bool, shape (...)
         ``omega`` was clipped (``omega_max`` or wheel saturation) or ``u_bar`` held.
     """
-    config = ControllerConfig() if config is None else config
     delta = np.asarray(delta, dtype=float)
     state = np.asarray(state, dtype=float)
     theta, v = state[..., 2], state[..., 3]
-    c, s = np.cos(theta), np.sin(theta)
+    return _endogenous(delta, v, np.cos(theta), np.sin(theta), config, params)
+
+
+def _endogenous(delta, v, c, s, config, params):
+    """:func:`endogenous_inputs` given ``cos`` and ``sin`` of the heading."""
+    config = ControllerConfig() if config is None else config
     u_bar = delta[..., 0] * c + delta[..., 1] * s
     perp = delta[..., 1] * c - delta[..., 0] * s
     vf2 = config.v_floor**2
     v2 = v * v
     guarded = v2 < vf2
     omega_raw = perp * v / np.maximum(v2, vf2)
-    limit = np.full_like(v, config.omega_max)
     if config.saturate_wheels:
         p = RobotParams() if params is None else params
         v_max = p.wheel_speed_max * p.r
-        limit = np.minimum(limit, np.maximum(v_max - np.abs(v), 0.0) / p.b)
+        limit = np.minimum(config.omega_max, np.maximum(v_max - np.abs(v), 0.0) / p.b)
         hold = (np.abs(v) >= v_max) & (u_bar * v > 0)
         u_bar = np.where(hold, 0.0, u_bar)
+        omega = np.clip(omega_raw, -limit, limit)
+        clipped = (omega != omega_raw) | hold
     else:
-        hold = np.zeros_like(guarded)
-    omega = np.clip(omega_raw, -limit, limit)
-    clipped = (omega != omega_raw) | hold
+        omega = np.clip(omega_raw, -config.omega_max, config.omega_max)
+        clipped = omega != omega_raw
     return np.stack([u_bar, omega], axis=-1), guarded, clipped
 
 
@@ -319,13 +323,22 @@ def tracking_inputs(
     (e.g. an integral term). Returns ``(inputs, guarded, clipped)`` as
     :func:`endogenous_inputs`.
     """
+    return _tracking(state, ref, rho0, rho1, config, params, extra)[:3]
+
+
+def _tracking(state, ref, rho0, rho1, config=None, params=None, extra=None):
+    """:func:`tracking_inputs`, plus the flat velocity ``F' = v (cos, sin)`` (..., 2).
+
+    ``cos`` and ``sin`` of the heading are computed once, for the flat flag and
+    the endogenous transformation; ``F'`` is also the kinematic plant's
+    ``(dx/dt, dy/dt)``.
+    """
     state = np.asarray(state, dtype=float)
+    ref = np.asarray(ref, dtype=float)
     theta, v = state[..., 2], state[..., 3]
-    actual = np.stack(
-        [np.stack([state[..., 0], v * np.cos(theta)], -1),
-         np.stack([state[..., 1], v * np.sin(theta)], -1)], -2
-    )
-    delta = flat_feedback(ref, actual, rho0, rho1)
+    c, s = np.cos(theta), np.sin(theta)
+    vel = np.stack([v * c, v * s], -1)
+    delta = ref[..., 2] + rho1 * (ref[..., 1] - vel) + rho0 * (ref[..., 0] - state[..., :2])
     if extra is not None:
         delta = delta + extra
-    return endogenous_inputs(delta, state, config, params)
+    return (*_endogenous(delta, v, c, s, config, params), vel)
