@@ -56,8 +56,9 @@ def _simulate(args) -> int:
             _, result = run_scenario(sc)
             mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
     except FloatingPointError as exc:
-        return _fail(f"{args.scenario}: dt: the simulation diverged ({exc}); use a smaller dt "
-                     "or slower gains (fastest error pole * dt should stay well below 1)")
+        return _fail(f"{args.scenario}: the simulation diverged ({exc}); use a smaller dt or "
+                     "slower gains (fastest error pole * dt well below 1), or a shorter "
+                     "plant.delay")
     except ValueError as exc:  # e.g. dt vs duration, caught by the simulator
         return _fail(f"{args.scenario}: {exc}")
     doc = summary(sc, result)

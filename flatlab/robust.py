@@ -88,10 +88,15 @@ class Uncertainty:
     distribution: str = "uniform"
 
     def __post_init__(self) -> None:
+        # Normal draws are clipped at 3 sigma: a spread below 1/3 keeps every parameter > 0.
+        hi = 1.0 if self.distribution == "uniform" else 1.0 / 3.0
         for name in PERTURBABLE:
             x = check_nonnegative(f"uncertainty.{name} (relative spread)", getattr(self, name))
-            if x >= 1.0:
-                raise ValueError(f"uncertainty.{name} (relative spread) must be in [0, 1), got {x}")
+            if x >= hi:
+                raise ValueError(
+                    f"uncertainty.{name} (relative spread) must be in [0, {hi:.4g}) for the "
+                    f"{self.distribution} distribution, got {x}"
+                )
             object.__setattr__(self, name, x)
         if self.distribution not in DISTRIBUTIONS:
             raise ValueError(
@@ -123,9 +128,10 @@ class Integral:
     With the PD gains the error obeys ``e''' + rho1 e'' + rho0 e' + k_i e = 0``
     (Hurwitz iff all > 0 and ``rho1 rho0 > k_i``), so a constant acceleration
     disturbance leaves no steady error. Anti-windup: the integrator stops while
-    the turn rate is clipped (``omega_max`` or wheel saturation) and
-    ``|int e| <= limit``. It keeps integrating while the ``1/v`` guard is on:
-    a robot held at rest by friction is exactly the case it must resolve.
+    the turn rate is clipped (``omega_max`` or wheel saturation) or the torques
+    saturated at the previous step, and ``|int e| <= limit``. It keeps
+    integrating while the ``1/v`` guard is on: a robot held at rest by friction
+    is exactly the case it must resolve.
 
     Parameters
     ----------
@@ -241,6 +247,9 @@ class RobustSetup:
             raise ValueError(f"pose_noise must be 3 numbers (m, m, rad), got {self.pose_noise!r}")
         object.__setattr__(self, "pose_noise", noise)
         object.__setattr__(self, "delay", check_nonnegative("delay (s)", self.delay))
+        if 0 < self.delay < self.dt / 2:
+            raise ValueError(f"delay must be 0 or at least dt/2 = {self.dt / 2} s (whole control "
+                             f"periods), got {self.delay}")
         check_positive("omega_bandwidth", self.omega_bandwidth)
         for i, k in enumerate(self.wheel_pi):
             check_nonnegative(f"wheel_pi[{i}]", k)
@@ -381,6 +390,7 @@ def simulate_robust(
     nd = setup.delay_steps
     pending = [np.zeros((B, R, 2)) for _ in range(nd)]
     acc = _Accumulator(n, B, R, record)
+    torque_saturated = np.zeros((B, R), dtype=bool)  # at the previous control step
 
     def plant_rhs(tau):
         def f(_j, s):
@@ -400,7 +410,7 @@ def simulate_robust(
         refs, inputs, guarded, clipped = stage(planned[k], theta_dd[k], meas, extra)
         if ki is not None:  # conditional integration + clamp (anti-windup)
             e = refs[..., 0] - meas[..., :2]
-            hold = clipped[..., None]
+            hold = (clipped | torque_saturated)[..., None]
             integ = np.clip(integ + np.where(hold, 0.0, h * e), -setup.integral.limit,
                             setup.integral.limit)
         if setup.actuation == "computed_torque":
@@ -414,7 +424,10 @@ def simulate_robust(
             tau = kp * err + kip * pi_state
             pi_state = pi_state + h * err
             v_cmd = v_cmd + h * inputs[..., 0]
-        tau = np.clip(tau, -true.torque_max[..., None], true.torque_max[..., None])
+        limit = true.torque_max[..., None]
+        saturated = np.any(np.abs(tau) > limit, axis=-1)
+        tau = np.clip(tau, -limit, limit)
+        torque_saturated = saturated
         if nd:
             pending.append(tau)
             tau = pending.pop(0)

@@ -74,6 +74,8 @@ __all__ = [
 BEARING_FRAMES: tuple[str, ...] = ("leader", "follower")
 #: Accepted values of ``[formation] reference``.
 REFERENCES: tuple[str, ...] = ("planned", "measured")
+#: RK4 step / control period when a scenario gives no ``dt`` (flatlab.simulate.DEFAULT_DT).
+_DEFAULT_DT = 0.01
 #: Accepted values of ``[plant] model``, ``[plant] actuation``, ``[controller] variant``
 #: and ``[uncertainty] distribution``.
 PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
@@ -371,12 +373,14 @@ class UncertaintySpec:
     distribution: Literal["uniform", "normal"] = "uniform"
 
     def __post_init__(self) -> None:
+        _choice(self.distribution, "distribution", DISTRIBUTIONS)
+        # Normal draws are clipped at 3 sigma: a spread below 1/3 keeps every parameter > 0.
+        hi, shown = (1.0, "[0, 1)") if self.distribution == "uniform" else (1 / 3, "[0, 1/3)")
         for f in fields(self):
             if f.name == "distribution":
-                _choice(self.distribution, "distribution", DISTRIBUTIONS)
                 continue
-            x = _real(getattr(self, f.name), f.name, lo=-1e-300, hi=1.0, unit="(relative)",
-                      interval="[0, 1)")
+            x = _real(getattr(self, f.name), f.name, lo=-1e-300, hi=hi, unit="(relative)",
+                      interval=f"{shown} for the {self.distribution} distribution")
             object.__setattr__(self, f.name, max(x, 0.0))
 
     @property
@@ -529,9 +533,16 @@ class Scenario:
                 if used:
                     _fail(key, 'needs the dynamic plant: set [plant] model = "dynamic" '
                           '(the kinematic plant has no torques, friction or sensors to perturb)')
-        if self.dt is not None and self.plant.delay > 0 and self.plant.delay < self.dt / 2:
-            _fail("plant.delay", f"must be 0 or at least dt/2 = {_fmt(self.dt / 2)} s "
-                  "(delays are whole control periods)")
+        dt = _DEFAULT_DT if self.dt is None else self.dt
+        if 0 < self.plant.delay < dt / 2:
+            _fail("plant.delay", f"must be 0 or at least dt/2 = {_fmt(dt / 2)} s "
+                  "(delays are whole control periods of dt)")
+        if self.plant.model != "dynamic":
+            defaults = PlantSpec()
+            for key in ("actuation", "omega_bandwidth", "wheel_pi"):
+                if getattr(self.plant, key) != getattr(defaults, key):
+                    _fail(f"plant.{key}", 'applies only to the dynamic plant: set [plant] '
+                          'model = "dynamic" or remove the key')
         if self.controller.variant == "pid":
             gains = [("leader.gains", self.leader.gains)] + [
                 (f"followers[{i}].gains", f.gains) for i, f in enumerate(self.followers)]
@@ -703,7 +714,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         controller = _parse_simple(top.get("controller", {}), "controller", ControllerSpec)
         robot = _parse_robot(top.get("robot", {}))
         plant = _parse_simple(top.get("plant", {}), "plant", PlantSpec)
-        true_robot = (_parse_robot(top["true_robot"], "true_robot")
+        # The real robot is the nominal [robot] with what [true_robot] changes.
+        true_robot = (_parse_robot(top["true_robot"], "true_robot", base=robot)
                       if "true_robot" in top else None)
         uncertainty = _parse_simple(top.get("uncertainty", {}), "uncertainty", UncertaintySpec)
         noise = _parse_simple(top.get("noise", {}), "noise", NoiseSpec)
@@ -856,7 +868,7 @@ def _parse_simple(data: Any, path: str, cls: type) -> Any:
         return cls(**table)
 
 
-def _parse_robot(data: Any, path: str = "robot") -> RobotParams:
+def _parse_robot(data: Any, path: str = "robot", base: RobotParams | None = None) -> RobotParams:
     table = _table(data, path, _ROBOT_KEYS)
     for key, value in table.items():
         if not _is_real(value):
@@ -866,7 +878,7 @@ def _parse_robot(data: Any, path: str = "robot") -> RobotParams:
             RobotParams(**{key: value})
         except ValueError as err:
             _fail(f"{path}.{key}", _robot_message(str(err)))
-    return RobotParams(**table)
+    return RobotParams(**table) if base is None else replace(base, **table)
 
 
 def _robot_message(text: str) -> str:
