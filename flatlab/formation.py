@@ -252,11 +252,12 @@ class Formation:
         """
         if order < 1:  # the extension outside [t0, tf] needs the velocity
             return self.planned_jets(t, 1)[..., :1]
-        t = np.asarray(t, dtype=float)
+        shape = np.shape(t)
+        t = np.asarray(t, dtype=float).reshape(-1)
         tc, stopping, lead = self._leader_flag(t, order)
         K = lead.shape[-1]
         out = np.empty(t.shape + (self.n_robots, 2, order + 1))
-        out[..., 0, :, :] = lead[..., : order + 1]
+        out[:, 0, :, :] = lead[..., : order + 1]
         par = self.parent
         full = {0: lead}  # every order, for the robots others follow
         for level in self.levels[1:]:
@@ -268,27 +269,21 @@ class Formation:
             )
             k = theta.shape[-1]
             followed = np.isin(level, par)
-            # Followed robots keep every order (k, then nan: the orders this depth cannot
-            # provide); the others only those returned.
-            for sel, keep in ((followed, True), (~followed, False)):
-                if not sel.any():
-                    continue
-                width = k if keep else order + 1
-                robots, j = level[sel], inv[sel]
-                a = theta[..., j, :width] + self.bearings[robots][..., None] * (
-                    np.arange(width) == 0
-                )
+            if followed.any():  # every order (k, then nan: what this depth cannot provide)
+                robots, j = level[followed], inv[followed]
+                a = theta[..., j, :] + self.bearings[robots][..., None] * (np.arange(k) == 0)
                 s, c = jet_sin_cos(a)
                 l_ref = self.distances[robots][:, None]
-                jets = np.full(t.shape + (len(robots), 2, max(width, order + 1)), np.nan)
-                jets[..., 0, :width] = src[..., j, 0, :width] - l_ref * c
-                jets[..., 1, :width] = src[..., j, 1, :width] - l_ref * s
-                if keep:
-                    jets = np.concatenate([jets, np.full(jets.shape[:-1] + (K - k,), np.nan)], -1)
-                    full.update({r: jets[..., i, :, :] for i, r in enumerate(robots)})
-                out[..., robots, :, :] = jets[..., : order + 1]
+                jets = np.full(t.shape + (len(robots), 2, K), np.nan)
+                jets[..., 0, :k] = src[..., j, 0, :k] - l_ref * c
+                jets[..., 1, :k] = src[..., j, 1, :k] - l_ref * s
+                full.update({r: jets[..., i, :, :] for i, r in enumerate(robots)})
+                out[:, robots, :, :] = jets[..., : order + 1]
+            if not followed.all():  # the others: only the orders returned
+                _leaf_slots(out, level[~followed], inv[~followed], len(up) == 1, theta, src,
+                            self.distances, self.bearings)
         _extend_outside(out, t, tc)
-        return out
+        return out.reshape(shape + out.shape[1:])
 
     def _leader_flag(self, t: np.ndarray, order: int):
         """The leader's flag on ``t`` before the extension outside [t0, tf].
@@ -365,6 +360,34 @@ class Formation:
         derr = np.where(is_f, dist - np.nan_to_num(self.distances), 0.0)
         berr = np.where(is_f, wrap_angle(bear - np.nan_to_num(self.bearings)), 0.0)
         return derr, berr
+
+
+#: Samples x robots per block of the followers' slot arithmetic: its temporaries stay
+#: small enough to be reused instead of freshly mapped (page faults cost more than the
+#: arithmetic on large arrays).
+_BLOCK = 1 << 16
+
+
+def _leaf_slots(out, robots, j, single, theta, src, distances, bearings) -> None:
+    """Eq. (10) with jets for followers nobody follows, in time blocks, into ``out``.
+
+    ``theta`` (n, parents, K) and ``src`` (n, parents, 2, K + 1) are the parents'
+    heading and position jets, ``j`` each robot's parent among them (``single``:
+    all the same one, broadcast instead of gathered).
+    """
+    width = out.shape[-1]
+    mask = np.arange(width) == 0
+    bear = bearings[robots][:, None] * mask
+    l_ref = distances[robots][:, None]
+    contiguous = np.all(np.diff(robots) == 1)
+    idx = slice(robots[0], robots[-1] + 1) if contiguous else robots
+    step = max(1, _BLOCK // len(robots))
+    for lo in range(0, out.shape[0], step):
+        blk = slice(lo, lo + step)
+        th, p = (theta[blk, :1], src[blk, :1]) if single else (theta[blk][:, j], src[blk][:, j])
+        s, c = jet_sin_cos(th[..., :width] + bear)
+        out[blk, idx, 0, :] = p[..., 0, :width] - l_ref * c
+        out[blk, idx, 1, :] = p[..., 1, :width] - l_ref * s
 
 
 def _extend_outside(jets: np.ndarray, t: np.ndarray, tc: np.ndarray) -> None:

@@ -492,9 +492,9 @@ def simulate_formation(
 
         X = rk4(f, x0, t)
         planned, theta_dd = planned[0::2], theta_dd[0::2]
-    refs, inputs, guarded, clipped = stage(planned, theta_dd, X)
-    refs = np.broadcast_to(refs, X.shape[:-1] + refs.shape[-2:])  # one copy per trial
-    derr, berr = formation.formation_errors(X)
+    refs, inputs, guarded, clipped, derr, berr = _record_formation(
+        formation, stage, planned, theta_dd, X
+    )
     v = X[..., 3]
     omega = inputs[..., 1] if plant.kind == "kinematic" else X[..., 4]
     return FormationResult(
@@ -512,6 +512,33 @@ def simulate_formation(
         distance_error=derr,
         bearing_error=berr,
     )
+
+
+#: Samples x robots per block when recording a run: temporaries of this size are reused by
+#: the allocator, where fresh large ones cost page faults (more than the arithmetic).
+_BLOCK = 1 << 16
+
+
+def _record_formation(formation, stage, planned, theta_dd, X):
+    """References, inputs, guard flags and formation errors at every sample, in time blocks."""
+    shape = X.shape[:-1]
+    inputs = np.empty(shape + (2,))
+    guarded = np.empty(shape, dtype=bool)
+    clipped = np.empty(shape, dtype=bool)
+    derr, berr = np.empty(shape), np.empty(shape)
+    refs = None
+    step = max(1, _BLOCK // max(1, int(np.prod(shape[1:]))))
+    for lo in range(0, len(X), step):
+        b = slice(lo, lo + step)
+        given = planned[b]
+        r, inputs[b], guarded[b], clipped[b] = stage(given, theta_dd[b], X[b])
+        if r is not given:  # references built from the state: one copy per trial
+            refs = np.empty(shape + r.shape[-2:]) if refs is None else refs
+            refs[b] = r
+        derr[b], berr[b] = formation.formation_errors(X[b])
+    if refs is None:  # planned: shared by the trials
+        refs = np.broadcast_to(planned, shape + planned.shape[-2:])
+    return refs, inputs, guarded, clipped, derr, berr
 
 
 def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig):
