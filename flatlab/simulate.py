@@ -657,15 +657,41 @@ def simulate_open_loop(
 # come from one tan of the half angle (numpy's tan is vectorised, its cos and sin are not);
 # v cos(theta), v sin(theta) serve both the tracking law and the plant; and the reference
 # enters only through K = F_d'' + rho1 F_d' + rho0 F_d, the part of eq. (27) that does not
-# depend on the state. Agents are integrated in cache-sized chunks, on all cores (numpy
-# releases the GIL inside each operation; chunks never interact). The results equal the
-# general path's to rounding (~1e-15).
+# depend on the state. Agents are integrated in cache-sized chunks; large runs are split
+# over all cores, one forked process per core writing into shared memory (threads do not
+# help: the GIL is taken and released around each of the ~120 numpy calls per step, and the
+# hand-overs cost more than the arithmetic). The results equal the general path's to
+# rounding (~1e-14) and do not depend on the chunking or the number of processes.
 
 #: Agents (robots x trials) per chunk: enough to amortise numpy's per-call overhead, few
 #: enough for the chunk's ~50 rows of work arrays to stay in a 2 MB L2 cache.
-_CHUNK = 4096
-#: Fewer agents than this run on one thread (below it the GIL, not arithmetic, limits).
-_THREADS_FROM = 2048
+_CHUNK = 8192
+#: Agent-steps below which one process does the work (forking costs ~10-50 ms).
+_PARALLEL_FROM = 3_000_000
+
+
+def _default_workers(agents: int, steps: int) -> int:
+    """Processes for a fused run: every core for large runs where forking is safe, else 1."""
+    import multiprocessing as mp
+    import os
+
+    if agents * steps < _PARALLEL_FROM or agents < 2 * 1024 or not hasattr(os, "fork"):
+        return 1
+    if mp.current_process().daemon:  # a worker of a pool: no children allowed
+        return 1
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, agents // 1024))
+
+
+def _shared_empty(shape) -> np.ndarray:
+    """An uninitialised float array in anonymous shared memory (seen by forked children)."""
+    import mmap
+
+    n = int(np.prod(shape))
+    return np.frombuffer(mmap.mmap(-1, max(8 * n, 1)), dtype=float, count=n).reshape(shape)
 
 
 def _use_fused(plant: Plant, config: ControllerConfig) -> bool:
@@ -724,7 +750,7 @@ class _SlotReferences:
         return fill
 
 
-def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, threads=None,
+def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=None,
                chunk: int = _CHUNK, out: np.ndarray | None = None) -> np.ndarray:
     """RK4 of kinematic robots under the flat law: the fused equivalent of ``rk4(closed_loop_rhs)``.
 
@@ -735,42 +761,49 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, threads=N
     references : _TableReferences or _SlotReferences
     r0, r1 : ndarray, shape (agents, 2)
         Gains of every agent.
-    threads : int, optional
-        Worker threads; default all cores for large runs, 1 below ``_THREADS_FROM`` agents.
+    workers : int, optional
+        Processes sharing the agents; default :func:`_default_workers`.
     chunk : int
         Agents per chunk (upper bound).
     out : ndarray, shape (n, agents, 4), optional
-        Where to write the states (e.g. a buffer reused across runs: the first write to
-        fresh memory costs page faults, on some machines more than the arithmetic).
+        Where to write the states, e.g. a buffer reused across runs (the first write to
+        fresh memory costs page faults, on some machines more than the arithmetic). With
+        ``workers > 1`` it must be shared memory (:func:`_shared_empty`).
 
     Returns
     -------
     ndarray, shape (n, agents, 4)
     """
-    import os
-    from concurrent.futures import ThreadPoolExecutor
-
     N = x0.shape[0]
-    out = np.empty((len(t), N, 4)) if out is None else out
-    if threads is None:
-        threads = (os.cpu_count() or 1) if N >= _THREADS_FROM else 1
-    n_chunks = -(-N // chunk)
-    threads = max(1, min(threads, N))
-    n_chunks = -(-n_chunks // threads) * threads  # equal work per thread
-    size = -(-N // n_chunks)
-    bounds = [(lo, min(lo + size, N)) for lo in range(0, N, size)]
+    workers = _default_workers(N, len(t) - 1) if workers is None else max(1, min(workers, N))
+    if out is None:
+        out = np.empty((len(t), N, 4)) if workers == 1 else _shared_empty((len(t), N, 4))
+    share = -(-N // workers)
+    ranges = [(lo, min(lo + share, N)) for lo in range(0, N, share)]
 
-    def work(b):
-        lo, hi = b
-        _fused_chunk(x0[lo:hi], t, references.chunk(lo, hi), r0[lo:hi], r1[lo:hi], config,
-                     out[:, lo:hi])
+    def work(lo, hi):
+        size = -(-(hi - lo) // -(-(hi - lo) // chunk))  # equal chunks of at most `chunk`
+        for a in range(lo, hi, size):
+            b = min(a + size, hi)
+            _fused_chunk(x0[a:b], t, references.chunk(a, b), r0[a:b], r1[a:b], config,
+                         out[:, a:b])
 
-    if threads > 1 and len(bounds) > 1:
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            list(pool.map(work, bounds))
+    if len(ranges) > 1:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        procs = [ctx.Process(target=work, args=r, daemon=True) for r in ranges[1:]]
+        for p in procs:
+            p.start()
+        try:
+            work(*ranges[0])
+        finally:
+            for p in procs:
+                p.join()
+        if any(p.exitcode != 0 for p in procs):
+            raise RuntimeError("a worker process of the fused simulation kernel failed")
     else:
-        for b in bounds:
-            work(b)
+        work(*ranges[0])
     if not np.all(np.isfinite(out[-1])):
         bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
         raise FloatingPointError(f"simulation state became non-finite at step {bad}, t = {t[bad]}")
