@@ -814,7 +814,7 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
     """Integrate one chunk of agents; ``out`` (n, agents, 4) receives the states."""
     mul, add, sub, div, tan = np.multiply, np.add, np.subtract, np.divide, np.tan
     C = x0.shape[0]
-    S = np.ascontiguousarray(np.asarray(x0, dtype=float).T)  # (4, C): x, y, theta, v
+    S = np.array(np.asarray(x0, dtype=float).T, order="C")  # (4, C) x, y, theta, v: a copy
     Sst = np.empty_like(S)  # RK stage state
     acc = np.empty_like(S)  # k1 + 2 k2 + 2 k3 + k4; derivative rows: vx, vy, omega, u_bar
     kb = np.empty_like(S)  # k2, k3, k4
