@@ -1,4 +1,4 @@
-"""The ``flatlab`` command: ``simulate``, ``paper``, ``report``.
+"""The ``flatlab`` command: ``simulate``, ``paper``, ``report``, ``bench``.
 
 Errors in the input (a bad scenario file, a bad value) end with exit status 2
 and one message on stderr naming the file, the key and what is accepted; no
@@ -35,6 +35,9 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="execute the notebooks and render HTML")
     r.add_argument("--out", metavar="DIR", default="reports", help="output folder (reports)")
     r.add_argument("--notebooks", metavar="DIR", help="notebook folder (./notebooks)")
+    b = sub.add_parser("bench", help="time planning and simulation against python-control/scipy")
+    b.add_argument("--json", action="store_true", help="print the results as one JSON document")
+    b.add_argument("--quick", action="store_true", help="fewer robots and repeats (< 2 min)")
     return p
 
 
@@ -139,10 +142,21 @@ def _report(args) -> int:
     return report_main(argv)
 
 
+def _bench(args) -> int:
+    from .bench import format_report, run
+
+    def progress(msg: str) -> None:
+        print(f"flatlab bench: {msg} ...", file=sys.stderr, flush=True)
+
+    results = run(quick=args.quick, progress=progress)
+    print(json.dumps(results, indent=2) if args.json else format_report(results))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flatlab`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
-    handlers = {"simulate": _simulate, "paper": _paper, "report": _report}
+    handlers = {"simulate": _simulate, "paper": _paper, "report": _report, "bench": _bench}
     return handlers[args.command](args)
 
 
