@@ -350,16 +350,25 @@ class Formation:
             ``l - l_ref`` (m) and ``wrap(phi - phi_ref)`` (rad); 0 for the leader.
             The bearing is measured in :attr:`bearing_frame`.
         """
-        state = np.asarray(state, dtype=float)
-        par = np.where(self.parent < 0, 0, self.parent)
+        return _formation_errors(np.asarray(state, dtype=float), self._error_terms())
+
+    def _error_terms(self):
+        """The per-robot constants of :meth:`formation_errors` (once for many calls)."""
+        parent = self.parent
+        par = np.where(parent < 0, 0, parent)
         frame = par if self.bearing_frame == "leader" else np.arange(self.n_robots)
-        dist, bear = separation_bearing(
-            state[..., par, :2], state[..., :, :2], state[..., frame, 2]
+        return par, frame, parent >= 0, np.nan_to_num(self.distances), np.nan_to_num(
+            self.bearings
         )
-        is_f = self.parent >= 0
-        derr = np.where(is_f, dist - np.nan_to_num(self.distances), 0.0)
-        berr = np.where(is_f, wrap_angle(bear - np.nan_to_num(self.bearings)), 0.0)
-        return derr, berr
+
+
+def _formation_errors(state: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`Formation.formation_errors` given its :meth:`Formation._error_terms`."""
+    par, frame, is_f, l_ref, phi_ref = terms
+    dist, bear = separation_bearing(state[..., par, :2], state[..., :, :2], state[..., frame, 2])
+    derr = np.where(is_f, dist - l_ref, 0.0)
+    berr = np.where(is_f, wrap_angle(bear - phi_ref), 0.0)
+    return derr, berr
 
 
 #: Samples x robots per block of the followers' slot arithmetic: its temporaries stay
@@ -397,6 +406,18 @@ def _extend_outside(jets: np.ndarray, t: np.ndarray, tc: np.ndarray) -> None:
     times the plan was evaluated at. At a rest end the velocity is zero: every
     robot holds where it is.
     """
-    outside = (t - tc).reshape(t.shape + (1,) * (jets.ndim - t.ndim - 1))
+    d = t - tc
+    if t.ndim != 1:
+        _extend(jets, d)
+        return
+    rows = np.flatnonzero(d)  # only the samples outside (often none) are touched
+    if rows.size:
+        part = jets[rows]
+        _extend(part, d[rows])
+        jets[rows] = part
+
+
+def _extend(jets: np.ndarray, d: np.ndarray) -> None:
+    outside = d.reshape(d.shape + (1,) * (jets.ndim - d.ndim - 1))
     jets[..., 0] += outside * jets[..., 1]
     jets[..., 2:] *= (outside == 0)[..., None]

@@ -379,6 +379,7 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     bear = np.nan_to_num(formation.bearings)
     measured = formation.reference == "measured"
     own_frame = formation.bearing_frame == "follower"
+    levels = formation.levels
 
     def stage(planned, theta_dd, x, extra=None):
         if measured or own_frame:  # written per level below: one copy per trial
@@ -389,7 +390,7 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
         inputs = np.empty(shape + (2,))
         guarded = np.empty(shape, dtype=bool)
         clipped = np.empty(shape, dtype=bool)
-        for k, level in enumerate(formation.levels):
+        for k, level in enumerate(levels):
             if k > 0 and (measured or own_frame):
                 p = par[level]
                 if measured:
@@ -492,18 +493,16 @@ def simulate_formation(
 
         X = rk4(f, x0, t)
         planned, theta_dd = planned[0::2], theta_dd[0::2]
-    refs, inputs, guarded, clipped, derr, berr = _record_formation(
-        formation, stage, planned, theta_dd, X
+    refs, inputs, guarded, clipped, derr, berr, wheels = _record_formation(
+        formation, stage, planned, theta_dd, X, plant
     )
-    v = X[..., 3]
-    omega = inputs[..., 1] if plant.kind == "kinematic" else X[..., 4]
     return FormationResult(
         t=t,
         state=X,
         inputs=inputs,
         reference=refs,
         error=refs[..., 0] - X[..., :2],
-        wheel_speeds=wheel_speeds(v, omega, plant.params),
+        wheel_speeds=wheels,
         guarded=guarded,
         clipped=clipped,
         torques=plant.torques(X, inputs) if plant.kind == "dynamic" else None,
@@ -516,16 +515,20 @@ def simulate_formation(
 
 #: Samples x robots per block when recording a run: temporaries of this size are reused by
 #: the allocator, where fresh large ones cost page faults (more than the arithmetic).
-_BLOCK = 1 << 16
+_BLOCK = 1 << 18
 
 
-def _record_formation(formation, stage, planned, theta_dd, X):
-    """References, inputs, guard flags and formation errors at every sample, in time blocks."""
+def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant):
+    """References, inputs, guard flags, formation errors and wheel speeds, in time blocks."""
+    from .formation import _formation_errors
+
     shape = X.shape[:-1]
     inputs = np.empty(shape + (2,))
     guarded = np.empty(shape, dtype=bool)
     clipped = np.empty(shape, dtype=bool)
     derr, berr = np.empty(shape), np.empty(shape)
+    wheels = np.empty(shape + (2,))
+    terms = formation._error_terms()
     refs = None
     step = max(1, _BLOCK // max(1, int(np.prod(shape[1:]))))
     for lo in range(0, len(X), step):
@@ -535,10 +538,12 @@ def _record_formation(formation, stage, planned, theta_dd, X):
         if r is not given:  # references built from the state: one copy per trial
             refs = np.empty(shape + r.shape[-2:]) if refs is None else refs
             refs[b] = r
-        derr[b], berr[b] = formation.formation_errors(X[b])
+        derr[b], berr[b] = _formation_errors(X[b], terms)
+        omega = inputs[b, ..., 1] if plant.kind == "kinematic" else X[b, ..., 4]
+        wheels[b] = wheel_speeds(X[b, ..., 3], omega, plant.params)
     if refs is None:  # planned: shared by the trials
         refs = np.broadcast_to(planned, shape + planned.shape[-2:])
-    return refs, inputs, guarded, clipped, derr, berr
+    return refs, inputs, guarded, clipped, derr, berr, wheels
 
 
 def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig):
