@@ -672,7 +672,9 @@ def simulate_open_loop(
 #: enough for the chunk's ~50 rows of work arrays to stay in a 2 MB L2 cache.
 _CHUNK = 8192
 #: Agent-steps below which one process does the work (forking costs ~10-50 ms).
-_PARALLEL_FROM = 3_000_000
+_PARALLEL_FROM = 1_000_000
+#: Fewest agents per process.
+_AGENTS_PER_WORKER = 512
 
 
 def _default_workers(agents: int, steps: int) -> int:
@@ -680,15 +682,15 @@ def _default_workers(agents: int, steps: int) -> int:
     import multiprocessing as mp
     import os
 
-    if agents * steps < _PARALLEL_FROM or agents < 2 * 1024 or not hasattr(os, "fork"):
+    if agents * steps < _PARALLEL_FROM or not hasattr(os, "fork"):
         return 1
-    if mp.current_process().daemon:  # a worker of a pool: no children allowed
+    if mp.current_process().daemon:  # a worker of a multiprocessing pool
         return 1
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:
         cores = os.cpu_count() or 1
-    return max(1, min(cores, agents // 1024))
+    return max(1, min(cores, agents // _AGENTS_PER_WORKER))
 
 
 def _shared_empty(shape) -> np.ndarray:
@@ -794,25 +796,47 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
                          out[:, a:b])
 
     if len(ranges) > 1:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("fork")
-        procs = [ctx.Process(target=work, args=r, daemon=True) for r in ranges[1:]]
-        for p in procs:
-            p.start()
-        try:
-            work(*ranges[0])
-        finally:
-            for p in procs:
-                p.join()
-        if any(p.exitcode != 0 for p in procs):
-            raise RuntimeError("a worker process of the fused simulation kernel failed")
+        _in_forked_workers(work, ranges)
     else:
         work(*ranges[0])
     if not np.all(np.isfinite(out[-1])):
         bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
         raise FloatingPointError(f"simulation state became non-finite at step {bad}, t = {t[bad]}")
     return out
+
+
+def _in_forked_workers(work, ranges) -> None:
+    """``work(*ranges[0])`` here, every other range in a forked child (outputs: shared memory).
+
+    The children do nothing but ``work`` and leave with ``os._exit``: no interpreter
+    shutdown, no stream flushing (safe in a Jupyter kernel), no atexit handlers.
+    """
+    import os
+    import signal
+    import traceback
+
+    pids = []
+    try:
+        for r in ranges[1:]:
+            pid = os.fork()
+            if pid == 0:  # child
+                code = 0
+                try:
+                    work(*r)
+                except BaseException:
+                    os.write(2, traceback.format_exc().encode())
+                    code = 1
+                os._exit(code)
+            pids.append(pid)
+        work(*ranges[0])
+    except BaseException:
+        for pid in pids:
+            os.kill(pid, signal.SIGKILL)
+        raise
+    finally:
+        failed = [pid for pid in pids if os.waitpid(pid, 0)[1] != 0]
+    if failed:
+        raise RuntimeError("a worker process of the fused simulation kernel failed")
 
 
 def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
