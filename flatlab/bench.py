@@ -70,6 +70,11 @@ __all__ = [
     "scaling_case",
     "machine_info",
     "run",
+    "targets",
+    "planning_table",
+    "closed_loop_table",
+    "scaling_table",
+    "floor_text",
     "format_report",
     "plot_scaling",
 ]
@@ -828,55 +833,101 @@ def run(quick: bool = False, *, progress: Callable[[str], None] | None = None) -
 # --- report -------------------------------------------------------------------------------
 
 
+def targets(results: dict) -> list[dict]:
+    """Where the run stands against the performance targets.
+
+    Returns
+    -------
+    list of dict
+        ``{"target", "measured", "met"}`` for: planning >= 1,000x faster than
+        ``point_to_point`` + ``eval`` (largest N, rest-to-rest and general), closed
+        loop >= 50x faster than python-control at the largest formation (default and
+        matched tolerances), flatlab's closed-loop error no worse than python-control's
+        at its defaults, and <= 100 ns per robot-step at the largest scaling size
+        (fused kernel on all cores).
+    """
+    out = []
+    for kind in ("rest", "general"):
+        cases = [c for c in results["planning"] if c["kind"] == kind]
+        if cases:
+            c = max(cases, key=lambda c: c["robots"])
+            r = c["ratios"]["point_to_point + eval"]
+            out.append({"target": f"planning ({kind}, N = {c['robots']}) >= 1000x faster than "
+                                  "point_to_point + eval", "measured": f"{r:.0f}x",
+                        "met": r >= 1000})
+    if results.get("closed_loop"):
+        c = max(results["closed_loop"], key=lambda c: c["robots"])
+        flat = next(iter(c["methods"].values()))
+        for label in ("default tolerances", "matched to flatlab"):
+            name = f"python-control interconnect, {label}"
+            if name in c["ratios"]:
+                r = c["ratios"][name]
+                out.append({"target": f"closed loop ({c['robots']} robots) >= 50x faster than "
+                                      f"python-control ({label})", "measured": f"{r:.1f}x",
+                            "met": r >= 50})
+        name = "python-control interconnect, default tolerances"
+        if name in c["methods"]:
+            e = c["methods"][name]["error"]
+            out.append({"target": f"closed-loop error ({c['robots']} robots) no worse than "
+                                  "python-control's defaults",
+                        "measured": f"{flat['error']:.1e} m vs {e:.1e} m",
+                        "met": flat["error"] <= e})
+    if results.get("scaling"):
+        row = max(results["scaling"]["rows"], key=lambda r: r["robots"])
+        ns = min(row["kernel_all_cores"], row["kernel_1_process"])
+        out.append({"target": f"<= 100 ns per robot-step at {row['robots']} robots (RK4, "
+                              "kinematic plant)",
+                    "measured": f"{row['kernel_all_cores']:.0f} ns on "
+                                f"{results['scaling']['cores']} cores, "
+                                f"{row['kernel_1_process']:.0f} ns on one",
+                    "met": ns <= 100})
+    return out
+
+
+
 def _fmt_s(s: float) -> str:
     return f"{s * 1e3:9.3f} ms" if s < 1 else f"{s:9.3f} s "
 
 
-def format_report(results: dict) -> str:
-    """The results of :func:`run` as plain-text tables."""
-    m = results["machine"]
-    lines = [f"flatlab bench{' --quick' if results.get('quick') else ''}: {m['cpu']}, "
-             f"{m['cores']} cores, load {m['load_average']}; Python {m['python']}, numpy "
-             f"{m['numpy']}, scipy {m['scipy']}, control {m['control']}", ""]
-    lines.append("Planning (plan + evaluate state and inputs at "
-                 f"{results['planning'][0]['samples']} samples); accuracy of the first "
-                 "robot's plan against its inputs replayed through the ODE (tight solve_ivp)")
-    head = f"  {'case':<26}{'method':<38}{'time':>12}{'x flatlab':>11}{'plan vs ODE':>13}" \
-           f"{'goal miss':>11}"
-    lines.append(head)
-    for case in results["planning"]:
+def planning_table(cases: list[dict]) -> str:
+    """Planning cases (:func:`planning_case`) as a text table."""
+    lines = [f"Planning (plan + evaluate state and inputs at {cases[0]['samples']} samples); "
+             "accuracy of the first robot's plan: its inputs replayed through the ODE "
+             "(tight solve_ivp)",
+             f"  {'case':<20}{'method':<46}{'time':>12}{'x flatlab':>11}{'plan vs ODE':>13}"
+             f"{'goal miss':>11}"]
+    for case in cases:
         for name, r in case["methods"].items():
             ratio = case["ratios"].get(name)
             timed = "" if r["robots_timed"] == case["robots"] else f" ({r['robots_timed']} timed)"
             lines.append(
-                f"  {case['kind'] + ', N = ' + str(case['robots']):<26}{name + timed:<38}"
+                f"  {case['kind'] + ', N = ' + str(case['robots']):<20}{name + timed:<46}"
                 f"{_fmt_s(r['seconds']):>12}{'' if ratio is None else f'{ratio:10.0f}x':>11}"
                 f"{_err(r.get('consistency')):>13}{_err(r.get('goal_miss')):>11}")
-    lines.append("")
-    lines.append("Closed loop, 15 s (error: max position distance to the tight reference)")
-    lines.append(f"  {'robots':<8}{'method':<58}{'time':>12}{'x flatlab':>11}{'error (m)':>11}")
-    for case in results["closed_loop"]:
+    return "\n".join(lines)
+
+
+def closed_loop_table(cases: list[dict]) -> str:
+    """Closed-loop cases (:func:`closed_loop_case`) as a text table."""
+    lines = [f"Closed loop, {cases[0]['duration']:g} s (error: max position distance to the "
+             "tight reference, all robots and samples)",
+             f"  {'robots':<8}{'method':<58}{'time':>12}{'x flatlab':>11}{'error (m)':>11}"]
+    for case in cases:
         for name, r in case["methods"].items():
             ratio = case["ratios"].get(name)
-            lines.append(f"  {case['robots']:<8}{name:<58}{_fmt_s(r['seconds']):>12}"
+            tol = r.get("tolerances")
+            label = name if tol is None or "default" in name else f"{name} (rtol {tol['rtol']:g})"
+            lines.append(f"  {case['robots']:<8}{label:<58}{_fmt_s(r['seconds']):>12}"
                          f"{'' if ratio is None else f'{ratio:10.1f}x':>11}{_err(r['error']):>11}")
-    th, fl = results["throughput"], results["kernel_floor"]
-    lines.append("")
-    lines.append(f"numpy on this machine: {th['call_ns']:.0f} ns per ufunc call, "
-                 f"{th['pass_ns_per_element']:.2f} ns per element pass, tan "
-                 f"{th['tan_ns_per_element']:.2f} ns, sin {th['sin_ns_per_element']:.2f} ns; "
-                 f"matmul {th['gflops_matmul']:.0f} GFLOP/s")
-    lines.append(f"fused kernel floor: {fl['numpy_floor']:.0f} ns per robot-step with numpy "
-                 f"({fl['passes_per_step']} passes, {fl['tan_per_step']} tan, "
-                 f"{fl['calls_per_step']} calls per step), {fl['arithmetic']:.1f} ns for its "
-                 f"{fl['flops_per_step']} flops at {fl['gflops_per_core']:.0f} GFLOP/s (one "
-                 "core's share of the matmul rate)")
-    sc = results["scaling"]
-    lines.append("")
-    lines.append(f"Scaling, ns per robot-step ({sc['steps']} RK4 steps, kinematic plant)")
+    return "\n".join(lines)
+
+
+def scaling_table(sc: dict) -> str:
+    """A scaling case (:func:`scaling_case`) as a text table, ns per robot-step."""
     many = f"kernel {sc['cores']} processes"
-    lines.append(f"  {'robots':>7}{'kernel 1 process':>18}{many:>21}"
-                 f"{'simulate_formation':>20}{'general path':>14}")
+    lines = [f"Scaling, ns per robot-step ({sc['steps']} RK4 steps, kinematic plant)",
+             f"  {'robots':>7}{'kernel 1 process':>18}{many:>21}"
+             f"{'simulate_formation':>20}{'general path':>14}"]
     for r in sc["rows"]:
         lines.append(f"  {r['robots']:>7}{r['kernel_1_process']:>18.1f}"
                      f"{r['kernel_all_cores']:>21.1f}{_ns(r.get('simulate_formation')):>20}"
@@ -884,8 +935,38 @@ def format_report(results: dict) -> str:
     for b in sc["batches"]:
         lines.append(f"  batch {b['trials']} trials x {b['robots']} robots: "
                      f"{b['kernel_all_cores']:.1f} ns per robot-trial-step (kernel, all cores)")
-    lines.append(f"\n(run took {results['seconds']:.0f} s)")
     return "\n".join(lines)
+
+
+def floor_text(throughput: dict, floor: dict) -> str:
+    """numpy's measured throughput and the fused kernel's floor, two lines of text."""
+    th, fl = throughput, floor
+    return (f"numpy on this machine: {th['call_ns']:.0f} ns per ufunc call, "
+            f"{th['pass_ns_per_element']:.2f} ns per element pass, tan "
+            f"{th['tan_ns_per_element']:.2f} ns, sin {th['sin_ns_per_element']:.2f} ns; "
+            f"matmul {th['gflops_matmul']:.0f} GFLOP/s\n"
+            f"fused kernel floor: {fl['numpy_floor']:.0f} ns per robot-step with numpy "
+            f"({fl['passes_per_step']} passes, {fl['tan_per_step']} tan, "
+            f"{fl['calls_per_step']} calls per step), {fl['arithmetic']:.1f} ns for its "
+            f"{fl['flops_per_step']} flops at {fl['gflops_per_core']:.0f} GFLOP/s (one core's "
+            "share of the matmul rate)")
+
+
+def format_report(results: dict) -> str:
+    """The results of :func:`run` as plain-text tables."""
+    m = results["machine"]
+    parts = [f"flatlab bench{' --quick' if results.get('quick') else ''}: {m['cpu']}, "
+             f"{m['cores']} cores, load {m['load_average']}; Python {m['python']}, numpy "
+             f"{m['numpy']}, scipy {m['scipy']}, control {m['control']}",
+             planning_table(results["planning"]),
+             closed_loop_table(results["closed_loop"]),
+             floor_text(results["throughput"], results["kernel_floor"]),
+             scaling_table(results["scaling"]),
+             "Targets\n" + "\n".join(
+                 f"  [{'met' if tg['met'] else 'NOT met'}] {tg['target']}: {tg['measured']}"
+                 for tg in targets(results)),
+             f"(run took {results['seconds']:.0f} s)"]
+    return "\n\n".join(parts)
 
 
 def _err(x) -> str:

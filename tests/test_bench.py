@@ -223,6 +223,31 @@ def test_fused_kernel_is_independent_of_chunks_and_processes():
     np.testing.assert_allclose(one, general, rtol=0, atol=1e-12)
 
 
+def test_forked_workers_write_shared_memory_and_report_failures(capfd):
+    out = sim._shared_empty((4,))
+
+    def work(lo, hi):
+        out[lo:hi] = np.arange(lo, hi)
+
+    sim._in_forked_workers(work, [(0, 1), (1, 3), (3, 4)])
+    np.testing.assert_array_equal(out, [0, 1, 2, 3])
+
+    def fails_in_a_child(lo, hi):
+        if lo == 1:
+            raise ValueError("child failure")
+
+    with pytest.raises(RuntimeError, match="worker process"):
+        sim._in_forked_workers(fails_in_a_child, [(0, 1), (1, 2)])
+    assert "child failure" in capfd.readouterr().err
+
+    def fails_here(lo, hi):
+        if lo == 0:
+            raise KeyError("parent failure")
+
+    with pytest.raises(KeyError):
+        sim._in_forked_workers(fails_here, [(0, 1), (1, 2)])
+
+
 def test_fused_kernel_leaves_its_input_alone():
     fm = Formation(paper.leader_trajectory(), paper.formation().leader_gains, ())
     x0 = formation_initial_state(fm, [[0.1, 0.0, 0.2]])
