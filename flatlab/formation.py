@@ -140,6 +140,7 @@ class Formation:
     leader_name: str = "leader"
     v_floor: float = 0.01
     _order: tuple[int, ...] = field(init=False, repr=False)
+    _ends_moving: tuple[bool, bool] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "followers", tuple(self.followers))
@@ -176,6 +177,10 @@ class Formation:
             placed |= {self.followers[i].name for i in ready}
             pending = [i for i in pending if i not in ready]
         object.__setattr__(self, "_order", tuple(order))
+        tr = self.trajectory
+        speed = np.linalg.norm(tr.flag(np.array([tr.t0, tr.tf]), 1)[..., 1], axis=-1)
+        moving = speed > 1e-9 * tr.speed_scale  # does the plan start / end moving?
+        object.__setattr__(self, "_ends_moving", (bool(moving[0]), bool(moving[1])))
 
     # --- structure --------------------------------------------------------------------
     @property
@@ -298,8 +303,7 @@ class Formation:
         top = max(order, tr.degree) + int(self.depth.max())
         # Outside [t0, tf]: a plan that ends (or starts) moving is extended at constant
         # velocity and the slots follow it; one at rest holds every robot where it is.
-        speed = np.linalg.norm(tr.flag(np.array([tr.t0, tr.tf]), 1)[..., 1], axis=-1)
-        moving = speed > 1e-9 * tr.speed_scale
+        moving = self._ends_moving
         direct = ((t > tr.tf) & moving[1]) | ((t < tr.t0) & moving[0])
         tc = np.where(direct, t, np.clip(t, tr.t0, tr.tf))
         stopping = (tc >= tr.tf) & ~moving[1]

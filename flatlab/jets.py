@@ -20,7 +20,13 @@ __all__ = ["jet_mul", "jet_div", "jet_sin_cos", "heading_jet"]
 def _orders_first(*arrays: np.ndarray) -> list[np.ndarray]:
     """Broadcast, then copy with the derivative axis first: every order a contiguous slab."""
     arrays = np.broadcast_arrays(*(np.asarray(x, float) for x in arrays))
-    return [np.ascontiguousarray(np.moveaxis(x, -1, 0)) for x in arrays]
+    n = arrays[0].ndim
+    return [np.ascontiguousarray(x.transpose((n - 1,) + tuple(range(n - 1)))) for x in arrays]
+
+
+def _orders_last(x: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`_orders_first` (a view)."""
+    return x.transpose(tuple(range(1, x.ndim)) + (0,))
 
 
 def jet_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -30,7 +36,7 @@ def jet_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     for k in range(a.shape[0]):
         for i in range(k + 1):
             out[k] += comb(k, i) * a[i] * b[k - i]
-    return np.moveaxis(out, 0, -1)
+    return _orders_last(out)
 
 
 def jet_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -42,7 +48,7 @@ def jet_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         for i in range(1, k + 1):
             acc -= comb(k, i) * b[i] * out[k - i]
         out[k] = acc / b[0]
-    return np.moveaxis(out, 0, -1)
+    return _orders_last(out)
 
 
 def jet_sin_cos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +62,7 @@ def jet_sin_cos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             w = comb(k - 1, i) * a[k - i]
             s[k] += w * c[i]
             c[k] -= w * s[i]
-    return np.moveaxis(s, 0, -1), np.moveaxis(c, 0, -1)
+    return _orders_last(s), _orders_last(c)
 
 
 def heading_jet(
