@@ -297,11 +297,15 @@ def simulate_tracking(
         table = _TableReferences(refs.reshape(len(refs), R, 2, -1)[..., :3],
                                  np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2)),
                                  np.arange(R))
-        X = _fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
-                       np.broadcast_to(rho1, (R, 2)), config).reshape((len(t),) + x0.shape)
+        X, inputs, raw = _fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
+                                    np.broadcast_to(rho1, (R, 2)), config, record_inputs=True)
+        shape = (len(t),) + x0.shape[:-1]
+        X = X.reshape(shape + (4,))
+        recorded = _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
     else:
         X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t)
-    return _record(plant, t, X, refs[0::2], rho0, rho1, config)
+        recorded = None
+    return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded)
 
 
 def _initial_state(trajs, initial, n_states: int, t0: float, single: bool) -> np.ndarray:
@@ -326,8 +330,10 @@ def _initial_state(trajs, initial, n_states: int, t0: float, single: bool) -> np
     return x0[0] if single else x0
 
 
-def _record(plant: Plant, t, X, refs, rho0, rho1, config) -> TrackingResult:
-    inputs, guarded, clipped = tracking_inputs(X, refs, rho0, rho1, config, plant.model)
+def _record(plant: Plant, t, X, refs, rho0, rho1, config, recorded=None) -> TrackingResult:
+    if recorded is None:
+        recorded = tracking_inputs(X, refs, rho0, rho1, config, plant.model)
+    inputs, guarded, clipped = recorded
     v = X[..., 3]
     actual = np.stack([X[..., 0], X[..., 1]], -1)
     error = refs[..., 0] - actual
@@ -481,8 +487,9 @@ def simulate_formation(
         theta_dd = np.zeros(jets.shape[:2])
     planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
     theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
+    recorded = None
     if fused:
-        X = _fused_formation(formation, x0, t, config)
+        X, recorded = _fused_formation(formation, x0, t, config)
     else:
         if planned_frame:
             f = closed_loop_rhs(plant, planned, rho0, rho1, config)
@@ -494,7 +501,7 @@ def simulate_formation(
         X = rk4(f, x0, t)
         planned, theta_dd = planned[0::2], theta_dd[0::2]
     refs, inputs, guarded, clipped, derr, berr, wheels = _record_formation(
-        formation, stage, planned, theta_dd, X, plant
+        formation, stage, planned, theta_dd, X, plant, recorded
     )
     return FormationResult(
         t=t,
@@ -518,14 +525,21 @@ def simulate_formation(
 _BLOCK = 1 << 18
 
 
-def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant):
-    """References, inputs, guard flags, formation errors and wheel speeds, in time blocks."""
+def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recorded=None):
+    """References, inputs, guard flags, formation errors and wheel speeds, in time blocks.
+
+    ``recorded``: ``(inputs, guarded, clipped)`` already known (fused kernel), with
+    planned references: the law is not evaluated again.
+    """
     from .formation import _formation_errors
 
     shape = X.shape[:-1]
-    inputs = np.empty(shape + (2,))
-    guarded = np.empty(shape, dtype=bool)
-    clipped = np.empty(shape, dtype=bool)
+    if recorded is None:
+        inputs = np.empty(shape + (2,))
+        guarded = np.empty(shape, dtype=bool)
+        clipped = np.empty(shape, dtype=bool)
+    else:
+        inputs, guarded, clipped = recorded
     derr, berr = np.empty(shape), np.empty(shape)
     wheels = np.empty(shape + (2,))
     terms = formation._error_terms()
@@ -534,7 +548,10 @@ def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant):
     for lo in range(0, len(X), step):
         b = slice(lo, lo + step)
         given = planned[b]
-        r, inputs[b], guarded[b], clipped[b] = stage(given, theta_dd[b], X[b])
+        if recorded is None:
+            r, inputs[b], guarded[b], clipped[b] = stage(given, theta_dd[b], X[b])
+        else:
+            r = given
         if r is not given:  # references built from the state: one copy per trial
             refs = np.empty(shape + r.shape[-2:]) if refs is None else refs
             refs[b] = r
@@ -547,7 +564,10 @@ def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant):
 
 
 def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig):
-    """States ``(n, [batch,] robots, 4)`` of a planned, leader-frame formation (fused kernel)."""
+    """States ``(n, [batch,] robots, 4)`` of a planned, leader-frame formation (fused kernel).
+
+    Also returns ``(inputs, guarded, clipped)`` at every sample.
+    """
     R = formation.n_robots
     agents = x0.reshape(-1, 4)
     robot = np.tile(np.arange(R), len(agents) // R)
@@ -559,8 +579,11 @@ def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: Controlle
                                np.nan_to_num(formation.bearings), rho0, rho1, robot)
     else:
         refs = _TableReferences(formation.planned_jets(th, 3)[..., :3], rho0, rho1, robot)
-    X = _fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config)
-    return X.reshape((len(t),) + x0.shape)
+    X, inputs, raw = _fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config,
+                                record_inputs=True)
+    shape = (len(t),) + x0.shape[:-1]
+    X = X.reshape(shape + (4,))
+    return X, _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
 
 
 def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.ndarray:
@@ -758,7 +781,8 @@ class _SlotReferences:
 
 
 def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=None,
-               chunk: int = _CHUNK, out: np.ndarray | None = None) -> np.ndarray:
+               chunk: int = _CHUNK, out: np.ndarray | None = None,
+               record_inputs: bool = False):
     """RK4 of kinematic robots under the flat law: the fused equivalent of ``rk4(closed_loop_rhs)``.
 
     Parameters
@@ -776,15 +800,23 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
         Where to write the states, e.g. a buffer reused across runs (the first write to
         fresh memory costs page faults, on some machines more than the arithmetic). With
         ``workers > 1`` it must be shared memory (:func:`_shared_empty`).
+    record_inputs : bool
+        Also return the law's inputs at every sample.
 
     Returns
     -------
-    ndarray, shape (n, agents, 4)
+    states : ndarray, shape (n, agents, 4)
+    inputs : ndarray, shape (n, agents, 2)
+        ``[u_bar, omega]`` (with ``record_inputs``).
+    omega_raw : ndarray, shape (n, agents)
+        ``omega`` before the ``omega_max`` clip (with ``record_inputs``).
     """
     N = x0.shape[0]
     workers = _default_workers(N, len(t) - 1) if workers is None else max(1, min(workers, N))
-    if out is None:
-        out = np.empty((len(t), N, 4)) if workers == 1 else _shared_empty((len(t), N, 4))
+    new = np.empty if workers == 1 else _shared_empty
+    out = new((len(t), N, 4)) if out is None else out
+    inputs = new((len(t), N, 2)) if record_inputs else None
+    raw = new((len(t), N)) if record_inputs else None
     share = -(-N // workers)
     ranges = [(lo, min(lo + share, N)) for lo in range(0, N, share)]
 
@@ -793,7 +825,8 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
         for a in range(lo, hi, size):
             b = min(a + size, hi)
             _fused_chunk(x0[a:b], t, references.chunk(a, b), r0[a:b], r1[a:b], config,
-                         out[:, a:b])
+                         out[:, a:b], None if inputs is None else inputs[:, a:b],
+                         None if raw is None else raw[:, a:b])
 
     if len(ranges) > 1:
         _in_forked_workers(work, ranges)
@@ -802,7 +835,13 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
     if not np.all(np.isfinite(out[-1])):
         bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
         raise FloatingPointError(f"simulation state became non-finite at step {bad}, t = {t[bad]}")
-    return out
+    return (out, inputs, raw) if record_inputs else out
+
+
+def _recorded_law(X, inputs, raw, config: ControllerConfig):
+    """``(inputs, guarded, clipped)`` of a fused run, as :func:`tracking_inputs` flags them."""
+    v = X[..., 3]
+    return inputs, v * v < config.v_floor**2, inputs[..., 1] != raw
 
 
 def _in_forked_workers(work, ranges) -> None:
@@ -839,8 +878,14 @@ def _in_forked_workers(work, ranges) -> None:
         raise RuntimeError("a worker process of the fused simulation kernel failed")
 
 
-def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
-    """Integrate one chunk of agents; ``out`` (n, agents, 4) receives the states."""
+def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None,
+                 raw=None) -> None:
+    """Integrate one chunk of agents; ``out`` (n, agents, 4) receives the states.
+
+    ``inputs`` (n, agents, 2), optional, receives the law's ``[u_bar, omega]`` at every
+    sample (the first RK4 stage evaluates them there) and ``raw`` (n, agents) ``omega``
+    before the clip.
+    """
     mul, add, sub, div, tan = np.multiply, np.add, np.subtract, np.divide, np.tan
     C = x0.shape[0]
     S = np.array(np.asarray(x0, dtype=float).T, order="C")  # (4, C) x, y, theta, v: a copy
@@ -863,7 +908,7 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
         xy, th, v = src[:2], src[2], src[3]
         vxy, vx, vy, om, ub = dst[:2], dst[0], dst[1], dst[2], dst[3]
 
-        def rhs(K):
+        def rhs(K, raw=None):
             # cos, sin from tau = tan(theta / 2): c = 2 / (1 + tau^2) - 1, s = tau (1 + c)
             mul(th, 0.5, out=t1)
             tan(t1, out=s)
@@ -890,6 +935,8 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
             mul(v, v, out=t1)
             np.maximum(t1, vf2, out=t1)
             div(t2, t1, out=om)
+            if raw is not None:
+                np.copyto(raw, om)
             if clip:
                 np.minimum(om, wmax, out=om)
                 np.maximum(om, -wmax, out=om)
@@ -901,10 +948,20 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
     out[0] = x0
     fill(0, 1, Kb[0:1])
     K0, K1, K2 = Kb
+    record = inputs is not None
+
+    def keep(k):  # acc holds [.., .., omega, u_bar] at sample k
+        inputs[k, :, 0] = acc[3]
+        inputs[k, :, 1] = acc[2]
+
     for k in range(len(t) - 1):
         h = float(t[k + 1] - t[k])
         fill(2 * k + 1, 2 * k + 3, Kb[1:3])
-        first(K0)
+        if record:
+            first(K0, raw[k])
+            keep(k)
+        else:
+            first(K0)
         mul(acc, 0.5 * h, out=Sst)
         add(Sst, S, out=Sst)
         stage(K1)
@@ -923,3 +980,6 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out) -> None:
         add(S, acc, out=S)
         K0[...] = K2
         out[k + 1] = S.T
+    if record:
+        first(K0, raw[-1])
+        keep(len(t) - 1)
