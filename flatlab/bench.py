@@ -982,20 +982,26 @@ def plot_scaling(results: dict, ax=None):
     import matplotlib.pyplot as plt
 
     sc = results["scaling"] if "scaling" in results else results
-    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(7.0, 4.5))
+    fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(7.5, 5.5))
     rows = sc["rows"]
     for key, label, style in (
         ("general_path", "general path (rk4 + closed_loop_rhs)", "s-"),
-        ("simulate_formation", "simulate_formation (whole run, results recorded)", "o-"),
+        ("simulate_formation", "simulate_formation (whole run)", "o-"),
         ("kernel_1_process", "fused kernel, 1 process", "^-"),
         ("kernel_all_cores", f"fused kernel, {sc.get('cores', 'all')} processes", "v-"),
     ):
         pts = [(r["robots"], r[key]) for r in rows if key in r]
         if pts:
             ax.loglog(*zip(*pts, strict=True), style, label=label)
+    batches = sc.get("batches", [])
+    if batches:
+        ax.loglog([b["trials"] * b["robots"] for b in batches],
+                  [b["kernel_all_cores"] for b in batches], "D", color="0.3", mfc="none",
+                  label="fused kernel, batches (trials x robots)")
     ax.axhline(100.0, color="k", ls=":", lw=1, label="target: 100 ns")
-    ax.set_xlabel("robots")
+    ax.set_xlabel("robots (robots x trials for the batches)")
     ax.set_ylabel("wall time per robot-step (ns)")
     ax.set_title(f"Cost of one RK4 step of one robot ({sc['steps']} steps)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
+    fig.tight_layout()
     return fig
