@@ -64,6 +64,7 @@ def _plain(markdown: str) -> str:
     text = re.sub(r"<[^>]+>", "", text)  # HTML tags
     text = re.sub(r"(?<!\w)(\*\*|__|\*|_)(?=\S)(.+?)(?<=\S)\1(?!\w)", r"\2", text)  # emphasis
     text = re.sub(r"^\s*(?:[-*+>]|\d+\.)\s+", "", text, flags=re.M).replace("`", "")
+    text = re.sub(r"\$([^$]*)\$", lambda m: m.group(1).replace("\\", ""), text)  # inline math
     return " ".join(text.split())
 
 
