@@ -33,6 +33,7 @@ actual flat output), with the heading acceleration taken from the plan.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -154,7 +155,7 @@ class Formation:
             )
         check_positive("v_floor", self.v_floor)
         names = [self.leader_name] + [f.name for f in self.followers]
-        dup = {n for n in names if names.count(n) > 1}
+        dup = {n for n, k in Counter(names).items() if k > 1}
         if dup:
             raise ValueError(f"robot names must be unique, repeated: {sorted(dup)}")
         by_name = {f.name: f for f in self.followers}
@@ -175,7 +176,8 @@ class Formation:
                 raise ValueError(f"followers form a cycle: {' -> '.join(cycle)}")
             order += ready
             placed |= {self.followers[i].name for i in ready}
-            pending = [i for i in pending if i not in ready]
+            done = set(ready)
+            pending = [i for i in pending if i not in done]
         object.__setattr__(self, "_order", tuple(order))
         tr = self.trajectory
         speed = np.linalg.norm(tr.flag(np.array([tr.t0, tr.tf]), 1)[..., 1], axis=-1)
