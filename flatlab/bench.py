@@ -63,6 +63,7 @@ __all__ = [
     "planning_case",
     "formation_of",
     "formation_ode",
+    "formation_ode_tabulated",
     "python_control_formation",
     "closed_loop_case",
     "numpy_throughput",
@@ -456,6 +457,32 @@ def formation_ode(formation: Formation, config: ControllerConfig | None = None):
     return f
 
 
+def formation_ode_tabulated(formation: Formation, t: np.ndarray,
+                            config: ControllerConfig | None = None):
+    """Like :func:`formation_ode`, with the references tabulated on the grid ``t`` (uniform).
+
+    Between samples they are interpolated linearly, as python-control does with the
+    sampled input signals of :func:`python_control_formation`: a cheap right-hand side,
+    at the price of the interpolation error.
+    """
+    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
+    rho0, rho1, R = formation.rho0, formation.rho1, formation.n_robots
+    t = np.asarray(t, dtype=float)
+    table = formation.planned_references(t)
+    h, last = float(t[1] - t[0]), len(t) - 2
+
+    def f(tt, z):
+        x = z.reshape(R, 4)
+        s = (tt - t[0]) / h
+        i = min(max(int(s), 0), last)
+        w = s - i
+        u, _, _ = tracking_inputs(x, table[i] * (1.0 - w) + table[i + 1] * w, rho0, rho1,
+                                  config)
+        return extended_rhs(x, u).ravel()
+
+    return f
+
+
 def python_control_formation(formation: Formation, config: ControllerConfig | None = None):
     """The formation as ``control.interconnect`` of per-robot ``nlsys`` robots and controllers.
 
@@ -506,7 +533,9 @@ def closed_loop_case(n_robots: int, *, python_control: bool = True, scipy_ivp: b
     Each baseline runs at ``solve_ivp``'s default tolerances (RK45, ``rtol = 1e-3``,
     ``atol = 1e-6``) and at the loosest tolerance of :data:`TOLERANCE_LADDER` that is
     at least as accurate as flatlab (searched with ``solve_ivp``, then confirmed, and
-    tightened if needed, for python-control).
+    tightened if needed, for the others). ``solve_ivp`` runs twice: with the references
+    evaluated exactly at every call (:func:`formation_ode`) and tabulated on the
+    output grid (:func:`formation_ode_tabulated`, as python-control's inputs).
 
     Parameters
     ----------
@@ -545,12 +574,20 @@ def closed_loop_case(n_robots: int, *, python_control: bool = True, scipy_ivp: b
     methods = {f"flatlab simulate_formation (RK4, dt = {dt:g} s)":
                {"seconds": secs, "error": target}}
 
-    def scipy_run(tol):
+    def scipy_run(tol, rhs=f):
         t0 = time.perf_counter()
-        sol = solve_ivp(f, (t[0], t[-1]), x0.ravel(), t_eval=t, **tol)
+        sol = solve_ivp(rhs, (t[0], t[-1]), x0.ravel(), t_eval=t, **tol)
         return {"seconds": time.perf_counter() - t0, "tolerances": tol,
                 "error": _position_error(sol.y.T.reshape(len(t), R, 4), truth),
                 "rhs_evaluations": int(sol.nfev)}
+
+    def confirm(run, found, first):
+        """The run at ``found``, tightened (up to 2 more rungs) until it matches flatlab."""
+        for k in range(found, min(found + 3, len(TOLERANCE_LADDER))):
+            out = first if k == 0 else run(TOLERANCE_LADDER[k])
+            if out["error"] <= target:
+                break
+        return out
 
     found = len(TOLERANCE_LADDER) - 1
     if scipy_ivp:
@@ -562,6 +599,11 @@ def closed_loop_case(n_robots: int, *, python_control: bool = True, scipy_ivp: b
                 break
         methods["solve_ivp RK45, default tolerances"] = tried[0]
         methods["solve_ivp RK45, matched to flatlab"] = tried[-1]
+        tab = formation_ode_tabulated(fm, t, config)
+        first = scipy_run(TOLERANCE_LADDER[0], tab)
+        methods["solve_ivp RK45, tabulated references, default tolerances"] = first
+        methods["solve_ivp RK45, tabulated references, matched to flatlab"] = confirm(
+            lambda tol: scipy_run(tol, tab), found, first)
     if python_control:
         t0 = time.perf_counter()
         sys_ = python_control_formation(fm, config)
@@ -575,13 +617,9 @@ def closed_loop_case(n_robots: int, *, python_control: bool = True, scipy_ivp: b
                     "tolerances": tol,
                     "error": _position_error(resp.states.T.reshape(len(t), R, 4), truth)}
 
-        methods["python-control interconnect, default tolerances"] = pc_run(TOLERANCE_LADDER[0])
-        for k in range(found, min(found + 3, len(TOLERANCE_LADDER))):
-            run_ = (methods["python-control interconnect, default tolerances"] if k == 0
-                    else pc_run(TOLERANCE_LADDER[k]))
-            if run_["error"] <= target or k == min(found + 2, len(TOLERANCE_LADDER) - 1):
-                break
-        methods["python-control interconnect, matched to flatlab"] = run_
+        first = pc_run(TOLERANCE_LADDER[0])
+        methods["python-control interconnect, default tolerances"] = first
+        methods["python-control interconnect, matched to flatlab"] = confirm(pc_run, found, first)
     base = next(iter(methods.values()))["seconds"]
     return {
         "case": "closed loop",
@@ -839,7 +877,8 @@ def targets(results: dict) -> list[dict]:
     Returns
     -------
     list of dict
-        ``{"target", "measured", "met"}`` for: planning >= 1,000x faster than
+        ``{"target", "measured", "met"}`` (``met`` None where the run is too small for
+        the target's size) for: planning >= 1,000x faster than
         ``point_to_point`` + ``eval`` (largest N, rest-to-rest and general), closed
         loop >= 50x faster than python-control at the largest formation (default and
         matched tolerances), flatlab's closed-loop error no worse than python-control's
@@ -862,9 +901,12 @@ def targets(results: dict) -> list[dict]:
             name = f"python-control interconnect, {label}"
             if name in c["ratios"]:
                 r = c["ratios"][name]
+                stated = c["robots"] >= 100  # the target is stated for 100 robots
                 out.append({"target": f"closed loop ({c['robots']} robots) >= 50x faster than "
-                                      f"python-control ({label})", "measured": f"{r:.1f}x",
-                            "met": r >= 50})
+                                      f"python-control ({label})",
+                            "measured": f"{r:.1f}x" + ("" if stated else
+                                                        " (the target is for 100 robots)"),
+                            "met": (r >= 50) if stated else None})
         name = "python-control interconnect, default tolerances"
         if name in c["methods"]:
             e = c["methods"][name]["error"]
@@ -902,7 +944,7 @@ def planning_table(cases: list[dict]) -> str:
             timed = "" if r["robots_timed"] == case["robots"] else f" ({r['robots_timed']} timed)"
             lines.append(
                 f"  {case['kind'] + ', N = ' + str(case['robots']):<20}{name + timed:<46}"
-                f"{_fmt_s(r['seconds']):>12}{'' if ratio is None else f'{ratio:10.0f}x':>11}"
+                f"{_fmt_s(r['seconds']):>12}{_ratio(ratio):>11}"
                 f"{_err(r.get('consistency')):>13}{_err(r.get('goal_miss')):>11}")
     return "\n".join(lines)
 
@@ -911,14 +953,14 @@ def closed_loop_table(cases: list[dict]) -> str:
     """Closed-loop cases (:func:`closed_loop_case`) as a text table."""
     lines = [f"Closed loop, {cases[0]['duration']:g} s (error: max position distance to the "
              "tight reference, all robots and samples)",
-             f"  {'robots':<8}{'method':<58}{'time':>12}{'x flatlab':>11}{'error (m)':>11}"]
+             f"  {'robots':<8}{'method':<64}{'time':>12}{'x flatlab':>11}{'error (m)':>11}"]
     for case in cases:
         for name, r in case["methods"].items():
             ratio = case["ratios"].get(name)
             tol = r.get("tolerances")
             label = name if tol is None or "default" in name else f"{name} (rtol {tol['rtol']:g})"
-            lines.append(f"  {case['robots']:<8}{label:<58}{_fmt_s(r['seconds']):>12}"
-                         f"{'' if ratio is None else f'{ratio:10.1f}x':>11}{_err(r['error']):>11}")
+            lines.append(f"  {case['robots']:<8}{label:<64}{_fmt_s(r['seconds']):>12}"
+                         f"{_ratio(ratio):>11}{_err(r['error']):>11}")
     return "\n".join(lines)
 
 
@@ -959,14 +1001,23 @@ def format_report(results: dict) -> str:
              f"{m['cores']} cores, load {m['load_average']}; Python {m['python']}, numpy "
              f"{m['numpy']}, scipy {m['scipy']}, control {m['control']}",
              planning_table(results["planning"]),
-             closed_loop_table(results["closed_loop"]),
+             closed_loop_table(results["closed_loop"])
+             + ("\n  (--quick: the larger formation has 20 robots, the full run 100)"
+                if results.get("quick") else ""),
              floor_text(results["throughput"], results["kernel_floor"]),
              scaling_table(results["scaling"]),
              "Targets\n" + "\n".join(
-                 f"  [{'met' if tg['met'] else 'NOT met'}] {tg['target']}: {tg['measured']}"
+                 f"  [{_MET[tg['met']]}] {tg['target']}: {tg['measured']}"
                  for tg in targets(results)),
              f"(run took {results['seconds']:.0f} s)"]
     return "\n\n".join(parts)
+
+
+_MET = {True: "met", False: "NOT met", None: "n/a"}
+
+
+def _ratio(x) -> str:
+    return "" if x is None else (f"{x:.2g}x" if x < 10 else f"{x:.0f}x")
 
 
 def _err(x) -> str:

@@ -135,7 +135,13 @@ def test_closed_loop_case_accuracies():
     assert flat["error"] < 1e-3
     # the matched runs reach flatlab's accuracy (the ladder goes far enough)
     assert m["solve_ivp RK45, matched to flatlab"]["error"] <= flat["error"]
+    assert m["solve_ivp RK45, tabulated references, matched to flatlab"]["error"] <= flat["error"]
     assert m["python-control interconnect, matched to flatlab"]["error"] <= flat["error"]
+    # tabulated references are python-control's inputs: the same solutions
+    for label in ("default tolerances", "matched to flatlab"):
+        a = m[f"solve_ivp RK45, tabulated references, {label}"]["error"]
+        b = m[f"python-control interconnect, {label}"]["error"]
+        assert a == pytest.approx(b, rel=0.05), label
     assert r["robots"] == 3 and r["steps"] == 200
     json.dumps(r)
 
