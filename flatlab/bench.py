@@ -865,6 +865,10 @@ def run(quick: bool = False, *, progress: Callable[[str], None] | None = None) -
         out["scaling"] = scaling_case(robots=(1, 3, 10, 30, 100, 300, 1000, 3000, 10000),
                                       end_to_end_up_to=10000, repeat=3)
     out["seconds"] = time.perf_counter() - t_start
+    try:
+        out["machine"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
     return out
 
 
@@ -1009,7 +1013,8 @@ def format_report(results: dict) -> str:
              "Targets\n" + "\n".join(
                  f"  [{_MET[tg['met']]}] {tg['target']}: {tg['measured']}"
                  for tg in targets(results)),
-             f"(run took {results['seconds']:.0f} s)"]
+             f"(run took {results['seconds']:.0f} s; load average at the end "
+             f"{m.get('load_average_end')})"]
     return "\n\n".join(parts)
 
 
