@@ -30,18 +30,19 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
-from functools import lru_cache
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
 
 import numpy as np
 
 from . import paper
 from .flatness import state_to_flat
-from .formation import separation_bearing, slot_position
+from .formation import separation_bearing, slot_position, wrap_angle
 from .jets import heading_jet
+from .params import RobotParams
 from .simulate import simulate_formation
-from .tracking import flat_feedback
+from .tracking import ControllerConfig, flat_feedback
 from .trajectory import heading_at_rest
 
 __all__ = [
@@ -62,32 +63,83 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Erratum:
-    """Something the paper prints wrong.
+    """Something the paper prints wrong or leaves out, with a check that can fail.
+
+    The check is a function applied to a *form* (an expression, a number, a
+    function, a setup): :attr:`holds` returns True when the form is right. A
+    record has ``passed`` only if the check rejects the paper's printed form
+    and accepts the corrected one, so a check that could not fail does not
+    pass.
 
     Attributes
     ----------
-    equation : str
-        Where: an equation (``"(6), (7)"``), a table row or a passage of text.
-    printed : str
-        What the paper prints.
+    where : str
+        An equation (``"(6), (7)"``), a table row or a passage of text.
+    paper : str
+        What the paper prints (or omits).
     correct : str
         What is right.
-    verification : str
-        How the statement ``correct`` was checked.
-    verified : bool
-        Whether that check passed (computed).
+    check : {"symbolic", "numeric"}
+        How :attr:`holds` decides: sympy simplification or a numeric computation.
+    holds : callable
+        ``holds(form) -> bool``: is ``form`` right?
+    paper_form, correct_form
+        The printed and the corrected form, the arguments :attr:`holds` is given.
+    evidence : str
+        What the check computes, with the numbers it found.
     equations : tuple of int
         Equation numbers the record concerns (may be empty for tables/text).
-    level : {"equation", "table", "text"}
+    level : {"equation", "table", "text", "omission"}
     """
 
-    equation: str
-    printed: str
+    where: str
+    paper: str
     correct: str
-    verification: str
-    verified: bool
+    check: str
+    holds: Callable = field(repr=False, compare=False)
+    paper_form: object = field(repr=False, compare=False)
+    correct_form: object = field(repr=False, compare=False)
+    evidence: str = ""
     equations: tuple = ()
     level: str = "equation"
+
+    def __post_init__(self) -> None:
+        if self.check not in ("symbolic", "numeric"):
+            raise ValueError(f"check must be 'symbolic' or 'numeric', got {self.check!r}")
+        if self.level not in ("equation", "table", "text", "omission"):
+            raise ValueError(f"level must be equation, table, text or omission, got {self.level!r}")
+
+    @cached_property
+    def passed(self) -> bool:
+        """The check rejects the printed form and accepts the corrected one (computed once)."""
+        return bool(not self.holds(self.paper_form) and self.holds(self.correct_form))
+
+    # names of the earlier record layout, kept for existing code
+    @property
+    def equation(self) -> str:
+        """Same as :attr:`where`."""
+        return self.where
+
+    @property
+    def printed(self) -> str:
+        """Same as :attr:`paper`."""
+        return self.paper
+
+    @property
+    def verification(self) -> str:
+        """Same as :attr:`evidence`."""
+        return self.evidence
+
+    @property
+    def verified(self) -> bool:
+        """Same as :attr:`passed`."""
+        return self.passed
+
+    def to_json(self) -> dict:
+        """``where, paper, correct, check, passed, evidence, level, equations`` (JSON types)."""
+        return {"where": self.where, "paper": self.paper, "correct": self.correct,
+                "check": self.check, "passed": self.passed, "evidence": self.evidence,
+                "level": self.level, "equations": list(self.equations)}
 
 
 @dataclass(frozen=True)
@@ -186,15 +238,15 @@ def markdown_table(rows: Iterable[Mapping], columns: Sequence[str] | None = None
 def table(records: Iterable | None = None) -> list[dict]:
     """Display rows of records: :class:`Erratum` and :class:`Check` (default :func:`errata`).
 
-    Errata give ``equation, printed, correct, verification, verified``; checks
-    ``equation, statement, verification, verified``.
+    Errata give the keys of :meth:`Erratum.to_json` (``where, paper, correct,
+    check, passed, evidence, level, equations``); checks ``equation, statement,
+    verification, verified``.
     """
     records = errata() if records is None else records
     rows = []
     for r in records:
         if isinstance(r, Erratum):
-            rows.append({"equation": r.equation, "printed": r.printed, "correct": r.correct,
-                         "verification": r.verification, "verified": r.verified})
+            rows.append(r.to_json())
         elif isinstance(r, Check):
             rows.append({"equation": r.equation, "statement": r.statement,
                          "verification": r.verification, "verified": r.verified})
@@ -375,221 +427,546 @@ def _digits(printed: float) -> int:
 
 
 # --- records ------------------------------------------------------------------------------------
+#
+# Each erratum is built from a check function ``holds(form) -> bool`` and two forms: the
+# paper's and the corrected one. The tests apply every check to both forms.
 
 
 def _numbers(text: str) -> tuple:
     return tuple(int(n) for n in re.findall(r"\((\d+)\)", text))
 
 
-def _symbolic_records() -> tuple[list, list]:
+def _symbolic_records() -> list:
+    """The "as printed" findings of :func:`flatlab.derivations.errata` (checks, not errata)."""
     from . import derivations as der
 
-    errs, checks = [], []
-    for r in der.errata():
-        if r.correct.startswith("as printed"):
-            checks.append(Check(r.equation, r.correct, r.verification, r.verified,
-                                _numbers(r.equation)))
-        else:
-            errs.append(Erratum(r.equation, r.printed, r.correct, r.verification, r.verified,
-                                _numbers(r.equation), "equation"))
-    return errs, checks
+    return [Check(r.equation, r.correct, r.verification, r.verified, _numbers(r.equation))
+            for r in der.errata() if r.correct.startswith("as printed")]
+
+
+def _sym():
+    import sympy as sp
+
+    from . import derivations as der
+
+    return sp, der
+
+
+def _torque_signs() -> Erratum:
+    sp, der = _sym()
+    dyn, pap = der.lagrange_dalembert_dynamics(), der.paper_dynamics()
+    s = dyn.symbols
+    m, inertia, r, b, d = s["m"], s["I"], s["r"], s["b"], s["d"]
+    v, w, tr, tl = s["v"], s["omega"], s["tau_r"], s["tau_l"]
+    R = pap.symbols["R"]
+
+    def holds(form) -> bool:
+        vdot, wdot = form
+        return der.is_zero(vdot - dyn.vdot) and der.is_zero(wdot - dyn.omegadot)
+
+    printed = (pap.vdot.xreplace({R: r}), pap.omegadot.xreplace({R: r}))
+    correct = (d * w**2 + (tr + tl) / (r * m),
+               (b * (tr - tl) / r - m * d * v * w) / (inertia + m * d**2))
+    return Erratum(
+        "(6), (7)",
+        "v' = d omega^2 - (tau_r + tau_l)/(R m_o); omega' = (-d m_o v omega - (b/R)(tau_r - "
+        "tau_l))/(d^2 m_o + I_o); B of (7) carries the same signs",
+        "v' = d omega^2 + (tau_r + tau_l)/(r m); omega' = (b (tau_r - tau_l)/r - m d v "
+        "omega)/(I + m d^2); B of (7) with the opposite sign (R is the wheel radius r)",
+        "symbolic", holds, printed, correct,
+        "the candidate (v', omega') minus the Lagrange-d'Alembert derivation "
+        "(derivations.lagrange_dalembert_dynamics: S^T (M q'' + V q' - E tau) = 0 solved for "
+        f"v', omega') simplifies to 0; printed minus derived v' = "
+        f"{sp.simplify(printed[0] - dyn.vdot)}",
+        (6, 7), "equation")
+
+
+def _eq4_terms() -> Erratum:
+    sp, der = _sym()
+    dyn, pap = der.lagrange_dalembert_dynamics(), der.paper_dynamics()
+    lam = dyn.symbols["lambda"]
+    target = dyn.M * dyn.qddot + dyn.velocity_term
+    n_constraints = dyn.A.shape[0]
+
+    def holds(form) -> bool:
+        terms, multiplier = form
+        if any(t.shape != (3, 1) for t in terms) or multiplier.shape != (n_constraints, 1):
+            return False
+        return der.is_zero(sum(terms, sp.zeros(3, 1)) - target)
+
+    printed = ((sp.Matrix(pap.M * dyn.qddot), sp.Matrix(pap.V), sp.Matrix(pap.V * dyn.qdot)),
+               sp.Matrix(pap.lambda_printed))
+    correct = ((sp.Matrix(pap.M * dyn.qddot), sp.Matrix(pap.V * dyn.qdot)), sp.Matrix([lam]))
+    return Erratum(
+        "(4) expanded",
+        "M q'' + V + V q' = E tau - [sin, -cos, 0]^T [lambda1, lambda2, lambda3]^T; "
+        "'A^T(q) in R^(m x n)'",
+        "M q'' + V q' = E tau - A^T(q) lambda: V once, and one constraint (3), so a scalar "
+        "lambda with A^T = [sin, -cos, 0]^T (3 x 1); A(q) in R^(m x n)",
+        "symbolic", holds, printed, correct,
+        "each left-hand term must be a 3-vector summing to the derived M q'' + V q' "
+        f"(Christoffel form), and lambda must have one entry per row of A ({n_constraints}); "
+        "the printed bare V is 3 x 3 and the printed lambda has 3 entries",
+        (4,), "equation")
+
+
+def _state_list() -> Erratum:
+    sp, der = _sym()
+    pap = der.paper_dynamics()
+    x1, x2, x3, x4, x5 = pap.state
+    physical = pap.state_assignment
+
+    x = sp.Symbol("x", real=True)
+    y, theta, v, w = (physical[k] for k in (x2, x3, x4, x5))
+    rate = {x: v * sp.cos(theta), y: v * sp.sin(theta), theta: w}  # eq. (1)
+
+    def holds(form) -> bool:
+        if set(form) != set(pap.state):
+            return False
+        rows = pap.eq6.xreplace(form)
+        return all(der.is_zero(rows[k] - rate.get(form[pap.state[k]], sp.nan))
+                   for k in range(3))
+
+    correct = {x1: x, **physical}
+    return Erratum(
+        "(5), (6) state list", "state variables x2 = y, x3 = theta, x4 = v, x5 = omega",
+        "x1 = x, x2 = y, x3 = theta, x4 = v, x5 = omega",
+        "symbolic", holds, dict(physical), correct,
+        "every state x1..x5 of (7) must be assigned, and with the assignment the first three "
+        "rows of (6) must equal the rates of (1): (x, y, theta)' = (v cos, v sin, omega)",
+        (5, 6), "equation")
+
+
+def _geometry_symbols():
+    sp, der = _sym()
+    fg = der.formation_geometry()
+    g = fg.symbols
+    return sp, der, fg, g["x_j"], g["y_j"], g["x_i"], g["y_i"], g["theta"], g["l"], g["phi"]
+
+
+def _returns_phi(sp, der, bearing, phi) -> bool:
+    """cos and sin of ``bearing`` equal those of ``phi`` identically."""
+    return (der.is_zero(sp.expand_trig(sp.cos(bearing)) - sp.cos(phi))
+            and der.is_zero(sp.expand_trig(sp.sin(bearing)) - sp.sin(phi)))
+
+
+def _eq9_bearing() -> Erratum:
+    sp, der, fg, xj, yj, xi, yi, theta, ell, phi = _geometry_symbols()
+    place = {xi: fg.follower_reference[0], yi: fg.follower_reference[1]}
+
+    def holds(bearing) -> bool:
+        return _returns_phi(sp, der, bearing.xreplace(place), phi)
+
+    return Erratum(
+        "(9) bearing", "phi_ref = pi - atan2(y_i - y_j, x_i - x_j) - theta_j",
+        "phi_ref = atan2(y_j - y_i, x_j - x_i) - theta (mod 2 pi), theta the heading of (10)",
+        "symbolic", holds, fg.paper_bearing, fg.bearing,
+        "the candidate bearing evaluated at the follower placed by (10) must return phi "
+        "(cos and sin, sympy); the printed form returns -phi - 2 theta, equal to phi only where "
+        f"{fg.consistency_condition}",
+        (9, 10), "equation")
+
+
+def _heading_pair(sp, theta_bearing, theta_reference, xj, yj, ell, phi):
+    """Bearing of eq. (9) (atan2 form) from ``theta_bearing`` at the (10) slot built with
+    ``theta_reference``."""
+    a = phi + theta_reference
+    xi, yi = xj - ell * sp.cos(a), yj - ell * sp.sin(a)
+    return sp.atan2(yj - yi, xj - xi) - theta_bearing
+
+
+def _eq9_10_heading() -> Erratum:
+    sp, der, _, xj, yj, _, _, _, ell, phi = _geometry_symbols()
+    th_i, th_j = sp.symbols("theta_i theta_j", real=True)
+
+    def holds(form) -> bool:
+        h9, h10 = form
+        return _returns_phi(sp, der, _heading_pair(sp, h9, h10, xj, yj, ell, phi), phi)
+
+    residual = sp.simplify(sp.cos(_heading_pair(sp, th_j, th_i, xj, yj, ell, phi)) - sp.cos(phi))
+    return Erratum(
+        "(9), (10) heading",
+        "(9) measures phi_ref from the leader's heading theta_j, (10)-(12) place the reference "
+        "with the follower's theta_i (and set theta_ref = theta_i)",
+        "one heading in both. Both readings are implementable: the leader's theta_j in (9) and "
+        "(10) (flatlab's default, bearing_frame='leader') or the follower's theta_i in both "
+        "(bearing_frame='follower')",
+        "symbolic", holds, (th_j, th_i), (th_j, th_j),
+        "the bearing of (9) (atan2 form, from its heading) at the slot of (10) (built with its "
+        "heading) must return phi_ref identically (sympy); with theta_j in (9) and theta_i in "
+        f"(10) cos(bearing) - cos(phi) = {residual}, zero only when theta_i = theta_j",
+        (9, 10, 11, 12), "equation")
+
+
+def _eq31_heading() -> Erratum:
+    sp, der, _, xj, yj, _, _, _, ell, phi = _geometry_symbols()
+    th_j, th_1, th_2 = sp.symbols("theta_j theta_i1 theta_i2", real=True)
+    lead = np.array(paper.LEADER_START.value)
+    f2 = paper.TABLE2["follower2"].value
+    moved = float(np.hypot(*(slot_position(lead, 0.0, np.array(f2["distance"]), f2["bearing"])
+                             - slot_position(lead, 0.3, np.array(f2["distance"]),
+                                             f2["bearing"]))))
+
+    def holds(h) -> bool:  # follower 2's reference heading under either reading of (9)
+        return any(_returns_phi(sp, der, _heading_pair(sp, frame, h, xj, yj, ell, phi), phi)
+                   for frame in (th_j, th_2))
+
+    return Erratum(
+        "(31) follower 2 heading",
+        "F_ref^{f2} = F - l^{ref2} (cos(phi^{ref2} + theta_i1), sin(phi^{ref2} + theta_i1)): "
+        "follower 2's reference turns with follower 1's heading",
+        "theta_j, the leader's heading (flatlab's default), or theta_i2, follower 2's own "
+        "(eq. (10) read literally, bearing_frame='follower'); never theta_i1",
+        "symbolic", holds, th_1, th_j,
+        "follower 2's reference built with the candidate heading must return phi^{ref2} from "
+        "(9) measured from theta_j or from theta_i2 (sympy); theta_i1 matches neither. "
+        f"Numerically: with theta_i1 a 0.3 rad turn of follower 1 alone moves follower 2's "
+        f"slot by {moved:.3f} m",
+        (30, 31), "equation")
+
+
+def _distance_symbol() -> Erratum:
+    sp, der, fg, xj, yj, xi, yi, theta, ell, phi = _geometry_symbols()
+    d_sym = sp.Symbol("d", positive=True)
+
+    def holds(form) -> bool:
+        in9, in10 = form
+        a = phi + theta
+        slot = {xi: xj - in10 * sp.cos(a), yi: yj - in10 * sp.sin(a)}
+        return der.is_zero(fg.distance.xreplace(slot) - in9)
+
+    return Erratum(
+        "(9) distance symbol",
+        "the distance is d^ref in eq. (9), Table 2 and Sect. 4B but l^ref in Sect. 2C, "
+        "eqs. (10)-(12), (30)-(31) and the captions of Figs. 7, 8, 10",
+        "one quantity, one symbol: the d^ref of (9) is the l^ref of (10)",
+        "symbolic", holds, (d_sym, ell), (ell, ell),
+        "the distance formula of (9) at the slot of (10) must equal (9)'s own symbol "
+        "identically; with two symbols it leaves l^ref - d^ref",
+        (9,), "text")
+
+
+def _eq21_theta() -> Erratum:
+    theta = np.linspace(-np.pi, np.pi, 73)[1:-1] + 1e-3
+    speed = np.array([0.05, 1.0])[:, None]
+
+    def holds(f) -> bool:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            got = f(speed * np.cos(theta), speed * np.sin(theta))
+        return bool(np.all(np.isfinite(got)) and np.abs(wrap_angle(got - theta)).max() < 1e-9)
+
+    return Erratum(
+        "(21) theta", "theta = tan^-1(F1' / F2')",
+        "theta = atan2(F2', F1') (forward motion, v > 0)",
+        "numeric", holds, lambda d1, d2: np.arctan(d1 / d2), lambda d1, d2: np.arctan2(d2, d1),
+        "the candidate applied to F' = v (cos theta, sin theta) must return theta (mod 2 pi) "
+        "for 70 headings around the circle and v = 0.05, 1 m/s; the printed form gives "
+        "pi/2 - theta (mod pi), and atan(F2'/F1') would still miss by pi for F1' < 0",
+        (21,), "equation")
+
+
+def _eq22_yddot() -> Erratum:
+    sp, der = _sym()
+    fm = der.flat_maps()
+    s = fm.symbols
+    theta, v, ubar, w = s["theta"], s["v"], s["ubar"], s["omega"]
+    t = sp.Symbol("t", real=True)
+    V, TH = sp.Function("V", real=True)(t), sp.Function("Theta", real=True)(t)
+    derived = sp.diff(V * sp.sin(TH), t).subs({V.diff(t): ubar, TH.diff(t): w}).xreplace(
+        {V: v, TH: theta})
+
+    def holds(form) -> bool:
+        return der.is_zero(form - derived)
+
+    printed = ubar * sp.sin(theta) - v * w * sp.cos(theta)
+    return Erratum(
+        "(22) F2''", "y'' = u_bar sin theta - v omega cos theta",
+        "y'' = u_bar sin theta + v omega cos theta",
+        "symbolic", holds, printed, ubar * sp.sin(theta) + v * w * sp.cos(theta),
+        "the candidate minus d/dt (v sin theta) along (19) (v' = u_bar, theta' = omega) must "
+        f"simplify to 0; printed minus derived = {sp.simplify(printed - derived)}",
+        (22,), "equation")
+
+
+def _eq23_powers() -> Erratum:
+    T = 15.0
+    start, goal = np.array([0.3, -0.2]), np.array(paper.LEADER_GOAL.value)
+
+    def holds(powers) -> bool:
+        k = np.asarray(powers, dtype=float)
+        rows = []
+        for tt in (0.0, T):  # F, F', F'' at both ends
+            rows.append(tt**k)
+            rows.append(np.where(k >= 1, k * tt ** np.maximum(k - 1, 0), 0.0))
+            rows.append(np.where(k >= 2, k * (k - 1) * tt ** np.maximum(k - 2, 0), 0.0))
+        A = np.array(rows)
+        b = np.array([[p0, 0, 0, pf, 0, 0] for p0, pf in zip(start, goal, strict=True)]).T
+        coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+        square = A.shape[0] == A.shape[1] and np.linalg.matrix_rank(A) == A.shape[0]
+        return bool(square and np.abs(A @ coef - b).max() < 1e-9)
+
+    traj = paper.leader_trajectory()
+    low = float(np.abs(traj.coefficients[:, :3]).max())
+    return Erratum(
+        "(23) and its text",
+        "'six terminal conditions for the six states x, y, theta, v, u_bar, omega'; "
+        "coefficients a_k, b_k with k = [1, ..., 5]",
+        "six conditions per output, F, F', F'' at both ends, fix the six coefficients of "
+        "t^0..t^5 (k = 0..5); theta and omega at rest are not free conditions (Table 1's "
+        "theta cannot be imposed); a_0 = b_0 = 0 only because Table 1 starts at the origin",
+        "numeric", holds, (1, 2, 3, 4, 5), (0, 1, 2, 3, 4, 5),
+        "the rest-to-rest boundary system (F, F', F'' at t = 0, 15 s) for a start off the "
+        "origin, (0.3, -0.2) m, must be square, full rank and solved exactly with the "
+        f"candidate powers; eq. (24)'s own t^0..t^2 coefficients are {format_value(low)}",
+        (23,), "equation")
 
 
 def _table1_theta() -> Erratum:
-    h0, hf = heading_at_rest(paper.leader_trajectory())
-    h7 = heading_at_rest(paper.leader_trajectory(heading0=0.0, headingf=0.0))
-    straight = math.atan2(paper.LEADER_GOAL.value[1], paper.LEADER_GOAL.value[0])
-    return Erratum(
-        "Table 1 theta",
-        "theta = 0 rad at t = 0 and at t = 15 s",
-        f"the rest-to-rest quintic of eq. (24) is a straight line: theta = atan2(0.5, 1.5) = "
-        f"{straight:.4f} rad at both ends (and throughout); a degree-7 plan with the jerk "
-        "prescribed at the ends (paper.leader_trajectory(heading0=0, headingf=0)) meets theta = 0",
-        "heading at rest of eq. (24) as the limit of the direction of motion "
-        f"(trajectory.heading_at_rest): ({h0:.4f}, {hf:.4f}) rad; of the degree-7 plan: "
-        f"{format_value(tuple(h7))} rad",
-        bool(abs(h0 - straight) < 1e-9 and abs(hf - straight) < 1e-9
-             and abs(h7[0]) < 1e-9 and abs(h7[1]) < 1e-9),
-        (), "table",
-    )
-
-
-def _eq23() -> Erratum:
     traj = paper.leader_trajectory()
-    ok = True
-    for k, axis in enumerate(("x", "y")):
-        for power, p in zip((5, 4, 3), paper.EQ24[axis].value, strict=True):
-            q = traj.coefficients[k, power]
-            ok &= float(f"{q:.{_digits(p)}g}") == p
-    low = np.abs(traj.coefficients[:, :3]).max()
-    h0, _ = heading_at_rest(traj)
+    h = np.array(heading_at_rest(traj))
+    goal, start = np.array(paper.LEADER_GOAL.value), np.array(paper.LEADER_START.value)
+    straight = math.atan2(*(goal - start)[::-1])
+
+    def holds(thetas) -> bool:
+        return bool(np.abs(wrap_angle(np.asarray(thetas, dtype=float) - h)).max() < 1e-6)
+
     return Erratum(
-        "(23) and its text",
-        "'six terminal conditions for the six states x, y, theta, v, u_bar, omega', so a "
-        "fifth-order polynomial; coefficients a_k, b_k with k = [1, ..., 5]",
-        "each quintic has six coefficients a_0..a_5 (k = 0..5), fixed by F, F', F'' at both "
-        "ends (three per end and output); theta and omega at rest are not free conditions "
-        "(theta is the limit of the direction of motion), so Table 1's theta cannot be imposed; "
-        "a_0 = b_0 = 0 only because the start is the origin",
-        f"PolynomialTrajectory.from_boundary with F, F', F'' at t = 0, 15 s reproduces eq. (24) "
-        f"to its printed digits ({ok}); a_0..a_2, b_0..b_2 = 0 (max {format_value(low)}); "
-        f"its start "
-        f"heading is {h0:.4f} rad, not Table 1's 0",
-        bool(ok and low < 1e-12 and abs(h0) > 0.1),
-        (23,), "equation",
-    )
+        "Table 1 theta", "theta = 0 rad at t = 0 and at t = 15 s",
+        f"theta = atan2(0.5, 1.5) = {straight:.4f} rad at both ends (the quintic is a straight "
+        "line); a degree-7 plan, paper.leader_trajectory(heading0=0, headingf=0), meets theta = 0",
+        "numeric", holds, paper.TABLE1["theta"].value, (straight, straight),
+        "the candidate headings must equal the plan's heading at rest (limit of the direction "
+        f"of motion, trajectory.heading_at_rest: {format_value(tuple(h))} rad)",
+        (23, 24), "table")
 
 
 def _table2() -> tuple[list, list]:
     errs, checks = [], []
-    rows = paper.table2_consistency()
+    ph = paper.path_heading()
+    leader = {"initial": np.array(paper.LEADER_START.value),
+              "final": np.array(paper.LEADER_GOAL.value)}
     for name, rep in paper.TABLE2.items():
         spec = rep.value
         for end in ("initial", "final"):
-            pair = [r for r in rows if r["robot"] == name and r["end"] == end]
-            th0, thq = pair
+            lead = leader[end]
+
+            def holds(pos, lead=lead, spec=spec) -> bool:
+                for th in (0.0, ph):
+                    d, b = separation_bearing(lead, np.asarray(pos, dtype=float), th)
+                    if abs(d - spec["distance"]) < 0.01 and abs(
+                            wrap_angle(b - spec["bearing"])) < 0.01:
+                        return True
+                return False
+
             where = f"Table 2 {name} {end}"
-            printed = (f"F1, F2 = {format_value(spec[end])} m with d_ref = {spec['distance']} m, "
-                       f"phi_ref = {spec['bearing']} rad")
-            implied = (f"the printed position implies l = {th0['implied_distance']:.4f} m and "
-                       f"phi = {th0['implied_bearing']:.4f} rad (theta = 0) or "
-                       f"{thq['implied_bearing']:.4f} rad (theta = {thq['theta']:.4f})")
-            how = ("inverse of eq. (10) (formation.separation_bearing) with the leader at its "
-                   "Table 1 position and heading 0 (Table 1) or the quintic's 0.3218 rad; "
-                   "consistent means within 0.01 m and 0.01 rad (paper.table2_consistency)")
-            gap = [float(np.hypot(*np.subtract(r["slot_position"], spec[end]))) for r in pair]
-            if th0["consistent"] or thq["consistent"]:
-                which = "Table 1's theta = 0" if th0["consistent"] else "the quintic heading"
-                checks.append(Check(where, f"consistent with its d_ref, phi_ref under {which}; "
-                                    + implied, how + f"; slot {min(gap):.4f} m from the printed "
-                                    "position", min(gap) < 0.01, ()))
-            else:
-                errs.append(Erratum(
-                    where, printed,
-                    f"the slot of eq. (10) is {format_value(th0['slot_position'])} m "
-                    f"(theta = 0) or {format_value(thq['slot_position'])} m (quintic heading); "
-                    + implied, how + f"; the slots are {gap[0]:.4f} m and {gap[1]:.4f} m from "
-                    "the printed position", min(gap) > 0.01, (), "table"))
+            printed = spec[end]
+            a = spec["bearing"]
+            slot0 = (float(lead[0] - spec["distance"] * math.cos(a)),
+                     float(lead[1] - spec["distance"] * math.sin(a)))
+            d0, b0 = separation_bearing(lead, np.array(printed), 0.0)
+            dq, bq = separation_bearing(lead, np.array(printed), ph)
+            implied = (f"the printed position implies l = {float(d0):.4f} m and phi = "
+                       f"{float(b0):.4f} rad (leader heading 0) or {float(bq):.4f} rad "
+                       f"(heading {ph:.4f})")
+            how = ("the candidate position's distance and bearing from the leader (inverse of "
+                   "eq. (10), formation.separation_bearing) must be within 0.01 m and 0.01 rad "
+                   "of the row's d_ref, phi_ref, with the leader heading 0 (Table 1) or "
+                   f"{ph:.4f} rad (the plan); " + implied)
+            if holds(printed):
+                checks.append(Check(where, "consistent with its d_ref, phi_ref", how, True, ()))
+                continue
+            errs.append(Erratum(
+                where, f"F1, F2 = {format_value(printed)} m with d_ref = {spec['distance']} m, "
+                f"phi_ref = {spec['bearing']} rad",
+                f"the slot of eq. (10) for the leader heading 0: {format_value(slot0)} m",
+                "numeric", holds, printed, slot0, how, (), "table"))
     return errs, checks
 
 
-def _naming() -> Erratum:
-    lead = np.array(paper.LEADER_START.value)
-    ok = True
-    for spec in (r.value for r in paper.TABLE2.values()):
-        for th in (0.0, 0.3218):
-            p = slot_position(lead, th, np.array(spec["distance"]), spec["bearing"])
-            d, _ = separation_bearing(lead, p, th)
-            ok &= abs(float(d) - spec["distance"]) < 1e-12
-    return Erratum(
-        "(9) distance symbol",
-        "the distance is d^ref in eq. (9), Table 2's header and Sect. 4B, but l^ref in the text "
-        "of Sect. 2C, eqs. (10)-(12), (30)-(31) and the captions of Figs. 7, 8, 10",
-        "one quantity, one symbol: d^ref of eq. (9) is the l^ref of eq. (10)",
-        "the distance of eq. (9) evaluated at the slot of eq. (10) equals l^ref for Table 2's "
-        f"distances and bearings ({ok})",
-        bool(ok), (9,), "text",
-    )
-
-
-def _eq30_31() -> Erratum:
-    lead = np.array(paper.LEADER_START.value)
-    f2 = paper.TABLE2["follower2"].value
-    moved = np.hypot(*(slot_position(lead, 0.0, np.array(f2["distance"]), f2["bearing"])
-                       - slot_position(lead, 0.3, np.array(f2["distance"]), f2["bearing"])))
-    lf, ff = _paper_run("leader"), _paper_run("follower")
-    ok = bool(moved > 1e-3 and ff.final_error[1] > 0.1 and lf.final_error[1:].max() < 1e-3)
-    return Erratum(
-        "(30), (31)",
-        "F_ref^{fs} = F - l^{refs} (cos(phi^{refs} + theta_i1), sin(phi^{refs} + theta_i1)) for "
-        "both followers s = 1, 2: the heading of follower 1 (theta_i, a follower's own heading, "
-        "as in eq. (10))",
-        "F_ref^{fs} = F_j - l^{refs} (cos(phi^{refs} + theta_j), sin(phi^{refs} + theta_j)) with "
-        "the leader's heading theta_j (the bearing of eq. (9) is measured from it): an explicit "
-        "reference whose derivatives (11)-(12) follow from the leader's motion",
-        "with theta_i1 in (31), follower 2's slot moves when only follower 1 turns "
-        f"({moved:.3f} m for a 0.3 rad turn); simulating the paper's formation from Table 2's "
-        "start with each follower's own heading (bearing_frame='follower') leaves follower1 "
-        f"{ff.final_error[1]:.3f} m off its reference at 15 s, with the leader's heading all "
-        f"errors are < 1 mm",
-        ok, (30, 31), "equation",
-    )
-
-
 def _eq32() -> Erratum:
-    run = _paper_run("leader")
-    F = run.state[..., :2]
-    printed_zero = bool(np.all(F - F == 0.0))
     fm = paper.formation()
-    worst = max(r / s for r, s in (error_dynamics_residual(run, i, fm.gains[i])
-                                   for i in (1, 2)))
+    g = fm.gains[1]
+    h = 0.005
+    t = np.arange(0.0, paper.DURATION.value + h / 2, h)
+    ref = fm.planned_jets(t, 2)[:, 1]  # follower1's planned reference, (n, 2, 3)
+    start = np.array(paper.TABLE2["follower1"].value["initial"])
+    rho0, rho1 = np.array([g.x.rho0, g.y.rho0]), np.array([g.x.rho1, g.y.rho1])
+
+    def holds(e) -> bool:
+        # law (33) with the candidate error: F'' = F_ref'' + rho1 e(F_ref', F') + rho0 e(F_ref, F)
+        # from Table 2's start at the plan's speed; symplectic Euler on the 5 ms grid
+        F, dF = start.copy(), ref[0, :, 1].copy()
+        e0 = float(np.hypot(*(ref[0, :, 0] - F)))
+        for k in range(len(t) - 1):
+            dF += h * (ref[k, :, 2] + rho1 * e(ref[k, :, 1], dF) + rho0 * e(ref[k, :, 0], F))
+            F += h * dF
+        return bool(np.hypot(*(ref[-1, :, 0] - F)) < 1e-3 * e0)
+
+    e_start = float(np.hypot(*(ref[0, :, 0] - start)))
     return Erratum(
         "(32)",
         "e_1^{f1} = F_1^{f1} - F_1^{f1}, e_2^{f1} = F_2^{f1} - F_2^{f1} (and the same for f2): "
-        "the same symbol twice",
+        "the same symbol twice, so every error is identically zero",
         "e^{fs} = F_ref^{fs} - F^{fs}: the reference of (30)-(31) minus the follower's actual "
         "flat output, as in eq. (25)",
-        "the printed differences vanish identically (so (33) would be pure feedforward, the "
-        "open loop of Figs. 6-8); with e = F_ref - F the simulated follower errors satisfy "
-        f"eq. (35) (largest residual {worst:.1e} of the terms' size)",
-        bool(printed_zero and worst < 1e-3), (32,), "equation",
-    )
+        "numeric", holds, lambda ref_, actual: actual - actual,
+        lambda ref_, actual: ref_ - actual,
+        "follower 1's flat outputs driven by law (33) with the candidate error, from Table 2's "
+        f"start ({e_start:.4f} m off its reference), must end within 0.1 % of that offset at "
+        "15 s; the printed e = F - F is zero off the trajectory too, so (33) is pure "
+        "feedforward and the offset never shrinks",
+        (32, 33), "equation")
 
 
 def _eq33_34() -> Erratum:
     run = _paper_run("leader")
-    own = max(_flat_accel_vs_delta(run, i, i) for i in (1, 2))
+
+    def holds(target) -> bool:  # which robot's F'' is "the follower's actual F''" in (34)
+        return all(_flat_accel_vs_delta(run, i, i if target == "own" else 0) < 1e-9
+                   for i in (1, 2))
+
     leader = min(_flat_accel_vs_delta(run, i, 0) for i in (1, 2))
     return Erratum(
         "(33), (34)",
-        "delta^{fs} = F''^{fs} + rho_1^{fs} e'^{fs} + rho_0^{fs} e^{fs}; "
-        "F''^{fs} - delta^{fs} = F''^{fs} - F''_1 = e''^{fs}: the reference's and the "
-        "follower's accelerations share one symbol, and the follower's actual F'' appears "
-        "without its superscript (it reads as the leader's F''_1)",
-        "delta^{fs} = F''_ref^{fs} + rho_1^{fs} e'^{fs} + rho_0^{fs} e^{fs}; "
-        "F''_ref^{fs} - delta^{fs} = F''_ref^{fs} - F''^{fs} = e''^{fs} (the follower's own "
-        "acceleration equals its delta, eq. (26))",
-        f"in the paper's closed loop each follower's actual F'' equals its own delta "
-        f"(max difference {format_value(own)} m/s^2 where the 1/v guard is off) but not "
-        f"the leader's F'' (differs by up to {leader:.3f} m/s^2)",
-        bool(own < 1e-9 and leader > 1e-3), (33, 34), "equation",
-    )
+        "delta^{fs} = F''^{fs} + ...; F''^{fs} - delta^{fs} = F''^{fs} - F''_1 = e''^{fs}: the "
+        "reference's and the follower's accelerations share one symbol, and the follower's "
+        "actual F'' appears as F''_1, the leader's",
+        "delta^{fs} = F''_ref^{fs} + rho_1^{fs} e'^{fs} + rho_0^{fs} e^{fs}; F''_ref^{fs} - "
+        "delta^{fs} = F''_ref^{fs} - F''^{fs} = e''^{fs}: the follower's own acceleration "
+        "equals its delta (eq. (26))",
+        "numeric", holds, "leader", "own",
+        "in the paper's closed loop (leader frame, Table 2's start) the candidate robot's F'' "
+        "must equal each follower's delta at every sample outside the 1/v guard (< 1e-9 "
+        f"m/s^2); the leader's F'' differs by up to {leader:.3f} m/s^2",
+        (33, 34), "equation")
+
+
+def _error_sign() -> Erratum:
+    import sympy as sp
+
+    from . import derivations as der
+
+    e, F_d = sp.symbols("e_s F_L^d", real=True)
+
+    def holds(actual) -> bool:  # the follower's actual F in terms of e_s and F_L^d
+        return der.is_zero((F_d - actual) - e)
+
+    return Erratum(
+        "Sect. 3C, error of [1]",
+        "e_s = F_L^d - F_f, and e_s' = f_d(e_s + F_L^d, u(e_s + F_L^d)) - f(F_L^d, u(t))",
+        "with e_s = F_L^d - F_f the follower's state is F_L^d - e_s: e_s' = f_d(F_L^d - e_s, "
+        "u(F_L^d - e_s)) - f(F_L^d, u(t)) up to the sign convention of e_s",
+        "symbolic", holds, e + F_d, F_d - e,
+        "the candidate actual state substituted into the stated definition e_s = F_L^d - F_f "
+        "must give back e_s (sympy); e_s + F_L^d gives -e_s",
+        (), "text")
 
 
 def _about_zero_seconds() -> Erratum:
+    import control as ct
+
     run = _paper_run("leader")
     g = paper.formation().leader_gains
-    tx, ty = settling_time(g.x), settling_time(g.y)
     lead_max = float(run.max_error[0])
+    T = np.linspace(0.0, 30.0, 30001)
+
+    def settle(gains) -> float:
+        resp = ct.initial_response(gains.error_system(), T, X0=[1.0, 0.0])
+        out = np.flatnonzero(np.abs(np.ravel(resp.outputs)) > 0.02)
+        return float(T[min(out[-1] + 1, len(T) - 1)]) if out.size else 0.0
+
+    reference = max(settle(g.x), settle(g.y))
+
+    def holds(seconds) -> bool:
+        return abs(float(seconds) - reference) <= 0.05 * reference + 0.02
+
+    predicted = max(settling_time(g.x), settling_time(g.y))
     return Erratum(
         "Sect. 4A text on Fig. 4",
         "the flatness controller 'reaches the desired trajectory in about 0 s'",
-        "the leader starts at its planned position, so there is no transient to speak of "
-        f"(its position error stays below {1e3 * lead_max:.1f} mm); from an initial error the "
-        f"designed error dynamics (29) need {tx:.1f} s (x) and {ty:.1f} s (y) to settle to 2 %",
-        "closed-loop simulation from Table 1's start pose; 2 % settling time of "
-        "e'' + rho1 e' + rho0 e = 0 from e(0) = 1, e'(0) = 0 with the leader's gains "
-        "(closed-form solution, errata.settling_time)",
-        bool(lead_max < 1e-3 and tx > 1.0 and ty > 1.0), (), "text",
-    )
+        f"from an initial error the designed error dynamics (29) need {predicted:.2f} s to "
+        "settle to 2 % (x; y is faster); the leader shows no transient only because it starts "
+        f"at its planned position (its error stays below {1e3 * lead_max:.3g} mm)",
+        "numeric", holds, 0.0, predicted,
+        "the candidate time must match, within 5 %, the 2 % settling time of the leader's "
+        "error systems (Gains.error_system) from e(0) = 1, e'(0) = 0 computed by "
+        f"control.initial_response ({reference:.2f} s); the corrected value comes from the "
+        "closed-form solution (errata.settling_time)",
+        (29,), "text")
+
+
+def _v_zero() -> Erratum:
+    traj = paper.leader_trajectory()
+    t = np.linspace(traj.t0, traj.tf, 1501)
+    state, _ = traj.state(t)
+    theta, v = state[:, 2], state[:, 3]
+    floor = ControllerConfig().v_floor
+
+    def holds(times) -> bool:  # eq. (20)'s matrix must be invertible wherever it is inverted
+        idx = np.isin(t, np.asarray(times, dtype=float))
+        c, s = np.cos(theta[idx]), np.sin(theta[idx])
+        D = np.stack([np.stack([c, -v[idx] * s], -1), np.stack([s, v[idx] * c], -1)], -2)
+        return bool(idx.any() and np.abs(np.linalg.det(D)).min() > 1e-6)
+
+    inside = t[v >= floor]
+    return Erratum(
+        "(20), (21) and Table 1: v = 0",
+        "after eq. (20): F'' is linear in (u_bar, omega) 'only if v not zero'; yet the plan "
+        "(Table 1, eq. (24)) starts and ends at v = 0 and the law is applied from t = 0 to 15 s",
+        "the inverse of (20) (omega = delta_perp / v in (21)) exists only while v != 0: a "
+        "rest-to-rest plan needs a rule near its ends (flatlab bounds 1/v below v_floor = "
+        f"{floor:g} m/s, {float(inside[0]):.2f} s after the start and before the end)",
+        "numeric", holds, t, inside,
+        "the determinant of eq. (20)'s matrix (= v) along the plan must be nonzero at every "
+        f"time the candidate inverts it; at t = 0 and 15 s it is {float(v[0]):g} and "
+        f"{float(v[-1]):g}",
+        (20, 21), "omission")
+
+
+def _open_loop_cause() -> Erratum:
+    traj = paper.leader_trajectory()
+    target = np.array(paper.OPEN_LOOP_END.value)
+    member = paper.fit_open_loop()
+
+    def holds(setup) -> bool:
+        heading, scale, b = setup
+        end = paper._open_loop_end(traj, heading, scale, RobotParams(b=b), 0.01)
+        return bool(np.hypot(*(end - target)) < 1e-3)
+
+    nominal = (float(paper.TABLE1["theta"].value[0]), (1.0, 1.0), RobotParams().b)
+    end0 = paper._open_loop_end(traj, *nominal[:2], RobotParams(), 0.01)
+    return Erratum(
+        "Sect. 4A on Fig. 3: the open-loop drift",
+        "the open loop ends at (0.78, 1.25) m instead of (1.5, 0.5) m; no cause, robot "
+        "parameter or start heading is given",
+        "some unstated perturbation: a start heading with wheel-radius scales, e.g. "
+        f"{member.describe()}; paper.open_loop_family() gives others, none singled out",
+        "numeric", holds, nominal, (member.initial_heading, member.wheel_scale,
+                                    member.axle_length),
+        "the candidate open loop (the plan's wheel speeds, start heading, wheel scales, b) "
+        "must end within 1 mm of (0.78, 1.25) m; the robot as described (Table 1's heading, "
+        f"exact wheels) ends at {format_value(tuple(np.round(end0, 4)))} m",
+        (), "omission")
 
 
 @lru_cache(maxsize=1)
 def _errata() -> tuple:
-    sym, _ = _symbolic_records()
     t2, _ = _table2()
-    return tuple(sym + [_eq23(), _table1_theta()] + t2
-                 + [_naming(), _eq30_31(), _eq32(), _eq33_34(), _about_zero_seconds()])
+    return tuple([_torque_signs(), _eq4_terms(), _state_list(), _eq9_bearing(),
+                  _eq9_10_heading(), _eq31_heading(), _distance_symbol(), _eq21_theta(),
+                  _eq22_yddot(), _eq23_powers(), _table1_theta()] + t2
+                 + [_eq32(), _eq33_34(), _error_sign(), _about_zero_seconds(), _v_zero(),
+                    _open_loop_cause()])
 
 
 def errata() -> list[Erratum]:
-    """Every erratum found, equation-level first, then tables and text.
+    """Every erratum and omission found: equations first, then tables, text and omissions.
 
     Returns
     -------
     list of Erratum
-        A fresh list; each ``verified`` flag is computed (sympy derivations,
-        the paper's data, closed-loop simulations at the simulator's default step).
+        A fresh list; each ``passed`` is computed on first access (sympy, the
+        paper's data, closed-loop simulations at the simulator's default step).
     """
     return list(_errata())
 
@@ -669,7 +1046,7 @@ def _numeric_checks() -> list:
     fm = paper.formation()
     res = [error_dynamics_residual(run, i, fm.gains[i]) for i in range(3)]
     acc = [_flat_accel_vs_delta(run, i, i) for i in range(3)]
-    poles = np.concatenate([np.concatenate([g.x.poles, g.y.poles]) for g in fm.gains])
+    poles = np.array([p for g in fm.gains for p in paper._poles(g.x) + paper._poles(g.y)])
     return [
         Check("(24)", "leader trajectory coefficients", "rest-to-rest quintic from Table 1's "
               "positions (zero velocity and acceleration at both ends) rounded to the printed "
@@ -695,7 +1072,7 @@ def _numeric_checks() -> list:
 
 @lru_cache(maxsize=1)
 def _checked() -> tuple:
-    _, sym = _symbolic_records()
+    sym = _symbolic_records()
     _, t2 = _table2()
     return tuple(_symbolic_checks() + sym + _numeric_checks() + t2)
 
