@@ -137,9 +137,16 @@ class Erratum:
 
     def to_json(self) -> dict:
         """``where, paper, correct, check, passed, evidence, level, equations`` (JSON types)."""
-        return {"where": self.where, "paper": self.paper, "correct": self.correct,
-                "check": self.check, "passed": self.passed, "evidence": self.evidence,
-                "level": self.level, "equations": list(self.equations)}
+        return {
+            "where": self.where,
+            "paper": self.paper,
+            "correct": self.correct,
+            "check": self.check,
+            "passed": self.passed,
+            "evidence": self.evidence,
+            "level": self.level,
+            "equations": list(self.equations),
+        }
 
 
 @dataclass(frozen=True)
@@ -203,8 +210,12 @@ def format_value(value, *, tiny: float = 1e-9) -> str:
     return str(value)
 
 
-def markdown_table(rows: Iterable[Mapping], columns: Sequence[str] | None = None, *,
-                   headers: Mapping[str, str] | None = None) -> str:
+def markdown_table(
+    rows: Iterable[Mapping],
+    columns: Sequence[str] | None = None,
+    *,
+    headers: Mapping[str, str] | None = None,
+) -> str:
     """A Markdown table of ``rows`` (dicts), cells formatted by :func:`format_value`.
 
     Parameters
@@ -229,8 +240,10 @@ def markdown_table(rows: Iterable[Mapping], columns: Sequence[str] | None = None
         text = v if isinstance(v, str) else format_value(v)
         return text.replace("|", r"\|").replace("\n", " ")
 
-    lines = ["| " + " | ".join(cell(headers.get(c, c)) for c in columns) + " |",
-             "|" + "|".join("---" for _ in columns) + "|"]
+    lines = [
+        "| " + " | ".join(cell(headers.get(c, c)) for c in columns) + " |",
+        "|" + "|".join("---" for _ in columns) + "|",
+    ]
     lines += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(lines)
 
@@ -248,8 +261,14 @@ def table(records: Iterable | None = None) -> list[dict]:
         if isinstance(r, Erratum):
             rows.append(r.to_json())
         elif isinstance(r, Check):
-            rows.append({"equation": r.equation, "statement": r.statement,
-                         "verification": r.verification, "verified": r.verified})
+            rows.append(
+                {
+                    "equation": r.equation,
+                    "statement": r.statement,
+                    "verification": r.verification,
+                    "verified": r.verified,
+                }
+            )
         else:
             raise TypeError(f"expected Erratum or Check records, got {type(r).__name__}")
     return rows
@@ -280,12 +299,22 @@ def printed_follower_reference(leader_flag, theta, distance: float, bearing: flo
     a = bearing + th[..., 0]
     s, c = np.sin(a), np.cos(a)
     w, dw = th[..., 1], th[..., 2]
-    x = np.stack([F[..., 0, 0] - distance * c,
-                  F[..., 0, 1] + distance * s * w,
-                  F[..., 0, 2] + distance * (dw * s + w**2 * c)], -1)
-    y = np.stack([F[..., 1, 0] - distance * s,
-                  F[..., 1, 1] - distance * c * w,
-                  F[..., 1, 2] - distance * (dw * c - w**2 * s)], -1)
+    x = np.stack(
+        [
+            F[..., 0, 0] - distance * c,
+            F[..., 0, 1] + distance * s * w,
+            F[..., 0, 2] + distance * (dw * s + w**2 * c),
+        ],
+        -1,
+    )
+    y = np.stack(
+        [
+            F[..., 1, 0] - distance * s,
+            F[..., 1, 1] - distance * c * w,
+            F[..., 1, 2] - distance * (dw * c - w**2 * s),
+        ],
+        -1,
+    )
     return np.stack([x, y], -2)
 
 
@@ -324,21 +353,26 @@ def check_reference_derivatives(formation, t, robot: int = 1) -> dict:
     if parent < 0:
         raise ValueError("robot must be a follower (the leader has no slot)")
     P = jets[:, parent]
-    theta = heading_jet(P[:, 0, :], P[:, 1, :], v_floor=formation.v_floor,
-                        stopping=t >= formation.trajectory.tf)
+    theta = heading_jet(
+        P[:, 0, :], P[:, 1, :], v_floor=formation.v_floor, stopping=t >= formation.trajectory.tf
+    )
     F = jets[:, robot, :, :3]
-    printed = printed_follower_reference(P[..., :3], theta[..., :3],
-                                         formation.distances[robot], formation.bearings[robot])
+    printed = printed_follower_reference(
+        P[..., :3], theta[..., :3], formation.distances[robot], formation.bearings[robot]
+    )
     speed = np.hypot(P[:, 0, 1], P[:, 1, 1])
     used = speed > 2.0 * formation.v_floor
     used[[0, -1]] = False
     fd1 = np.gradient(F[..., 0], h, axis=0)
     fd2 = np.gradient(F[..., 1], h, axis=0)
     return {
-        "printed_vs_jets": tuple(float(np.abs(printed[..., k] - F[..., k]).max())
-                                 for k in range(3)),
-        "fd_vs_jets": (float(np.abs(fd1 - F[..., 1])[used].max()),
-                       float(np.abs(fd2 - F[..., 2])[used].max())),
+        "printed_vs_jets": tuple(
+            float(np.abs(printed[..., k] - F[..., k]).max()) for k in range(3)
+        ),
+        "fd_vs_jets": (
+            float(np.abs(fd1 - F[..., 1])[used].max()),
+            float(np.abs(fd2 - F[..., 2])[used].max()),
+        ),
         "scale": (float(np.abs(F[..., 1]).max()), float(np.abs(F[..., 2]).max())),
         "fraction_used": float(used.mean()),
         "max_heading_rate": float(np.abs(theta[:, 1]).max()),
@@ -406,8 +440,9 @@ def settling_time(gains, *, tol: float = 0.02, horizon: float = 60.0) -> float:
 @lru_cache(maxsize=4)
 def _paper_run(bearing_frame: str = "leader", dt: float | None = None):
     """The paper's closed loop from Table 2's start (``dt=None``: the simulator's default)."""
-    return simulate_formation(paper.formation(bearing_frame=bearing_frame),
-                              initial=paper.table2_initial_poses(), dt=dt)
+    return simulate_formation(
+        paper.formation(bearing_frame=bearing_frame), initial=paper.table2_initial_poses(), dt=dt
+    )
 
 
 def _flat_accel_vs_delta(result, robot: int, target: int) -> float:
@@ -440,8 +475,11 @@ def _symbolic_records() -> list:
     """The "as printed" findings of :func:`flatlab.derivations.errata` (checks, not errata)."""
     from . import derivations as der
 
-    return [Check(r.equation, r.correct, r.verification, r.verified, _numbers(r.equation))
-            for r in der.errata() if r.correct.startswith("as printed")]
+    return [
+        Check(r.equation, r.correct, r.verification, r.verified, _numbers(r.equation))
+        for r in der.errata()
+        if r.correct.startswith("as printed")
+    ]
 
 
 def _sym():
@@ -465,20 +503,27 @@ def _torque_signs() -> Erratum:
         return der.is_zero(vdot - dyn.vdot) and der.is_zero(wdot - dyn.omegadot)
 
     printed = (pap.vdot.xreplace({R: r}), pap.omegadot.xreplace({R: r}))
-    correct = (d * w**2 + (tr + tl) / (r * m),
-               (b * (tr - tl) / r - m * d * v * w) / (inertia + m * d**2))
+    correct = (
+        d * w**2 + (tr + tl) / (r * m),
+        (b * (tr - tl) / r - m * d * v * w) / (inertia + m * d**2),
+    )
     return Erratum(
         "(6), (7)",
         "v' = d omega^2 - (tau_r + tau_l)/(R m_o); omega' = (-d m_o v omega - (b/R)(tau_r - "
         "tau_l))/(d^2 m_o + I_o); B of (7) carries the same signs",
         "v' = d omega^2 + (tau_r + tau_l)/(r m); omega' = (b (tau_r - tau_l)/r - m d v "
         "omega)/(I + m d^2); B of (7) with the opposite sign (R is the wheel radius r)",
-        "symbolic", holds, printed, correct,
+        "symbolic",
+        holds,
+        printed,
+        correct,
         "the candidate (v', omega') minus the Lagrange-d'Alembert derivation "
         "(derivations.lagrange_dalembert_dynamics: S^T (M q'' + V q' - E tau) = 0 solved for "
         f"v', omega') simplifies to 0; printed minus derived v' = "
         f"{sp.simplify(printed[0] - dyn.vdot)}",
-        (6, 7), "equation")
+        (6, 7),
+        "equation",
+    )
 
 
 def _eq4_terms() -> Erratum:
@@ -494,8 +539,10 @@ def _eq4_terms() -> Erratum:
             return False
         return der.is_zero(sum(terms, sp.zeros(3, 1)) - target)
 
-    printed = ((sp.Matrix(pap.M * dyn.qddot), sp.Matrix(pap.V), sp.Matrix(pap.V * dyn.qdot)),
-               sp.Matrix(pap.lambda_printed))
+    printed = (
+        (sp.Matrix(pap.M * dyn.qddot), sp.Matrix(pap.V), sp.Matrix(pap.V * dyn.qdot)),
+        sp.Matrix(pap.lambda_printed),
+    )
     correct = ((sp.Matrix(pap.M * dyn.qddot), sp.Matrix(pap.V * dyn.qdot)), sp.Matrix([lam]))
     return Erratum(
         "(4) expanded",
@@ -503,11 +550,16 @@ def _eq4_terms() -> Erratum:
         "'A^T(q) in R^(m x n)'",
         "M q'' + V q' = E tau - A^T(q) lambda: V once, and one constraint (3), so a scalar "
         "lambda with A^T = [sin, -cos, 0]^T (3 x 1); A(q) in R^(m x n)",
-        "symbolic", holds, printed, correct,
+        "symbolic",
+        holds,
+        printed,
+        correct,
         "each left-hand term must be a 3-vector summing to the derived M q'' + V q' "
         f"(Christoffel form), and lambda must have one entry per row of A ({n_constraints}); "
         "the printed bare V is 3 x 3 and the printed lambda has 3 entries",
-        (4,), "equation")
+        (4,),
+        "equation",
+    )
 
 
 def _state_list() -> Erratum:
@@ -524,17 +576,22 @@ def _state_list() -> Erratum:
         if set(form) != set(pap.state):
             return False
         rows = pap.eq6.xreplace(form)
-        return all(der.is_zero(rows[k] - rate.get(form[pap.state[k]], sp.nan))
-                   for k in range(3))
+        return all(der.is_zero(rows[k] - rate.get(form[pap.state[k]], sp.nan)) for k in range(3))
 
     correct = {x1: x, **physical}
     return Erratum(
-        "(5), (6) state list", "state variables x2 = y, x3 = theta, x4 = v, x5 = omega",
+        "(5), (6) state list",
+        "state variables x2 = y, x3 = theta, x4 = v, x5 = omega",
         "x1 = x, x2 = y, x3 = theta, x4 = v, x5 = omega",
-        "symbolic", holds, dict(physical), correct,
+        "symbolic",
+        holds,
+        dict(physical),
+        correct,
         "every state x1..x5 of (7) must be assigned, and with the assignment the first three "
         "rows of (6) must equal the rates of (1): (x, y, theta)' = (v cos, v sin, omega)",
-        (5, 6), "equation")
+        (5, 6),
+        "equation",
+    )
 
 
 def _geometry_symbols():
@@ -546,8 +603,9 @@ def _geometry_symbols():
 
 def _returns_phi(sp, der, bearing, phi) -> bool:
     """cos and sin of ``bearing`` equal those of ``phi`` identically."""
-    return (der.is_zero(sp.expand_trig(sp.cos(bearing)) - sp.cos(phi))
-            and der.is_zero(sp.expand_trig(sp.sin(bearing)) - sp.sin(phi)))
+    return der.is_zero(sp.expand_trig(sp.cos(bearing)) - sp.cos(phi)) and der.is_zero(
+        sp.expand_trig(sp.sin(bearing)) - sp.sin(phi)
+    )
 
 
 def _eq9_bearing() -> Erratum:
@@ -558,13 +616,19 @@ def _eq9_bearing() -> Erratum:
         return _returns_phi(sp, der, bearing.xreplace(place), phi)
 
     return Erratum(
-        "(9) bearing", "phi_ref = pi - atan2(y_i - y_j, x_i - x_j) - theta_j",
+        "(9) bearing",
+        "phi_ref = pi - atan2(y_i - y_j, x_i - x_j) - theta_j",
         "phi_ref = atan2(y_j - y_i, x_j - x_i) - theta (mod 2 pi), theta the heading of (10)",
-        "symbolic", holds, fg.paper_bearing, fg.bearing,
+        "symbolic",
+        holds,
+        fg.paper_bearing,
+        fg.bearing,
         "the candidate bearing evaluated at the follower placed by (10) must return phi "
         "(cos and sin, sympy); the printed form returns -phi - 2 theta, equal to phi only where "
         f"{fg.consistency_condition}",
-        (9, 10), "equation")
+        (9, 10),
+        "equation",
+    )
 
 
 def _heading_pair(sp, theta_bearing, theta_reference, xj, yj, ell, phi):
@@ -591,11 +655,16 @@ def _eq9_10_heading() -> Erratum:
         "one heading in both. Both readings are implementable: the leader's theta_j in (9) and "
         "(10) (flatlab's default, bearing_frame='leader') or the follower's theta_i in both "
         "(bearing_frame='follower')",
-        "symbolic", holds, (th_j, th_i), (th_j, th_j),
+        "symbolic",
+        holds,
+        (th_j, th_i),
+        (th_j, th_j),
         "the bearing of (9) (atan2 form, from its heading) at the slot of (10) (built with its "
         "heading) must return phi_ref identically (sympy); with theta_j in (9) and theta_i in "
         f"(10) cos(bearing) - cos(phi) = {residual}, zero only when theta_i = theta_j",
-        (9, 10, 11, 12), "equation")
+        (9, 10, 11, 12),
+        "equation",
+    )
 
 
 def _eq31_heading() -> Erratum:
@@ -603,13 +672,20 @@ def _eq31_heading() -> Erratum:
     th_j, th_1, th_2 = sp.symbols("theta_j theta_i1 theta_i2", real=True)
     lead = np.array(paper.LEADER_START.value)
     f2 = paper.TABLE2["follower2"].value
-    moved = float(np.hypot(*(slot_position(lead, 0.0, np.array(f2["distance"]), f2["bearing"])
-                             - slot_position(lead, 0.3, np.array(f2["distance"]),
-                                             f2["bearing"]))))
+    moved = float(
+        np.hypot(
+            *(
+                slot_position(lead, 0.0, np.array(f2["distance"]), f2["bearing"])
+                - slot_position(lead, 0.3, np.array(f2["distance"]), f2["bearing"])
+            )
+        )
+    )
 
     def holds(h) -> bool:  # follower 2's reference heading under either reading of (9)
-        return any(_returns_phi(sp, der, _heading_pair(sp, frame, h, xj, yj, ell, phi), phi)
-                   for frame in (th_j, th_2))
+        return any(
+            _returns_phi(sp, der, _heading_pair(sp, frame, h, xj, yj, ell, phi), phi)
+            for frame in (th_j, th_2)
+        )
 
     return Erratum(
         "(31) follower 2 heading",
@@ -617,12 +693,17 @@ def _eq31_heading() -> Erratum:
         "follower 2's reference turns with follower 1's heading",
         "theta_j, the leader's heading (flatlab's default), or theta_i2, follower 2's own "
         "(eq. (10) read literally, bearing_frame='follower'); never theta_i1",
-        "symbolic", holds, th_1, th_j,
+        "symbolic",
+        holds,
+        th_1,
+        th_j,
         "follower 2's reference built with the candidate heading must return phi^{ref2} from "
         "(9) measured from theta_j or from theta_i2 (sympy); theta_i1 matches neither. "
         f"Numerically: with theta_i1 a 0.3 rad turn of follower 1 alone moves follower 2's "
         f"slot by {moved:.3f} m",
-        (30, 31), "equation")
+        (30, 31),
+        "equation",
+    )
 
 
 def _distance_symbol() -> Erratum:
@@ -640,10 +721,15 @@ def _distance_symbol() -> Erratum:
         "the distance is d^ref in eq. (9), Table 2 and Sect. 4B but l^ref in Sect. 2C, "
         "eqs. (10)-(12), (30)-(31) and the captions of Figs. 7, 8, 10",
         "one quantity, one symbol: the d^ref of (9) is the l^ref of (10)",
-        "symbolic", holds, (d_sym, ell), (ell, ell),
+        "symbolic",
+        holds,
+        (d_sym, ell),
+        (ell, ell),
         "the distance formula of (9) at the slot of (10) must equal (9)'s own symbol "
         "identically; with two symbols it leaves l^ref - d^ref",
-        (9,), "text")
+        (9,),
+        "text",
+    )
 
 
 def _eq21_theta() -> Erratum:
@@ -656,13 +742,19 @@ def _eq21_theta() -> Erratum:
         return bool(np.all(np.isfinite(got)) and np.abs(wrap_angle(got - theta)).max() < 1e-9)
 
     return Erratum(
-        "(21) theta", "theta = tan^-1(F1' / F2')",
+        "(21) theta",
+        "theta = tan^-1(F1' / F2')",
         "theta = atan2(F2', F1') (forward motion, v > 0)",
-        "numeric", holds, lambda d1, d2: np.arctan(d1 / d2), lambda d1, d2: np.arctan2(d2, d1),
+        "numeric",
+        holds,
+        lambda d1, d2: np.arctan(d1 / d2),
+        lambda d1, d2: np.arctan2(d2, d1),
         "the candidate applied to F' = v (cos theta, sin theta) must return theta (mod 2 pi) "
         "for 70 headings around the circle and v = 0.05, 1 m/s; the printed form gives "
         "pi/2 - theta (mod pi), and atan(F2'/F1') would still miss by pi for F1' < 0",
-        (21,), "equation")
+        (21,),
+        "equation",
+    )
 
 
 def _eq22_yddot() -> Erratum:
@@ -672,20 +764,29 @@ def _eq22_yddot() -> Erratum:
     theta, v, ubar, w = s["theta"], s["v"], s["ubar"], s["omega"]
     t = sp.Symbol("t", real=True)
     V, TH = sp.Function("V", real=True)(t), sp.Function("Theta", real=True)(t)
-    derived = sp.diff(V * sp.sin(TH), t).subs({V.diff(t): ubar, TH.diff(t): w}).xreplace(
-        {V: v, TH: theta})
+    derived = (
+        sp.diff(V * sp.sin(TH), t)
+        .subs({V.diff(t): ubar, TH.diff(t): w})
+        .xreplace({V: v, TH: theta})
+    )
 
     def holds(form) -> bool:
         return der.is_zero(form - derived)
 
     printed = ubar * sp.sin(theta) - v * w * sp.cos(theta)
     return Erratum(
-        "(22) F2''", "y'' = u_bar sin theta - v omega cos theta",
+        "(22) F2''",
+        "y'' = u_bar sin theta - v omega cos theta",
         "y'' = u_bar sin theta + v omega cos theta",
-        "symbolic", holds, printed, ubar * sp.sin(theta) + v * w * sp.cos(theta),
+        "symbolic",
+        holds,
+        printed,
+        ubar * sp.sin(theta) + v * w * sp.cos(theta),
         "the candidate minus d/dt (v sin theta) along (19) (v' = u_bar, theta' = omega) must "
         f"simplify to 0; printed minus derived = {sp.simplify(printed - derived)}",
-        (22,), "equation")
+        (22,),
+        "equation",
+    )
 
 
 def _eq23_powers() -> Erratum:
@@ -714,11 +815,16 @@ def _eq23_powers() -> Erratum:
         "six conditions per output, F, F', F'' at both ends, fix the six coefficients of "
         "t^0..t^5 (k = 0..5); theta and omega at rest are not free conditions (Table 1's "
         "theta cannot be imposed); a_0 = b_0 = 0 only because Table 1 starts at the origin",
-        "numeric", holds, (1, 2, 3, 4, 5), (0, 1, 2, 3, 4, 5),
+        "numeric",
+        holds,
+        (1, 2, 3, 4, 5),
+        (0, 1, 2, 3, 4, 5),
         "the rest-to-rest boundary system (F, F', F'' at t = 0, 15 s) for a start off the "
         "origin, (0.3, -0.2) m, must be square, full rank and solved exactly with the "
         f"candidate powers; eq. (24)'s own t^0..t^2 coefficients are {format_value(low)}",
-        (23,), "equation")
+        (23,),
+        "equation",
+    )
 
 
 def _table1_theta() -> Erratum:
@@ -731,20 +837,28 @@ def _table1_theta() -> Erratum:
         return bool(np.abs(wrap_angle(np.asarray(thetas, dtype=float) - h)).max() < 1e-6)
 
     return Erratum(
-        "Table 1 theta", "theta = 0 rad at t = 0 and at t = 15 s",
+        "Table 1 theta",
+        "theta = 0 rad at t = 0 and at t = 15 s",
         f"theta = atan2(0.5, 1.5) = {straight:.4f} rad at both ends (the quintic is a straight "
         "line); a degree-7 plan, paper.leader_trajectory(heading0=0, headingf=0), meets theta = 0",
-        "numeric", holds, paper.TABLE1["theta"].value, (straight, straight),
+        "numeric",
+        holds,
+        paper.TABLE1["theta"].value,
+        (straight, straight),
         "the candidate headings must equal the plan's heading at rest (limit of the direction "
         f"of motion, trajectory.heading_at_rest: {format_value(tuple(h))} rad)",
-        (23, 24), "table")
+        (23, 24),
+        "table",
+    )
 
 
 def _table2() -> tuple[list, list]:
     errs, checks = [], []
     ph = paper.path_heading()
-    leader = {"initial": np.array(paper.LEADER_START.value),
-              "final": np.array(paper.LEADER_GOAL.value)}
+    leader = {
+        "initial": np.array(paper.LEADER_START.value),
+        "final": np.array(paper.LEADER_GOAL.value),
+    }
     for name, rep in paper.TABLE2.items():
         spec = rep.value
         for end in ("initial", "final"):
@@ -753,33 +867,51 @@ def _table2() -> tuple[list, list]:
             def holds(pos, lead=lead, spec=spec) -> bool:
                 for th in (0.0, ph):
                     d, b = separation_bearing(lead, np.asarray(pos, dtype=float), th)
-                    if abs(d - spec["distance"]) < 0.01 and abs(
-                            wrap_angle(b - spec["bearing"])) < 0.01:
+                    if (
+                        abs(d - spec["distance"]) < 0.01
+                        and abs(wrap_angle(b - spec["bearing"])) < 0.01
+                    ):
                         return True
                 return False
 
             where = f"Table 2 {name} {end}"
             printed = spec[end]
             a = spec["bearing"]
-            slot0 = (float(lead[0] - spec["distance"] * math.cos(a)),
-                     float(lead[1] - spec["distance"] * math.sin(a)))
+            slot0 = (
+                float(lead[0] - spec["distance"] * math.cos(a)),
+                float(lead[1] - spec["distance"] * math.sin(a)),
+            )
             d0, b0 = separation_bearing(lead, np.array(printed), 0.0)
             dq, bq = separation_bearing(lead, np.array(printed), ph)
-            implied = (f"the printed position implies l = {float(d0):.4f} m and phi = "
-                       f"{float(b0):.4f} rad (leader heading 0) or {float(bq):.4f} rad "
-                       f"(heading {ph:.4f})")
-            how = ("the candidate position's distance and bearing from the leader (inverse of "
-                   "eq. (10), formation.separation_bearing) must be within 0.01 m and 0.01 rad "
-                   "of the row's d_ref, phi_ref, with the leader heading 0 (Table 1) or "
-                   f"{ph:.4f} rad (the plan); " + implied)
+            implied = (
+                f"the printed position implies l = {float(d0):.4f} m and phi = "
+                f"{float(b0):.4f} rad (leader heading 0) or {float(bq):.4f} rad "
+                f"(heading {ph:.4f})"
+            )
+            how = (
+                "the candidate position's distance and bearing from the leader (inverse of "
+                "eq. (10), formation.separation_bearing) must be within 0.01 m and 0.01 rad "
+                "of the row's d_ref, phi_ref, with the leader heading 0 (Table 1) or "
+                f"{ph:.4f} rad (the plan); " + implied
+            )
             if holds(printed):
                 checks.append(Check(where, "consistent with its d_ref, phi_ref", how, True, ()))
                 continue
-            errs.append(Erratum(
-                where, f"F1, F2 = {format_value(printed)} m with d_ref = {spec['distance']} m, "
-                f"phi_ref = {spec['bearing']} rad",
-                f"the slot of eq. (10) for the leader heading 0: {format_value(slot0)} m",
-                "numeric", holds, printed, slot0, how, (), "table"))
+            errs.append(
+                Erratum(
+                    where,
+                    f"F1, F2 = {format_value(printed)} m with d_ref = {spec['distance']} m, "
+                    f"phi_ref = {spec['bearing']} rad",
+                    f"the slot of eq. (10) for the leader heading 0: {format_value(slot0)} m",
+                    "numeric",
+                    holds,
+                    printed,
+                    slot0,
+                    how,
+                    (),
+                    "table",
+                )
+            )
     return errs, checks
 
 
@@ -809,21 +941,24 @@ def _eq32() -> Erratum:
         "the same symbol twice, so every error is identically zero",
         "e^{fs} = F_ref^{fs} - F^{fs}: the reference of (30)-(31) minus the follower's actual "
         "flat output, as in eq. (25)",
-        "numeric", holds, lambda ref_, actual: actual - actual,
+        "numeric",
+        holds,
+        lambda ref_, actual: actual - actual,
         lambda ref_, actual: ref_ - actual,
         "follower 1's flat outputs driven by law (33) with the candidate error, from Table 2's "
         f"start ({e_start:.4f} m off its reference), must end within 0.1 % of that offset at "
         "15 s; the printed e = F - F is zero off the trajectory too, so (33) is pure "
         "feedforward and the offset never shrinks",
-        (32, 33), "equation")
+        (32, 33),
+        "equation",
+    )
 
 
 def _eq33_34() -> Erratum:
     run = _paper_run("leader")
 
     def holds(target) -> bool:  # which robot's F'' is "the follower's actual F''" in (34)
-        return all(_flat_accel_vs_delta(run, i, i if target == "own" else 0) < 1e-9
-                   for i in (1, 2))
+        return all(_flat_accel_vs_delta(run, i, i if target == "own" else 0) < 1e-9 for i in (1, 2))
 
     leader = min(_flat_accel_vs_delta(run, i, 0) for i in (1, 2))
     return Erratum(
@@ -834,11 +969,16 @@ def _eq33_34() -> Erratum:
         "delta^{fs} = F''_ref^{fs} + rho_1^{fs} e'^{fs} + rho_0^{fs} e^{fs}; F''_ref^{fs} - "
         "delta^{fs} = F''_ref^{fs} - F''^{fs} = e''^{fs}: the follower's own acceleration "
         "equals its delta (eq. (26))",
-        "numeric", holds, "leader", "own",
+        "numeric",
+        holds,
+        "leader",
+        "own",
         "in the paper's closed loop (leader frame, Table 2's start) the candidate robot's F'' "
         "must equal each follower's delta at every sample outside the 1/v guard (< 1e-9 "
         f"m/s^2); the leader's F'' differs by up to {leader:.3f} m/s^2",
-        (33, 34), "equation")
+        (33, 34),
+        "equation",
+    )
 
 
 def _error_sign() -> Erratum:
@@ -856,10 +996,15 @@ def _error_sign() -> Erratum:
         "e_s = F_L^d - F_f, and e_s' = f_d(e_s + F_L^d, u(e_s + F_L^d)) - f(F_L^d, u(t))",
         "with e_s = F_L^d - F_f the follower's state is F_L^d - e_s: e_s' = f_d(F_L^d - e_s, "
         "u(F_L^d - e_s)) - f(F_L^d, u(t)) up to the sign convention of e_s",
-        "symbolic", holds, e + F_d, F_d - e,
+        "symbolic",
+        holds,
+        e + F_d,
+        F_d - e,
         "the candidate actual state substituted into the stated definition e_s = F_L^d - F_f "
         "must give back e_s (sympy); e_s + F_L^d gives -e_s",
-        (), "text")
+        (),
+        "text",
+    )
 
 
 def _about_zero_seconds() -> Erratum:
@@ -887,12 +1032,17 @@ def _about_zero_seconds() -> Erratum:
         f"from an initial error the designed error dynamics (29) need {predicted:.2f} s to "
         "settle to 2 % (x; y is faster); the leader shows no transient only because it starts "
         f"at its planned position (its error stays below {1e3 * lead_max:.3g} mm)",
-        "numeric", holds, 0.0, predicted,
+        "numeric",
+        holds,
+        0.0,
+        predicted,
         "the candidate time must match, within 5 %, the 2 % settling time of the leader's "
         "error systems (Gains.error_system) from e(0) = 1, e'(0) = 0 computed by "
         f"control.initial_response ({reference:.2f} s); the corrected value comes from the "
         "closed-form solution (errata.settling_time)",
-        (29,), "text")
+        (29,),
+        "text",
+    )
 
 
 def _v_zero() -> Erratum:
@@ -916,11 +1066,16 @@ def _v_zero() -> Erratum:
         "the inverse of (20) (omega = delta_perp / v in (21)) exists only while v != 0: a "
         "rest-to-rest plan needs a rule near its ends (flatlab bounds 1/v below v_floor = "
         f"{floor:g} m/s, {float(inside[0]):.2f} s after the start and before the end)",
-        "numeric", holds, t, inside,
+        "numeric",
+        holds,
+        t,
+        inside,
         "the determinant of eq. (20)'s matrix (= v) along the plan must be nonzero at every "
         f"time the candidate inverts it; at t = 0 and 15 s it is {float(v[0]):g} and "
         f"{float(v[-1]):g}",
-        (20, 21), "omission")
+        (20, 21),
+        "omission",
+    )
 
 
 def _open_loop_cause() -> Erratum:
@@ -941,22 +1096,38 @@ def _open_loop_cause() -> Erratum:
         "parameter or start heading is given",
         "some unstated perturbation: a start heading with wheel-radius scales, e.g. "
         f"{member.describe()}; paper.open_loop_family() gives others, none singled out",
-        "numeric", holds, nominal, (member.initial_heading, member.wheel_scale,
-                                    member.axle_length),
+        "numeric",
+        holds,
+        nominal,
+        (member.initial_heading, member.wheel_scale, member.axle_length),
         "the candidate open loop (the plan's wheel speeds, start heading, wheel scales, b) "
         "must end within 1 mm of (0.78, 1.25) m; the robot as described (Table 1's heading, "
         f"exact wheels) ends at {format_value(tuple(np.round(end0, 4)))} m",
-        (), "omission")
+        (),
+        "omission",
+    )
 
 
 @lru_cache(maxsize=1)
 def _errata() -> tuple:
     t2, _ = _table2()
-    return tuple([_torque_signs(), _eq4_terms(), _state_list(), _eq9_bearing(),
-                  _eq9_10_heading(), _eq31_heading(), _distance_symbol(), _eq21_theta(),
-                  _eq22_yddot(), _eq23_powers(), _table1_theta()] + t2
-                 + [_eq32(), _eq33_34(), _error_sign(), _about_zero_seconds(), _v_zero(),
-                    _open_loop_cause()])
+    return tuple(
+        [
+            _torque_signs(),
+            _eq4_terms(),
+            _state_list(),
+            _eq9_bearing(),
+            _eq9_10_heading(),
+            _eq31_heading(),
+            _distance_symbol(),
+            _eq21_theta(),
+            _eq22_yddot(),
+            _eq23_powers(),
+            _table1_theta(),
+        ]
+        + t2
+        + [_eq32(), _eq33_34(), _error_sign(), _about_zero_seconds(), _v_zero(), _open_loop_cause()]
+    )
 
 
 def errata() -> list[Erratum]:
@@ -994,41 +1165,81 @@ def _symbolic_checks() -> list:
         return bool(keys) and all(flat[k] == 0 for k in keys)
 
     return [
-        Check("(1), (8)", "kinematic model q' = S(q) (v, omega) for the leader and each "
-              "follower", "S spans the null space of the constraint (3), A S = 0; rows 1-3 of "
-              "eq. (6) (with x1 = x) equal S(q) (v, omega)",
-              bool(der.is_zero(dyn.A * dyn.S) and der.is_zero(cmp_.kinematic_rows_residual)),
-              (1, 8)),
-        Check("(2)", "wheel speeds (1/r) [[1, b], [1, -b]] (v, omega)",
-              "E(q) of eq. (4) is the transpose of the Jacobian of the wheel speeds in q': "
-              "E^T S = (1/r) [[1, b], [1, -b]]; the wheel power tau . w equals dT/dt",
-              bool(der.is_zero(wheels) and der.is_zero(dyn.power_residual)), (2,)),
-        Check("(3)", "no side slip: x' sin(theta) - y' cos(theta) = 0, A = [sin, -cos, 0]",
-              "A S = 0 symbolically", bool(der.is_zero(dyn.A * dyn.S)), (3,)),
-        Check("(4) general form", "M q'' + V q' = E tau - A^T lambda with the printed M, V, E",
-              "Lagrange-d'Alembert derivation: M, V (Christoffel symbols) and E agree entrywise; "
-              "V q' is the Euler-Lagrange velocity term",
-              bool(cmp_.M_matches and cmp_.V_matches and cmp_.E_matches
-                   and der.is_zero(dyn.velocity_term - dyn.V * dyn.qdot)), (4,)),
-        Check("(5)", "control-affine form x' = f(x) + g(x) u",
-              "every row of eq. (6) has zero second derivative in (u1, u2)", bool(affine), (5,)),
-        Check("(13)-(16)", "definition of flatness; for the unicycle alpha, beta exist with "
-              "q = 1 and alpha' = f(alpha, beta) holds identically",
-              "the reverse map (21, corrected) along arbitrary F1(t), F2(t) satisfies (19) "
-              "identically; forward o reverse and reverse o forward are the identity (v > 0)",
-              zero("eq16_") and zero("forward_of_reverse_") and zero("reverse_of_forward_"),
-              (13, 14, 15, 16)),
-        Check("(17)-(19)", "flat output F = (x, y), F' = (v cos, v sin), dynamic extension "
-              "v' = u_bar", "derivatives of F along (19) equal the forward map",
-              zero("forward_") and flat["forward_xdot_matches_eq19"] == 0, (17, 18, 19)),
-        Check("(21) v, u_bar, omega", "v = |F'|, u_bar = F' . F'' / |F'|, omega = "
-              "(F1' F2'' - F2' F1'') / |F'|^2", "printed rows minus the derived reverse map",
-              all(flat[f"eq21_printed_{k}_matches"] == 0 for k in ("v", "ubar", "omega")),
-              (21,)),
-        Check("(22) except F2''", "F1, F2, F1', F2', F1'' in terms of the state",
-              "printed rows minus the derived forward map",
-              all(flat[f"eq22_printed_{k}_matches"] == 0
-                  for k in ("x", "y", "xdot", "ydot", "xddot")), (22,)),
+        Check(
+            "(1), (8)",
+            "kinematic model q' = S(q) (v, omega) for the leader and each follower",
+            "S spans the null space of the constraint (3), A S = 0; rows 1-3 of "
+            "eq. (6) (with x1 = x) equal S(q) (v, omega)",
+            bool(der.is_zero(dyn.A * dyn.S) and der.is_zero(cmp_.kinematic_rows_residual)),
+            (1, 8),
+        ),
+        Check(
+            "(2)",
+            "wheel speeds (1/r) [[1, b], [1, -b]] (v, omega)",
+            "E(q) of eq. (4) is the transpose of the Jacobian of the wheel speeds in q': "
+            "E^T S = (1/r) [[1, b], [1, -b]]; the wheel power tau . w equals dT/dt",
+            bool(der.is_zero(wheels) and der.is_zero(dyn.power_residual)),
+            (2,),
+        ),
+        Check(
+            "(3)",
+            "no side slip: x' sin(theta) - y' cos(theta) = 0, A = [sin, -cos, 0]",
+            "A S = 0 symbolically",
+            bool(der.is_zero(dyn.A * dyn.S)),
+            (3,),
+        ),
+        Check(
+            "(4) general form",
+            "M q'' + V q' = E tau - A^T lambda with the printed M, V, E",
+            "Lagrange-d'Alembert derivation: M, V (Christoffel symbols) and E agree entrywise; "
+            "V q' is the Euler-Lagrange velocity term",
+            bool(
+                cmp_.M_matches
+                and cmp_.V_matches
+                and cmp_.E_matches
+                and der.is_zero(dyn.velocity_term - dyn.V * dyn.qdot)
+            ),
+            (4,),
+        ),
+        Check(
+            "(5)",
+            "control-affine form x' = f(x) + g(x) u",
+            "every row of eq. (6) has zero second derivative in (u1, u2)",
+            bool(affine),
+            (5,),
+        ),
+        Check(
+            "(13)-(16)",
+            "definition of flatness; for the unicycle alpha, beta exist with "
+            "q = 1 and alpha' = f(alpha, beta) holds identically",
+            "the reverse map (21, corrected) along arbitrary F1(t), F2(t) satisfies (19) "
+            "identically; forward o reverse and reverse o forward are the identity (v > 0)",
+            zero("eq16_") and zero("forward_of_reverse_") and zero("reverse_of_forward_"),
+            (13, 14, 15, 16),
+        ),
+        Check(
+            "(17)-(19)",
+            "flat output F = (x, y), F' = (v cos, v sin), dynamic extension v' = u_bar",
+            "derivatives of F along (19) equal the forward map",
+            zero("forward_") and flat["forward_xdot_matches_eq19"] == 0,
+            (17, 18, 19),
+        ),
+        Check(
+            "(21) v, u_bar, omega",
+            "v = |F'|, u_bar = F' . F'' / |F'|, omega = (F1' F2'' - F2' F1'') / |F'|^2",
+            "printed rows minus the derived reverse map",
+            all(flat[f"eq21_printed_{k}_matches"] == 0 for k in ("v", "ubar", "omega")),
+            (21,),
+        ),
+        Check(
+            "(22) except F2''",
+            "F1, F2, F1', F2', F1'' in terms of the state",
+            "printed rows minus the derived forward map",
+            all(
+                flat[f"eq22_printed_{k}_matches"] == 0 for k in ("x", "y", "xdot", "ydot", "xddot")
+            ),
+            (22,),
+        ),
     ]
 
 
@@ -1040,33 +1251,52 @@ def _numeric_checks() -> list:
             ok24 &= float(f"{traj.coefficients[k, power]:.{_digits(p)}g}") == p
     state, inputs = traj.state(np.array([traj.t0, traj.tf]))
     ends = np.column_stack([state[:, [0, 1, 3]], inputs[:, [1, 0]]])  # x, y, v, omega, u_bar
-    want = np.array([[paper.TABLE1[k].value[i] for k in ("x", "y", "v", "omega", "u_bar")]
-                     for i in (0, 1)])
+    want = np.array(
+        [[paper.TABLE1[k].value[i] for k in ("x", "y", "v", "omega", "u_bar")] for i in (0, 1)]
+    )
     run = _paper_run("leader")
     fm = paper.formation()
     res = [error_dynamics_residual(run, i, fm.gains[i]) for i in range(3)]
     acc = [_flat_accel_vs_delta(run, i, i) for i in range(3)]
     poles = np.array([p for g in fm.gains for p in paper._poles(g.x) + paper._poles(g.y)])
     return [
-        Check("(24)", "leader trajectory coefficients", "rest-to-rest quintic from Table 1's "
-              "positions (zero velocity and acceleration at both ends) rounded to the printed "
-              "significant digits", bool(ok24), (24,)),
-        Check("Table 1 x, y, v, omega, u_bar", "terminal positions (0, 0) -> (1.5, 0.5) m, at "
-              "rest at both ends", "state and inputs of eq. (24) at t = 0, 15 s",
-              bool(np.allclose(ends, want, atol=1e-9)), ()),
-        Check("(25)-(29)", "e = F^d - F; delta = F^d'' + rho1 e' + rho0 e realised as F'' = "
-              "delta; error dynamics e'' + rho1 e' + rho0 e = 0, stable for the printed gains",
-              "paper's closed loop (leader): F'' of the robot equals delta "
-              f"(max {format_value(acc[0])} m/s^2 outside the 1/v guard), the simulated error "
-              f"obeys (29) (residual {res[0][0] / res[0][1]:.1e} of the terms' size); all "
-              "error poles of the Sect. 4 gains in the open left half-plane",
-              bool(acc[0] < 1e-9 and res[0][0] < 1e-3 * res[0][1] and np.all(poles.real < 0)),
-              (25, 26, 27, 28, 29)),
-        Check("(35)", "follower error dynamics e'' + rho1^{fs} e' + rho0^{fs} e = 0",
-              "paper's closed loop from Table 2's start, leader-frame references: both "
-              "followers' errors obey (35) (residuals "
-              + ", ".join(f"{r / s:.1e}" for r, s in res[1:]) + " of the terms' size)",
-              bool(all(r < 1e-3 * s for r, s in res[1:])), (35,)),
+        Check(
+            "(24)",
+            "leader trajectory coefficients",
+            "rest-to-rest quintic from Table 1's "
+            "positions (zero velocity and acceleration at both ends) rounded to the printed "
+            "significant digits",
+            bool(ok24),
+            (24,),
+        ),
+        Check(
+            "Table 1 x, y, v, omega, u_bar",
+            "terminal positions (0, 0) -> (1.5, 0.5) m, at rest at both ends",
+            "state and inputs of eq. (24) at t = 0, 15 s",
+            bool(np.allclose(ends, want, atol=1e-9)),
+            (),
+        ),
+        Check(
+            "(25)-(29)",
+            "e = F^d - F; delta = F^d'' + rho1 e' + rho0 e realised as F'' = "
+            "delta; error dynamics e'' + rho1 e' + rho0 e = 0, stable for the printed gains",
+            "paper's closed loop (leader): F'' of the robot equals delta "
+            f"(max {format_value(acc[0])} m/s^2 outside the 1/v guard), the simulated error "
+            f"obeys (29) (residual {res[0][0] / res[0][1]:.1e} of the terms' size); all "
+            "error poles of the Sect. 4 gains in the open left half-plane",
+            bool(acc[0] < 1e-9 and res[0][0] < 1e-3 * res[0][1] and np.all(poles.real < 0)),
+            (25, 26, 27, 28, 29),
+        ),
+        Check(
+            "(35)",
+            "follower error dynamics e'' + rho1^{fs} e' + rho0^{fs} e = 0",
+            "paper's closed loop from Table 2's start, leader-frame references: both "
+            "followers' errors obey (35) (residuals "
+            + ", ".join(f"{r / s:.1e}" for r, s in res[1:])
+            + " of the terms' size)",
+            bool(all(r < 1e-3 * s for r, s in res[1:])),
+            (35,),
+        ),
     ]
 
 
@@ -1094,7 +1324,8 @@ def coverage() -> list[dict]:
     for n in range(1, 36):
         e = [r.equation for r in errs if n in r.equations]
         c = [r.equation for r in oks if n in r.equations]
-        status = ("erratum in part" if e and c else "erratum" if e
-                  else "correct" if c else "not checked")
+        status = (
+            "erratum in part" if e and c else "erratum" if e else "correct" if c else "not checked"
+        )
         rows.append({"equation": f"({n})", "status": status, "records": "; ".join(e + c)})
     return rows

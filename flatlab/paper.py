@@ -250,18 +250,23 @@ class OpenLoopFit:
     def describe(self) -> str:
         """One line: start heading from both references, wheel scales, ``b``."""
         sr, sl = self.wheel_scale
-        radii = (f"both wheel radii x {sr:.4f}" if sr == sl
-                 else f"wheel radii x {sr:.4f} (right), x {sl:.4f} (left), b = "
-                 f"{self.axle_length:g} m")
-        return (f"start heading {self.initial_heading:.4f} rad (path {self.heading_from_path:+.4f}"
-                f", Table 1 {self.heading_from_table1:+.4f}), {radii}")
+        radii = (
+            f"both wheel radii x {sr:.4f}"
+            if sr == sl
+            else f"wheel radii x {sr:.4f} (right), x {sl:.4f} (left), b = {self.axle_length:g} m"
+        )
+        return (
+            f"start heading {self.initial_heading:.4f} rad (path {self.heading_from_path:+.4f}"
+            f", Table 1 {self.heading_from_table1:+.4f}), {radii}"
+        )
 
 
 def _open_loop_end(traj, heading: float, scale, params: RobotParams, dt: float) -> np.ndarray:
     from .simulate import simulate_open_loop
 
-    _, poses = simulate_open_loop(traj, dt=dt, initial=[[0.0, 0.0, heading]],
-                                  wheel_scale=[tuple(scale)], nominal=params)
+    _, poses = simulate_open_loop(
+        traj, dt=dt, initial=[[0.0, 0.0, heading]], wheel_scale=[tuple(scale)], nominal=params
+    )
     return poses[-1, 0, :2]
 
 
@@ -321,8 +326,9 @@ def _arc_guess(heading: float, axle_length: float) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def fit_open_loop_at(initial_heading: float, *, axle_length: float | None = None,
-                     dt: float = 0.01) -> OpenLoopFit:
+def fit_open_loop_at(
+    initial_heading: float, *, axle_length: float | None = None, dt: float = 0.01
+) -> OpenLoopFit:
     """Right/left wheel-radius scales taking the open loop from ``initial_heading`` to (0.78, 1.25).
 
     One member of the family of :func:`open_loop_family`: the start heading and
@@ -341,11 +347,15 @@ def fit_open_loop_at(initial_heading: float, *, axle_length: float | None = None
     def end(p):
         return _open_loop_end(traj, initial_heading, p, params, dt)
 
-    sol = least_squares(lambda p: end(p) - target, _arc_guess(initial_heading, params.b),
-                        xtol=1e-12, ftol=1e-12)
+    sol = least_squares(
+        lambda p: end(p) - target, _arc_guess(initial_heading, params.b), xtol=1e-12, ftol=1e-12
+    )
     e = end(sol.x)
-    model = "table1+differential" if initial_heading == 0.0 and axle_length is None else (
-        "heading+differential")
+    model = (
+        "table1+differential"
+        if initial_heading == 0.0 and axle_length is None
+        else ("heading+differential")
+    )
     return OpenLoopFit(
         model=model,
         parameters=tuple(float(v) for v in sol.x),
@@ -357,8 +367,9 @@ def fit_open_loop_at(initial_heading: float, *, axle_length: float | None = None
     )
 
 
-def open_loop_family(headings=None, axle_lengths=(0.10, 0.20), *,
-                     dt: float = 0.01) -> list[OpenLoopFit]:
+def open_loop_family(
+    headings=None, axle_lengths=(0.10, 0.20), *, dt: float = 0.01
+) -> list[OpenLoopFit]:
     """Perturbations that all take the leader's open loop to the reported (0.78, 1.25) m.
 
     The paper names no cause for its open-loop drift, and two reported numbers
@@ -390,8 +401,14 @@ def _significant_digits(printed: float) -> int:
 def _row(quantity, paper, flatlab, status, note="", **assumptions):
     if status not in STATUSES:
         raise ValueError(f"status must be one of {tuple(STATUSES)}, got {status!r}")
-    return {"quantity": quantity, "paper": paper, "flatlab": flatlab, "status": status,
-            "note": note, "assumptions": assumptions}
+    return {
+        "quantity": quantity,
+        "paper": paper,
+        "flatlab": flatlab,
+        "status": status,
+        "note": note,
+        "assumptions": assumptions,
+    }
 
 
 def _r(values, digits: int = 4):
@@ -399,10 +416,14 @@ def _r(values, digits: int = 4):
 
 
 _PLAN = "rest-to-rest quintic of eq. (24): Table 1's positions, at rest at both ends, 15 s"
-_START = ("leader at Table 1's (0, 0), followers at Table 2's initial positions, every robot "
-          "at theta0 = 0 rad (Table 1's heading; the paper gives none for the followers)")
-_FRAME = ("bearing measured from the leader's heading (flatlab's default; eq. (10) read "
-          "literally uses the follower's own)")
+_START = (
+    "leader at Table 1's (0, 0), followers at Table 2's initial positions, every robot "
+    "at theta0 = 0 rad (Table 1's heading; the paper gives none for the followers)"
+)
+_FRAME = (
+    "bearing measured from the leader's heading (flatlab's default; eq. (10) read "
+    "literally uses the follower's own)"
+)
 
 
 def _poles(gains) -> tuple:
@@ -436,35 +457,68 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
         for power, p, q in zip((5, 4, 3), printed, ours, strict=True):
             digits = _significant_digits(p)
             ok = float(f"{q:.{digits}g}") == p
-            rows.append(_row(f"eq. (24) {axis}: t^{power} coefficient", p, float(q),
-                             "agrees" if ok else "erratum",
-                             f"flatlab's coefficient rounded to the printed {digits} significant "
-                             "digits", plan=_PLAN))
+            rows.append(
+                _row(
+                    f"eq. (24) {axis}: t^{power} coefficient",
+                    p,
+                    float(q),
+                    "agrees" if ok else "erratum",
+                    f"flatlab's coefficient rounded to the printed {digits} significant digits",
+                    plan=_PLAN,
+                )
+            )
     end = traj(np.array([traj.tf]))[0]
-    rows.append(_row("Sect. 3A: the goal is reached at t = 15 s (s, m)", (DURATION.value,
-                     LEADER_GOAL.value), (float(traj.tf), _r(end, 6)),
-                     "agrees" if np.allclose(end, LEADER_GOAL.value, atol=1e-9) else "erratum",
-                     plan=_PLAN))
+    rows.append(
+        _row(
+            "Sect. 3A: the goal is reached at t = 15 s (s, m)",
+            (DURATION.value, LEADER_GOAL.value),
+            (float(traj.tf), _r(end, 6)),
+            "agrees" if np.allclose(end, LEADER_GOAL.value, atol=1e-9) else "erratum",
+            plan=_PLAN,
+        )
+    )
     h0, hf = heading_at_rest(traj)
-    rows.append(_row("Table 1 theta at t = 0, 15 s (rad)", TABLE1["theta"].value,
-                     _r((h0, hf)), "erratum",
-                     "a rest-to-rest quintic is a straight line, heading atan2(0.5, 1.5) "
-                     "throughout; leader_trajectory(heading0=0, headingf=0) (degree 7) meets "
-                     "theta = 0", plan=_PLAN,
-                     heading="limit of the direction of motion at rest (heading_at_rest)"))
+    rows.append(
+        _row(
+            "Table 1 theta at t = 0, 15 s (rad)",
+            TABLE1["theta"].value,
+            _r((h0, hf)),
+            "erratum",
+            "a rest-to-rest quintic is a straight line, heading atan2(0.5, 1.5) "
+            "throughout; leader_trajectory(heading0=0, headingf=0) (degree 7) meets "
+            "theta = 0",
+            plan=_PLAN,
+            heading="limit of the direction of motion at rest (heading_at_rest)",
+        )
+    )
     state, inputs = traj.state(np.array([traj.t0, traj.tf]))
-    for vals, name in ((state[:, 0], "x"), (state[:, 1], "y"), (state[:, 3], "v"),
-                       (inputs[:, 0], "u_bar"), (inputs[:, 1], "omega")):
+    for vals, name in (
+        (state[:, 0], "x"),
+        (state[:, 1], "y"),
+        (state[:, 3], "v"),
+        (inputs[:, 0], "u_bar"),
+        (inputs[:, 1], "omega"),
+    ):
         val = _r(vals, 6)
         ok = bool(np.allclose(val, TABLE1[name].value, atol=1e-9))
-        rows.append(_row(f"Table 1 {name} at t = 0, 15 s", TABLE1[name].value, val,
-                         "agrees" if ok else "erratum", plan=_PLAN))
+        rows.append(
+            _row(
+                f"Table 1 {name} at t = 0, 15 s",
+                TABLE1[name].value,
+                val,
+                "agrees" if ok else "erratum",
+                plan=_PLAN,
+            )
+        )
 
     # Table 2
     cons = table2_consistency()
     for row in cons:
-        twin = next(r for r in cons if r["robot"] == row["robot"] and r["end"] == row["end"]
-                    and r is not row)
+        twin = next(
+            r
+            for r in cons
+            if r["robot"] == row["robot"] and r["end"] == row["end"] and r is not row
+        )
         if row["consistent"]:
             status, note = "agrees", ""
         elif twin["consistent"]:
@@ -472,143 +526,253 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
             note = f"consistent only with the leader at {twin['leader_heading']}; "
         else:
             status, note = "erratum", "inconsistent under both leader headings; "
-        rows.append(_row(
-            f"Table 2 {row['robot']} {row['end']} position vs its l, phi "
-            f"({row['leader_heading']})",
-            row["printed_position"], row["slot_position"], status,
-            note + f"the printed position implies l = {row['implied_distance']:.4f} m, "
-            f"phi = {row['implied_bearing']:.4f} rad",
-            leader_heading=f"{row['theta']:.4f} rad ({row['leader_heading']})",
-            consistent="within 0.01 m and 0.01 rad of the printed distance and bearing"))
+        rows.append(
+            _row(
+                f"Table 2 {row['robot']} {row['end']} position vs its l, phi "
+                f"({row['leader_heading']})",
+                row["printed_position"],
+                row["slot_position"],
+                status,
+                note + f"the printed position implies l = {row['implied_distance']:.4f} m, "
+                f"phi = {row['implied_bearing']:.4f} rad",
+                leader_heading=f"{row['theta']:.4f} rad ({row['leader_heading']})",
+                consistent="within 0.01 m and 0.01 rad of the printed distance and bearing",
+            )
+        )
 
     # gains: "all the roots of (29) in the left half-plane"
     for robot in GAINS:
         g = gains(robot)
         poles = _poles(g.x) + _poles(g.y)
         ok = all(p.real < 0 for p in poles)
-        rows.append(_row(
-            f"{robot} gains: all roots of eq. (29)/(35) in the left half-plane",
-            {**GAINS[robot].value, "claim": "all roots in the left half-plane"},
-            tuple(f"{p.real:.4g}{p.imag:+.4g}j" for p in poles), "agrees" if ok else "erratum",
-            f"largest real part {max(p.real for p in poles):.4g} 1/s (x, x, y, y)",
-            gains="[rho0, rho1] per flat output as printed in Sect. 4",
-            poles="control.poles of the error system"))
+        rows.append(
+            _row(
+                f"{robot} gains: all roots of eq. (29)/(35) in the left half-plane",
+                {**GAINS[robot].value, "claim": "all roots in the left half-plane"},
+                tuple(f"{p.real:.4g}{round(p.imag, 4) + 0.0:+.4g}j" for p in poles),
+                "agrees" if ok else "erratum",
+                f"largest real part {max(p.real for p in poles):.4g} 1/s (x, x, y, y)",
+                gains="[rho0, rho1] per flat output as printed in Sect. 4",
+                poles="control.poles of the error system",
+            )
+        )
 
     # closed loop: Figs. 4, 9, 10, eqs. (29), (35)
     fm = formation()
     init = table2_initial_poses()
     res = simulate_formation(fm, initial=init, dt=dt)
-    closed = {"start": _START, "bearing frame": _FRAME, "references": "planned", **sim,
-              "plan": _PLAN}
-    rows.append(_row("closed-loop start poses x, y, theta (Figs. 4, 9, 10)",
-                     "Table 1: (0, 0, 0); Table 2: initial F1, F2 only",
-                     tuple(_r(p) for p in init), "assumption",
-                     f"follower headings are not given: all start at theta0 = 0 (Table 1), "
-                     f"while the plan's heading is {ph:.4f} rad and the Fig. 3 rows start at a "
-                     f"fitted heading ({fit_open_loop(dt=dt).initial_heading:.4f} rad for the "
-                     "equal-radii member)", **closed))
+    closed = {
+        "start": _START,
+        "bearing frame": _FRAME,
+        "references": "planned",
+        **sim,
+        "plan": _PLAN,
+    }
+    rows.append(
+        _row(
+            "closed-loop start poses x, y, theta (Figs. 4, 9, 10)",
+            "Table 1: (0, 0, 0); Table 2: initial F1, F2 only",
+            tuple(_r(p) for p in init),
+            "assumption",
+            f"follower headings are not given: all start at theta0 = 0 (Table 1), "
+            f"while the plan's heading is {ph:.4f} rad and the Fig. 3 rows start at a "
+            f"fitted heading ({fit_open_loop(dt=dt).initial_heading:.4f} rad for the "
+            "equal-radii member)",
+            **closed,
+        )
+    )
     lead_max = float(res.max_error[0])
     tx, ty = settling_time(fm.leader_gains.x), settling_time(fm.leader_gains.y)
-    rows.append(_row("Fig. 4: the leader 'reaches the desired trajectory in about 0 s'",
-                     "about 0 s", f"largest position error {1e3 * lead_max:.3g} mm over 0-15 s",
-                     "assumption",
-                     "true only because the leader starts at its planned position (the 0.32 "
-                     "rad heading offset of theta0 = 0 barely moves it at v = 0); from an "
-                     "initial error see the next row", **closed))
-    rows.append(_row("Fig. 4: time to reach the trajectory from an initial error (s, x and y)",
-                     "about 0 s", (round(tx, 2), round(ty, 2)), "erratum",
-                     "2 % settling time of eq. (29) with the leader's gains from e(0) = 1, "
-                     "e'(0) = 0 (errata.settling_time); the x poles -0.5 +- 1.32j decay slowly",
-                     gains="leader, Sect. 4A"))
+    rows.append(
+        _row(
+            "Fig. 4: the leader 'reaches the desired trajectory in about 0 s'",
+            "about 0 s",
+            f"largest position error {1e3 * lead_max:.3g} mm over 0-15 s",
+            "assumption",
+            "true only because the leader starts at its planned position (the 0.32 "
+            "rad heading offset of theta0 = 0 barely moves it at v = 0); from an "
+            "initial error see the next row",
+            **closed,
+        )
+    )
+    rows.append(
+        _row(
+            "Fig. 4: time to reach the trajectory from an initial error (s, x and y)",
+            "about 0 s",
+            (round(tx, 2), round(ty, 2)),
+            "erratum",
+            "2 % settling time of eq. (29) with the leader's gains from e(0) = 1, "
+            "e'(0) = 0 (errata.settling_time); the x poles -0.5 +- 1.32j decay slowly",
+            gains="leader, Sect. 4A",
+        )
+    )
     for i, name in enumerate(res.names):
         fig = "Fig. 4" if i == 0 else "Fig. 9"
         err = float(res.final_error[i])
-        rows.append(_row(f"{fig}: {name} tracking error converges to zero (m at 15 s)",
-                         "converges to zero", err, "agrees" if err < 1e-3 else "erratum",
-                         f"largest error over the run {float(res.max_error[i]):.3g} m",
-                         **closed))
+        rows.append(
+            _row(
+                f"{fig}: {name} tracking error converges to zero (m at 15 s)",
+                "converges to zero",
+                err,
+                "agrees" if err < 1e-3 else "erratum",
+                f"largest error over the run {float(res.max_error[i]):.3g} m",
+                **closed,
+            )
+        )
     for i, name in enumerate(res.names[1:], start=1):
         d, b = float(res.distance_error[-1, i]), float(res.bearing_error[-1, i])
         ok = abs(d) < 1e-3 and abs(b) < 1e-3
-        rows.append(_row(f"Fig. 10: {name} distance / bearing errors converge (m, rad at 15 s)",
-                         "converge to zero", (d, b), "agrees" if ok else "erratum",
-                         "measured to the leader's actual pose", **closed))
+        rows.append(
+            _row(
+                f"Fig. 10: {name} distance / bearing errors converge (m, rad at 15 s)",
+                "converge to zero",
+                (d, b),
+                "agrees" if ok else "erratum",
+                "measured to the leader's actual pose",
+                **closed,
+            )
+        )
     resid = [error_dynamics_residual(res, i, fm.gains[i]) for i in range(len(res.names))]
     rel = tuple(float(f"{r / s:.3g}") for r, s in resid)
-    rows.append(_row("eqs. (29), (35): simulated errors obey e'' + rho1 e' + rho0 e = 0 "
-                     "(residual / term size)", "exact linear error dynamics", rel,
-                     "agrees" if max(rel) < 1e-3 else "erratum",
-                     "central differences, leaving out samples near the 1/v guard; "
-                     "leader, follower1, follower2", **closed))
+    rows.append(
+        _row(
+            "eqs. (29), (35): simulated errors obey e'' + rho1 e' + rho0 e = 0 "
+            "(residual / term size)",
+            "exact linear error dynamics",
+            rel,
+            "agrees" if max(rel) < 1e-3 else "erratum",
+            "central differences, leaving out samples near the 1/v guard; "
+            "leader, follower1, follower2",
+            **closed,
+        )
+    )
 
     # v = 0: eq. (20) needs v != 0, the plan starts and ends at rest
     det = tuple(float(state[k, 3]) for k in (0, 1))  # det of eq. (20)'s matrix is v
     guard = float(res.guarded[:, 0].mean() * DURATION.value)
-    rows.append(_row("eq. (20): the map is invertible only for v != 0, yet the plan starts and "
-                     "ends at v = 0 (det at t = 0, 15 s)", "v != 0 required; v = 0 at both "
-                     "ends (Table 1)", det, "erratum",
-                     f"omitted by the paper; flatlab bounds 1/v below v_floor = "
-                     f"{ControllerConfig().v_floor:g} m/s (the leader spends {guard:.2f} s there)",
-                     plan=_PLAN))
+    rows.append(
+        _row(
+            "eq. (20): the map is invertible only for v != 0, yet the plan starts and "
+            "ends at v = 0 (det at t = 0, 15 s)",
+            "v != 0 required; v = 0 at both ends (Table 1)",
+            det,
+            "erratum",
+            f"omitted by the paper; flatlab bounds 1/v below v_floor = "
+            f"{ControllerConfig().v_floor:g} m/s (the leader spends {guard:.2f} s there)",
+            plan=_PLAN,
+        )
+    )
 
     # Fig. 3: the leader's open loop
-    ref_l = {"plan's wheel speeds": "eq. (2) with the nominal r, b, applied without feedback",
-             **sim}
-    nominal = {"theta0 = 0 (Table 1)": _r(_open_loop_end(traj, 0.0, (1, 1), RobotParams(), dt)),
-               f"theta0 = {ph:.4f} (path)": _r(_open_loop_end(traj, ph, (1, 1), RobotParams(),
-                                                              dt))}
-    rows.append(_row("Fig. 3: open-loop end point of the nominal robot (m)", OPEN_LOOP_END.value,
-                     nominal, "unverifiable",
-                     "the paper does not say what makes its open loop drift; the exact robot "
-                     "reaches neither (0.78, 1.25) nor anything near it", **ref_l))
+    ref_l = {
+        "plan's wheel speeds": "eq. (2) with the nominal r, b, applied without feedback",
+        **sim,
+    }
+    nominal = {
+        "theta0 = 0 (Table 1)": _r(_open_loop_end(traj, 0.0, (1, 1), RobotParams(), dt)),
+        f"theta0 = {ph:.4f} (path)": _r(_open_loop_end(traj, ph, (1, 1), RobotParams(), dt)),
+    }
+    rows.append(
+        _row(
+            "Fig. 3: open-loop end point of the nominal robot (m)",
+            OPEN_LOOP_END.value,
+            nominal,
+            "unverifiable",
+            "the paper does not say what makes its open loop drift; the exact robot "
+            "reaches neither (0.78, 1.25) nor anything near it",
+            **ref_l,
+        )
+    )
     fam = open_loop_family(dt=dt)
     main = fam[0]
-    rows.append(_row("Fig. 3: open-loop start heading (rad)", "Table 1: theta = 0",
-                     {"path heading": round(ph, 4), "equal-radii member": round(
-                         main.initial_heading, 4)}, "assumption",
-                     f"the equal-radii member starts {main.heading_from_path:.4f} rad from the "
-                     f"path heading, i.e. {main.heading_from_table1:.4f} rad from Table 1's "
-                     "theta = 0; the closed-loop rows start at theta0 = 0", **ref_l))
+    rows.append(
+        _row(
+            "Fig. 3: open-loop start heading (rad)",
+            "Table 1: theta = 0",
+            {"path heading": round(ph, 4), "equal-radii member": round(main.initial_heading, 4)},
+            "assumption",
+            f"the equal-radii member starts {main.heading_from_path:.4f} rad from the "
+            f"path heading, i.e. {main.heading_from_table1:.4f} rad from Table 1's "
+            "theta = 0; the closed-loop rows start at theta0 = 0",
+            **ref_l,
+        )
+    )
     for k, fit in enumerate(fam, start=1):
-        rows.append(_row(f"Fig. 3: open-loop end point (m), fitted member {k} of {len(fam)}",
-                         OPEN_LOOP_END.value, _r(fit.end_point), "fitted",
-                         fit.describe() + "; two unknowns fitted to the two reported numbers",
-                         start_heading=f"{fit.initial_heading:.4f} rad",
-                         heading_from_path=f"{fit.heading_from_path:+.4f} rad",
-                         heading_from_table1=f"{fit.heading_from_table1:+.4f} rad",
-                         wheel_scale=_r(fit.wheel_scale), axle_length_b=fit.axle_length,
-                         **ref_l))
+        rows.append(
+            _row(
+                f"Fig. 3: open-loop end point (m), fitted member {k} of {len(fam)}",
+                OPEN_LOOP_END.value,
+                _r(fit.end_point),
+                "fitted",
+                fit.describe() + "; two unknowns fitted to the two reported numbers",
+                start_heading=f"{fit.initial_heading:.4f} rad",
+                heading_from_path=f"{fit.heading_from_path:+.4f} rad",
+                heading_from_table1=f"{fit.heading_from_table1:+.4f} rad",
+                wheel_scale=_r(fit.wheel_scale),
+                axle_length_b=fit.axle_length,
+                **ref_l,
+            )
+        )
 
     # Figs. 6-8: the followers' open loop
     xy = init[:, :2]
-    runs = {"nominal robots, theta0 = 0": open_loop_formation(
-                fm, initial_xy=xy, heading_error=-ph, dt=dt),
-            "equal-radii member on every robot": open_loop_formation(
-                fm, initial_xy=xy, heading_error=main.heading_from_path,
-                wheel_scale=main.wheel_scale, dt=dt)}
-    open_ = {"start": "Table 2's initial positions", "perturbations": "; ".join(runs),
-             **ref_l}
+    runs = {
+        "nominal robots, theta0 = 0": open_loop_formation(
+            fm, initial_xy=xy, heading_error=-ph, dt=dt
+        ),
+        "equal-radii member on every robot": open_loop_formation(
+            fm,
+            initial_xy=xy,
+            heading_error=main.heading_from_path,
+            wheel_scale=main.wheel_scale,
+            dt=dt,
+        ),
+    }
+    open_ = {"start": "Table 2's initial positions", "perturbations": "; ".join(runs), **ref_l}
     for i, name in enumerate(fm.names[1:], start=1):
-        miss = {k: round(float(np.hypot(*(r.state[-1, i, :2] - r.reference[-1, i, :, 0]))), 4)
-                for k, r in runs.items()}
+        miss = {
+            k: round(float(np.hypot(*(r.state[-1, i, :2] - r.reference[-1, i, :, 0]))), 4)
+            for k, r in runs.items()
+        }
         ok = min(miss.values()) > 0.05
-        rows.append(_row(f"Fig. 6: {name} fails to track open loop (miss at 15 s, m)",
-                         "fails to track", miss, "agrees" if ok else "assumption",
-                         "misses of more than 5 cm under both perturbations", **open_))
+        rows.append(
+            _row(
+                f"Fig. 6: {name} fails to track open loop (miss at 15 s, m)",
+                "fails to track",
+                miss,
+                "agrees" if ok else "assumption",
+                "misses of more than 5 cm under both perturbations",
+                **open_,
+            )
+        )
     for i, name in enumerate(fm.names[1:], start=1):
         fig = "Fig. 7" if i == 1 else "Fig. 8"
         errs = {k: _r((r.distance_error[-1, i], r.bearing_error[-1, i])) for k, r in runs.items()}
         big = {k: max(abs(v[0]), abs(v[1])) > 1e-2 for k, v in errs.items()}
-        rows.append(_row(
-            f"{fig}: {name} distance / bearing errors do not converge (open loop, m, rad)",
-            "do not converge to zero; out of formation", errs,
-            "agrees" if all(big.values()) else "assumption",
-            "identical robots move rigidly together, so the errors stay at their start values: "
-            + ("above 1 cm or 10 mrad under both perturbations" if all(big.values()) else
-               "'significant' only under some perturbations (below 1 cm and 10 mrad with the "
-               "nominal robots at theta0 = 0)"), **open_))
+        rows.append(
+            _row(
+                f"{fig}: {name} distance / bearing errors do not converge (open loop, m, rad)",
+                "do not converge to zero; out of formation",
+                errs,
+                "agrees" if all(big.values()) else "assumption",
+                "identical robots move rigidly together, so the errors stay at their start values: "
+                + (
+                    "above 1 cm or 10 mrad under both perturbations"
+                    if all(big.values())
+                    else "'significant' only under some perturbations (below 1 cm and 10 mrad "
+                    "with the nominal robots at theta0 = 0)"
+                ),
+                **open_,
+            )
+        )
 
-    rows.append(_row("Sects. 1, 5: flatness 'significantly reduces the computational cost'",
-                     "no figure given", "measured for flatlab in notebook 10", "unverifiable",
-                     "the paper reports no timing or operation count to compare with"))
+    rows.append(
+        _row(
+            "Sects. 1, 5: flatness 'significantly reduces the computational cost'",
+            "no figure given",
+            "measured for flatlab in notebook 10",
+            "unverifiable",
+            "the paper reports no timing or operation count to compare with",
+        )
+    )
     return rows

@@ -215,7 +215,7 @@ def test_console_script_runs_as_a_process():
 @pytest.fixture(scope="module")
 def table_rows():
     # tests/test_paper.py checks the table's values; here only how the command prints it
-    # (dt = 0.05 gives the same agree/disagree flags, 5x cheaper)
+    # (dt = 0.05 gives the same statuses, 5x cheaper)
     return flatlab.paper.reproduction_table(dt=0.05)
 
 
@@ -228,25 +228,28 @@ def cached_table(monkeypatch, table_rows):
 def test_paper_prints_the_table(capsys, cached_table):
     rc, out, err = run(capsys, "paper")
     assert rc == 0 and err == ""
+    lines = out.splitlines()
     for row in cached_table:
-        assert row["quantity"] in out
-    n_no = sum(r["agrees"] is False for r in cached_table)
-    assert f"{len(cached_table)} quantities, {n_no} disagree" in out
-    (theta,) = [ln for ln in out.splitlines() if ln.startswith("Table 1 theta")]
-    assert theta.rstrip().endswith("NO")
-    assert "note: erratum" in out
+        assert any(ln.startswith(row["status"]) and row["quantity"][:40] in ln for ln in lines)
+    n_err = sum(r["status"] == "erratum" for r in cached_table)
+    assert f"{len(cached_table)} quantities: " in out and f"{n_err} erratum" in out
+    (theta,) = [ln for ln in lines if ln[13:].startswith("Table 1 theta")]
+    assert theta.startswith("erratum")
+    assert max(len(ln) for ln in lines) <= 100
 
 
 def test_paper_json_is_valid_json_with_rows(capsys, cached_table):
     rc, out, _ = run(capsys, "paper", "--json")
     assert rc == 0
     doc = one_json(out)
+    assert set(doc) == {"rows", "errata"}
     assert len(doc["rows"]) == len(cached_table)
     for got, want in zip(doc["rows"], cached_table, strict=True):
-        assert set(got) == {"quantity", "paper", "flatlab", "agrees", "note"}
-        assert got["quantity"] == want["quantity"] and got["agrees"] == want["agrees"]
+        assert set(got) == {"quantity", "paper", "flatlab", "status", "note", "assumptions"}
+        assert got["quantity"] == want["quantity"] and got["status"] == want["status"]
     eq24 = [r for r in doc["rows"] if r["quantity"].startswith("eq. (24)")]
-    assert len(eq24) == 6 and all(r["agrees"] is True for r in eq24)
+    assert len(eq24) == 6 and all(r["status"] == "agrees" for r in eq24)
+    assert doc["errata"] and all(e["passed"] is True for e in doc["errata"])
 
 
 # --- errors -----------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from types import SimpleNamespace
 
@@ -57,16 +58,39 @@ def test_markdown_table_layout_and_escaping():
     assert er.markdown_table([], ["a"]).splitlines() == ["| a |", "|---|"]
 
 
+def _toy(holds=lambda x: x > 0, paper_form=-1.0, correct_form=2.0, **kw):
+    return er.Erratum("(1)", "p", "c", "numeric", holds, paper_form, correct_form, "v", (1,), **kw)
+
+
 def test_table_rows_of_records():
-    e = er.Erratum("(1)", "p", "c", "v", True, (1,))
     c = er.Check("(2)", "s", "v", False, (2,))
-    rows = er.table([e, c])
-    assert rows[0] == {"equation": "(1)", "printed": "p", "correct": "c", "verification": "v",
-                       "verified": True}
-    assert rows[1] == {"equation": "(2)", "statement": "s", "verification": "v",
-                       "verified": False}
+    rows = er.table([_toy(), c])
+    assert rows[0] == {
+        "where": "(1)",
+        "paper": "p",
+        "correct": "c",
+        "check": "numeric",
+        "passed": True,
+        "evidence": "v",
+        "level": "equation",
+        "equations": [1],
+    }
+    assert rows[1] == {"equation": "(2)", "statement": "s", "verification": "v", "verified": False}
     with pytest.raises(TypeError, match="Erratum or Check"):
         er.table([{"equation": "(3)"}])
+
+
+def test_erratum_passes_only_if_its_check_can_fail():
+    assert _toy().passed is True
+    assert _toy(holds=lambda x: True).passed is False  # accepts the printed form too
+    assert _toy(holds=lambda x: x - x == 0).passed is False
+    assert _toy(holds=lambda x: x < 0).passed is False  # rejects the correction
+    r = _toy()
+    assert (r.equation, r.printed, r.verification, r.verified) == ("(1)", "p", "v", True)
+    with pytest.raises(ValueError, match="check must be"):
+        _toy().__class__("(1)", "p", "c", "visual", bool, 0, 1)
+    with pytest.raises(ValueError, match="level must be"):
+        _toy(level="figure")
 
 
 # --- numeric helpers ------------------------------------------------------------------------
@@ -77,10 +101,13 @@ def test_printed_follower_reference_on_a_circle():
     R, w, dist, phi = 2.0, 0.3, 0.7, 0.4
     t = np.linspace(0.0, 10.0, 41)
     th = w * t + np.pi / 2  # heading of a counter-clockwise circle
-    lead = np.stack([
-        np.stack([R * np.cos(w * t), -R * w * np.sin(w * t), -R * w**2 * np.cos(w * t)], -1),
-        np.stack([R * np.sin(w * t), R * w * np.cos(w * t), -R * w**2 * np.sin(w * t)], -1),
-    ], -2)
+    lead = np.stack(
+        [
+            np.stack([R * np.cos(w * t), -R * w * np.sin(w * t), -R * w**2 * np.cos(w * t)], -1),
+            np.stack([R * np.sin(w * t), R * w * np.cos(w * t), -R * w**2 * np.sin(w * t)], -1),
+        ],
+        -2,
+    )
     theta = np.stack([th, np.full_like(t, w), np.zeros_like(t)], -1)
     ref = er.printed_follower_reference(lead, theta, dist, phi)
     a = phi + th
@@ -114,12 +141,14 @@ def _exact_response(g: Gains, e0: float, de0: float, n: int, h: float) -> np.nda
 
 def _synthetic_run(gains: FlatGains, n: int = 2001, h: float = 0.005):
     t = h * np.arange(n)
-    e = np.stack([_exact_response(gains.x, 0.3, -0.1, n, h),
-                  _exact_response(gains.y, -0.2, 0.4, n, h)], -1)
+    e = np.stack(
+        [_exact_response(gains.x, 0.3, -0.1, n, h), _exact_response(gains.y, -0.2, 0.4, n, h)], -1
+    )
     guarded = np.zeros((n, 1), dtype=bool)
     guarded[:10] = True
-    return SimpleNamespace(t=t, error=e[:, None, :], guarded=guarded,
-                           clipped=np.zeros((n, 1), dtype=bool))
+    return SimpleNamespace(
+        t=t, error=e[:, None, :], guarded=guarded, clipped=np.zeros((n, 1), dtype=bool)
+    )
 
 
 def test_error_dynamics_residual_detects_the_right_gains():
@@ -150,46 +179,156 @@ def records():
     return er.errata(), er.checked_correct()
 
 
-def test_every_record_is_verified(records):
+ERRATA = [
+    "(6), (7)",
+    "(4) expanded",
+    "(5), (6) state list",
+    "(9) bearing",
+    "(9), (10) heading",
+    "(31) follower 2 heading",
+    "(9) distance symbol",
+    "(21) theta",
+    "(22) F2''",
+    "(23) and its text",
+    "Table 1 theta",
+    "Table 2 follower1 initial",
+    "Table 2 follower1 final",
+    "Table 2 follower2 final",
+    "(32)",
+    "(33), (34)",
+    "Sect. 3C, error of [1]",
+    "Sect. 4A text on Fig. 4",
+    "(20), (21) and Table 1: v = 0",
+    "Sect. 4A on Fig. 3: the open-loop drift",
+]
+
+
+def test_errata_list(records):
     errs, oks = records
-    assert errs and oks
+    assert [r.where for r in errs] == ERRATA
+    assert len(errs) >= 14
     for r in errs:
-        assert isinstance(r, er.Erratum) and r.verified is True, r.equation
-        assert r.printed and r.correct and r.verification
-        assert r.level in ("equation", "table", "text")
+        assert isinstance(r, er.Erratum)
+        assert r.paper and r.correct and r.evidence
+        assert r.check in ("symbolic", "numeric")
+        assert r.level in ("equation", "table", "text", "omission")
+        assert r.passed is True, r.where
+    assert {r.level for r in errs} == {"equation", "table", "text", "omission"}
     for r in oks:
         assert isinstance(r, er.Check) and r.verified is True, r.equation
-
-
-def test_errata_cover_the_known_findings(records):
-    errs, oks = records
-    names = [r.equation for r in errs]
-    for expected in ("(6), (7)", "(4) expanded", "(5), (6) state list", "(21) theta",
-                     "(22) F2''", "(9) bearing", "(9), (10) heading", "(23) and its text",
-                     "Table 1 theta", "(9) distance symbol", "(30), (31)", "(32)",
-                     "(33), (34)", "Sect. 4A text on Fig. 4"):
-        assert expected in names
-    table2 = [n for n in names if n.startswith("Table 2")]
-    assert sorted(table2) == ["Table 2 follower1 final", "Table 2 follower1 initial",
-                              "Table 2 follower2 final"]
     assert "Table 2 follower2 initial" in [r.equation for r in oks]
     # (20) and (11)-(12) are printed right: they are checks, not errata
-    assert "(20)" in [r.equation for r in oks] and "(20)" not in names
+    assert "(20)" in [r.equation for r in oks] and "(11), (12)" in [r.equation for r in oks]
+
+
+@pytest.mark.parametrize("where", ERRATA)
+def test_each_check_fails_on_the_printed_form_and_passes_on_the_correct_one(records, where):
+    (r,) = [e for e in records[0] if e.where == where]
+    assert r.holds(r.paper_form) is False
+    assert r.holds(r.correct_form) is True
+
+
+def test_errata_json(records):
+    doc = json.loads(json.dumps([r.to_json() for r in records[0]]))
+    assert len(doc) == len(ERRATA)
+    for e in doc:
+        assert set(e) == {
+            "where",
+            "paper",
+            "correct",
+            "check",
+            "passed",
+            "evidence",
+            "level",
+            "equations",
+        }
+        assert e["passed"] is True
+
+
+def _by(records, where):
+    return next(r for r in records[0] if r.where == where)
+
+
+def test_heading_record_accepts_both_consistent_readings(records):
+    """(9)/(10): theta_j in both (flatlab's default) or theta_i in both are right."""
+    import sympy as sp
+
+    r = _by(records, "(9), (10) heading")
+    th_i, th_j = sp.symbols("theta_i theta_j", real=True)
+    assert r.paper_form == (th_j, th_i)
+    assert r.holds((th_j, th_j)) and r.holds((th_i, th_i))
+    assert not r.holds((th_i, th_j))
+    assert "bearing_frame='leader'" in r.correct and "bearing_frame='follower'" in r.correct
+    assert "theta_i = theta_j" in r.evidence
+    assert "converge" not in r.evidence  # evidence about the paper, not a simulation outcome
+    eq31 = _by(records, "(31) follower 2 heading")
+    assert eq31.holds(sp.Symbol("theta_i2", real=True))  # follower 2's own heading
+    assert eq31.holds(sp.Symbol("theta_j", real=True))
+    assert not eq31.holds(sp.Symbol("theta_i1", real=True))
+
+
+def test_bearing_and_state_records_reject_other_wrong_forms(records):
+    import sympy as sp
+
+    from flatlab import derivations
+
+    g = derivations.formation_geometry().symbols
+    r = _by(records, "(9) bearing")
+    # the sign of atan2's arguments matters: atan2(y_i - y_j, x_i - x_j) - theta is off by pi
+    assert not r.holds(sp.atan2(g["y_i"] - g["y_j"], g["x_i"] - g["x_j"]) - g["theta"])
+    st = _by(records, "(5), (6) state list")
+    swapped = dict(st.correct_form)
+    x1, x2 = list(st.correct_form)[:2]
+    swapped[x1], swapped[x2] = st.correct_form[x2], st.correct_form[x1]
+    assert not st.holds(swapped)
+
+
+def test_numeric_records_reject_other_wrong_forms(records):
+    theta = _by(records, "(21) theta")
+    assert not theta.holds(lambda d1, d2: np.arctan(d2 / d1))  # quadrant lost for F1' < 0
+    e32 = _by(records, "(32)")
+    assert not e32.holds(lambda ref, actual: actual - ref)  # wrong sign: diverges
+    assert not e32.holds(lambda ref, actual: 0.0 * ref)
+    assert e32.holds(lambda ref, actual: ref - actual)
+    k = _by(records, "(23) and its text")
+    assert not k.holds((0, 1, 2, 3, 4))  # a quartic cannot meet six conditions
+    assert not k.holds((0, 1, 2, 3, 4, 5, 6))  # a septic is not fixed by them
+    zero = _by(records, "Sect. 4A text on Fig. 4")
+    assert not zero.holds(1.9)  # the y axis' settling time is not the answer
+    assert zero.correct_form > 7.0
+    v0 = _by(records, "(20), (21) and Table 1: v = 0")
+    assert not v0.holds(v0.correct_form[:1].tolist() + [0.0])  # one sample at rest is enough
+    assert v0.holds(v0.correct_form[len(v0.correct_form) // 2 :][:10])
+    cause = _by(records, "Sect. 4A on Fig. 3: the open-loop drift")
+    for member in (
+        paper.fit_open_loop_at(paper.path_heading()),
+        paper.fit_open_loop_at(0.0, axle_length=0.2),
+    ):  # other family members
+        assert cause.holds((member.initial_heading, member.wheel_scale, member.axle_length))
+    assert not cause.holds((0.0, (1.0, 1.0), 0.15))
 
 
 def test_table1_theta_erratum_states_the_path_heading(records):
-    errs, _ = records
-    rec = next(r for r in errs if r.equation == "Table 1 theta")
+    rec = _by(records, "Table 1 theta")
     assert f"{math.atan2(0.5, 1.5):.4f}" in rec.correct
     assert rec.level == "table"
+    assert not rec.holds((0.0, 0.3218))
 
 
 def test_table2_records_agree_with_the_consistency_check(records):
     errs, _ = records
     bad = {(r["robot"], r["end"]) for r in paper.table2_consistency()}
     good = {(r["robot"], r["end"]) for r in paper.table2_consistency() if r["consistent"]}
-    flagged = {tuple(r.equation.split()[2:4]) for r in errs if r.equation.startswith("Table 2")}
+    flagged = {tuple(r.where.split()[2:4]) for r in errs if r.where.startswith("Table 2")}
     assert flagged == bad - good
+
+
+def test_about_zero_seconds_reports_three_significant_digits(records):
+    rec = _by(records, "Sect. 4A text on Fig. 4")
+    run = er._paper_run("leader")
+    lead_max_mm = 1e3 * float(run.max_error[0])
+    assert f"below {lead_max_mm:.3g} mm" in rec.correct
+    assert lead_max_mm > 0.5 and "below 0.5 mm" not in rec.correct
 
 
 def test_coverage_of_every_equation(records):
@@ -198,13 +337,14 @@ def test_coverage_of_every_equation(records):
     status = {r["equation"]: r["status"] for r in rows}
     assert "not checked" not in status.values()
     assert status["(6)"] == "erratum" and status["(32)"] == "erratum"
-    assert status["(20)"] == "correct" and status["(35)"] == "correct"
+    assert status["(35)"] == "correct"
+    assert status["(20)"] == "erratum in part"  # right as printed, but v = 0 is left out
     assert status["(21)"] == "erratum in part" and status["(22)"] == "erratum in part"
 
 
 def test_table_of_errata_renders(records):
     errs, _ = records
-    md = er.markdown_table(er.table(errs), ["equation", "printed", "correct", "verified"])
+    md = er.markdown_table(er.table(errs), ["where", "paper", "correct", "check", "passed"])
     assert md.count("\n") == len(errs) + 1
     assert "| (32) |" in md
 
@@ -218,15 +358,3 @@ def test_settling_time_matches_the_numeric_response(pair):
     t = h * np.arange(len(e))
     assert e[t >= ts + 1e-3].max() <= 0.02 + 1e-6
     assert e[(t > ts - 0.05) & (t < ts)].max() > 0.02 - 1e-3
-
-
-def test_follower_frame_failure_does_not_depend_on_the_step():
-    """The (30)-(31) record runs the follower frame at the default step; 0.01 s agrees."""
-    from flatlab import simulate_formation
-
-    fm = paper.formation(bearing_frame="follower")
-    runs = [simulate_formation(fm, initial=paper.table2_initial_poses(), dt=dt)
-            for dt in (None, 0.01)]
-    assert runs[0].t[1] - runs[0].t[0] < 0.01
-    assert min(r.final_error[1] for r in runs) > 0.1
-    assert abs(runs[0].final_error[1] - runs[1].final_error[1]) < 0.01

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from flatlab import paper
 from flatlab.formation import Formation
 
-TABLE_KEYS = {"quantity", "paper", "flatlab", "agrees", "note"}
+TABLE_KEYS = {"quantity", "paper", "flatlab", "status", "note", "assumptions"}
 
 
 @pytest.fixture(scope="module")
@@ -188,15 +189,21 @@ def test_consistency_slot_positions_are_eq10(consistency):
     np.testing.assert_allclose(row["slot_position"], expect, atol=1e-4)
 
 
-# --- open-loop fit ----------------------------------------------------------------------------
+# --- open-loop fits -----------------------------------------------------------------------------
 
 
 FIT_DT = 0.05  # the fitted parameters agree with dt = 0.01 to 1e-9; 5x cheaper
+END = np.array(paper.OPEN_LOOP_END.value)
 
 
 @pytest.fixture(scope="module")
 def fits():
     return {m: paper.fit_open_loop(m, dt=FIT_DT) for m in ("heading+radius", "table1+differential")}
+
+
+@pytest.fixture(scope="module")
+def family():
+    return paper.open_loop_family(dt=FIT_DT)
 
 
 @pytest.mark.parametrize("model", ["heading+radius", "table1+differential"])
@@ -208,15 +215,17 @@ def test_fit_open_loop_reproduces_the_reported_end_point(fits, model):
     assert len(fit.parameters) == 2
 
 
-def test_fit_heading_radius_parameters(fits, table):
+def test_fit_heading_radius_parameters(fits):
     fit = fits["heading+radius"]
-    (row,) = _row(table, "Fig. 3")  # the table's own fit (dt = 0.01) reports the same values
-    assert f"heading error {fit.parameters[0]:.4f} rad" in row["note"]
-    assert f"wheel radius x {fit.parameters[1]:.4f}" in row["note"]
     assert fit.parameters[0] == pytest.approx(0.691, abs=2e-3)
     assert fit.parameters[1] == pytest.approx(0.932, abs=2e-3)
     assert fit.initial_heading == pytest.approx(math.atan2(0.5, 1.5) + fit.parameters[0])
     assert fit.wheel_scale == (fit.parameters[1], fit.parameters[1])
+    # equal radii drive a straight line: the start heading points at the end point
+    assert fit.initial_heading == pytest.approx(math.atan2(1.25, 0.78), abs=1e-4)
+    # the same start heading measured two ways: from the path (0.691) and from Table 1 (1.013)
+    assert fit.heading_from_path == pytest.approx(0.6912, abs=2e-3)
+    assert fit.heading_from_table1 == pytest.approx(1.0129, abs=2e-3)
 
 
 def test_fit_table1_differential_parameters(fits):
@@ -229,82 +238,250 @@ def test_fit_table1_differential_parameters(fits):
 def test_fit_is_reproduced_by_the_open_loop_simulator(fits):
     from flatlab.simulate import simulate_open_loop
 
-    fit = fits["heading+radius"]
-    _, poses = simulate_open_loop(
-        paper.leader_trajectory(),
-        dt=FIT_DT,
-        initial=[[0.0, 0.0, fit.initial_heading]],
-        wheel_scale=[fit.wheel_scale],
-    )
-    np.testing.assert_allclose(poses[-1, 0, :2], fit.end_point, atol=1e-9)
+    for fit in fits.values():
+        _, poses = simulate_open_loop(
+            paper.leader_trajectory(),
+            dt=FIT_DT,
+            initial=[[0.0, 0.0, fit.initial_heading]],
+            wheel_scale=[fit.wheel_scale],
+        )
+        np.testing.assert_allclose(poses[-1, 0, :2], fit.end_point, atol=1e-9)
 
 
-def test_fit_open_loop_rejects_unknown_model():
+def test_fit_open_loop_rejects_unknown_model_and_bad_heading():
     with pytest.raises(ValueError, match="heading\\+radius"):
         paper.fit_open_loop("radius-only")
+    with pytest.raises(ValueError, match="initial_heading"):
+        paper.fit_open_loop_at(float("nan"), dt=FIT_DT)
+
+
+def test_family_members_all_reach_the_reported_end_point(family):
+    from flatlab.params import RobotParams
+    from flatlab.simulate import simulate_open_loop
+
+    assert len(family) >= 4
+    setups = {(round(f.initial_heading, 6), f.wheel_scale, f.axle_length) for f in family}
+    assert len(setups) == len(family)  # distinct perturbations
+    for fit in family:
+        assert fit.residual < 1e-3
+        # replay each member independently of the fit
+        nominal = RobotParams(b=fit.axle_length)
+        _, poses = simulate_open_loop(
+            paper.leader_trajectory(),
+            dt=FIT_DT,
+            nominal=nominal,
+            initial=[[0.0, 0.0, fit.initial_heading]],
+            wheel_scale=[fit.wheel_scale],
+        )
+        assert np.hypot(*(poses[-1, 0, :2] - END)) < 1e-3
+
+
+def test_family_spans_headings_and_axle_lengths(family):
+    heads = sorted({round(f.initial_heading, 4) for f in family})
+    assert heads[0] == 0.0 and heads[-1] == pytest.approx(1.0129, abs=1e-3)
+    assert len(heads) >= 4
+    assert {f.axle_length for f in family} >= {0.10, 0.15, 0.20}
+    # the nominal robot (no perturbation) does not reach the point: the fit is what gets there
+    from flatlab.params import RobotParams
+
+    for h in (0.0, paper.path_heading()):
+        end = paper._open_loop_end(paper.leader_trajectory(), h, (1.0, 1.0), RobotParams(), FIT_DT)
+        assert np.hypot(*(end - END)) > 0.5
+
+
+def test_family_axle_length_trade_off(family):
+    """From Table 1's heading the fitted radius difference is proportional to b."""
+    at_zero = sorted((f for f in family if f.initial_heading == 0.0), key=lambda f: f.axle_length)
+    assert len(at_zero) == 3
+    diff = np.array([f.wheel_scale[0] - f.wheel_scale[1] for f in at_zero])
+    b = np.array([f.axle_length for f in at_zero])
+    np.testing.assert_allclose(diff / b, diff[0] / b[0], rtol=1e-3)
+    mean = [sum(f.wheel_scale) / 2 for f in at_zero]  # the travelled length does not depend on b
+    np.testing.assert_allclose(mean, mean[0], rtol=1e-4)
+
+
+def test_family_of_a_made_up_heading():
+    fit = paper.fit_open_loop_at(-0.4, axle_length=0.3, dt=FIT_DT)
+    assert fit.model == "heading+differential" and fit.residual < 1e-3
+    assert fit.wheel_scale[0] > fit.wheel_scale[1]  # must turn left, more than from heading 0
+    zero = paper.fit_open_loop_at(0.0, axle_length=0.3, dt=FIT_DT)
+    assert fit.wheel_scale[0] - fit.wheel_scale[1] > zero.wheel_scale[0] - zero.wheel_scale[1]
 
 
 # --- reproduction table -----------------------------------------------------------------------
 
 
 def test_reproduction_table_rows_have_the_documented_keys(table):
-    assert len(table) > 20
+    assert len(table) >= 33
     for row in table:
         assert set(row) == TABLE_KEYS
         assert isinstance(row["quantity"], str) and row["quantity"]
-        assert row["agrees"] in (True, False, None)
+        assert row["status"] in paper.STATUSES
         assert isinstance(row["note"], str)
+        assert isinstance(row["assumptions"], dict)
     quantities = [r["quantity"] for r in table]
     assert len(set(quantities)) == len(quantities)
+    assert {r["status"] for r in table} == set(paper.STATUSES)  # every status is used
+    json.dumps(table)  # plain JSON types
 
 
 def test_reproduction_table_eq24_agrees(table):
     rows = _row(table, "eq. (24)")
     assert len(rows) == 6
-    assert all(r["agrees"] is True for r in rows)
+    assert all(r["status"] == "agrees" for r in rows)
 
 
-def test_reproduction_table_table1_theta_disagrees_with_a_note(table):
+def test_reproduction_table_table1(table):
     (row,) = _row(table, "Table 1 theta")
-    assert row["agrees"] is False
+    assert row["status"] == "erratum"
     assert row["paper"] == (0.0, 0.0)
     np.testing.assert_allclose(row["flatlab"], (0.3218, 0.3218))
-    assert "erratum" in row["note"]
-
-
-def test_reproduction_table_table1_other_states_agree(table):
     for name in ("x", "y", "v", "u_bar", "omega"):
         (row,) = _row(table, f"Table 1 {name} ")
-        assert row["agrees"] is True, row
+        assert row["status"] == "agrees", row
 
 
-def test_reproduction_table_table2_flags(table):
-    rows = _row(table, "Table 2")
+def test_reproduction_table_table2_statuses(table):
+    rows = {r["quantity"]: r["status"] for r in _row(table, "Table 2")}
     assert len(rows) == 8
-    agree = [r for r in rows if r["agrees"]]
-    assert len(agree) == 1
-    assert "follower2 initial" in agree[0]["quantity"] and "theta = 0" in agree[0]["quantity"]
+    agree = [q for q, s in rows.items() if s == "agrees"]
+    assert agree == ["Table 2 follower2 initial position vs its l, phi (Table 1 theta = 0)"]
+    # its twin under the quintic's heading depends on which heading was meant
+    assert rows["Table 2 follower2 initial position vs its l, phi (quintic heading)"] == (
+        "assumption"
+    )
+    assert sum(s == "erratum" for s in rows.values()) == 6
 
 
-def test_reproduction_table_open_loop_and_gains(table):
-    (row,) = _row(table, "Fig. 3")
-    assert row["agrees"] is True
-    np.testing.assert_allclose(row["flatlab"], (0.78, 1.25), atol=1e-3)
-    assert "assumption" in row["note"]
-    gains = [r for r in table if "gains -> error poles" in r["quantity"]]
+def test_reproduction_table_open_loop_rows_are_fitted_not_agreeing(table):
+    fitted = [r for r in table if r["status"] == "fitted"]
+    assert len(fitted) >= 2
+    for r in fitted:
+        assert r["quantity"].startswith("Fig. 3: open-loop end point")
+        np.testing.assert_allclose(r["flatlab"], (0.78, 1.25), atol=1e-3)
+        a = r["assumptions"]
+        for key in (
+            "start_heading",
+            "heading_from_path",
+            "heading_from_table1",
+            "wheel_scale",
+            "axle_length_b",
+        ):
+            assert key in a
+    assert not [r for r in table if r["quantity"].startswith("Fig. 3") and r["status"] == "agrees"]
+    (nominal,) = _row(table, "Fig. 3: open-loop end point of the nominal robot")
+    assert nominal["status"] == "unverifiable"
+    np.testing.assert_allclose(nominal["flatlab"]["theta0 = 0.3218 (path)"], (1.5, 0.5), atol=1e-3)
+    (heading,) = _row(table, "Fig. 3: open-loop start heading")
+    assert heading["status"] == "assumption"
+    assert "0.6912 rad from the path heading" in heading["note"]
+    assert "1.0129 rad from Table 1's theta = 0" in heading["note"]
+
+
+def test_reproduction_table_states_both_start_heading_assumptions(table):
+    (start,) = _row(table, "closed-loop start poses")
+    assert start["status"] == "assumption"
+    np.testing.assert_array_equal(np.array(start["flatlab"])[:, 2], 0.0)
+    assert "theta0 = 0" in start["note"] and "fitted heading (1.0129 rad" in start["note"]
+    closed = [
+        r
+        for r in table
+        if r["quantity"].startswith(("Fig. 4", "Fig. 9", "Fig. 10")) and "start" in r["assumptions"]
+    ]
+    assert len(closed) >= 6
+    assert all("theta0 = 0 rad" in r["assumptions"]["start"] for r in closed)
+
+
+def test_reproduction_table_gains_claim_is_checked(table):
+    gains = (
+        _row(table, "leader gains")
+        + _row(table, "follower1 gains")
+        + _row(table, "follower2 gains")
+    )
     assert len(gains) == 3
     for r in gains:
-        assert r["agrees"] is None
+        assert r["status"] == "agrees"
+        assert "left half-plane" in r["quantity"]
         assert all(complex(p).real < 0 for p in r["flatlab"])
 
 
+def test_reproduction_table_qualitative_claims(table):
+    (zero,) = _row(table, "Fig. 4: the leader 'reaches the desired trajectory in about 0 s'")
+    assert zero["status"] == "assumption"
+    assert "0.517 mm" in zero["flatlab"]  # three significant digits, not 'below 0.5 mm'
+    (settle,) = _row(table, "Fig. 4: time to reach the trajectory from an initial error")
+    assert settle["status"] == "erratum" and settle["flatlab"][0] > 7.0
+    fail = _row(table, "Fig. 6:")
+    assert len(fail) == 2 and all(r["status"] == "agrees" for r in fail)
+    assert all(min(r["flatlab"].values()) > 0.05 for r in fail)
+    f7, f8 = _row(table, "Fig. 7:") + _row(table, "Fig. 8:")
+    assert f7["status"] == "agrees"
+    assert f8["status"] == "assumption"  # below 1 mm with the nominal robots at theta0 = 0
+    assert "nominal robots" in f8["note"]
+    (cost,) = _row(table, "Sects. 1, 5")
+    assert cost["status"] == "unverifiable"
+    (v0,) = _row(table, "eq. (20)")
+    assert v0["status"] == "erratum" and v0["flatlab"] == (0.0, 0.0)
+
+
 def test_reproduction_table_closed_loop_errors_agree(table):
-    tracking = [r for r in table if "final tracking error" in r["quantity"]]
-    formation = [r for r in table if "final distance / bearing error" in r["quantity"]]
-    assert [r["quantity"].split()[0] for r in tracking] == ["leader", "follower1", "follower2"]
-    assert [r["quantity"].split()[0] for r in formation] == ["follower1", "follower2"]
+    tracking = [r for r in table if "tracking error converges" in r["quantity"]]
+    formation = [r for r in table if "distance / bearing errors converge" in r["quantity"]]
+    assert [r["quantity"].split()[2] for r in tracking] == ["leader", "follower1", "follower2"]
+    assert [r["quantity"].split()[2] for r in formation] == ["follower1", "follower2"]
     for r in tracking:
-        assert r["agrees"] is True and 0 <= r["flatlab"] < 1e-3
+        assert r["status"] == "agrees" and 0 <= r["flatlab"] < 1e-3
     for r in formation:
-        assert r["agrees"] is True
+        assert r["status"] == "agrees"
         assert abs(r["flatlab"][0]) < 1e-3 and abs(r["flatlab"][1]) < 1e-3
+    (dyn,) = _row(table, "eqs. (29), (35)")
+    assert dyn["status"] == "agrees" and max(dyn["flatlab"]) < 1e-3
+
+
+def test_row_rejects_an_unknown_status():
+    with pytest.raises(ValueError, match="status must be one of"):
+        paper._row("q", 1, 1, "agree")
+
+
+# --- the command ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cheap_table():
+    return paper.reproduction_table(dt=FIT_DT)
+
+
+def test_human_table_fits_100_columns_and_shows_the_status(capsys, monkeypatch, cheap_table):
+    pytest.importorskip("sympy")
+    from flatlab.cli import main
+
+    monkeypatch.setattr(paper, "reproduction_table", lambda **kw: cheap_table)
+    assert main(["paper"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert max(len(ln) for ln in lines) <= 100
+    for row in cheap_table:
+        first = next(ln for ln in lines if ln[13:].startswith(row["quantity"][:80]))
+        assert first.startswith(row["status"])
+    counts = {s: sum(r["status"] == s for r in cheap_table) for s in paper.STATUSES}
+    assert (
+        f"{len(cheap_table)} quantities: " + ", ".join(f"{n} {s}" for s, n in counts.items()) in out
+    )
+    assert "errata and omissions" in out and "FAILED" not in out
+
+
+def test_json_document_has_rows_and_errata(capsys, monkeypatch, cheap_table):
+    pytest.importorskip("sympy")
+    from flatlab.cli import main
+
+    monkeypatch.setattr(paper, "reproduction_table", lambda **kw: cheap_table)
+    assert main(["paper", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"rows", "errata"}
+    assert len(doc["rows"]) == len(cheap_table) >= 33
+    for row in doc["rows"]:
+        assert set(row) == TABLE_KEYS and row["status"] in paper.STATUSES
+    assert len(doc["errata"]) >= 14
+    for e in doc["errata"]:
+        assert {"where", "paper", "correct", "check", "passed"} <= set(e)
+        assert e["check"] in ("symbolic", "numeric") and e["passed"] is True
