@@ -662,7 +662,7 @@ def _eq9_10_heading() -> Erratum:
         "the bearing of (9) (atan2 form, from its heading) at the slot of (10) (built with its "
         "heading) must return phi_ref identically (sympy); with theta_j in (9) and theta_i in "
         f"(10) cos(bearing) - cos(phi) = {residual}, zero only when theta_i = theta_j",
-        (9, 10, 11, 12),
+        (9, 10),
         "equation",
     )
 
@@ -847,7 +847,7 @@ def _table1_theta() -> Erratum:
         (straight, straight),
         "the candidate headings must equal the plan's heading at rest (limit of the direction "
         f"of motion, trajectory.heading_at_rest: {format_value(tuple(h))} rad)",
-        (23, 24),
+        (),
         "table",
     )
 
@@ -1040,7 +1040,7 @@ def _about_zero_seconds() -> Erratum:
         "error systems (Gains.error_system) from e(0) = 1, e'(0) = 0 computed by "
         f"control.initial_response ({reference:.2f} s); the corrected value comes from the "
         "closed-form solution (errata.settling_time)",
-        (29,),
+        (),
         "text",
     )
 
@@ -1065,7 +1065,8 @@ def _v_zero() -> Erratum:
         "(Table 1, eq. (24)) starts and ends at v = 0 and the law is applied from t = 0 to 15 s",
         "the inverse of (20) (omega = delta_perp / v in (21)) exists only while v != 0: a "
         "rest-to-rest plan needs a rule near its ends (flatlab bounds 1/v below v_floor = "
-        f"{floor:g} m/s, {float(inside[0]):.2f} s after the start and before the end)",
+        f"{floor:g} m/s, which the plan's speed stays under for the first and the last "
+        f"{float(inside[0]):.2f} s)",
         "numeric",
         holds,
         t,

@@ -41,6 +41,7 @@ __all__ = [
     "fit_open_loop",
     "fit_open_loop_at",
     "open_loop_family",
+    "open_loop_path",
     "reproduction_table",
 ]
 
@@ -390,6 +391,20 @@ def open_loop_family(
     out += [fit_open_loop_at(float(h), dt=dt) for h in heads]
     out += [fit_open_loop_at(0.0, axle_length=float(b), dt=dt) for b in axle_lengths]
     return out
+
+
+def open_loop_path(fit: OpenLoopFit, *, dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """Replay one fitted member: times ``(n,)`` and the leader's poses ``(n, 3)``."""
+    from .simulate import simulate_open_loop
+
+    t, poses = simulate_open_loop(
+        leader_trajectory(),
+        dt=dt,
+        initial=[[0.0, 0.0, fit.initial_heading]],
+        wheel_scale=[fit.wheel_scale],
+        nominal=RobotParams(b=fit.axle_length),
+    )
+    return t, poses[:, 0]
 
 
 def _significant_digits(printed: float) -> int:
