@@ -138,6 +138,7 @@ def _paper(args) -> int:
                              subsequent_indent=" " * (6 + len(label)))
 
     print(f"{'status':<13}quantity")
+    previous = None
     for r in rows:
         head = textwrap.wrap(r["quantity"], width - 13)
         print(f"{r['status']:<13}{head[0]}")
@@ -146,9 +147,12 @@ def _paper(args) -> int:
         lines = block("paper", _fmt(r["paper"])) + block("flatlab", _fmt(r["flatlab"]))
         if r["note"]:
             lines += block("note", r["note"])
-        if r["assumptions"]:
+        if r["assumptions"] and r["assumptions"] == previous:
+            lines += block("under", "the assumptions of the row above")
+        elif r["assumptions"]:
             lines += block("under", "; ".join(f"{k}: {_fmt(v)}"
                                               for k, v in r["assumptions"].items()))
+        previous = r["assumptions"]
         print("\n".join(lines))
     counts = ", ".join(f"{sum(r['status'] == s for r in rows)} {s}" for s in STATUSES)
     print(f"\n{len(rows)} quantities: {counts}")

@@ -1,15 +1,20 @@
-"""Every erratum of the paper, and every equation checked correct, as records.
+"""Every erratum and omission of the paper, and every equation checked correct, as records.
 
 "Multiple Mobile Robotic Formation Control Based on Differential Flatness" is
 checked equation by equation, eqs. (1)-(35), and table by table:
 
-- :func:`errata` lists what is printed wrong, as :class:`Erratum` records
-  (where, what is printed, what is right, how it was verified and whether that
-  check passed, ``verified`` being computed, never typed in). The equation-level
-  findings about eqs. (4)-(12) and (20)-(22) come from the sympy derivations of
-  :func:`flatlab.derivations.errata`; the table- and text-level ones (Table 1's
-  heading, Table 2's rows, the formation controller eqs. (30)-(34), the
-  "about 0 s" of Sect. 4A, ...) are computed here from :mod:`flatlab.paper`.
+- :func:`errata` lists what is printed wrong or left out, as :class:`Erratum`
+  records: where, what the paper prints, what is right, and a check. The
+  check is a function ``holds(form) -> bool`` applied to a candidate form (a
+  sympy expression, a number, a function, a simulation setup) with the
+  paper's printed form and the corrected one stored next to it; a record has
+  ``passed`` only if the check rejects the printed form and accepts the
+  corrected one, so a check that cannot fail never passes. ``check`` says
+  whether it decides by sympy simplification (``"symbolic"``, built on
+  :mod:`flatlab.derivations`) or by computation (``"numeric"``: the paper's
+  data, open- and closed-loop simulations, python-control responses).
+  :meth:`Erratum.to_json` gives the ``errata`` entries of ``flatlab paper
+  --json``.
 - :func:`checked_correct` lists what was checked and found right, as
   :class:`Check` records.
 - :func:`coverage` gives, for every equation number 1-35, its status and the
@@ -924,6 +929,7 @@ def _eq32() -> Erratum:
     start = np.array(paper.TABLE2["follower1"].value["initial"])
     rho0, rho1 = np.array([g.x.rho0, g.y.rho0]), np.array([g.x.rho1, g.y.rho1])
 
+    @np.errstate(over="ignore", invalid="ignore")
     def holds(e) -> bool:
         # law (33) with the candidate error: F'' = F_ref'' + rho1 e(F_ref', F') + rho0 e(F_ref, F)
         # from Table 2's start at the plan's speed; symplectic Euler on the 5 ms grid

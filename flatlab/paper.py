@@ -4,7 +4,11 @@
 (Sects. 3-4): one leader on the rest-to-rest quintic of eq. (24) (Table 1),
 two followers at the distances and bearings of Table 2, the gains of Sect. 4.
 Notebooks, tests and the ``flatlab paper`` command read the numbers from here;
-:func:`reproduction_table` sets each against what flatlab computes.
+:func:`reproduction_table` sets each against what flatlab computes, with a
+status from :data:`STATUSES` and the assumptions behind the value. The
+open-loop end point of Fig. 3 has no stated cause: :func:`open_loop_family`
+gives several perturbations that reach it (:func:`fit_open_loop`,
+:func:`fit_open_loop_at`), none of them singled out.
 """
 
 from __future__ import annotations
