@@ -345,6 +345,10 @@ def fit_open_loop_at(
 
     if not math.isfinite(initial_heading):
         raise ValueError(f"initial_heading must be a finite angle in rad, got {initial_heading!r}")
+    if axle_length is not None and not (math.isfinite(axle_length) and axle_length > 0):
+        raise ValueError(
+            f"axle_length (b, wheel to centre) must be in (0, inf) m, got {axle_length!r}"
+        )
     params = RobotParams() if axle_length is None else RobotParams(b=float(axle_length))
     traj = leader_trajectory()
     target = np.array(OPEN_LOOP_END.value)

@@ -253,6 +253,8 @@ def test_fit_open_loop_rejects_unknown_model_and_bad_heading():
         paper.fit_open_loop("radius-only")
     with pytest.raises(ValueError, match="initial_heading"):
         paper.fit_open_loop_at(float("nan"), dt=FIT_DT)
+    with pytest.raises(ValueError, match="axle_length"):
+        paper.fit_open_loop_at(0.2, axle_length=-0.1, dt=FIT_DT)
 
 
 def test_family_members_all_reach_the_reported_end_point(family):
