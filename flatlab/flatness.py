@@ -25,9 +25,27 @@ motion nor headings beyond +-pi/2); its eq. (22) prints ``y'' = u_bar sin(theta)
 
 **At rest** (``|F'| = 0``) the heading is not a function of ``(F, F', F'')``.
 :func:`flat_to_state` then takes it from the first higher derivative present in
-the flag that is non-zero (the limit of the heading as motion starts from rest),
-sets ``omega = 0`` and ``u_bar = F'' . e_theta``. Supply the heading explicitly
-with ``heading_at_rest`` when the flag does not contain it.
+the flag that is non-zero, ``F^(k)``: near a rest point the velocity behaves like
+``F^(k) (t - t*)^(k-1) / (k-1)!``, so the heading tends to the direction of
+``F^(k)`` when motion starts and, for even ``k``, to the opposite one when it ends
+(a robot braking to a stop has ``F''`` against its heading). The flag alone cannot
+tell the two apart; ``heading_at_rest`` resolves it (the candidate nearer to it is
+taken) and is the heading itself where the whole flag vanishes. Without it the
+start-of-motion limit is used, and 0 where nothing moves. At rest ``omega`` does
+not enter the flag (``F'' = u_bar e_theta`` when ``v = 0``), so the reverse map
+returns ``omega = 0`` there.
+
+"At rest" is a relative test: ``|F'| <= rest_tol + rest_rtol * max(1, |F|)``,
+so the round-off of a polynomial evaluated at the end of a long motion does
+not count as motion (its direction would be noise).
+
+Array layouts
+-------------
+flatlab's batch functions (:func:`state_to_flat`, :func:`flat_to_state`) put the
+components on the **last** axis, ``(..., 4)``, as every flatlab array does. At the
+python-control boundary (:class:`UnicycleFlatSystem`'s ``forward``, ``reverse``,
+``output`` and the trajectories' ``eval``/``response``) the components come
+**first**, ``(4,)`` or ``(4, n_times)``, as python-control's own systems have them.
 """
 
 from __future__ import annotations
@@ -36,8 +54,15 @@ import numpy as np
 from control import flatsys
 
 from .models import extended_rhs
+from .params import check_finite, check_nonnegative
 
-__all__ = ["state_to_flat", "flat_to_state", "UnicycleFlatSystem"]
+__all__ = [
+    "state_to_flat",
+    "flat_to_state",
+    "check_direction",
+    "UnicycleFlatSystem",
+    "FLAT_PARAMS",
+]
 
 
 def state_to_flat(state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
@@ -70,6 +95,7 @@ def flat_to_state(
     direction: float = 1.0,
     heading_at_rest: np.ndarray | float | None = None,
     rest_tol: float = 1e-12,
+    rest_rtol: float = 1e-10,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Reverse map: flat flag -> state ``[x, y, theta, v]`` and inputs ``[u_bar, omega]``.
 
@@ -80,38 +106,63 @@ def flat_to_state(
     direction : {1, -1}
         Sign of the forward speed: 1 drives forwards, -1 in reverse.
     heading_at_rest : float or array_like, optional
-        Heading used where ``|F'| <= rest_tol`` and no higher derivative in the
-        flag is non-zero. Default 0.
-    rest_tol : float
-        Speed (m/s) below which the robot counts as at rest.
+        At rest: the heading where no derivative in the flag is non-zero, and,
+        where the first non-zero one has even order, the choice between its
+        direction (motion starting) and the opposite one (motion ending): the
+        candidate nearer to ``heading_at_rest`` is taken. Default: the
+        start-of-motion limit, and 0 where nothing moves.
+    rest_tol, rest_rtol : float
+        The robot is at rest where ``|F'| <= rest_tol + rest_rtol * max(1, |F|)``
+        (m/s, with ``|F|`` in m), and a higher derivative counts as zero below
+        the same threshold.
 
     Returns
     -------
     state : ndarray, shape (..., 4)
     inputs : ndarray, shape (..., 2)
+        ``omega`` is 0 at rest: it does not enter the flag when ``v = 0``.
+
+    Examples
+    --------
+    >>> flag = np.array([[1.0, 0.0, -0.3], [2.0, 0.0, 0.0]])  # at rest, braking towards +x
+    >>> flat_to_state(flag)[0][2], flat_to_state(flag, heading_at_rest=0.1)[0][2]
+    (np.float64(3.141592653589793), np.float64(0.0))
     """
     flag = np.asarray(flag, dtype=float)
     if flag.ndim < 2 or flag.shape[-2] != 2 or flag.shape[-1] < 3:
         raise ValueError(f"flag must have shape (..., 2, K) with K >= 3, got {flag.shape}")
-    if direction not in (1, -1):
-        raise ValueError(f"direction must be 1 (forward) or -1 (reverse), got {direction!r}")
+    direction = check_direction(direction)
+    atol = check_nonnegative("rest_tol", rest_tol)
+    rtol = check_nonnegative("rest_rtol", rest_rtol)
     d1 = flag[..., :, 1]
     d2 = flag[..., :, 2]
     speed = np.hypot(d1[..., 0], d1[..., 1])
-    moving = speed > rest_tol
-    # Heading: from F' where moving; at rest from the first non-zero higher derivative.
+    tol = atol + rtol * np.maximum(1.0, np.hypot(flag[..., 0, 0], flag[..., 1, 0]))
+    moving = speed > tol
+    # Heading: from F' where moving; at rest from the first non-zero higher derivative,
+    # remembering its order (its parity decides whether the flag is ambiguous).
     hx, hy = d1[..., 0].copy(), d1[..., 1].copy()
+    order = np.where(moving, 1, 0)
     for k in range(2, flag.shape[-1]):
         dk = flag[..., :, k]
-        use = (np.hypot(hx, hy) <= rest_tol) & (np.hypot(dk[..., 0], dk[..., 1]) > rest_tol)
+        use = (order == 0) & (np.hypot(dk[..., 0], dk[..., 1]) > tol)
         hx = np.where(use, dk[..., 0], hx)
         hy = np.where(use, dk[..., 1], hy)
-    defined = np.hypot(hx, hy) > rest_tol
+        order = np.where(use, k, order)
+    defined = order > 0
     theta = np.arctan2(direction * hy, direction * hx)
-    fallback = 0.0 if heading_at_rest is None else heading_at_rest
-    theta = np.where(defined, theta, fallback)
+    if heading_at_rest is None:
+        theta = np.where(defined, theta, 0.0)
+    else:
+        hint = np.asarray(heading_at_rest, dtype=float)
+        if not np.all(np.isfinite(hint)):
+            raise ValueError(f"heading_at_rest must be finite (rad), got {heading_at_rest!r}")
+        # Even order at rest: starting along F^(k) or stopping against it; take the nearer.
+        flip = (order >= 2) & (order % 2 == 0) & (np.abs(_wrap(theta - hint)) > np.pi / 2)
+        theta = np.where(flip, _wrap(theta + np.pi), theta)
+        theta = np.where(defined, theta, hint)
     c, s = np.cos(theta), np.sin(theta)
-    v = direction * speed
+    v = np.where(moving, direction * speed, 0.0)
     u_bar = d2[..., 0] * c + d2[..., 1] * s
     cross = d2[..., 1] * c - d2[..., 0] * s
     omega = np.where(moving, cross / np.where(moving, v, 1.0), 0.0)
@@ -119,47 +170,192 @@ def flat_to_state(
     return state, np.stack([u_bar, omega], axis=-1)
 
 
-class UnicycleFlatSystem(flatsys.FlatSystem):
-    """The dynamically extended unicycle as a ``control.flatsys.FlatSystem``.
-
-    States ``x, y, theta, v``; inputs ``u_bar, omega``; flat outputs ``x, y``
-    with flags of length 3. Works with ``control.flatsys.point_to_point``.
+def check_direction(direction) -> int:
+    """Validate a driving direction.
 
     Parameters
     ----------
     direction : {1, -1}
-        Driving direction used by the reverse map.
-    name : str
+        1 drives forwards (``v > 0``), -1 in reverse.
+
+    Returns
+    -------
+    int
+        ``direction`` as 1 or -1.
+
+    Raises
+    ------
+    ValueError
+        For anything else (0.5, 0, True, a string, ...).
+    """
+    if isinstance(direction, bool | np.bool_) or direction not in (1, -1):
+        raise ValueError(f"direction must be 1 (forward) or -1 (reverse), got {direction!r}")
+    return int(direction)
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+#: Keys of :attr:`UnicycleFlatSystem.params` (python-control's ``params`` dict).
+FLAT_PARAMS = ("heading_at_rest",)
+
+
+class UnicycleFlatSystem(flatsys.FlatSystem):
+    """The dynamically extended unicycle as a ``control.flatsys.FlatSystem``.
+
+    States ``x, y, theta, v``; inputs ``u_bar, omega``; outputs the full state
+    ``x, y, theta, v`` (the output function returns the state, so
+    ``control.input_output_response``, ``control.linearize`` and
+    ``SystemTrajectory.response`` see 4 outputs); flat outputs ``x, y`` with
+    flags of length 3. Works with ``control.flatsys.point_to_point`` and
+    ``solve_flat_ocp``. Arrays at this boundary are python-control's: components
+    first, ``(4,)`` or ``(4, n_times)``.
+
+    Parameters
+    ----------
+    direction : {1, -1}, default 1
+        Driving direction used by the reverse map (-1: ``v < 0``).
+    heading_at_rest : float, optional
+        Default of the ``heading_at_rest`` parameter: the heading the reverse map
+        returns where the flag does not define one (see :func:`flat_to_state`).
+        Without it: the start-of-motion limit, 0 where nothing moves.
+    rest_tol, rest_rtol : float
+        Rest test of the reverse map, ``|F'| <= rest_tol + rest_rtol max(1, |F|)``.
+    params : dict, optional
+        python-control parameters; the only key used is ``"heading_at_rest"``
+        (overrides the argument of the same name). Parameters given to
+        ``point_to_point``, ``forward`` or ``reverse`` override these in turn.
+    name : str, optional
+        System name (python-control's default naming when None).
+    **kwargs
+        Other keyword arguments of ``control.nlsys`` (e.g. ``dt``).
+
+    Raises
+    ------
+    ValueError
+        For a direction other than 1 or -1, a non-finite heading or negative
+        tolerances. Other ``params`` keys are ignored (python-control hands one
+        ``params`` dict to every subsystem of an interconnection).
 
     Examples
     --------
     >>> import control.flatsys as fs
     >>> sys = UnicycleFlatSystem()
     >>> traj = fs.point_to_point(sys, 15.0, [0, 0, 0.3, 0], [0, 0], [1.5, 0.5, 0.3, 0], [0, 0],
-    ...                          basis=fs.PolyFamily(6))
+    ...                          basis=fs.PolyFamily(6), params={"heading_at_rest": 0.3})
     >>> x, u = traj.eval([0.0, 7.5, 15.0])
-    >>> x.shape
-    (4, 3)
+    >>> x.shape, np.round(x[2], 4)
+    ((4, 3), array([0.3   , 0.3218, 0.3   ]))
     """
 
-    def __init__(self, direction: float = 1.0, name: str = "unicycle_flat") -> None:
-        self.direction = direction
+    def __init__(
+        self,
+        direction: float = 1,
+        *,
+        heading_at_rest: float | None = None,
+        rest_tol: float = 1e-12,
+        rest_rtol: float = 1e-10,
+        params: dict | None = None,
+        name: str | None = "unicycle_flat",
+        **kwargs,
+    ) -> None:
+        self.direction = check_direction(direction)
+        self.rest_tol = check_nonnegative("rest_tol", rest_tol)
+        self.rest_rtol = check_nonnegative("rest_rtol", rest_rtol)
+        merged = {"heading_at_rest": heading_at_rest}
+        merged.update(_check_flat_params(params, "params"))
+        for key in ("inputs", "outputs", "states"):
+            if key in kwargs:
+                raise ValueError(f"{key} of UnicycleFlatSystem are fixed, got {key}={kwargs[key]!r}")
         super().__init__(
-            self._forward,
-            self._reverse,
+            self.forward,
+            self.reverse,
             updfcn=lambda t, x, u, params: extended_rhs(x, u),
+            outfcn=lambda t, x, u, params: np.asarray(x, dtype=float),
             inputs=["u_bar", "omega"],
             outputs=["x", "y", "theta", "v"],
             states=["x", "y", "theta", "v"],
+            params=merged,
             name=name,
+            **kwargs,
         )
 
-    def _forward(self, x, u, params=None):
-        flag = state_to_flat(np.asarray(x, float), np.asarray(u, float))
-        return [flag[0], flag[1]]
+    def _hint(self, params):
+        p = dict(self.params)
+        p.update(_check_flat_params(params, "params"))
+        return p.get("heading_at_rest")
 
-    def _reverse(self, zflag, params=None):
-        flag = np.stack([np.asarray(zflag[0], float), np.asarray(zflag[1], float)])
-        state, inputs = flat_to_state(flag, direction=self.direction)
-        return state, inputs
+    def forward(self, x, u, params=None):
+        """Flat flag of a state and input (python-control's ``forward``).
 
+        Parameters
+        ----------
+        x : array_like, shape (4,) or (4, n)
+            ``[x, y, theta, v]``, components first.
+        u : array_like, shape (2,) or (2, n)
+            ``[u_bar, omega]``.
+        params : dict, optional
+            Unused by the forward map (accepted for python-control).
+
+        Returns
+        -------
+        zflag : list of 2 ndarrays, each shape (3,) or (3, n)
+            ``zflag[i][k]``: k-th derivative of flat output i (x, then y).
+        """
+        _check_flat_params(params, "params")
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if x.shape[:1] != (4,) or u.shape[:1] != (2,) or x.shape[1:] != u.shape[1:]:
+            raise ValueError(
+                f"x must have shape (4,) or (4, n) and u (2,) or (2, n), got {x.shape} and {u.shape}"
+            )
+        flag = state_to_flat(np.moveaxis(x, 0, -1), np.moveaxis(u, 0, -1))
+        return [np.moveaxis(flag[..., 0, :], -1, 0), np.moveaxis(flag[..., 1, :], -1, 0)]
+
+    def reverse(self, zflag, params=None):
+        """State and input of a flat flag (python-control's ``reverse``).
+
+        Parameters
+        ----------
+        zflag : sequence of 2 array_like, each shape (K,) or (K, n), K >= 3
+            Derivatives of x and of y.
+        params : dict, optional
+            ``{"heading_at_rest": theta}`` overrides the system's
+            :attr:`params` (see :func:`flat_to_state` for its meaning).
+
+        Returns
+        -------
+        x : ndarray, shape (4,) or (4, n)
+            ``[x, y, theta, v]``.
+        u : ndarray, shape (2,) or (2, n)
+            ``[u_bar, omega]``; ``omega = 0`` at rest.
+        """
+        if len(zflag) != 2:
+            raise ValueError(f"zflag must hold 2 flat outputs (x, y), got {len(zflag)}")
+        zx, zy = (np.asarray(z, dtype=float) for z in zflag)
+        if zx.shape != zy.shape:
+            raise ValueError(f"zflag[0] and zflag[1] must have the same shape, got {zx.shape} "
+                             f"and {zy.shape}")
+        flag = np.stack([np.moveaxis(zx, 0, -1), np.moveaxis(zy, 0, -1)], axis=-2)
+        state, inputs = flat_to_state(
+            flag, direction=self.direction, heading_at_rest=self._hint(params),
+            rest_tol=self.rest_tol, rest_rtol=self.rest_rtol,
+        )
+        return np.moveaxis(state, -1, 0), np.moveaxis(inputs, -1, 0)
+
+
+def _check_flat_params(params, where: str) -> dict:
+    """``params`` as a dict of known keys with valid values (None and {} allowed)."""
+    if params is None:
+        return {}
+    if not isinstance(params, dict):
+        raise ValueError(f"{where} must be a dict, got {type(params).__name__}")
+    out = {}
+    for key, value in params.items():
+        if key not in FLAT_PARAMS:
+            continue  # python-control passes one params dict to every subsystem
+        if value is not None:
+            value = check_finite(f"{where}['{key}']", value)
+        out[key] = value
+    return out
