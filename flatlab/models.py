@@ -26,6 +26,8 @@ Wheel friction (viscous + smoothed Coulomb) opposes each wheel's rotation.
 
 from __future__ import annotations
 
+from dataclasses import fields, replace
+
 import control as ct
 import numpy as np
 
@@ -43,6 +45,7 @@ __all__ = [
     "kinematic_nlsys",
     "extended_nlsys",
     "dynamic_nlsys",
+    "robot_params_dict",
 ]
 
 
@@ -186,46 +189,151 @@ def inverse_dynamics(s: np.ndarray, accel: np.ndarray, params: RobotParams) -> n
 
 
 # --- python-control exports -------------------------------------------------------------
+#
+# States, inputs and outputs come components-first at this boundary, as python-control has
+# them: ``ct.input_output_response(sys, T, U, X0)`` takes ``U`` of shape (ninputs, len(T)).
 
 
-def kinematic_nlsys(name: str = "unicycle") -> ct.NonlinearIOSystem:
-    """The kinematic unicycle (1) as a ``control.nlsys`` (states x, y, theta; inputs v, omega)."""
+def _nlsys_kwargs(kwargs: dict, fixed: tuple[str, ...] = ("inputs", "outputs", "states")) -> dict:
+    for key in fixed:
+        if key in kwargs:
+            raise ValueError(f"{key} of this system are fixed, got {key}={kwargs[key]!r}")
+    return kwargs
+
+
+def kinematic_nlsys(name: str | None = "unicycle", **kwargs) -> ct.NonlinearIOSystem:
+    """The kinematic unicycle (1) as a ``control.nlsys``.
+
+    Parameters
+    ----------
+    name : str, optional
+        System name (python-control's generated name when None).
+    **kwargs
+        Other keyword arguments of ``control.nlsys`` (``dt``, ``params``, ...).
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        States ``x, y, theta``; inputs ``v, omega``; outputs the state.
+    """
     return ct.nlsys(
         lambda t, x, u, params: unicycle_rhs(x, u),
-        None,
+        lambda t, x, u, params: np.asarray(x, dtype=float),
         inputs=["v", "omega"],
         states=["x", "y", "theta"],
         outputs=["x", "y", "theta"],
         name=name,
+        **_nlsys_kwargs(kwargs),
     )
 
 
-def extended_nlsys(name: str = "unicycle_ext") -> ct.NonlinearIOSystem:
+def extended_nlsys(name: str | None = "unicycle_ext", **kwargs) -> ct.NonlinearIOSystem:
     """The dynamically extended unicycle (19) as a ``control.nlsys``.
 
-    States ``x, y, theta, v``; inputs ``u_bar, omega``; outputs the full state.
+    Parameters
+    ----------
+    name : str, optional
+        System name (python-control's generated name when None).
+    **kwargs
+        Other keyword arguments of ``control.nlsys``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        States ``x, y, theta, v``; inputs ``u_bar, omega``; outputs the state.
     """
     return ct.nlsys(
         lambda t, x, u, params: extended_rhs(x, u),
-        None,
+        lambda t, x, u, params: np.asarray(x, dtype=float),
         inputs=["u_bar", "omega"],
         states=["x", "y", "theta", "v"],
         outputs=["x", "y", "theta", "v"],
         name=name,
+        **_nlsys_kwargs(kwargs),
     )
 
 
-def dynamic_nlsys(params: RobotParams | None = None, name: str = "ddwmr") -> ct.NonlinearIOSystem:
+def robot_params_dict(params: RobotParams) -> dict[str, float]:
+    """A :class:`~flatlab.params.RobotParams` as python-control's ``params`` dict.
+
+    Parameters
+    ----------
+    params : RobotParams
+
+    Returns
+    -------
+    dict
+        One entry per field (``r``, ``b``, ``d``, ``m``, ``I``, limits, friction).
+    """
+    return {f.name: getattr(params, f.name) for f in fields(params)}
+
+
+def dynamic_nlsys(
+    params: RobotParams | dict | None = None, name: str | None = "ddwmr", **kwargs
+) -> ct.NonlinearIOSystem:
     """The dynamic model with friction as a ``control.nlsys``.
 
-    States ``x, y, theta, v, omega``; inputs ``tau_r, tau_l``; outputs the full state.
+    The robot's parameters are the system's python-control ``params``: any of
+    them given to ``control.input_output_response(..., params={...})`` (or to
+    ``linearize``, ``find_operating_point``) replaces the default for that run,
+    and is validated as :class:`~flatlab.params.RobotParams` is.
+
+    Parameters
+    ----------
+    params : RobotParams or dict, optional
+        Default parameters: a ``RobotParams``, or a dict of its fields that
+        overrides ``RobotParams()``. Default ``RobotParams()``.
+    name : str, optional
+        System name.
+    **kwargs
+        Other keyword arguments of ``control.nlsys``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        States ``x, y, theta, v, omega``; inputs ``tau_r, tau_l`` (N m);
+        outputs the state.
+
+    Raises
+    ------
+    ValueError
+        For an unknown parameter given here, or an invalid value here or in a
+        later ``params=`` (keys that are not robot parameters are left to the
+        other subsystems of an interconnection, as python-control does).
     """
-    p = RobotParams() if params is None else params
+    base = RobotParams() if params is None else params
+    if isinstance(base, dict):
+        base = _robot_params(RobotParams(), base)
+    elif not isinstance(base, RobotParams):
+        raise ValueError(f"params must be a RobotParams or a dict, got {type(base).__name__}")
+    default = robot_params_dict(base)
+    cache: dict[tuple, RobotParams] = {}
+
+    def robot(p: dict) -> RobotParams:
+        # python-control hands one params dict to every subsystem of an interconnection:
+        # keys that are not robot parameters belong to the others.
+        key = tuple(sorted((k, v) for k, v in p.items() if k in default))
+        if key not in cache:
+            cache[key] = _robot_params(base, dict(key))
+        return cache[key]
+
     return ct.nlsys(
-        lambda t, x, u, _: dynamic_rhs(x, u, p),
-        None,
+        lambda t, x, u, p: dynamic_rhs(x, u, robot(p)),
+        lambda t, x, u, p: np.asarray(x, dtype=float),
         inputs=["tau_r", "tau_l"],
         states=["x", "y", "theta", "v", "omega"],
         outputs=["x", "y", "theta", "v", "omega"],
+        params=default,
         name=name,
+        **_nlsys_kwargs(kwargs, ("inputs", "outputs", "states", "params")),
     )
+
+
+def _robot_params(base: RobotParams, changes: dict) -> RobotParams:
+    names = {f.name for f in fields(base)}
+    unknown = sorted(set(changes) - names)
+    if unknown:
+        raise ValueError(
+            f"params: unknown robot parameter(s) {unknown}; accepted: {sorted(names)}"
+        )
+    return replace(base, **{k: v for k, v in changes.items() if getattr(base, k) != v})
