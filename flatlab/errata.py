@@ -669,7 +669,7 @@ def _numeric_checks() -> list:
     fm = paper.formation()
     res = [error_dynamics_residual(run, i, fm.gains[i]) for i in range(3)]
     acc = [_flat_accel_vs_delta(run, i, i) for i in range(3)]
-    poles = np.concatenate([np.concatenate([g.x.poles, g.y.poles]) for g in fm.gains])
+    poles = np.concatenate([np.concatenate([g.x.poles(), g.y.poles()]) for g in fm.gains])
     return [
         Check("(24)", "leader trajectory coefficients", "rest-to-rest quintic from Table 1's "
               "positions (zero velocity and acceleration at both ends) rounded to the printed "

@@ -313,7 +313,7 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
     for robot in GAINS:
         g = gains(robot)
         poles = [complex(round(p.real, 4), round(p.imag, 4)) for p in
-                 np.concatenate([g.x.poles, g.y.poles])]
+                 np.concatenate([g.x.poles(), g.y.poles()])]
         rows.append(_row(f"{robot} gains -> error poles (x, x, y, y)", GAINS[robot].value,
                          tuple(str(p) for p in poles), None, "all in the open left half-plane"))
     res = simulate_formation(formation(), initial=table2_initial_poses(), dt=dt)

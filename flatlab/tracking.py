@@ -55,7 +55,7 @@ class Gains:
     Examples
     --------
     >>> g = Gains(9.0, 6.0)
-    >>> g.poles
+    >>> g.poles()
     array([-3., -3.])
     >>> round(g.damping_ratio, 6), round(g.natural_frequency, 6)
     (1.0, 3.0)
@@ -98,12 +98,17 @@ class Gains:
         """
         return ct.tf([self.rho1, self.rho0], [1.0, self.rho1, self.rho0], name=name)
 
-    @property
     def poles(self) -> np.ndarray:
         """Closed-loop error poles, the roots of ``s^2 + rho1 s + rho0`` (exact, sorted).
 
-        Equal to ``control.poles(self.error_system())`` up to rounding (a double
-        pole is returned exactly here, where an eigenvalue solver splits it).
+        A method, as python-control's ``sys.poles()``. Equal to
+        ``control.poles(self.error_system())`` up to rounding (a double pole is
+        returned exactly here, where an eigenvalue solver splits it).
+
+        Returns
+        -------
+        ndarray, shape (2,)
+            Real (ascending) or a complex-conjugate pair (negative imaginary part first).
         """
         half, disc = -self.rho1 / 2.0, self.rho1**2 / 4.0 - self.rho0
         if disc >= 0:
@@ -127,7 +132,7 @@ class Gains:
     @property
     def decay_rate(self) -> float:
         """``-max Re(pole)``, 1/s: the error envelope decays like ``exp(-decay_rate t)``."""
-        return float(-np.max(np.real(self.poles)))
+        return float(-np.max(np.real(self.poles())))
 
     # --- constructors ---------------------------------------------------------------
     @classmethod

@@ -106,7 +106,7 @@ def test_error_decays_at_pole_rate(paper, initial):
         analytic = g.error_response(tt, e[i1, k], de[i1, k])
         np.testing.assert_allclose(e[i1:i2, k], analytic, atol=1e-5, rtol=0)
         # the modal quantity z = e' - p e is a pure exponential exp(p_slow t)
-        p = g.poles
+        p = g.poles()
         p_fast = p[0] if np.iscomplexobj(p) else p[np.argmin(p.real)]
         z = np.abs(de[i1:i2, k] - np.conj(p_fast) * e[i1:i2, k])
         ok = z > 1e-9  # above the integration round-off
@@ -126,7 +126,7 @@ def test_error_envelope_of_underdamped_axis(paper):
     slope = np.polyfit(t[peaks], np.log(a[peaks]), 1)[0]
     assert slope == pytest.approx(-PAPER_GAINS.x.decay_rate, abs=0.02)
     # the peaks come every half period pi / omega_d
-    omega_d = abs(PAPER_GAINS.x.poles[0].imag)
+    omega_d = abs(PAPER_GAINS.x.poles()[0].imag)
     np.testing.assert_allclose(np.diff(t[peaks]), math.pi / omega_d, atol=0.02)
 
 

@@ -43,23 +43,23 @@ def sort_poles(p):
 @pytest.mark.parametrize("rho, poles, zeta, wn", PAPER_GAINS)
 def test_paper_gains_poles_damping_frequency(rho, poles, zeta, wn):
     g = Gains(*rho)
-    np.testing.assert_allclose(sort_poles(g.poles), sort_poles(poles), atol=5e-5)
+    np.testing.assert_allclose(sort_poles(g.poles()), sort_poles(poles), atol=5e-5)
     assert g.damping_ratio == pytest.approx(zeta, abs=5e-5)
     assert g.natural_frequency == pytest.approx(wn, abs=5e-5)
     assert g.decay_rate == pytest.approx(-max(np.real(poles)), abs=1e-12)
     # all roots of eq. (29) in the open left half-plane
-    assert np.all(np.real(g.poles) < 0)
+    assert np.all(np.real(g.poles()) < 0)
 
 
 @pytest.mark.parametrize("rho, poles, zeta, wn", PAPER_GAINS)
 def test_poles_agree_with_python_control(rho, poles, zeta, wn):
     g = Gains(*rho)
     sys = g.error_system()
-    np.testing.assert_allclose(sort_poles(ct.poles(sys)), sort_poles(g.poles), atol=1e-7)
+    np.testing.assert_allclose(sort_poles(ct.poles(sys)), sort_poles(g.poles()), atol=1e-7)
     wn_c, zeta_c, p_c = g.damp()
     np.testing.assert_allclose(wn_c, g.natural_frequency, rtol=1e-7)
     np.testing.assert_allclose(zeta_c, g.damping_ratio, rtol=1e-7)
-    np.testing.assert_allclose(sort_poles(p_c), sort_poles(g.poles), atol=1e-7)
+    np.testing.assert_allclose(sort_poles(p_c), sort_poles(g.poles()), atol=1e-7)
     wn_d, zeta_d, _ = ct.damp(sys, doprint=False)
     np.testing.assert_allclose(wn_d, wn_c)
     np.testing.assert_allclose(zeta_d, zeta_c)
@@ -68,8 +68,8 @@ def test_poles_agree_with_python_control(rho, poles, zeta, wn):
 
 
 def test_double_pole_returned_exactly():
-    np.testing.assert_array_equal(Gains(9.0, 6.0).poles, [-3.0, -3.0])
-    np.testing.assert_array_equal(Gains(4.0, 5.0).poles, [-4.0, -1.0])  # sorted, real
+    np.testing.assert_array_equal(Gains(9.0, 6.0).poles(), [-3.0, -3.0])
+    np.testing.assert_array_equal(Gains(4.0, 5.0).poles(), [-4.0, -1.0])  # sorted, real
 
 
 def test_flat_gains_from_pairs():
@@ -94,7 +94,7 @@ def test_from_poles_real_distinct_round_trip(p1, gap):
     g = Gains.from_poles([p1, p2])
     assert g.rho0 == pytest.approx(p1 * p2, rel=1e-9)
     assert g.rho1 == pytest.approx(-(p1 + p2), rel=1e-9)
-    np.testing.assert_allclose(np.sort(g.poles.real), np.sort([p1, p2]), rtol=1e-7)
+    np.testing.assert_allclose(np.sort(g.poles().real), np.sort([p1, p2]), rtol=1e-7)
     assert g.damping_ratio >= 1.0
 
 
@@ -104,7 +104,7 @@ def test_from_poles_double_round_trip(p):
     assert g.rho0 == pytest.approx(p * p, rel=1e-10)
     assert g.rho1 == pytest.approx(-2 * p, rel=1e-10)
     assert g.damping_ratio == pytest.approx(1.0, rel=1e-9)
-    np.testing.assert_allclose(g.poles, [p, p], rtol=1e-4)
+    np.testing.assert_allclose(g.poles(), [p, p], rtol=1e-4)
 
 
 @given(a=neg, b=st.floats(1e-3, 30.0))
@@ -112,7 +112,7 @@ def test_from_poles_complex_pair_round_trip(a, b):
     g = Gains.from_poles([complex(a, b), complex(a, -b)])
     assert g.rho0 == pytest.approx(a * a + b * b, rel=1e-10)
     assert g.rho1 == pytest.approx(-2 * a, rel=1e-10)
-    np.testing.assert_allclose(sort_poles(g.poles), sort_poles([complex(a, -b), complex(a, b)]),
+    np.testing.assert_allclose(sort_poles(g.poles()), sort_poles([complex(a, -b), complex(a, b)]),
                                rtol=1e-8, atol=1e-8)
     assert g.damping_ratio < 1.0
     assert g.decay_rate == pytest.approx(-a, rel=1e-10)
@@ -121,7 +121,7 @@ def test_from_poles_complex_pair_round_trip(a, b):
 @given(rho0=st.floats(0.01, 100.0), rho1=st.floats(0.01, 100.0))
 def test_gains_poles_gains_round_trip(rho0, rho1):
     g = Gains(rho0, rho1)
-    p = g.poles
+    p = g.poles()
     assume(np.ptp(p.real) > 1e-3 * abs(p.real).max() or np.iscomplexobj(p) or p[0] == p[1])
     h = Gains.from_poles(p)
     assert h.rho0 == pytest.approx(rho0, rel=1e-7)
@@ -265,7 +265,7 @@ def test_error_response_arbitrary_times(t):
 def test_closed_loop_tf(rho):
     g = Gains(*rho)
     tf = g.closed_loop_tf()
-    np.testing.assert_allclose(sort_poles(ct.poles(tf)), sort_poles(g.poles), atol=1e-7)
+    np.testing.assert_allclose(sort_poles(ct.poles(tf)), sort_poles(g.poles()), atol=1e-7)
     np.testing.assert_allclose(ct.zeros(tf), [-rho[0] / rho[1]], rtol=1e-12)
     assert tf.dcgain() == pytest.approx(1.0, rel=1e-12)
     # a double integrator with PD feedback has exactly this transfer function

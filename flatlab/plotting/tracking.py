@@ -365,7 +365,7 @@ def plot_pd_root_locus(
         ct.root_locus(loop, gains=ks, ax=ax)
         for line in ax.get_lines():
             line.set_label("_locus")
-        p = g.poles
+        p = g.poles()
         (mark,) = ax.plot(
             np.real(p),
             np.imag(p),
