@@ -29,7 +29,7 @@ from math import factorial
 
 import numpy as np
 
-from .flatness import flat_to_state
+from .flatness import check_direction, flat_to_state
 from .models import wheel_speeds
 from .params import RobotParams, check_finite, check_positive
 
@@ -205,6 +205,72 @@ class PolynomialTrajectory:
         state[..., 2] = np.where(at_rest, fallback, state[..., 2])
         state[..., 3] = np.where(at_rest, 0.0, state[..., 3])
         return state, inputs
+
+    # --- python-control views: components first, as control.flatsys.SystemTrajectory --------
+    def eval(self, t, *, direction: float = 1) -> tuple[np.ndarray, np.ndarray]:
+        """State and input at times ``t``, as ``control.flatsys.SystemTrajectory.eval``.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Times, s.
+        direction : {1, -1}
+            Driving direction (``v > 0`` or ``v < 0``).
+
+        Returns
+        -------
+        x : ndarray, shape (4, n)
+            ``[x, y, theta, v]`` (python-control's layout, components first; the
+            transpose of :meth:`state`'s). Headings at rest are the limits of
+            motion at each end (:func:`heading_at_rest`), so they are continuous.
+        u : ndarray, shape (2, n)
+            ``[u_bar, omega]``.
+        """
+        self._check_planar()
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if t.ndim != 1:
+            raise ValueError(f"t must be a 1-D array of times, got shape {t.shape}")
+        state, inputs = self.state(t, direction=check_direction(direction))
+        return state.T.copy(), inputs.T.copy()
+
+    def response(self, t, *, direction: float = 1, transpose: bool = False,
+                 return_x: bool = False, squeeze: bool | None = None):
+        """The trajectory as a ``control.TimeResponseData``, as ``SystemTrajectory.response``.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Times, s.
+        direction : {1, -1}
+            Driving direction.
+        transpose, return_x, squeeze
+            As in ``control.flatsys.SystemTrajectory.response``.
+
+        Returns
+        -------
+        control.TimeResponseData
+            ``time``, ``states`` and ``outputs`` (both ``[x, y, theta, v]``,
+            shape (4, n)), ``inputs`` (``[u_bar, omega]``, shape (2, n)), with
+            the signal labels of :class:`flatlab.flatness.UnicycleFlatSystem`.
+        """
+        import control as ct
+
+        from .flatness import UnicycleFlatSystem
+
+        x, u = self.eval(t, direction=direction)
+        sys = UnicycleFlatSystem(direction)
+        return ct.TimeResponseData(
+            np.atleast_1d(np.asarray(t, dtype=float)), x.copy(), x, u, issiso=False,
+            input_labels=sys.input_labels, output_labels=sys.output_labels,
+            state_labels=sys.state_labels, sysname=sys.name, transpose=transpose,
+            return_x=return_x, squeeze=squeeze,
+        )
+
+    def _check_planar(self) -> None:
+        if self.n_outputs != 2:
+            raise ValueError(
+                f"the unicycle's state needs 2 flat outputs (x, y), got {self.n_outputs}"
+            )
 
 
 def _derivative_row(tau: float, j: int, n: int) -> np.ndarray:
