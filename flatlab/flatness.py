@@ -267,7 +267,9 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
         merged.update(_check_flat_params(params, "params"))
         for key in ("inputs", "outputs", "states"):
             if key in kwargs:
-                raise ValueError(f"{key} of UnicycleFlatSystem are fixed, got {key}={kwargs[key]!r}")
+                raise ValueError(
+                    f"{key} of UnicycleFlatSystem are fixed, got {key}={kwargs[key]!r}"
+                )
         super().__init__(
             self.forward,
             self.reverse,
@@ -335,12 +337,16 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
             raise ValueError(f"zflag must hold 2 flat outputs (x, y), got {len(zflag)}")
         zx, zy = (np.asarray(z, dtype=float) for z in zflag)
         if zx.shape != zy.shape:
-            raise ValueError(f"zflag[0] and zflag[1] must have the same shape, got {zx.shape} "
-                             f"and {zy.shape}")
+            raise ValueError(
+                f"zflag[0] and zflag[1] must have the same shape, got {zx.shape} and {zy.shape}"
+            )
         flag = np.stack([np.moveaxis(zx, 0, -1), np.moveaxis(zy, 0, -1)], axis=-2)
         state, inputs = flat_to_state(
-            flag, direction=self.direction, heading_at_rest=self._hint(params),
-            rest_tol=self.rest_tol, rest_rtol=self.rest_rtol,
+            flag,
+            direction=self.direction,
+            heading_at_rest=self._hint(params),
+            rest_tol=self.rest_tol,
+            rest_rtol=self.rest_rtol,
         )
         return np.moveaxis(state, -1, 0), np.moveaxis(inputs, -1, 0)
 

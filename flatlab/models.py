@@ -130,6 +130,7 @@ def friction_torque(wheel_speed, params: RobotParams) -> np.ndarray:
     fixed-step integration chatter at rest-to-rest stops).
     """
     w = np.asarray(wheel_speed, dtype=float)
+
     # Parameters may be arrays over robots/trials, shape (...,), for wheel speeds of shape
     # (..., 2): one value serves both wheels. Scalars broadcast as they are.
     def per_wheel(value):
@@ -333,7 +334,5 @@ def _robot_params(base: RobotParams, changes: dict) -> RobotParams:
     names = {f.name for f in fields(base)}
     unknown = sorted(set(changes) - names)
     if unknown:
-        raise ValueError(
-            f"params: unknown robot parameter(s) {unknown}; accepted: {sorted(names)}"
-        )
+        raise ValueError(f"params: unknown robot parameter(s) {unknown}; accepted: {sorted(names)}")
     return replace(base, **{k: v for k, v in changes.items() if getattr(base, k) != v})
