@@ -310,7 +310,8 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
         u = np.asarray(u, dtype=float)
         if x.shape[:1] != (4,) or u.shape[:1] != (2,) or x.shape[1:] != u.shape[1:]:
             raise ValueError(
-                f"x must have shape (4,) or (4, n) and u (2,) or (2, n), got {x.shape} and {u.shape}"
+                "x must have shape (4,) or (4, n) and u (2,) or (2, n), "
+                f"got {x.shape} and {u.shape}"
             )
         flag = state_to_flat(np.moveaxis(x, 0, -1), np.moveaxis(u, 0, -1))
         return [np.moveaxis(flag[..., 0, :], -1, 0), np.moveaxis(flag[..., 1, :], -1, 0)]
