@@ -322,7 +322,7 @@ def test_factories_take_python_control_keywords():
         kinematic_nlsys(states=2)
 
 
-# --- Gains as python-control objects ---------------------------------------------------------------
+# --- Gains as python-control objects ----------------------------------------------------------
 
 
 @pytest.mark.parametrize("rho", [(2.0, 1.0), (9.0, 6.0), (4.0, 5.0)])
