@@ -59,13 +59,39 @@ REFERENCE_SOURCES = ("planned", "measured")
 
 
 def wrap_angle(a):
-    """Wrap angles to ``(-pi, pi]``."""
+    """Wrap angles to ``(-pi, pi]``.
+
+    Parameters
+    ----------
+    a : float or array_like
+        Angles, rad.
+
+    Returns
+    -------
+    ndarray
+        The same angles in ``(-pi, pi]``.
+    """
     a = np.asarray(a, dtype=float)
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
 def slot_position(parent_xy, theta, distance, bearing) -> np.ndarray:
-    """Eq. (10): ``p_parent - l (cos(phi + theta), sin(phi + theta))``, shape (..., 2)."""
+    """Eq. (10): ``p_parent - l (cos(phi + theta), sin(phi + theta))``, shape (..., 2).
+
+    Parameters
+    ----------
+    parent_xy : array_like, shape (..., 2)
+        Parent position, m.
+    theta : array_like, shape (...)
+        Heading of the bearing frame, rad.
+    distance, bearing : float or array_like
+        Desired separation ``l`` (m) and bearing ``phi`` (rad).
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        The follower's slot.
+    """
     parent_xy = np.asarray(parent_xy, dtype=float)
     a = np.asarray(bearing) + np.asarray(theta)
     return parent_xy - np.asarray(distance)[..., None] * np.stack([np.cos(a), np.sin(a)], -1)
@@ -75,6 +101,20 @@ def separation_bearing(parent_xy, follower_xy, theta) -> tuple[np.ndarray, np.nd
     """Actual separation ``l`` and bearing ``phi`` (inverse of eq. 10), bearing wrapped.
 
     ``theta`` is the heading of the bearing frame (parent's or follower's).
+
+    Parameters
+    ----------
+    parent_xy, follower_xy : array_like, shape (..., 2)
+        Positions, m.
+    theta : array_like, shape (...)
+        Heading of the bearing frame, rad.
+
+    Returns
+    -------
+    distance : ndarray, shape (...)
+        ``l``, m.
+    bearing : ndarray, shape (...)
+        ``phi`` in ``(-pi, pi]``, rad.
     """
     dp = np.asarray(parent_xy, dtype=float) - np.asarray(follower_xy, dtype=float)
     dist = np.hypot(dp[..., 0], dp[..., 1])

@@ -30,7 +30,18 @@ def _orders_last(x: np.ndarray) -> np.ndarray:
 
 
 def jet_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Derivatives of the product: ``(ab)^(k) = sum_i C(k, i) a^(i) b^(k-i)``."""
+    """Derivatives of the product: ``(ab)^(k) = sum_i C(k, i) a^(i) b^(k-i)``.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (..., K)
+        Jets: ``a[..., k]`` is the k-th time derivative.
+
+    Returns
+    -------
+    ndarray, shape (..., K)
+        The jet of ``a * b`` to the same order.
+    """
     a, b = _orders_first(a, b)
     out = np.zeros_like(a)
     for k in range(a.shape[0]):
@@ -40,7 +51,18 @@ def jet_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def jet_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Derivatives of ``a / b`` (``b[..., 0]`` must be non-zero)."""
+    """Derivatives of ``a / b`` (``b[..., 0]`` must be non-zero).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (..., K)
+        Jets of the numerator and the denominator.
+
+    Returns
+    -------
+    ndarray, shape (..., K)
+        The jet of ``a / b`` to the same order.
+    """
     a, b = _orders_first(a, b)
     out = np.zeros_like(a)
     for k in range(a.shape[0]):
@@ -52,7 +74,18 @@ def jet_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def jet_sin_cos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Jets of ``sin(a)`` and ``cos(a)``, from ``s' = c a'`` and ``c' = -s a'``."""
+    """Jets of ``sin(a)`` and ``cos(a)``, from ``s' = c a'`` and ``c' = -s a'``.
+
+    Parameters
+    ----------
+    a : ndarray, shape (..., K)
+        Jet of an angle, rad.
+
+    Returns
+    -------
+    sin, cos : ndarray, shape (..., K)
+        Jets of ``sin(a)`` and ``cos(a)``.
+    """
     (a,) = _orders_first(a)
     s = np.zeros_like(a)
     c = np.zeros_like(a)

@@ -8,7 +8,21 @@ __all__ = ["final_max_rms", "robot_summaries"]
 
 
 def final_max_rms(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Final value, maximum and RMS of ``|x|`` along ``axis`` (time)."""
+    """Final value, maximum and RMS of ``|x|`` along ``axis`` (time).
+
+    Parameters
+    ----------
+    x : ndarray
+        Errors, time along ``axis``.
+    axis : int
+        The time axis.
+
+    Returns
+    -------
+    final, maximum, rms : ndarray
+        ``|x|`` at the last sample, its maximum and its root mean square, with
+        ``axis`` removed.
+    """
     a = np.abs(np.asarray(x, dtype=float))
     return np.take(a, -1, axis=axis), a.max(axis=axis), np.sqrt(np.mean(a**2, axis=axis))
 

@@ -92,6 +92,13 @@ def extended_rhs(z: np.ndarray, w: np.ndarray) -> np.ndarray:
 def wheel_speeds(v, omega, params: RobotParams) -> np.ndarray:
     """Wheel angular speeds from body velocities, eq. (2).
 
+    Parameters
+    ----------
+    v, omega : float or array_like
+        Body speed (m/s) and turn rate (rad/s).
+    params : RobotParams
+        Wheel radius ``r`` and half axle ``b``.
+
     Returns
     -------
     ndarray, shape (..., 2)
@@ -104,7 +111,19 @@ def wheel_speeds(v, omega, params: RobotParams) -> np.ndarray:
 
 
 def body_velocity(wheels: np.ndarray, params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of :func:`wheel_speeds`: ``(v, omega)`` from ``[right, left]`` wheel speeds."""
+    """Inverse of :func:`wheel_speeds`: ``(v, omega)`` from ``[right, left]`` wheel speeds.
+
+    Parameters
+    ----------
+    wheels : array_like, shape (..., 2)
+        ``[right, left]`` wheel speeds, rad/s.
+    params : RobotParams
+
+    Returns
+    -------
+    v, omega : ndarray, shape (...)
+        m/s and rad/s.
+    """
     wheels = np.asarray(wheels, dtype=float)
     wr, wl = wheels[..., 0], wheels[..., 1]
     return params.r * (wr + wl) / 2.0, params.r * (wr - wl) / (2.0 * params.b)
@@ -116,6 +135,18 @@ def nonholonomic_residual(q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
     Zero (to integration accuracy) along any trajectory of the unicycle; use it
     to check a simulated or measured trajectory, e.g. with velocities obtained
     by ``numpy.gradient``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 3)
+        Poses ``[x, y, theta]``.
+    qdot : array_like, shape (..., >=2)
+        Their time derivatives.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The residual, m/s.
     """
     q = np.asarray(q, dtype=float)
     qdot = np.asarray(qdot, dtype=float)

@@ -27,7 +27,19 @@ PERTURBABLE = ("r", "b", "d", "m", "I", "viscous", "coulomb")
 
 
 def check_finite(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` if it is not a finite real."""
+    """Return ``value`` as float, or raise ``ValueError`` if it is not a finite real.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name used in the error message.
+    value : float
+        Value to check (bools and strings are rejected).
+
+    Returns
+    -------
+    float
+    """
     if isinstance(value, str | bytes | bool | np.bool_):
         raise ValueError(f"{name} must be a finite real number, got {value!r}")
     try:
@@ -40,7 +52,21 @@ def check_finite(name: str, value: float) -> float:
 
 
 def check_positive(name: str, value: float, *, allow_inf: bool = False) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` unless ``0 < value`` (``< inf``)."""
+    """Return ``value`` as float, or raise ``ValueError`` unless ``0 < value`` (``< inf``).
+
+    Parameters
+    ----------
+    name : str
+        Parameter name used in the error message.
+    value : float
+        Value to check.
+    allow_inf : bool
+        Accept ``inf`` (the range becomes ``(0, inf]``).
+
+    Returns
+    -------
+    float
+    """
     if allow_inf:
         if isinstance(value, str | bytes | bool | np.bool_):
             raise ValueError(f"{name} must be a real number in (0, inf], got {value!r}")
@@ -58,7 +84,19 @@ def check_positive(name: str, value: float, *, allow_inf: bool = False) -> float
 
 
 def check_nonnegative(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` unless ``0 <= value < inf``."""
+    """Return ``value`` as float, or raise ``ValueError`` unless ``0 <= value < inf``.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name used in the error message.
+    value : float
+        Value to check.
+
+    Returns
+    -------
+    float
+    """
     x = check_finite(name, value)
     if x < 0:
         raise ValueError(f"{name} must be in [0, inf), got {value!r}")

@@ -52,6 +52,11 @@ class Gains:
     condition for a second-order polynomial); ``rho1 = 0`` is marginally stable
     (poles on the imaginary axis) and also rejected.
 
+    Parameters
+    ----------
+    rho0, rho1 : float
+        Coefficients of the error polynomial ``s^2 + rho1 s + rho0``, both in (0, inf).
+
     Examples
     --------
     >>> g = Gains(9.0, 6.0)
@@ -185,6 +190,11 @@ class FlatGains:
     """Gains of both flat outputs.
 
     ``x`` holds the paper's ``(rho0, rho1)``, ``y`` its ``(rho0~, rho1~)``.
+
+    Parameters
+    ----------
+    x, y : Gains
+        Gains of the flat outputs x and y.
     """
 
     x: Gains
@@ -327,6 +337,23 @@ def tracking_inputs(
     ``(..., 2, >=3)``. ``extra`` (shape ``(..., 2)``) is added to ``delta``
     (e.g. an integral term). Returns ``(inputs, guarded, clipped)`` as
     :func:`endogenous_inputs`.
+
+    Parameters
+    ----------
+    state : array_like, shape (..., >=4)
+    ref : array_like, shape (..., 2, >=3)
+        Desired flat flag.
+    rho0, rho1 : array_like, broadcastable to (..., 2)
+        Gains per flat output.
+    config : ControllerConfig, optional
+    params : RobotParams, optional
+        Needed only for wheel saturation.
+    extra : array_like, shape (..., 2), optional
+
+    Returns
+    -------
+    inputs, guarded, clipped
+        As :func:`endogenous_inputs`.
     """
     return _tracking(state, ref, rho0, rho1, config, params, extra)[:3]
 

@@ -89,8 +89,8 @@ class PolynomialTrajectory:
         Examples
         --------
         >>> traj = PolynomialTrajectory.from_boundary(0, 15, [[0, 0, 0]], [[1.5, 0, 0]])
-        >>> np.round(traj.coefficients[0, 3:], 8)
-        array([ 0.00444444, -0.00044444,  0.00001185])
+        >>> np.round(1e4 * traj.coefficients[0, 3:], 4)
+        array([44.4444, -4.4444,  0.1185])
         """
         start = np.atleast_2d(np.asarray(start, dtype=float))
         end = np.atleast_2d(np.asarray(end, dtype=float))
@@ -291,6 +291,19 @@ def heading_at_rest(
     direction of ``F^(k)`` at the start and of ``(-1)^(k-1) F^(k)`` at the end
     (reversed again for ``direction = -1``). Returns ``nan`` where the
     polynomial never moves.
+
+    Parameters
+    ----------
+    traj : PolynomialTrajectory
+        With 2 flat outputs.
+    direction : {1, -1}
+    tol : float
+        Derivatives below this norm count as zero.
+
+    Returns
+    -------
+    heading0, headingf : float
+        Rad; ``nan`` where the polynomial never moves.
     """
     if traj.n_outputs != 2:
         raise ValueError(f"heading needs 2 flat outputs (x, y), got {traj.n_outputs}")
@@ -362,7 +375,19 @@ def rest_to_rest(
 
 @dataclass(frozen=True)
 class Feasibility:
-    """Peaks of a trajectory against a robot's limits (see :func:`feasibility`)."""
+    """Peaks of a trajectory against a robot's limits (see :func:`feasibility`).
+
+    Parameters
+    ----------
+    peak_speed, peak_omega, peak_u_bar : float
+        Peaks of ``|v|`` (m/s), ``|omega|`` (rad/s) and ``|u_bar|`` (m/s^2).
+    peak_wheel_speed, wheel_speed_max : float
+        Peak wheel speed and the robot's limit, rad/s.
+    rest_times : ndarray
+        Sample times where the trajectory is at rest, s.
+    stretch_needed : float
+        Time-stretch factor that makes the trajectory feasible (>= 1).
+    """
 
     peak_speed: float
     peak_omega: float
@@ -402,6 +427,21 @@ def feasibility(
     ``stretch_needed`` is the factor for :meth:`PolynomialTrajectory.stretched`
     that brings the peak wheel speed to the limit (1 if already feasible):
     wheel speeds scale exactly as ``1 / factor``.
+
+    Parameters
+    ----------
+    traj : PolynomialTrajectory
+    params : RobotParams, optional
+        Default ``RobotParams()``.
+    samples : int
+        Number of evenly spaced samples over ``[t0, tf]``, >= 2.
+    direction : {1, -1}
+    rest_tol : float
+        Speed below which a sample counts as rest, m/s.
+
+    Returns
+    -------
+    Feasibility
     """
     p = RobotParams() if params is None else params
     if samples < 2:
@@ -426,5 +466,20 @@ def feasibility(
 def fit_to_limits(
     traj: PolynomialTrajectory, params: RobotParams, **kwargs
 ) -> PolynomialTrajectory:
-    """Stretch ``traj`` in time just enough for its wheel speeds to respect the limit."""
+    """Stretch ``traj`` in time just enough for its wheel speeds to respect the limit.
+
+    Parameters
+    ----------
+    traj : PolynomialTrajectory
+    params : RobotParams
+        The robot whose ``wheel_speed_max`` is to be respected.
+    **kwargs
+        Passed to :func:`feasibility`.
+
+    Returns
+    -------
+    PolynomialTrajectory
+        ``traj.stretched(factor)`` with the smallest sufficient factor (``traj``
+        itself stretched by 1 if already feasible).
+    """
     return traj.stretched(feasibility(traj, params, **kwargs).stretch_needed)
