@@ -54,6 +54,19 @@ def time_grid(duration: float, dt: float, t0: float = 0.0) -> np.ndarray:
 
     When ``duration`` is not a whole number of steps the last step is shorter.
     Raises ``ValueError`` unless ``duration > 0`` and ``0 < dt <= duration``.
+
+    Parameters
+    ----------
+    duration : float
+        s, > 0.
+    dt : float
+        Step, s, in (0, duration].
+    t0 : float
+        Start time, s.
+
+    Returns
+    -------
+    ndarray, shape (n,)
     """
     T = check_positive("duration", duration)
     h = check_positive("dt", dt)
@@ -66,7 +79,16 @@ def time_grid(duration: float, dt: float, t0: float = 0.0) -> np.ndarray:
 
 
 def half_step_grid(t: np.ndarray) -> np.ndarray:
-    """``[t0, (t0 + t1)/2, t1, ...]``: the times RK4 evaluates, shape ``(2 len(t) - 1,)``."""
+    """``[t0, (t0 + t1)/2, t1, ...]``: the times RK4 evaluates, shape ``(2 len(t) - 1,)``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+
+    Returns
+    -------
+    ndarray, shape (2 n - 1,)
+    """
     out = np.empty(2 * len(t) - 1)
     out[0::2] = t
     out[1::2] = 0.5 * (t[:-1] + t[1:])
@@ -107,7 +129,23 @@ def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarra
 
 
 def rk4_step(f: Callable[[int, np.ndarray], np.ndarray], x: np.ndarray, h: float, j: int = 0):
-    """One RK4 step of size ``h`` from half-step index ``j`` (see :func:`rk4`)."""
+    """One RK4 step of size ``h`` from half-step index ``j`` (see :func:`rk4`).
+
+    Parameters
+    ----------
+    f : callable ``f(j, x) -> dx/dt``
+    x : ndarray
+        State at half-step index ``j``.
+    h : float
+        Step, s.
+    j : int
+        Half-step index of the start (``2k`` for sample ``k``).
+
+    Returns
+    -------
+    ndarray
+        The state one step later.
+    """
     k1 = f(j, x)
     k2 = f(j + 1, x + 0.5 * h * k1)
     k3 = f(j + 1, x + 0.5 * h * k2)
@@ -172,6 +210,18 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
     """RHS ``f(j, x)`` for :func:`rk4`: reference flags ``refs[j]`` tracked by the flat law.
 
     ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid.
+
+    Parameters
+    ----------
+    plant : Plant
+    refs : ndarray, shape (2 n - 1, ..., 2, 3)
+    rho0, rho1 : array_like, broadcastable to (..., 2)
+    config : ControllerConfig
+
+    Returns
+    -------
+    callable
+        ``f(j, x) -> dx/dt``.
     """
     model = plant.model
     if plant.kind == "kinematic":  # eq. (19): dx/dt, dy/dt are the law's F' = v (cos, sin)
@@ -363,6 +413,14 @@ class FormationResult(TrackingResult):
     ``names``, ``parent`` (index of each robot's parent, -1 for the leader),
     ``distance_error`` and ``bearing_error`` (n, ..., robots): ``l - l_ref`` in m
     and ``wrap(phi - phi_ref)`` in rad, 0 for the leader.
+
+    Attributes
+    ----------
+    t, state, inputs, reference, error, wheel_speeds, guarded, clipped, torques
+        As :class:`TrackingResult`.
+    names : tuple of str
+    parent : ndarray of int, shape (robots,)
+    distance_error, bearing_error : ndarray, shape (n, ..., robots)
     """
 
     names: tuple[str, ...] = ()
@@ -376,6 +434,18 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
 
     Evaluates the references level by level (a chain's links in order), each
     level as one vectorised operation over its robots.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+    plant : Plant
+    config : ControllerConfig
+    rho0, rho1 : ndarray, shape (robots, 2)
+
+    Returns
+    -------
+    callable
+        ``stage(planned, theta_dd, x, extra=None)``.
     """
     from .jets import jet_sin_cos
 
@@ -599,6 +669,18 @@ def formation_initial_state(formation, initial=None, n_states: int = 4) -> np.nd
 
     Robots without a given state start on their planned reference (heading at
     rest from the plan's direction of motion).
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+    initial : array_like, shape ([batch,] robots, 3 | 4 | 5), optional
+        Poses or full states in ``formation.names`` order.
+    n_states : int
+        4 (kinematic plant) or 5 (dynamic plant).
+
+    Returns
+    -------
+    ndarray, shape ([batch,] robots, n_states)
     """
     from .flatness import flat_to_state
 
@@ -646,6 +728,20 @@ def simulate_open_loop(
     right/left wheel radii scaled by ``wheel_scale`` (array broadcastable to
     ``(..., robots, 2)``), starting from ``initial`` poses ``(..., robots, 3)``.
     This is the "open-loop response" of the paper's Figs. 3 and 6-8.
+
+    Parameters
+    ----------
+    trajectories : PolynomialTrajectory or sequence of them (one per robot)
+    duration : float, optional
+        From the first trajectory's ``t0``; default its duration.
+    dt : float
+        RK4 step, s.
+    initial : array_like, shape (..., robots, 3), optional
+        Start poses; default the planned ones.
+    true_params, nominal : RobotParams, optional
+        The robot that moves and the model the wheel speeds are computed with.
+    wheel_scale : array_like, broadcastable to (..., robots, 2)
+        True/nominal wheel radius, right and left.
 
     Returns
     -------

@@ -123,6 +123,11 @@ def feedback_effort(result: TrackingResult, gains: FlatGains | Sequence[FlatGain
     acceleration that corrects the error: zero on a perfectly tracked
     trajectory, so the measure isolates what the gains cost.
 
+    Parameters
+    ----------
+    result : TrackingResult
+    gains : FlatGains or sequence of them (one per robot)
+
     Returns
     -------
     ndarray, shape (...)
@@ -142,6 +147,11 @@ def unguarded_turn_rate(
     What the endogenous transformation (inverse of eq. 20) would command without
     the guard: ``inf`` (or very large) where ``v`` is (close to) zero.
 
+    Parameters
+    ----------
+    result : TrackingResult
+    gains : FlatGains or sequence of them (one per robot)
+
     Returns
     -------
     ndarray, shape (n, ...)
@@ -159,6 +169,16 @@ def offset_start(trajectory: PolynomialTrajectory, offset=(0.0, 0.0, 0.0)) -> np
 
     The planned heading at rest is the limit of the direction of motion
     (:func:`flatlab.trajectory.heading_at_rest`).
+
+    Parameters
+    ----------
+    trajectory : PolynomialTrajectory
+    offset : sequence of 3 float
+        ``(dx, dy, dtheta)``, m and rad.
+
+    Returns
+    -------
+    ndarray, shape (3,)
     """
     off = np.asarray(offset, dtype=float)
     if off.shape != (3,) or not np.all(np.isfinite(off)):
@@ -461,6 +481,17 @@ def error_prediction(result: TrackingResult, gains: FlatGains) -> ErrorPredictio
     must then match the simulation up to integration error.
 
     Raises ``ValueError`` if the run has no such window.
+
+    Parameters
+    ----------
+    result : TrackingResult
+        A single-robot run.
+    gains : FlatGains
+        The gains of that run.
+
+    Returns
+    -------
+    ErrorPrediction
     """
     if result.error.ndim != 2:
         raise ValueError("error_prediction needs a single-robot result (error shape (n, 2))")
@@ -503,6 +534,18 @@ def envelope_decay_rate(t: np.ndarray, error: np.ndarray, *, floor: float = 1e-9
     >>> t = np.linspace(0, 10, 2001)
     >>> round(envelope_decay_rate(t, np.exp(-0.5 * t) * np.cos(3 * t)), 3)
     0.5
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+    error : ndarray, shape (n,)
+    floor : float
+        Peaks below this are ignored (round-off).
+
+    Returns
+    -------
+    float
+        1/s, or ``nan``.
     """
     a = np.abs(np.asarray(error, dtype=float))
     t = np.asarray(t, dtype=float)

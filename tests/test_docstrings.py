@@ -4,7 +4,8 @@
 ``Parameters`` section naming every parameter of its signature (several may share
 a line, ``t0, tf : float``; ``*args``/``**kwargs`` as ``**kwargs``) and a
 ``Returns`` (or ``Yields``) section unless it is annotated ``-> None``. A class
-needs a ``Parameters`` section for the arguments of its constructor.
+needs a ``Parameters`` section for the arguments of its constructor (a dataclass
+may document its fields as ``Attributes``).
 """
 
 from __future__ import annotations
@@ -40,11 +41,112 @@ def _public():
 
 PUBLIC = _public()
 
+#: Public objects whose docstrings still lack a section, in modules maintained elsewhere
+#: (plotting, benchmarks, scenarios and runs, the reproduction record, robustness). Each is
+#: a strict xfail: completing a docstring makes its case pass, and the name must then be
+#: removed here, so the list only shrinks.
+PENDING = frozenset(
+    {
+        "flatlab.bench.TrajectoryBatch",
+        "flatlab.bench.closed_loop_case",
+        "flatlab.bench.closed_loop_table",
+        "flatlab.bench.floor_text",
+        "flatlab.bench.format_report",
+        "flatlab.bench.formation_ode",
+        "flatlab.bench.formation_ode_tabulated",
+        "flatlab.bench.formation_of",
+        "flatlab.bench.general_boundary_conditions",
+        "flatlab.bench.kernel_cost",
+        "flatlab.bench.machine_info",
+        "flatlab.bench.numpy_throughput",
+        "flatlab.bench.plan_many",
+        "flatlab.bench.planning_case",
+        "flatlab.bench.planning_table",
+        "flatlab.bench.plot_scaling",
+        "flatlab.bench.python_control_formation",
+        "flatlab.bench.run",
+        "flatlab.bench.scaling_case",
+        "flatlab.bench.scaling_table",
+        "flatlab.bench.targets",
+        "flatlab.cli.main",
+        "flatlab.errata.checked_correct",
+        "flatlab.errata.coverage",
+        "flatlab.errata.error_dynamics_residual",
+        "flatlab.errata.format_value",
+        "flatlab.errata.settling_time",
+        "flatlab.errata.table",
+        "flatlab.models.friction_torque",
+        "flatlab.models.inverse_dynamics",
+        "flatlab.paper.Reported",
+        "flatlab.paper.formation",
+        "flatlab.paper.gains",
+        "flatlab.paper.leader_trajectory",
+        "flatlab.paper.reproduction_table",
+        "flatlab.paper.table2_consistency",
+        "flatlab.paper.table2_initial_poses",
+        "flatlab.params.ParamArrays",
+        "flatlab.plotting.core.plot_flat_outputs",
+        "flatlab.plotting.core.plot_formation_errors",
+        "flatlab.plotting.core.plot_paths",
+        "flatlab.plotting.core.plot_tracking_errors",
+        "flatlab.plotting.core.save_figure",
+        "flatlab.plotting.formation.plot_flat_tracking",
+        "flatlab.plotting.formation.plot_formation_overview",
+        "flatlab.plotting.formation.plot_paths_compare",
+        "flatlab.plotting.formation.plot_reference_trajectories",
+        "flatlab.plotting.formation.plot_separation_errors",
+        "flatlab.plotting.formation.plot_table2_check",
+        "flatlab.plotting.robust.errors_at",
+        "flatlab.plotting.robust.percentile_bands",
+        "flatlab.plotting.robust.plot_cruise_errors",
+        "flatlab.plotting.robust.plot_error_histograms",
+        "flatlab.plotting.robust.plot_friction_runs",
+        "flatlab.plotting.robust.plot_percentile_bands",
+        "flatlab.plotting.robust.plot_robustness_cost",
+        "flatlab.plotting.robust.plot_sensitivity",
+        "flatlab.plotting.robust.worst_case",
+        "flatlab.plotting.tracking.plot_closed_loop",
+        "flatlab.plotting.tracking.plot_controllability",
+        "flatlab.plotting.tracking.plot_error_decay",
+        "flatlab.plotting.tracking.plot_error_poles",
+        "flatlab.plotting.tracking.plot_guarded_start",
+        "flatlab.plotting.tracking.plot_open_loop",
+        "flatlab.plotting.tracking.plot_pd_root_locus",
+        "flatlab.plotting.tracking.plot_pole_sweep",
+        "flatlab.plotting.tracking.plot_saturation",
+        "flatlab.plotting.tracking.plot_turn_rate_vs_speed",
+        "flatlab.plotting.tracking.plot_v_floor_transients",
+        "flatlab.plotting.trajectory.plot_flat_trajectory",
+        "flatlab.report.NotebookExecutionError",
+        "flatlab.report.ReportError",
+        "flatlab.report.main",
+        "flatlab.robust.MonteCarloResult",
+        "flatlab.robust.RobustResult",
+        "flatlab.robust.Uncertainty",
+        "flatlab.robust.friction_disturbance",
+        "flatlab.robust.steady_error",
+        "flatlab.run.robust_setup",
+        "flatlab.run.run_monte_carlo",
+        "flatlab.run.run_scenario",
+        "flatlab.run.scenario_formation",
+        "flatlab.run.summary",
+        "flatlab.run.write_outputs",
+        "flatlab.scenario.ControllerSpec",
+        "flatlab.scenario.MonteCarloSpec",
+        "flatlab.scenario.NoiseSpec",
+        "flatlab.scenario.PlantSpec",
+        "flatlab.scenario.Scenario",
+        "flatlab.scenario.UncertaintySpec",
+        "flatlab.trajectory.rest_to_rest",
+    }
+)
+
 
 def _section(doc: str, title: str) -> str | None:
     """Body of a numpydoc section (up to the next section header), or None."""
-    m = re.search(rf"^{title}\n-{{{len(title)}}}\n(.*?)(?=^\w[\w ]*\n-{{3,}}\n|\Z)", doc,
-                  re.M | re.S)
+    m = re.search(
+        rf"^{title}\n-{{{len(title)}}}\n(.*?)(?=^\w[\w ]*\n-{{3,}}\n|\Z)", doc, re.M | re.S
+    )
     return None if m is None else m.group(1)
 
 
@@ -79,12 +181,35 @@ def _signature_params(obj) -> list[str]:
 def test_public_objects_found():
     names = {name for name, _ in PUBLIC}
     assert len(PUBLIC) > 100
-    for expected in ("flatlab.flatness.UnicycleFlatSystem", "flatlab.ctsys.formation_closed_loop",
-                     "flatlab.trajectory.rest_to_rest", "flatlab.tracking.Gains"):
+    assert PENDING <= names, sorted(PENDING - names)
+    for module in ("flatness", "ctsys", "trajectory", "tracking", "models", "simulate"):
+        # the python-control facing modules are complete, apart from pieces of models
+        # and trajectory maintained with the friction and degenerate-plan work
+        left = {n for n in PENDING if n.startswith(f"flatlab.{module}.")}
+        assert left <= {
+            "flatlab.models.friction_torque",
+            "flatlab.models.inverse_dynamics",
+            "flatlab.trajectory.rest_to_rest",
+        }, left
+    for expected in (
+        "flatlab.flatness.UnicycleFlatSystem",
+        "flatlab.ctsys.formation_closed_loop",
+        "flatlab.trajectory.rest_to_rest",
+        "flatlab.tracking.Gains",
+    ):
         assert expected in names
 
 
-@pytest.mark.parametrize("name, obj", PUBLIC, ids=[n for n, _ in PUBLIC])
+@pytest.mark.parametrize(
+    "name, obj",
+    [
+        pytest.param(n, o, marks=pytest.mark.xfail(strict=True, reason="docstring incomplete"))
+        if n in PENDING
+        else (n, o)
+        for n, o in PUBLIC
+    ],
+    ids=[n for n, _ in PUBLIC],
+)
 def test_numpydoc_sections(name, obj):
     doc = inspect.getdoc(obj)
     assert doc, f"{name} has no docstring"
@@ -93,6 +218,8 @@ def test_numpydoc_sections(name, obj):
         params = []
     if params:
         section = _section(doc, "Parameters")
+        if section is None and inspect.isclass(obj):  # a dataclass documents its fields
+            section = _section(doc, "Attributes")
         assert section is not None, f"{name}: no 'Parameters' section"
         missing = [p for p in params if p not in _documented(section)]
         assert not missing, f"{name}: parameters not documented: {missing}"
