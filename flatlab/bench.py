@@ -110,6 +110,12 @@ class TrajectoryBatch:
     robot ``i``: the arrays of :class:`~flatlab.trajectory.PolynomialTrajectory`
     stacked along a leading robot axis, evaluated for all robots with one matrix
     product per derivative order.
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (N, n_outputs, degree + 1)
+    t0, tf : float
+        Common time interval, s.
     """
 
     coefficients: np.ndarray
@@ -174,6 +180,8 @@ def plan_many(start, goal, duration: float, *, t0: float = 0.0) -> TrajectoryBat
         quintic of eqs. 23-24), or flat flags ``[..., j]`` = j-th derivative of x, y.
     duration : float
         ``tf - t0``, s.
+    t0 : float
+        Start time, s.
 
     Returns
     -------
@@ -217,6 +225,14 @@ def general_boundary_conditions(n: int, *, seed: int = 0, duration: float = DURA
     within +-0.4 rad of the line between them, speeds 0.05-0.15 m/s and small
     accelerations and turn rates at both ends; the planned speed stays positive
     (no cusp) for every seed used by the benchmarks.
+
+    Parameters
+    ----------
+    n : int
+        Number of manoeuvres.
+    seed : int
+    duration : float
+        s.
 
     Returns
     -------
@@ -308,6 +324,12 @@ def planning_case(n_robots: int, kind: str = "rest", *, baseline_robots: int = 2
     accuracy : bool
         Replay the first robot's planned inputs through the ODE (tight solve_ivp)
         for every method.
+    repeat : int
+        Timing repetitions (the minimum is kept).
+    seed : int
+        Seed of the general boundary conditions.
+    samples : int
+        Evaluation samples per trajectory.
 
     Returns
     -------
@@ -415,6 +437,14 @@ def formation_of(n_robots: int, *, seed: int = 0, spread: float = 0.05):
     follower gain sets alternating, each robot starting ``spread`` (m, s.d.) off its
     slot with heading 0.
 
+    Parameters
+    ----------
+    n_robots : int
+    seed : int
+        Seed of the initial offsets.
+    spread : float
+        Standard deviation of the offsets, m.
+
     Returns
     -------
     formation : Formation
@@ -444,6 +474,17 @@ def formation_ode(formation: Formation, config: ControllerConfig | None = None):
 
     References are evaluated exactly at ``t`` (:meth:`Formation.planned_references`),
     the law is :func:`flatlab.tracking.tracking_inputs`, the plant eq. (19).
+
+    Parameters
+    ----------
+    formation : Formation
+    config : ControllerConfig, optional
+        Default ``ControllerConfig(v_floor=formation.v_floor)``.
+
+    Returns
+    -------
+    callable
+        ``f(t, z) -> dz/dt``.
     """
     config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
     rho0, rho1, R = formation.rho0, formation.rho1, formation.n_robots
@@ -464,6 +505,18 @@ def formation_ode_tabulated(formation: Formation, t: np.ndarray,
     Between samples they are interpolated linearly, as python-control does with the
     sampled input signals of :func:`python_control_formation`: a cheap right-hand side,
     at the price of the interpolation error.
+
+    Parameters
+    ----------
+    formation : Formation
+    t : ndarray, shape (n,)
+        Uniform grid the references are tabulated on, s.
+    config : ControllerConfig, optional
+
+    Returns
+    -------
+    callable
+        ``f(t, z) -> dz/dt``.
     """
     config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
     rho0, rho1, R = formation.rho0, formation.rho1, formation.n_robots
@@ -491,6 +544,15 @@ def python_control_formation(formation: Formation, config: ControllerConfig | No
     state and six reference inputs ``ref{i}_0..5`` (``F_d, F_d', F_d''`` of x,
     then y), which are the interconnection's inputs: supply them sampled on the
     simulation grid (python-control interpolates linearly between samples).
+
+    Parameters
+    ----------
+    formation : Formation
+    config : ControllerConfig, optional
+
+    Returns
+    -------
+    control.InterconnectedSystem
     """
     import control as ct
 
@@ -543,6 +605,8 @@ def closed_loop_case(n_robots: int, *, python_control: bool = True, scipy_ivp: b
         3 for the paper's formation, else :func:`formation_of`.
     python_control, scipy_ivp : bool
         Run these baselines.
+    repeat : int
+        Timing repetitions (the minimum is kept).
     dt : float
         flatlab's RK4 step.
     duration : float
@@ -646,6 +710,18 @@ def numpy_throughput(n: int = _CHUNK, repeat: int = 200) -> dict:
     ``gflops_matmul``: a large matrix product (with every core BLAS uses);
     ``references``: the kernel's (2, 12) by (12, 2 n) product that gives one step's
     references, per agent.
+
+    Parameters
+    ----------
+    n : int
+        Array length of the ``pass`` measurement.
+    repeat : int
+        Repetitions (the minimum is kept).
+
+    Returns
+    -------
+    dict
+        ``call``, ``pass``, ``tan``, ``sin``, ``references`` (ns) and ``gflops_matmul``.
     """
     import timeit
 
@@ -702,6 +778,18 @@ def kernel_cost(throughput: dict, chunk: int) -> dict:
     ``numpy_floor``: every pass at the measured streaming cost, every call's dispatch
     spread over ``chunk`` agents; ``arithmetic``: its flops at the matrix product's
     rate (what one compiled loop keeping everything in registers could approach).
+
+    Parameters
+    ----------
+    throughput : dict
+        :func:`numpy_throughput`.
+    chunk : int
+        Agents per kernel call.
+
+    Returns
+    -------
+    dict
+        ``numpy_floor`` and ``arithmetic``, ns per robot-step.
     """
     c = KERNEL_COUNTS
     numpy_floor = (c["passes_per_step"] * throughput["pass_ns_per_element"]
@@ -745,6 +833,26 @@ def scaling_case(robots=(1, 10, 100, 1000, 10000), *, batches=((1, 10000), (100,
     ``rk4`` with ``closed_loop_rhs`` (up to ``general_up_to`` robots, over
     ``general_steps`` steps). ``batches``: ``(trials, robots)`` pairs run as one
     batched integration (Monte Carlo), kernel on all cores.
+
+    Parameters
+    ----------
+    robots : sequence of int
+        Formation sizes.
+    batches : sequence of (int, int)
+        ``(trials, robots)`` pairs.
+    general_up_to, end_to_end_up_to : int
+        Largest sizes timed on the general path and end to end.
+    steps, general_steps : int
+        RK4 steps timed (fused kernel, general path).
+    repeat : int
+        Repetitions (the minimum is kept).
+    dt : float
+        RK4 step, s.
+
+    Returns
+    -------
+    dict
+        Per size and path, ns per robot-step.
     """
     cores = _cores()
     t = time_grid(steps * dt, dt)
@@ -800,7 +908,13 @@ def _cores() -> int:
 
 
 def machine_info() -> dict:
-    """CPU model, cores, load, and the versions that matter for these timings."""
+    """CPU model, cores, load, and the versions that matter for these timings.
+
+    Returns
+    -------
+    dict
+        ``cpu``, ``cores``, ``load``, library versions.
+    """
     import control
     import scipy
 
@@ -832,6 +946,13 @@ def machine_info() -> dict:
 
 def run(quick: bool = False, *, progress: Callable[[str], None] | None = None) -> dict:
     """All benchmark cases; ``quick`` takes about a minute (fewer robots, repeats, baselines).
+
+    Parameters
+    ----------
+    quick : bool
+        The short run.
+    progress : callable, optional
+        Called with a line of text as each case starts.
 
     Returns
     -------
@@ -877,6 +998,11 @@ def run(quick: bool = False, *, progress: Callable[[str], None] | None = None) -
 
 def targets(results: dict) -> list[dict]:
     """Where the run stands against the performance targets.
+
+    Parameters
+    ----------
+    results : dict
+        :func:`run`'s.
 
     Returns
     -------
@@ -936,7 +1062,17 @@ def _fmt_s(s: float) -> str:
 
 
 def planning_table(cases: list[dict]) -> str:
-    """Planning cases (:func:`planning_case`) as a text table."""
+    """Planning cases (:func:`planning_case`) as a text table.
+
+    Parameters
+    ----------
+    cases : list of dict
+        Results of :func:`planning_case`.
+
+    Returns
+    -------
+    str
+    """
     lines = [f"Planning (plan + evaluate state and inputs at {cases[0]['samples']} samples); "
              "accuracy of the first robot's plan: its inputs replayed through the ODE "
              "(tight solve_ivp)",
@@ -954,7 +1090,17 @@ def planning_table(cases: list[dict]) -> str:
 
 
 def closed_loop_table(cases: list[dict]) -> str:
-    """Closed-loop cases (:func:`closed_loop_case`) as a text table."""
+    """Closed-loop cases (:func:`closed_loop_case`) as a text table.
+
+    Parameters
+    ----------
+    cases : list of dict
+        Results of :func:`closed_loop_case`.
+
+    Returns
+    -------
+    str
+    """
     lines = [f"Closed loop, {cases[0]['duration']:g} s (error: max position distance to the "
              "tight reference, all robots and samples)",
              f"  {'robots':<8}{'method':<64}{'time':>12}{'x flatlab':>11}{'error (m)':>11}"]
@@ -969,7 +1115,17 @@ def closed_loop_table(cases: list[dict]) -> str:
 
 
 def scaling_table(sc: dict) -> str:
-    """A scaling case (:func:`scaling_case`) as a text table, ns per robot-step."""
+    """A scaling case (:func:`scaling_case`) as a text table, ns per robot-step.
+
+    Parameters
+    ----------
+    sc : dict
+        :func:`scaling_case`'s result.
+
+    Returns
+    -------
+    str
+    """
     many = f"kernel {sc['cores']} processes"
     lines = [f"Scaling, ns per robot-step ({sc['steps']} RK4 steps, kinematic plant)",
              f"  {'robots':>7}{'kernel 1 process':>18}{many:>21}"
@@ -985,7 +1141,19 @@ def scaling_table(sc: dict) -> str:
 
 
 def floor_text(throughput: dict, floor: dict) -> str:
-    """numpy's measured throughput and the fused kernel's floor, two lines of text."""
+    """numpy's measured throughput and the fused kernel's floor, two lines of text.
+
+    Parameters
+    ----------
+    throughput : dict
+        :func:`numpy_throughput`.
+    floor : dict
+        :func:`kernel_cost`.
+
+    Returns
+    -------
+    str
+    """
     th, fl = throughput, floor
     return (f"numpy on this machine: {th['call_ns']:.0f} ns per ufunc call, "
             f"{th['pass_ns_per_element']:.2f} ns per element pass, tan "
@@ -999,7 +1167,17 @@ def floor_text(throughput: dict, floor: dict) -> str:
 
 
 def format_report(results: dict) -> str:
-    """The results of :func:`run` as plain-text tables."""
+    """The results of :func:`run` as plain-text tables.
+
+    Parameters
+    ----------
+    results : dict
+        :func:`run`'s.
+
+    Returns
+    -------
+    str
+    """
     m = results["machine"]
     parts = [f"flatlab bench{' --quick' if results.get('quick') else ''}: {m['cpu']}, "
              f"{m['cores']} cores, load {m['load_average']}; Python {m['python']}, numpy "
@@ -1034,7 +1212,18 @@ def _ns(x) -> str:
 
 
 def plot_scaling(results: dict, ax=None):
-    """Cost per robot-step against robots, log axes, with the 100 ns target; returns the figure."""
+    """Cost per robot-step against robots, log axes, with the 100 ns target; returns the figure.
+
+    Parameters
+    ----------
+    results : dict
+        :func:`run`'s (its ``scaling`` entry is plotted).
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib.pyplot as plt
 
     sc = results["scaling"] if "scaling" in results else results
