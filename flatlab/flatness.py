@@ -263,7 +263,7 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
         self.direction = check_direction(direction)
         self.rest_tol = check_nonnegative("rest_tol", rest_tol)
         self.rest_rtol = check_nonnegative("rest_rtol", rest_rtol)
-        merged = {"heading_at_rest": heading_at_rest}
+        merged = _check_flat_params({"heading_at_rest": heading_at_rest}, "")
         merged.update(_check_flat_params(params, "params"))
         for key in ("inputs", "outputs", "states"):
             if key in kwargs:
@@ -363,6 +363,6 @@ def _check_flat_params(params, where: str) -> dict:
         if key not in FLAT_PARAMS:
             continue  # python-control passes one params dict to every subsystem
         if value is not None:
-            value = check_finite(f"{where}['{key}']", value)
+            value = check_finite(f"{where}['{key}']" if where else key, value)
         out[key] = value
     return out

@@ -78,6 +78,10 @@ def test_constructor_keywords_and_validation():
             UnicycleFlatSystem(bad)
     with pytest.raises(ValueError, match="heading_at_rest"):
         UnicycleFlatSystem(params={"heading_at_rest": float("nan")})
+    with pytest.raises(ValueError, match="heading_at_rest"):
+        UnicycleFlatSystem(heading_at_rest="north")
+    with pytest.raises(ValueError, match="heading_at_rest"):
+        UnicycleFlatSystem().reverse([[0, 0, 0], [0, 0, 0]], {"heading_at_rest": np.inf})
     with pytest.raises(ValueError, match="rest_tol"):
         UnicycleFlatSystem(rest_tol=-1.0)
     with pytest.raises(ValueError, match="outputs of UnicycleFlatSystem are fixed"):
