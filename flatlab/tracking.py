@@ -52,10 +52,15 @@ class Gains:
     condition for a second-order polynomial); ``rho1 = 0`` is marginally stable
     (poles on the imaginary axis) and also rejected.
 
+    Parameters
+    ----------
+    rho0, rho1 : float
+        Coefficients of the error polynomial ``s^2 + rho1 s + rho0``, both in (0, inf).
+
     Examples
     --------
     >>> g = Gains(9.0, 6.0)
-    >>> g.poles
+    >>> g.poles()
     array([-3., -3.])
     >>> round(g.damping_ratio, 6), round(g.natural_frequency, 6)
     (1.0, 3.0)
@@ -98,12 +103,17 @@ class Gains:
         """
         return ct.tf([self.rho1, self.rho0], [1.0, self.rho1, self.rho0], name=name)
 
-    @property
     def poles(self) -> np.ndarray:
         """Closed-loop error poles, the roots of ``s^2 + rho1 s + rho0`` (exact, sorted).
 
-        Equal to ``control.poles(self.error_system())`` up to rounding (a double
-        pole is returned exactly here, where an eigenvalue solver splits it).
+        A method, as python-control's ``sys.poles()``. Equal to
+        ``control.poles(self.error_system())`` up to rounding (a double pole is
+        returned exactly here, where an eigenvalue solver splits it).
+
+        Returns
+        -------
+        ndarray, shape (2,)
+            Real (ascending) or a complex-conjugate pair (negative imaginary part first).
         """
         half, disc = -self.rho1 / 2.0, self.rho1**2 / 4.0 - self.rho0
         if disc >= 0:
@@ -127,7 +137,7 @@ class Gains:
     @property
     def decay_rate(self) -> float:
         """``-max Re(pole)``, 1/s: the error envelope decays like ``exp(-decay_rate t)``."""
-        return float(-np.max(np.real(self.poles)))
+        return float(-np.max(np.real(self.poles())))
 
     # --- constructors ---------------------------------------------------------------
     @classmethod
@@ -180,6 +190,11 @@ class FlatGains:
     """Gains of both flat outputs.
 
     ``x`` holds the paper's ``(rho0, rho1)``, ``y`` its ``(rho0~, rho1~)``.
+
+    Parameters
+    ----------
+    x, y : Gains
+        Gains of the flat outputs x and y.
     """
 
     x: Gains
@@ -322,6 +337,23 @@ def tracking_inputs(
     ``(..., 2, >=3)``. ``extra`` (shape ``(..., 2)``) is added to ``delta``
     (e.g. an integral term). Returns ``(inputs, guarded, clipped)`` as
     :func:`endogenous_inputs`.
+
+    Parameters
+    ----------
+    state : array_like, shape (..., >=4)
+    ref : array_like, shape (..., 2, >=3)
+        Desired flat flag.
+    rho0, rho1 : array_like, broadcastable to (..., 2)
+        Gains per flat output.
+    config : ControllerConfig, optional
+    params : RobotParams, optional
+        Needed only for wheel saturation.
+    extra : array_like, shape (..., 2), optional
+
+    Returns
+    -------
+    inputs, guarded, clipped
+        As :func:`endogenous_inputs`.
     """
     return _tracking(state, ref, rho0, rho1, config, params, extra)[:3]
 

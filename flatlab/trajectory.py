@@ -29,7 +29,7 @@ from math import factorial
 
 import numpy as np
 
-from .flatness import flat_to_state
+from .flatness import check_direction, flat_to_state
 from .models import wheel_speeds
 from .params import RobotParams, check_finite, check_positive
 
@@ -89,8 +89,8 @@ class PolynomialTrajectory:
         Examples
         --------
         >>> traj = PolynomialTrajectory.from_boundary(0, 15, [[0, 0, 0]], [[1.5, 0, 0]])
-        >>> np.round(traj.coefficients[0, 3:], 8)
-        array([ 0.00444444, -0.00044444,  0.00001185])
+        >>> np.round(1e4 * traj.coefficients[0, 3:], 4)
+        array([44.4444, -4.4444,  0.1185])
         """
         start = np.atleast_2d(np.asarray(start, dtype=float))
         end = np.atleast_2d(np.asarray(end, dtype=float))
@@ -206,6 +206,72 @@ class PolynomialTrajectory:
         state[..., 3] = np.where(at_rest, 0.0, state[..., 3])
         return state, inputs
 
+    # --- python-control views: components first, as control.flatsys.SystemTrajectory --------
+    def eval(self, t, *, direction: float = 1) -> tuple[np.ndarray, np.ndarray]:
+        """State and input at times ``t``, as ``control.flatsys.SystemTrajectory.eval``.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Times, s.
+        direction : {1, -1}
+            Driving direction (``v > 0`` or ``v < 0``).
+
+        Returns
+        -------
+        x : ndarray, shape (4, n)
+            ``[x, y, theta, v]`` (python-control's layout, components first; the
+            transpose of :meth:`state`'s). Headings at rest are the limits of
+            motion at each end (:func:`heading_at_rest`), so they are continuous.
+        u : ndarray, shape (2, n)
+            ``[u_bar, omega]``.
+        """
+        self._check_planar()
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if t.ndim != 1:
+            raise ValueError(f"t must be a 1-D array of times, got shape {t.shape}")
+        state, inputs = self.state(t, direction=check_direction(direction))
+        return state.T.copy(), inputs.T.copy()
+
+    def response(self, t, *, direction: float = 1, transpose: bool = False,
+                 return_x: bool = False, squeeze: bool | None = None):
+        """The trajectory as a ``control.TimeResponseData``, as ``SystemTrajectory.response``.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Times, s.
+        direction : {1, -1}
+            Driving direction.
+        transpose, return_x, squeeze
+            As in ``control.flatsys.SystemTrajectory.response``.
+
+        Returns
+        -------
+        control.TimeResponseData
+            ``time``, ``states`` and ``outputs`` (both ``[x, y, theta, v]``,
+            shape (4, n)), ``inputs`` (``[u_bar, omega]``, shape (2, n)), with
+            the signal labels of :class:`flatlab.flatness.UnicycleFlatSystem`.
+        """
+        import control as ct
+
+        from .flatness import UnicycleFlatSystem
+
+        x, u = self.eval(t, direction=direction)
+        sys = UnicycleFlatSystem(direction)
+        return ct.TimeResponseData(
+            np.atleast_1d(np.asarray(t, dtype=float)), x.copy(), x, u, issiso=False,
+            input_labels=sys.input_labels, output_labels=sys.output_labels,
+            state_labels=sys.state_labels, sysname=sys.name, transpose=transpose,
+            return_x=return_x, squeeze=squeeze,
+        )
+
+    def _check_planar(self) -> None:
+        if self.n_outputs != 2:
+            raise ValueError(
+                f"the unicycle's state needs 2 flat outputs (x, y), got {self.n_outputs}"
+            )
+
 
 def _derivative_row(tau: float, j: int, n: int) -> np.ndarray:
     """Row of the j-th derivative of ``[1, tau, ..., tau^(n-1)]``."""
@@ -225,6 +291,19 @@ def heading_at_rest(
     direction of ``F^(k)`` at the start and of ``(-1)^(k-1) F^(k)`` at the end
     (reversed again for ``direction = -1``). Returns ``nan`` where the
     polynomial never moves.
+
+    Parameters
+    ----------
+    traj : PolynomialTrajectory
+        With 2 flat outputs.
+    direction : {1, -1}
+    tol : float
+        Derivatives below this norm count as zero.
+
+    Returns
+    -------
+    heading0, headingf : float
+        Rad; ``nan`` where the polynomial never moves.
     """
     if traj.n_outputs != 2:
         raise ValueError(f"heading needs 2 flat outputs (x, y), got {traj.n_outputs}")
@@ -296,7 +375,19 @@ def rest_to_rest(
 
 @dataclass(frozen=True)
 class Feasibility:
-    """Peaks of a trajectory against a robot's limits (see :func:`feasibility`)."""
+    """Peaks of a trajectory against a robot's limits (see :func:`feasibility`).
+
+    Parameters
+    ----------
+    peak_speed, peak_omega, peak_u_bar : float
+        Peaks of ``|v|`` (m/s), ``|omega|`` (rad/s) and ``|u_bar|`` (m/s^2).
+    peak_wheel_speed, wheel_speed_max : float
+        Peak wheel speed and the robot's limit, rad/s.
+    rest_times : ndarray
+        Sample times where the trajectory is at rest, s.
+    stretch_needed : float
+        Time-stretch factor that makes the trajectory feasible (>= 1).
+    """
 
     peak_speed: float
     peak_omega: float
@@ -336,6 +427,21 @@ def feasibility(
     ``stretch_needed`` is the factor for :meth:`PolynomialTrajectory.stretched`
     that brings the peak wheel speed to the limit (1 if already feasible):
     wheel speeds scale exactly as ``1 / factor``.
+
+    Parameters
+    ----------
+    traj : PolynomialTrajectory
+    params : RobotParams, optional
+        Default ``RobotParams()``.
+    samples : int
+        Number of evenly spaced samples over ``[t0, tf]``, >= 2.
+    direction : {1, -1}
+    rest_tol : float
+        Speed below which a sample counts as rest, m/s.
+
+    Returns
+    -------
+    Feasibility
     """
     p = RobotParams() if params is None else params
     if samples < 2:
@@ -360,5 +466,20 @@ def feasibility(
 def fit_to_limits(
     traj: PolynomialTrajectory, params: RobotParams, **kwargs
 ) -> PolynomialTrajectory:
-    """Stretch ``traj`` in time just enough for its wheel speeds to respect the limit."""
+    """Stretch ``traj`` in time just enough for its wheel speeds to respect the limit.
+
+    Parameters
+    ----------
+    traj : PolynomialTrajectory
+    params : RobotParams
+        The robot whose ``wheel_speed_max`` is to be respected.
+    **kwargs
+        Passed to :func:`feasibility`.
+
+    Returns
+    -------
+    PolynomialTrajectory
+        ``traj.stretched(factor)`` with the smallest sufficient factor (``traj``
+        itself stretched by 1 if already feasible).
+    """
     return traj.stretched(feasibility(traj, params, **kwargs).stretch_needed)
