@@ -14,12 +14,12 @@ PYTEST := $(PY) -m pytest -p no:cacheprovider
 NBVAL := --nbval --nbval-current-env --nbval-sanitize-with .nbval_sanitize.cfg
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test lint format report clean
+.PHONY: help venv test lint format report clean browser
 
 help:
 	@echo "make venv     create .venv and install flatlab with the test and notebook extras"
 	@echo "make test     ruff, the unit tests and nbval on notebooks/*.ipynb (what .ci/run runs)"
-	@echo "make report   execute every notebook and render HTML into reports/"
+	@echo "make report   execute every notebook and render HTML into reports/ (works offline)"
 	@echo "make lint     ruff check and ruff format --check"
 	@echo "make format   ruff format and ruff check --fix"
 	@echo "make clean    remove generated HTML and caches (keeps .venv)"
@@ -36,7 +36,7 @@ venv: $(STAMP)
 
 # The unit tests run with the non-interactive Agg backend. The notebook kernels get the inline
 # backend instead: under Agg, figures would vanish from the outputs nbval compares.
-test: $(STAMP)
+test: $(STAMP) browser
 	$(PY) -m ruff check $(LINT_PATHS)
 	MPLBACKEND=Agg $(PYTEST) tests
 ifneq ($(NOTEBOOKS),)
@@ -44,6 +44,16 @@ ifneq ($(NOTEBOOKS),)
 else
 	@echo "no notebooks/*.ipynb yet: nothing for nbval to check"
 endif
+
+# Headless Chromium for the offline-report test (tests/test_report_browser.py). Installed from
+# the OS packages when missing and possible; otherwise that one test is skipped with a message.
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing chromium for the browser test (apt-get)"; \
+	    { apt-get install -y -qq chromium || { apt-get update -qq && apt-get install -y -qq chromium; }; } \
+	      >/dev/null 2>&1 || echo "could not install chromium: the browser test will be skipped"; \
+	  else echo "chromium missing (and not root): the browser test will be skipped"; fi; }
 
 report: $(STAMP)
 	$(PY) -m flatlab.report --out reports

@@ -17,6 +17,7 @@ from flatlab.report import (  # noqa: E402
     build_report,
     describe_notebook,
     main,
+    paper_items,
 )
 
 new_md, new_code = nbformat.v4.new_markdown_cell, nbformat.v4.new_code_cell
@@ -42,7 +43,9 @@ def built(tmp_path_factory):
         nb_dir / "02-b.ipynb",
         new_md("# Beta\n\n## Setup"),
         new_md("Second summary."),
-        new_code("from pathlib import Path\nprint(Path.cwd().name.upper())"),
+        new_code("# NBVAL_IGNORE_OUTPUT\nfrom pathlib import Path\nprint(Path.cwd().name.upper())"),
+        new_md("## Figs. 7 and 8 (reproduced): errors\n\n$$x = 1$$"),
+        new_md("### Table 2"),
     )
     _write(nb_dir / "scratch.ipynb", new_code("raise RuntimeError('not a numbered notebook')"))
     before = first.read_bytes()
@@ -53,9 +56,15 @@ def built(tmp_path_factory):
 def test_pages_and_index_in_order(built):
     out, written, _, _ = built
     assert [p.name for p in written] == ["01-a.html", "02-b.html", "index.html"]
-    assert sorted(p.name for p in out.iterdir()) == ["01-a.html", "02-b.html", "index.html"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "01-a.html",
+        "02-b.html",
+        "index.html",
+        "mathjax",
+    ]
+    assert (out / "mathjax" / "tex-svg-full.js").stat().st_size > 100_000
     index = (out / "index.html").read_text(encoding="utf-8")
-    links = re.findall(r'<a href="([^"]+)">([^<]+)</a>', index)
+    links = re.findall(r'<li><a href="([^"]+)">([^<]+)</a>', index)
     assert links == [("01-a.html", "Alpha notebook"), ("02-b.html", "Beta")]
     assert "First summary with code." in index
     assert "Second summary." in index
@@ -83,8 +92,29 @@ def test_describe_notebook_without_kernel():
     )
     title, summary = describe_notebook(nb)
     assert title == "The Title"
-    assert summary.startswith("word word") and summary.endswith("…")
-    assert len(summary) <= 201
+    assert summary == long  # one long sentence is kept whole, never cut
+
+
+def test_summary_keeps_whole_sentences():
+    first = "The first sentence cites eqs. 8-12 and Fig. 5 of Sect. 3 without ending. "
+    body = first + " ".join(f"Sentence {i} has some words in it." for i in range(40))
+    nb = nbformat.v4.new_notebook(cells=[new_md(f"# T\n\n{body}")])
+    _, summary = describe_notebook(nb)
+    assert summary.startswith(first.strip())
+    assert summary.endswith(".") and len(summary) <= 400
+    assert summary in body and len(summary) < len(body)
+    # every kept sentence is complete: the next character in the source starts a sentence
+    assert body[len(summary) :].lstrip()[0].isupper()
+
+
+def test_paper_items():
+    assert paper_items("Fig. 3 (reproduced): open loop") == ["Fig. 3"]
+    assert paper_items("Figs. 7 and 8 (reproduced): errors") == ["Fig. 7", "Fig. 8"]
+    assert paper_items("Figs. 5-10 and Table 2") == [f"Fig. {i}" for i in range(5, 11)] + [
+        "Table 2"
+    ]
+    assert paper_items("Tables 1, 2: rows") == ["Table 1", "Table 2"]
+    assert paper_items("The heading at rest") == []
     untitled = nbformat.v4.new_notebook(cells=[new_md("no heading here")])
     assert describe_notebook(untitled, fallback="03-x") == ("03-x", "")
 
@@ -131,3 +161,34 @@ def test_missing_or_empty_notebooks_dir_exits_2(tmp_path, capsys):
     assert not out.exists()
     with pytest.raises(ReportError):
         build_report(missing, out)
+
+
+def test_pages_link_index_neighbours_and_sections(built):
+    out, _, _, _ = built
+    first = (out / "01-a.html").read_text(encoding="utf-8")
+    second = (out / "02-b.html").read_text(encoding="utf-8")
+    assert 'rel="index" href="index.html"' in first
+    assert 'rel="next" href="02-b.html"' in first and 'rel="previous"' not in first
+    assert 'rel="previous" href="01-a.html"' in second and 'rel="next"' not in second
+    toc = re.search(r'<details class="flatlab-toc".*?</details>', second, flags=re.S).group(0)
+    anchors = re.findall(r'href="#([^"]+)"', toc)
+    assert len(anchors) == 3  # Setup, the figure section, Table 2 (the title is not listed)
+    for anchor in anchors:
+        assert f'id="{anchor}"' in second
+    index = (out / "index.html").read_text(encoding="utf-8")
+    figs = re.findall(r'<a href="02-b.html#([^"]+)">((?:Fig|Table)[^<]*)</a>', index)
+    assert {label for _, label in figs} == {"Fig. 7", "Fig. 8", "Table 2"}
+    for anchor, _ in figs:
+        assert f'id="{anchor}"' in second
+    assert 'id="figure-map"' in index
+
+
+def test_pages_are_offline_and_hide_test_markers(built):
+    out, _, _, _ = built
+    for name in ("01-a.html", "02-b.html"):
+        page = (out / name).read_text(encoding="utf-8")
+        scripts = re.findall(r"<script[^>]*\bsrc=\"([^\"]*)\"", page)
+        assert scripts == ["mathjax/tex-svg-full.js"], scripts
+        assert "MathJax.Hub" not in page  # the template's MathJax 2 block is gone
+        assert not re.search(r'<link[^>]*href="https?:', page)
+    assert "NBVAL" not in (out / "02-b.html").read_text(encoding="utf-8")
