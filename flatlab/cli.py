@@ -30,6 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="scenario file, see docs/scenario.md")
     s.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     s.add_argument("--out", metavar="DIR", help="write trajectories (CSV) and figures (PNG)")
+    s.add_argument("--animate", action="store_true", help="with --out: also formation.gif")
     pp = sub.add_parser("paper", help="the paper's reported values against flatlab's")
     pp.add_argument("--json", action="store_true", help="print the table as JSON")
     r = sub.add_parser("report", help="execute the notebooks and render HTML")
@@ -50,6 +51,8 @@ def _simulate(args) -> int:
     from .run import run_monte_carlo, run_scenario, summary, write_outputs
     from .scenario import ScenarioError, load_scenario
 
+    if args.animate and not args.out:
+        return _fail("--animate needs --out DIR (the animation is written as DIR/formation.gif)")
     try:
         sc = load_scenario(args.scenario)
     except ScenarioError as exc:
@@ -69,7 +72,7 @@ def _simulate(args) -> int:
         doc["monte_carlo"] = mc.to_json()
     if args.out:
         try:
-            files = write_outputs(sc, result, args.out)
+            files = write_outputs(sc, result, args.out, animate=args.animate)
         except OSError as exc:
             return _fail(f"--out {args.out}: cannot write: {exc.strerror or exc}")
         doc["files"] = [str(f) for f in files]

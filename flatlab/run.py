@@ -181,8 +181,12 @@ def _table(result: FormationResult) -> tuple[list[str], np.ndarray]:
     return header, np.concatenate([result.t[:, None], data.reshape(len(result.t), -1)], axis=1)
 
 
-def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike) -> list[Path]:
+def write_outputs(
+    sc, result: FormationResult, out_dir: str | os.PathLike, *, animate: bool = False
+) -> list[Path]:
     """Write ``trajectories.csv``, ``summary.json`` and the standard PNG figures.
+
+    With ``animate``, also ``formation.gif`` (:func:`flatlab.plotting.animation.animate_formation`).
 
     Everything is written to a temporary folder first and moved into
     ``out_dir`` only when complete, so a failure leaves nothing half-written.
@@ -214,6 +218,11 @@ def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike) -> li
         save_figure(plot_tracking_errors(result), tmp / "tracking_errors.png")
         if len(result.names) > 1:
             save_figure(plot_formation_errors(result), tmp / "formation_errors.png")
+        if animate:
+            from .plotting.animation import animate_formation, save_gif
+
+            title = f"Formation ({sc.name or Path(sc.source).stem})"
+            save_gif(animate_formation(result, title=title), tmp / "formation.gif")
         out.mkdir(parents=True, exist_ok=True)
         written = []
         for f in sorted(tmp.iterdir()):

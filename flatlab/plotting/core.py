@@ -54,7 +54,7 @@ def plot_paths(result, *, trial: int | None = None, ax=None, title: str = "Paths
     if X.ndim == 2:
         X, R = X[:, None], R[:, None]
     for i, name in enumerate(_names(result, X.shape[1])):
-        (line,) = ax.plot(X[:, i, 0], X[:, i, 1], label=name)
+        (line,) = ax.plot(X[:, i, 0], X[:, i, 1], color=f"C{i % 10}", label=name)
         if show_reference:
             ax.plot(R[:, i, 0, 0], R[:, i, 1, 0], "--", color=line.get_color(), lw=1,
                     label=f"{name} reference")
@@ -110,7 +110,7 @@ def plot_tracking_errors(result, *, trial: int | None = None, log: bool = False,
     for i, name in enumerate(_names(result, E.shape[1])):
         for c, ax in enumerate(axes):
             y = np.abs(E[:, i, c]) if log else E[:, i, c]
-            ax.plot(result.t, y, label=name)
+            ax.plot(result.t, y, color=f"C{i % 10}", label=name)
     for c, ax in enumerate(axes):
         ax.set_xlabel("t (s)")
         ax.set_ylabel(("$|e_1|$" if c == 0 else "$|e_2|$") if log else
@@ -131,8 +131,9 @@ def plot_formation_errors(result, *, trial: int | None = None,
     names = _names(result, D.shape[1])
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharex=True)
     for i in range(1, D.shape[1]):
-        axes[0].plot(result.t, D[:, i], label=names[i])
-        axes[1].plot(result.t, B[:, i], label=names[i])
+        # robot i's colour in every figure (not the cycle's next one: the leader has no line)
+        axes[0].plot(result.t, D[:, i], color=f"C{i % 10}", label=names[i])
+        axes[1].plot(result.t, B[:, i], color=f"C{i % 10}", label=names[i])
     axes[0].set_ylabel(r"distance error $l - l^{ref}$ (m)")
     axes[1].set_ylabel(r"bearing error $\phi - \phi^{ref}$ (rad)")
     for ax in axes:
