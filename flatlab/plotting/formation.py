@@ -259,14 +259,18 @@ def plot_flat_tracking(result, *, robots: Sequence[str] | None = None,
 
 
 def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
-                           title: str = "Separation distance and bearing errors"):
+                           title: str = "Separation distance and bearing errors",
+                           note: str | None = None):
     """Distance error ``l - l_ref`` (m) and bearing error ``phi - phi_ref`` (rad) (Figs. 7, 8, 10).
 
-    ``robots`` defaults to every follower.
+    ``robots`` defaults to every follower. The legend sits outside the panels, on the right,
+    with ``note`` (a few words on what the curves show, e.g. why they are flat) below it.
     """
+    import textwrap
+
     idx = _index(result, robots)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.6), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11.5 if note else 10.0, 3.6), sharex=True)
     for i in idx:
         col = colors[i % len(colors)]
         axes[0].plot(result.t, result.distance_error[:, i], color=col, label=result.names[i])
@@ -276,7 +280,10 @@ def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
         ax.set_xlabel("t (s)")
     axes[0].set_ylabel(r"distance error $l - l^{ref}$ (m)")
     axes[1].set_ylabel(r"bearing error $\phi - \phi^{ref}$ (rad)")
-    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.03, 1.0), borderaxespad=0)
+    if note:
+        axes[1].text(1.03, 0.72, textwrap.fill(note, 34), transform=axes[1].transAxes,
+                     va="top", ha="left", fontsize=8, color="0.25")
     fig.suptitle(title)
     fig.tight_layout()
     return fig

@@ -314,7 +314,8 @@ def plot_robot_paths(paths: Mapping[str, np.ndarray], params: RobotParams | None
     params : RobotParams, optional
         Geometry of the drawn robots.
     n_robots : int
-        Robots drawn per path, evenly spaced in sample index (ends included).
+        Robots drawn per path, evenly spaced in sample index (ends included); a pose another
+        path has already drawn (e.g. a common start) is drawn once.
     scale : float
         Drawing scale of the robots.
     ax : matplotlib.axes.Axes, optional
@@ -327,13 +328,21 @@ def plot_robot_paths(paths: Mapping[str, np.ndarray], params: RobotParams | None
     matplotlib.figure.Figure
     """
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6.5, 4.5))
+    p = RobotParams() if params is None else params
+    drawn: list[np.ndarray] = []  # poses already drawn: paths that share one (a common start)
+    near = 0.5 * scale * p.b  # show a single robot there, not outlines on top of each other
     for i, (name, states) in enumerate(paths.items()):
         X = np.asarray(states, dtype=float)
         color = colors[i] if colors is not None else f"C{i}"
         ax.plot(X[:, 0], X[:, 1], color=color, lw=1.6, label=name, zorder=5)
         ax.plot(*X[-1, :2], "s", color=color, ms=4, zorder=5)
         for k in np.linspace(0, len(X) - 1, max(n_robots, 0)).round().astype(int):
-            draw_robot(ax, X[k, :3], params, scale=scale, color=color, markers=False, alpha=0.8)
+            pose = X[k, :3]
+            if any(np.hypot(*(pose[:2] - q[:2])) < near
+                   and abs(wrap_angle(pose[2] - q[2])) < 0.2 for q in drawn):
+                continue
+            drawn.append(pose)
+            draw_robot(ax, pose, params, scale=scale, color=color, markers=False, alpha=0.8)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")

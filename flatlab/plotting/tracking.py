@@ -323,6 +323,7 @@ def plot_error_poles(
     fig, ax = plt.subplots(figsize=(7.5, 5))
     ct.pole_zero_plot(list(systems.values()), ax=ax, label=list(systems.keys()))
     ax.axvline(0.0, color="k", lw=0.6)
+    _mark_coincident(ax, systems)
     ymax = max(float(np.abs(np.imag(ct.poles(s))).max()) for s in systems.values())
     ax.set_ylim(-1.6 * ymax - 0.1, 1.6 * ymax + 0.1)
     ax.set_xlabel(r"Re $s$ (1/s)")
@@ -331,6 +332,33 @@ def plot_error_poles(
     ax.legend(fontsize=8, loc="upper left", ncol=2)
     fig.tight_layout()
     return fig
+
+
+def _mark_coincident(ax, systems: Mapping[str, object], decimals: int = 6) -> None:
+    """Make coincident poles and zeros visible: a repeated pole is labelled with its
+    multiplicity, and zeros of different systems at one place get concentric rings."""
+    colours = {}
+    for line in ax.get_lines():
+        colours.setdefault(line.get_label(), line.get_color())
+    zeros: dict[complex, list[str]] = {}
+    for label, sys in systems.items():
+        col = colours.get(label, "k")
+        p = np.round(np.asarray(ct.poles(sys), dtype=complex), decimals - 3)
+        values, counts = np.unique(p, return_counts=True)
+        for v, c in zip(values, counts, strict=True):
+            if c > 1:
+                ax.annotate(f"double pole ({label})" if c == 2 else f"{c}-fold pole ({label})",
+                            (v.real, v.imag), xytext=(6, 8), textcoords="offset points",
+                            fontsize=7, color=col)  # fmt: skip
+        for z in np.round(np.asarray(ct.zeros(sys), dtype=complex), decimals):
+            zeros.setdefault(complex(z), []).append(label)
+    for z, labels in zeros.items():
+        for k, label in enumerate(labels[1:], start=1):
+            ax.plot(z.real, z.imag, "o", mfc="none", mec=colours.get(label, "k"), ms=7 + 5 * k,
+                    mew=1.2, label="_coincident")  # fmt: skip
+        if len(labels) > 1:
+            ax.annotate("zeros of " + " and ".join(labels), (z.real, z.imag), xytext=(-6, -14),
+                        textcoords="offset points", fontsize=7, ha="right")  # fmt: skip
 
 
 def plot_pd_root_locus(
@@ -344,8 +372,9 @@ def plot_pd_root_locus(
     The loop ``L(s) = k (s + z) / s^2`` with the zero ``-z = -rho0 / rho1`` fixed:
     ``k = rho1`` gives the chosen error poles (circled). The poles leave the
     origin on a circle of radius ``z`` about ``-z`` and meet again on the real
-    axis at ``-2 z`` (``k = 4 z``). The gain runs from 0 to
-    ``max(k_max * rho1, 6 z)``.
+    axis at ``-2 z`` (``k = 4 z``); as ``k`` grows further one branch ends at the zero
+    and the other leaves to the left. The gain runs from 0 to ``max(k_max * rho1, 6 z)``
+    finely, then on to ``10^4 z`` (so the branch visibly reaches the zero).
 
     Parameters
     ----------
@@ -361,7 +390,9 @@ def plot_pd_root_locus(
         z = g.rho0 / g.rho1
         loop = ct.tf([1.0, z], [1.0, 0.0, 0.0])
         top = max(k_max * g.rho1, 6.0 * z)
-        ks = np.unique(np.concatenate([np.linspace(0.0, top, 800), [4.0 * z]]))
+        # on to a very large gain, so the real branch visibly reaches the zero at -z
+        tail = np.geomspace(top, 1e4 * z, 300)
+        ks = np.unique(np.concatenate([np.linspace(0.0, top, 800), tail, [4.0 * z]]))
         ct.root_locus(loop, gains=ks, ax=ax)
         for line in ax.get_lines():
             line.set_label("_locus")
