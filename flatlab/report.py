@@ -36,7 +36,9 @@ __all__ = [
     "build_report",
     "describe_notebook",
     "main",
+    "notebook_index",
     "paper_items",
+    "reading_order_markdown",
 ]
 
 NOTEBOOK_GLOB = "[0-9][0-9]-*.ipynb"
@@ -336,6 +338,52 @@ def _mathjax_source() -> Path:
     raise ReportError(f"django-static-mathjax has no es5/{MATHJAX_FILE}")
 
 
+def notebook_index(notebooks_dir: Path | str | None = None) -> list[dict[str, str]]:
+    """The ``NN-*.ipynb`` notebooks of a folder in reading order, with title and summary.
+
+    Parameters
+    ----------
+    notebooks_dir : path-like, optional
+        Default as in :func:`build_report`.
+
+    Returns
+    -------
+    list of dict
+        ``{"file": "NN-x.ipynb", "title": ..., "summary": ...}`` per notebook (not executed).
+    """
+    import nbformat
+
+    nb_dir = Path(notebooks_dir) if notebooks_dir is not None else _default_notebooks_dir()
+    out = []
+    for path in sorted(nb_dir.glob(NOTEBOOK_GLOB)):
+        title, summary = describe_notebook(nbformat.read(path, as_version=4), fallback=path.stem)
+        out.append({"file": path.name, "title": title, "summary": summary})
+    return out
+
+
+def reading_order_markdown(notebooks_dir: Path | str | None = None) -> str:
+    """A markdown table of :func:`notebook_index` with a link to each notebook.
+
+    The links name the ``.ipynb`` files (they open in Jupyter); the HTML report points them
+    at the rendered pages.
+    """
+    rows = ["| notebook | what it shows |", "| --- | --- |"]
+    for e in notebook_index(notebooks_dir):
+        summary = _shorten(e["summary"], 200).replace("|", "/")
+        rows.append(f"| [{e['title']}]({e['file']}) | {summary} |")
+    return "\n".join(rows)
+
+
+def _link_pages(body: str, hrefs: set[str]) -> str:
+    """Point links to ``NN-x.ipynb`` (with an optional ``#anchor``) at the rendered pages."""
+
+    def swap(m: re.Match) -> str:
+        page = f"{m.group(2)}.html"
+        return f'{m.group(1)}{page}{m.group(3) or ""}"' if page in hrefs else m.group(0)
+
+    return re.sub(r'(href=")(?:\./)?([0-9][0-9]-[^"#/]*?)\.ipynb(#[^"]*)?"', swap, body)
+
+
 def _execute(path: Path, timeout: int) -> Any:
     import nbformat
     from jupyter_client import KernelManager
@@ -453,6 +501,9 @@ def build_report(
                 {"href": f"{path.stem}.html", "title": title, "summary": summary,
                  "items": items, "body": body, "headings": heads}
             )  # fmt: skip
+        hrefs = {p["href"] for p in pages}
+        for page in pages:
+            page["body"] = _link_pages(page["body"], hrefs)
         for k, page in enumerate(pages):
             nav = _NAV_CSS + "\n" + _nav_html(pages, k, page["headings"])
             head, sep, rest = page["body"].partition("<body")

@@ -38,6 +38,7 @@ def built(tmp_path_factory):
         nb_dir / "01-a.ipynb",
         new_md("# Alpha *notebook*\n\nFirst [summary](https://example.org) with `code`.\n\nMore."),
         new_code("print(sum(range(1000)))"),
+        new_md("See [the second](02-b.ipynb#Setup) and [elsewhere](99-missing.ipynb)."),
     )
     _write(
         nb_dir / "02-b.ipynb",
@@ -192,3 +193,20 @@ def test_pages_are_offline_and_hide_test_markers(built):
         assert "MathJax.Hub" not in page  # the template's MathJax 2 block is gone
         assert not re.search(r'<link[^>]*href="https?:', page)
     assert "NBVAL" not in (out / "02-b.html").read_text(encoding="utf-8")
+
+
+def test_notebook_links_point_at_pages(built):
+    out, _, _, _ = built
+    page = (out / "01-a.html").read_text(encoding="utf-8")
+    assert 'href="02-b.html#Setup"' in page
+    assert 'href="99-missing.ipynb"' in page  # not a page of this report: left alone
+
+
+def test_reading_order_markdown(built):
+    from flatlab.report import reading_order_markdown
+
+    _, _, first, _ = built
+    table = reading_order_markdown(first.parent).splitlines()
+    assert table[2].startswith("| [Alpha notebook](01-a.ipynb) | First summary with code.")
+    assert table[3].startswith("| [Beta](02-b.ipynb) | Second summary.")
+    assert len(table) == 4
