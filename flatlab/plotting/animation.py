@@ -224,7 +224,8 @@ def animation_html(anim: FuncAnimation, *, autoplay: bool = True) -> str:
         Show it in a notebook with ``IPython.display.HTML(...)``.
     """
     fps = getattr(anim, "flatlab_fps", None)
-    page = anim.to_jshtml(fps=fps, default_mode="loop")
+    with plt.rc_context({"savefig.dpi": anim._fig.dpi}):  # frames at the figure's own (small) dpi
+        page = anim.to_jshtml(fps=fps, default_mode="loop")
     page = re.sub(r'<link rel="stylesheet"[^>]*font-awesome[^>]*>', "", page)
     for cls, text in _ICONS.items():
         page = page.replace(f'<i class="fa {cls}"></i>', text)
@@ -251,5 +252,5 @@ def save_gif(anim: FuncAnimation, path: str | Path, *, fps: int | None = None) -
     """
     path = Path(path)
     rate = fps or getattr(anim, "flatlab_fps", None) or 10
-    anim.save(path, writer=PillowWriter(fps=rate))
+    anim.save(path, writer=PillowWriter(fps=rate), dpi=anim._fig.dpi)
     return path

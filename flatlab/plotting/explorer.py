@@ -71,10 +71,15 @@ class Exploration:
     def summary(self) -> str:
         """One line: gains, poles, damping, frequency, settling time and overshoot."""
         p = ", ".join(_fmt_pole(z) for z in self.poles)
+        settling = (
+            f"> {self.t[-1]:g} s"
+            if math.isinf(self.settling_time)
+            else f"{self.settling_time:.3g} s"
+        )
         line = (
             f"rho0 = {self.gains.rho0:.4g}, rho1 = {self.gains.rho1:.4g} | poles {p} | "
             f"zeta = {self.damping_ratio:.3g}, omega_n = {self.natural_frequency:.3g} rad/s | "
-            f"settling (2 %) {self.settling_time:.3g} s, overshoot {100 * self.overshoot:.3g} %"
+            f"settling (2 %) {settling}, overshoot {100 * self.overshoot:.3g} %"
         )
         if self.formation is not None:
             worst = float(np.max(np.abs(self.formation.distance_error[-1])))
