@@ -210,3 +210,23 @@ def test_reading_order_markdown(built):
     assert table[2].startswith("| [Alpha notebook](01-a.ipynb) | First summary with code.")
     assert table[3].startswith("| [Beta](02-b.ipynb) | Second summary.")
     assert len(table) == 4
+
+
+def test_widget_views_and_state_left_out_of_pages():
+    from flatlab.report import _for_readers
+
+    cell = new_code("# NBVAL_IGNORE_OUTPUT\ndisplay(slider)\n#   NBVAL_SKIP extra words")
+    view = {"model_id": "abc", "version_major": 2, "version_minor": 0}
+    cell.outputs = [
+        nbformat.v4.new_output(
+            "display_data",
+            data={"application/vnd.jupyter.widget-view+json": view, "text/plain": "IntSlider()"},
+        )
+    ]
+    nb = nbformat.v4.new_notebook(cells=[cell])
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}
+    page = _for_readers(nb)
+    assert "widgets" not in page.metadata and "widgets" in nb.metadata  # a copy is changed
+    assert page.cells[0].source == "display(slider)\n"
+    (out,) = page.cells[0].outputs
+    assert list(out["data"]) == ["text/html"] and "Jupyter" in out["data"]["text/html"]
