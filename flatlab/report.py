@@ -426,6 +426,11 @@ def _execute(path: Path, timeout: int) -> Any:
     else:
         return nb
     finally:
+        # the client leaves a kernel manager it was given running: stop the kernel here, or it
+        # lingers until this process exits (and then warns that its parent went away)
+        if km.has_kernel:
+            km.shutdown_kernel(now=False)
+        km.cleanup_resources()
         shutil.rmtree(sockets, ignore_errors=True)
     raise NotebookExecutionError(path, current[0], reason)
 

@@ -230,3 +230,13 @@ def test_widget_views_and_state_left_out_of_pages():
     assert page.cells[0].source == "display(slider)\n"
     (out,) = page.cells[0].outputs
     assert list(out["data"]) == ["text/html"] and "Jupyter" in out["data"]["text/html"]
+
+
+def test_kernels_are_shut_down(built):
+    psutil = pytest.importorskip("psutil")
+    kernels = [
+        p
+        for p in psutil.Process().children(recursive=True)
+        if any("ipykernel" in part for part in p.cmdline())
+    ]
+    assert kernels == []  # each notebook's kernel stops when its notebook is done
