@@ -145,9 +145,8 @@ def describe_notebook(nb: Any, fallback: str = "") -> tuple[str, str]:
     Returns
     -------
     title, summary : str
-        The first level-1 markdown heading and the first non-heading paragraph after it,
-        stripped of markdown (empty if there is none). A paragraph longer than about
-        400 characters is shortened to its leading whole sentences, never cut mid-sentence.
+        The first level-1 markdown heading and the whole first non-heading paragraph after
+        it on one line, stripped of markdown (empty if there is none).
     """
     title, summary = None, ""
     for cell in nb.cells:
@@ -165,7 +164,7 @@ def describe_notebook(nb: Any, fallback: str = "") -> tuple[str, str]:
         summary = next((p for p in paragraphs if p and not p.startswith("#")), "")
         if summary:
             break
-    return title or fallback, _shorten(_plain(summary))
+    return title or fallback, _plain(summary)
 
 
 def paper_items(heading: str) -> list[str]:

@@ -96,11 +96,14 @@ def test_describe_notebook_without_kernel():
     assert summary == long  # one long sentence is kept whole, never cut
 
 
-def test_summary_keeps_whole_sentences():
+def test_summary_is_the_whole_paragraph_and_shortening_keeps_sentences():
+    from flatlab.report import _shorten
+
     first = "The first sentence cites eqs. 8-12 and Fig. 5 of Sect. 3 without ending. "
     body = first + " ".join(f"Sentence {i} has some words in it." for i in range(40))
-    nb = nbformat.v4.new_notebook(cells=[new_md(f"# T\n\n{body}")])
-    _, summary = describe_notebook(nb)
+    nb = nbformat.v4.new_notebook(cells=[new_md(f"# T\n\n{body[:500]}\nwrapped.\n\nNext.")])
+    assert describe_notebook(nb)[1] == " ".join((body[:500] + " wrapped.").split())
+    summary = _shorten(body, 400)
     assert summary.startswith(first.strip())
     assert summary.endswith(".") and len(summary) <= 400
     assert summary in body and len(summary) < len(body)
