@@ -106,13 +106,23 @@ def _default_notebooks_dir() -> Path:
     return local if local.is_dir() else Path(__file__).resolve().parents[1] / "notebooks"
 
 
-def _plain(markdown: str) -> str:
-    """Reduce a markdown paragraph to plain text on one line."""
+def _plain(markdown: str, keep_math: bool = False) -> str:
+    """Reduce a markdown paragraph to plain text on one line (``$...$`` kept if asked)."""
+    maths: list[str] = []
+    if keep_math:  # set the formulas aside so the markdown clean-up leaves them untouched
+
+        def park(m: re.Match) -> str:
+            maths.append(" ".join(m.group(0).split()))
+            return f"\x00{len(maths) - 1}\x00"
+
+        markdown = re.sub(r"\$[^$]+\$", park, markdown)
     text = re.sub(r"!?\[([^\]]*)\]\([^)]*\)", r"\1", markdown)  # links and images -> label
     text = re.sub(r"<[^>]+>", "", text)  # HTML tags
     text = re.sub(r"(?<!\w)(\*\*|__|\*|_)(?=\S)(.+?)(?<=\S)\1(?!\w)", r"\2", text)  # emphasis
     text = re.sub(r"^\s*(?:[-*+>]|\d+\.)\s+", "", text, flags=re.M).replace("`", "")
-    text = re.sub(r"\$([^$]*)\$", lambda m: m.group(1).replace("\\", ""), text)  # inline math
+    if not keep_math:
+        text = re.sub(r"\$([^$]*)\$", lambda m: m.group(1).replace("\\", ""), text)
+    text = re.sub("\x00(\\d+)\x00", lambda m: maths[int(m.group(1))], text)
     return " ".join(text.split())
 
 
@@ -146,7 +156,8 @@ def describe_notebook(nb: Any, fallback: str = "") -> tuple[str, str]:
     -------
     title, summary : str
         The first level-1 markdown heading and the whole first non-heading paragraph after
-        it on one line, stripped of markdown (empty if there is none).
+        it on one line, stripped of markdown (empty if there is none); inline maths
+        ``$...$`` stays in the summary (the index typesets it), not in the title.
     """
     title, summary = None, ""
     for cell in nb.cells:
@@ -164,7 +175,7 @@ def describe_notebook(nb: Any, fallback: str = "") -> tuple[str, str]:
         summary = next((p for p in paragraphs if p and not p.startswith("#")), "")
         if summary:
             break
-    return title or fallback, _plain(summary)
+    return title or fallback, _plain(summary, keep_math=True)
 
 
 def paper_items(heading: str) -> list[str]:
@@ -258,6 +269,7 @@ def _index_html(entries: Sequence[dict]) -> str:
         "margin:2em auto;line-height:1.5}li{margin-bottom:1em}.summary{color:#444}"
         ".items{font-size:90%}table{border-collapse:collapse}td,th{padding:2px 10px;"
         "border-bottom:1px solid #ddd;text-align:left}</style>\n"
+        f"{MATHJAX_CONFIG % f'{MATHJAX_DIR}/{MATHJAX_FILE}'}\n"
         f"</head>\n<body>\n<h1>flatlab notebooks</h1>\n<ol>\n{chr(10).join(items)}\n</ol>\n"
         f"{table}</body>\n</html>\n"
     )

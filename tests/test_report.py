@@ -196,6 +196,19 @@ def test_pages_are_offline_and_hide_test_markers(built):
         assert "MathJax.Hub" not in page  # the template's MathJax 2 block is gone
         assert not re.search(r'<link[^>]*href="https?:', page)
     assert "NBVAL" not in (out / "02-b.html").read_text(encoding="utf-8")
+    index = (out / "index.html").read_text(encoding="utf-8")
+    assert re.findall(r"<script[^>]*\bsrc=\"([^\"]*)\"", index) == ["mathjax/tex-svg-full.js"]
+
+
+def test_summary_keeps_inline_maths_title_does_not():
+    nb = nbformat.v4.new_notebook(
+        cells=[
+            new_md("# Gains $\\rho_0$\n\nThe error obeys $\\ddot e + \\rho_1 \\dot e = 0$, *so*.")
+        ]
+    )
+    title, summary = describe_notebook(nb)
+    assert title == "Gains rho_0"
+    assert summary == "The error obeys $\\ddot e + \\rho_1 \\dot e = 0$, so."
 
 
 def test_notebook_links_point_at_pages(built):
