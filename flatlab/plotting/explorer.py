@@ -145,8 +145,7 @@ def explore(
         raise ValueError(f"e0 must be a finite, non-zero error (m), got {e0!r}")
     if not horizon > 0:
         raise ValueError(f"horizon must be > 0 (s), got {horizon!r}")
-    poles = gains.poles  # exact roots (an eigenvalue solver splits a double pole)
-    poles = poles() if callable(poles) else poles
+    poles = gains.poles()  # exact roots (an eigenvalue solver splits a double pole)
     t = np.linspace(0.0, horizon, 801)
     resp = ct.initial_response(gains.error_system(), T=t, X0=[e0, 0.0])
     error = np.asarray(resp.outputs, dtype=float).ravel()
