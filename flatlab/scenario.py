@@ -76,6 +76,8 @@ BEARING_FRAMES: tuple[str, ...] = ("leader", "follower")
 REFERENCES: tuple[str, ...] = ("planned", "measured")
 #: RK4 step / control period when a scenario gives no ``dt`` (flatlab.simulate.DEFAULT_DT).
 _DEFAULT_DT = 0.01
+#: Its default for ``bearing_frame = "follower"`` on the kinematic plant (FOLLOWER_FRAME_DT).
+_FOLLOWER_FRAME_DT = 0.002
 #: Accepted values of ``[plant] model``, ``[plant] actuation``, ``[controller] variant``
 #: and ``[uncertainty] distribution``.
 PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
@@ -130,6 +132,47 @@ class ScenarioError(ValueError):
 
 def _rebuild_error(source: str, key: str, message: str, line: int | None) -> ScenarioError:
     return ScenarioError(source, key, message, line=line)
+
+
+#: Largest scenario file read, bytes: room for about 10,000 followers written out in full.
+MAX_FILE_BYTES = 16 << 20
+#: Deepest nesting of tables and arrays accepted (the schema itself needs 4: followers[i].gains.x[j]).
+MAX_NESTING = 16
+_BOM = b"\xef\xbb\xbf"
+
+
+def _read_bounded(path: str | PathLike[str], source: str) -> bytes:
+    """Read at most MAX_FILE_BYTES + 1 bytes of ``path`` (devices such as /dev/zero never end)."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise ScenarioError(source, "", "cannot read scenario file: no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(
+            source, "", "cannot read scenario file: it is a directory, expected a .toml file"
+        ) from None
+    except OSError as err:
+        reason = err.strerror or str(err)
+        raise ScenarioError(source, "", f"cannot read scenario file: {reason}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(source, "", f"cannot read scenario file: larger than the limit of "
+                            f"{MAX_FILE_BYTES >> 20} MiB (is it a TOML file?)")
+    return raw
+
+
+def _check_depth(data: Any, source: str) -> None:
+    """Reject tables/arrays nested deeper than MAX_NESTING (iteratively: no recursion)."""
+    stack = [(data, "", 0)]
+    while stack:
+        value, path, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise ScenarioError(source, path, f"nested {depth} levels deep; scenarios nest tables "
+                                f"and arrays at most {MAX_NESTING} levels")
+        if isinstance(value, Mapping):
+            stack.extend((v, _join(path, str(k)), depth + 1) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, f"{path}[{i}]", depth + 1) for i, v in enumerate(value))
 
 
 # --------------------------------------------------------------------------- specs
@@ -514,6 +557,7 @@ class Scenario:
         settle = _real(self.settle, "settle", lo=-1e-300, unit="s", interval="[0, inf)")
         object.__setattr__(self, "settle", max(settle, 0.0))
         self._validate_robustness()
+        self._validate_limits()
         if self.name is not None and not isinstance(self.name, str):
             _fail("name", f"must be a string, got {_describe(self.name)}")
         if not isinstance(self.description, str):
@@ -554,6 +598,74 @@ class Scenario:
                               f"ki = {_fmt(ki)} makes the PID error dynamics of {path}.{axis} "
                               f"unstable (Hurwitz needs ki < rho1 * rho0 = "
                               f"{_fmt(pair[1] * pair[0])})")
+
+    def _validate_limits(self) -> None:
+        """Magnitudes that would overflow, and gains the sampled loop cannot follow at ``dt``."""
+        from .limits import (
+            MAX_COORDINATE,
+            MAX_DURATION,
+            MAX_V_FLOOR,
+            error_loop_radius,
+            first_order_radius,
+            max_stable_dt,
+            max_stable_gain,
+        )
+
+        for key in ("duration", "settle"):
+            if getattr(self, key) > MAX_DURATION:
+                _fail(key, f"must be at most {MAX_DURATION:g} s (about 11.6 days), "
+                      f"got {_fmt(getattr(self, key))}")
+        points = [("leader.start", self.leader.start), ("leader.goal", self.leader.goal),
+                  ("leader.initial", self.leader.initial)]
+        points += [(f"followers[{i}].initial", f.initial) for i, f in enumerate(self.followers)]
+        for key, value in points:
+            for j, v in enumerate((value or ())[:2]):
+                if abs(v) > MAX_COORDINATE:
+                    _fail(f"{key}[{j}]", f"must be within +-{MAX_COORDINATE:g} m, got {_fmt(v)}")
+        for i, f in enumerate(self.followers):
+            if f.distance > MAX_COORDINATE:
+                _fail(f"followers[{i}].distance",
+                      f"must be in (0, {MAX_COORDINATE:g}] m, got {_fmt(f.distance)}")
+        if self.controller.v_floor > MAX_V_FLOOR:
+            _fail("controller.v_floor",
+                  f"must be in (0, {MAX_V_FLOOR:g}] m/s, got {_fmt(self.controller.v_floor)}")
+        run = self.duration + self.settle
+        if self.plant.delay >= run:
+            _fail("plant.delay", f"must be shorter than the run (duration + settle = "
+                  f"{_fmt(run)} s), got {_fmt(self.plant.delay)}")
+        if self.plant.model == "kinematic":
+            dt = _DEFAULT_DT if self.formation.bearing_frame == "leader" else _FOLLOWER_FRAME_DT
+        else:
+            dt = _DEFAULT_DT
+        dt = dt if self.dt is None else self.dt
+        model = self.plant.model
+        nd = round(self.plant.delay / dt) if self.plant.delay else 0
+        how = ("RK4 with the law in every stage" if model == "kinematic" else
+               "the law sampled every dt and held" + (f", {nd} steps late" if nd else ""))
+        gains = [("leader.gains", self.leader.gains)] + [
+            (f"followers[{i}].gains", f.gains) for i, f in enumerate(self.followers)]
+        for path, g in gains:
+            for axis, (rho0, rho1) in (("x", g.x), ("y", g.y)):
+                radius = error_loop_radius(rho0, rho1, dt, model, nd)
+                if radius <= 1.0:  # < 1 for any Hurwitz pair at a small enough dt; == 1 is rounding
+                    continue
+                fast = max(abs(complex(-rho1 / 2, 0) + s * complex(rho1 * rho1 / 4 - rho0) ** 0.5)
+                           for s in (1, -1))
+                bound = max_stable_dt(rho0, rho1, model, self.plant.delay)
+                dt_src = "dt" if self.dt is not None else "dt (default)"
+                _fail(f"{path}.{axis}", f"[rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}] with "
+                      f"{dt_src} = {_fmt(dt)} s is numerically unstable: fastest error pole "
+                      f"|s| = {fast:.3g} rad/s, |s| dt = {fast * dt:.3g}, amplification "
+                      f"{radius:.3g} > 1 per step ({how}); accepted: dt < {bound:.3g} s for "
+                      f"these gains, or slower gains")
+        if model == "dynamic" and self.plant.actuation == "computed_torque":
+            a = self.plant.omega_bandwidth * dt
+            if first_order_radius(a, nd) > 1.0:
+                _fail("plant.omega_bandwidth",
+                      f"{_fmt(self.plant.omega_bandwidth)} rad/s with dt = {_fmt(dt)} s"
+                      + (f" and a {nd}-step delay" if nd else "") +
+                      f" makes the sampled turn-rate loop unstable; accepted: omega_bandwidth "
+                      f"* dt < {max_stable_gain(nd):.3g}")
 
     def _validate_graph(self) -> None:
         owner = {self.leader.name: "leader"}
@@ -638,17 +750,9 @@ def load_scenario(path: str | PathLike[str]) -> Scenario:
         If the file cannot be read, is not valid UTF-8 TOML, or any value is invalid.
     """
     source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(source, "", "cannot read scenario file: no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(
-            source, "", "cannot read scenario file: it is a directory, expected a .toml file"
-        ) from None
-    except OSError as err:
-        reason = err.strerror or str(err)
-        raise ScenarioError(source, "", f"cannot read scenario file: {reason}") from None
+    raw = _read_bounded(path, source)
+    if raw.startswith(_BOM):  # written by some Windows editors; TOML itself has no BOM
+        raw = raw[len(_BOM):]
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
@@ -677,13 +781,21 @@ def loads_scenario(text: str, source: str = "<string>") -> Scenario:
     ScenarioError
         On malformed TOML (the message includes the line number) or invalid values.
     """
+    if len(text) > MAX_FILE_BYTES:
+        raise ScenarioError(source, "", f"the scenario text has {len(text)} characters, more than "
+                            f"the limit of {MAX_FILE_BYTES} ({MAX_FILE_BYTES >> 20} MiB)")
+    text = text.removeprefix("\ufeff")
     try:
         data = tomllib.loads(text)
+    except RecursionError:
+        raise ScenarioError(source, "", f"arrays or inline tables nested too deeply for the TOML "
+                            f"parser; scenarios nest at most {MAX_NESTING} levels") from None
     except tomllib.TOMLDecodeError as err:
         msg = str(err)
         match = re.search(r"line (\d+)", msg)
         line = int(match.group(1)) if match else None
         raise ScenarioError(source, "", f"malformed TOML: {msg}", line=line) from None
+    _check_depth(data, source)
     return parse_scenario(data, source)
 
 

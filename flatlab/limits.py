@@ -1,0 +1,340 @@
+"""Resource and numerical limits of a scenario, checked before anything is allocated.
+
+Three kinds of checks keep a hostile or mistyped scenario from exhausting the
+machine or producing numbers that mean nothing:
+
+* **Sizes.** :func:`memory_estimate` adds up the arrays a run allocates from the
+  number of steps, robots and Monte Carlo trials (and the delay line); past
+  :func:`memory_limit` (4 GiB, or ``FLATLAB_MAX_MEMORY``) :func:`check_resources`
+  raises a :class:`~flatlab.scenario.ScenarioError` naming the keys that drive
+  the estimate, before a single array exists.
+* **Sampled stability.** The flat tracking law makes each flat-output error obey
+  ``e'' + rho1 e' + rho0 e = 0``. On the kinematic plant the law is evaluated
+  inside every RK4 stage, so the discrete error follows RK4's amplification
+  factor ``R(h s) = 1 + z + z^2/2 + z^3/6 + z^4/24`` at each pole ``s``; on the
+  dynamic plant the law is sampled every ``dt`` and held (zero-order hold),
+  possibly ``delay`` steps late. :func:`error_loop_radius` gives the spectral
+  radius of that discrete loop and :func:`max_stable_dt` the largest step that
+  keeps it below 1; the scenario is rejected past it (no silent sub-stepping).
+* **Divergence.** :func:`divergence` flags a finished run whose tracking error
+  grew beyond :data:`DIVERGENCE_FACTOR` times the size of the scene.
+
+Examples
+--------
+>>> round(max_stable_dt(400.0, 40.0, "kinematic"), 4)   # double pole at s = -20
+0.1393
+>>> round(max_stable_dt(400.0, 40.0, "dynamic"), 3)     # sampled and held: much less
+0.05
+>>> parse_bytes("2GiB") == 2 << 30
+True
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "MEMORY_ENV",
+    "DEFAULT_MEMORY_LIMIT",
+    "MAX_COORDINATE",
+    "MAX_DURATION",
+    "MAX_V_FLOOR",
+    "DIVERGENCE_FACTOR",
+    "MemoryEstimate",
+    "parse_bytes",
+    "format_bytes",
+    "memory_limit",
+    "memory_estimate",
+    "check_resources",
+    "rk4_factor",
+    "error_loop_radius",
+    "max_stable_dt",
+    "first_order_radius",
+    "max_stable_gain",
+    "divergence",
+]
+
+#: Environment variable that raises (or lowers) the memory limit, e.g. ``FLATLAB_MAX_MEMORY=8GiB``.
+MEMORY_ENV = "FLATLAB_MAX_MEMORY"
+#: Default memory limit of one run: 4 GiB (a sixth of a 24 GiB machine).
+DEFAULT_MEMORY_LIMIT = 4 << 30
+#: Largest accepted position coordinate or distance, m (beyond it squares lose all precision).
+MAX_COORDINATE = 1e6
+#: Largest accepted ``duration`` and ``settle``, s (about 11.6 days).
+MAX_DURATION = 1e6
+#: Largest accepted ``controller.v_floor``, m/s.
+MAX_V_FLOOR = 1e3
+#: A run has diverged when a tracking error exceeds this many times the scene size.
+DIVERGENCE_FACTOR = 10.0
+
+# Bytes per robot and sample, measured with ru_maxrss on 7-robot runs of 3e3 to 3e5 samples
+# (kinematic fused kernel 210-250, kinematic general path about 400, dynamic plant about 230)
+# and rounded up; --out adds the figures' copies of the curves and a block of CSV rows.
+_PER_ROBOT_SAMPLE = {"kinematic": 420, "dynamic": 300}
+_PER_ROBOT_SAMPLE_OUT = 120
+_PER_TRIAL_ROBOT_STEP_NOISE = 24  # pose noise drawn for a whole chunk: (n, chunk, robots, 3)
+_PER_TRIAL_ROBOT_METRICS = 14 * 8 * 3  # 14 metrics, float64, chunk + concatenation + percentiles
+_PER_TRIAL_ROBOT_STEP_STATE = 800  # per-step temporaries of a chunk (states, references, torques)
+_DELAY_SLOT = 112  # per delayed step: one small array object
+
+
+_UNITS = {"": 1, "b": 1, "k": 1e3, "kb": 1e3, "m": 1e6, "mb": 1e6, "g": 1e9, "gb": 1e9,
+          "t": 1e12, "tb": 1e12, "kib": 1 << 10, "mib": 1 << 20, "gib": 1 << 30, "tib": 1 << 40}
+
+
+def parse_bytes(text: str) -> int:
+    """``"4GiB"``, ``"500MB"``, ``"2e9"`` -> bytes; ``ValueError`` otherwise."""
+    m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", text)
+    if m is None or m[2].lower() not in _UNITS:
+        raise ValueError(f"{MEMORY_ENV} must be a size such as 4GiB, 500MB or 2e9 (bytes), "
+                         f"got {text!r}")
+    value = float(m[1]) * _UNITS[m[2].lower()]
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{MEMORY_ENV} must be a positive size, got {text!r}")
+    return int(value)
+
+
+def format_bytes(n: float) -> str:
+    """Bytes in binary units, 3 significant digits (``1.5 GiB``); huge values in powers of 10."""
+    if not math.isfinite(n) or n >= 1 << 60:
+        return f"{n:.1e} B"
+    for unit, size in (("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{int(n)} B"
+
+
+def memory_limit() -> int:
+    """The memory limit in bytes: ``FLATLAB_MAX_MEMORY`` if set, else 4 GiB."""
+    text = os.environ.get(MEMORY_ENV, "").strip()
+    return DEFAULT_MEMORY_LIMIT if not text else parse_bytes(text)
+
+
+@dataclass(frozen=True)
+class MemoryEstimate:
+    """Estimated peak memory of a run, in bytes, by part.
+
+    ``parts`` maps a description to ``(bytes, keys)``: the scenario keys that
+    drive that part (what to change to go lower).
+    """
+
+    steps: float
+    robots: int
+    parts: dict[str, tuple[float, str]]
+
+    @property
+    def total(self) -> float:
+        return float(sum(b for b, _ in self.parts.values()))
+
+    def largest(self) -> tuple[str, float, str]:
+        name = max(self.parts, key=lambda k: self.parts[k][0])
+        return name, *self.parts[name]
+
+
+def _dt(sc) -> float:
+    from .simulate import DEFAULT_DT, FOLLOWER_FRAME_DT
+
+    if sc.dt is not None:
+        return sc.dt
+    if sc.plant.model == "kinematic" and sc.formation.bearing_frame == "follower":
+        return FOLLOWER_FRAME_DT
+    return DEFAULT_DT
+
+
+def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
+    """Estimate the peak memory of ``flatlab simulate`` on scenario ``sc``.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+    out : bool
+        Whether ``--out`` files are written (figures and tables).
+
+    Returns
+    -------
+    MemoryEstimate
+        Computed in floating point from the sizes alone, so absurd sizes give
+        a huge (or infinite) estimate instead of overflowing.
+    """
+    dt = _dt(sc)
+    with np.errstate(over="ignore"):
+        steps = (sc.duration + sc.settle) / dt + 1.0
+    robots = 1 + len(sc.followers)
+    per = _PER_ROBOT_SAMPLE[sc.plant.model] + (_PER_ROBOT_SAMPLE_OUT if out else 0)
+    size_keys = "duration, dt" + (", settle" if sc.settle else "")
+    parts = {"the recorded run": (steps * robots * per, size_keys)}
+    nd = round(sc.plant.delay / dt) if sc.plant.delay else 0
+    if nd:
+        parts["the delay line"] = (nd * (robots * 16 + _DELAY_SLOT), "plant.delay, dt")
+    mc = sc.monte_carlo
+    if mc is not None:
+        chunk = min(mc.chunk_size, mc.trials)
+        step = _PER_TRIAL_ROBOT_STEP_NOISE if any(sc.noise.pose) else 0
+        parts["one Monte Carlo chunk"] = (
+            chunk * robots * (steps * step + _PER_TRIAL_ROBOT_STEP_STATE
+                              + nd * 16),
+            "monte_carlo.chunk_size" + (", duration, dt (pose noise is drawn per step)"
+                                        if step else ""))
+        parts["the Monte Carlo metrics"] = (mc.trials * robots * _PER_TRIAL_ROBOT_METRICS,
+                                            "monte_carlo.trials")
+    return MemoryEstimate(steps, robots, parts)
+
+
+def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
+    """Raise :class:`~flatlab.scenario.ScenarioError` if ``sc`` would need too much memory.
+
+    The message names the keys behind the largest part, the estimate, the limit
+    and how to go lower (or raise the limit with ``FLATLAB_MAX_MEMORY``).
+    """
+    from .scenario import ScenarioError
+
+    try:
+        limit = memory_limit()
+    except ValueError as err:
+        raise ScenarioError(sc.source, "", str(err)) from None
+    est = memory_estimate(sc, out=out)
+    total = est.total
+    if total <= limit:
+        return est
+    what, size, keys = est.largest()
+    steps = (f"{est.steps:.3g}" if math.isfinite(est.steps) else "too many")
+    shown = format_bytes(total)
+    raise ScenarioError(
+        sc.source, keys,
+        f"the run would need about {shown} ({steps} steps x {est.robots} robots; "
+        f"{what}: {format_bytes(size)}), above the limit of {format_bytes(limit)}; "
+        f"lower {keys.split(' (')[0]} (or fewer robots/trials), or raise the limit with "
+        f"{MEMORY_ENV}=<size, e.g. 16GiB>",
+    )
+
+
+# --------------------------------------------------------------------------- sampled stability
+
+
+def rk4_factor(z):
+    """RK4's amplification factor ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``."""
+    return 1 + z * (1 + z * (1 / 2 + z * (1 / 6 + z / 24)))
+
+
+def _zoh_matrix(rho0: float, rho1: float, h: float, delay_steps: int) -> np.ndarray:
+    """Discrete error loop of ``e'' = u``, ``u = -rho0 e - rho1 e'`` sampled, held, delayed."""
+    n = 2 + delay_steps
+    A = np.zeros((n, n))
+    A[0, :2] = (1.0, h)
+    A[1, :2] = (0.0, 1.0)
+    gain = np.array([-rho0, -rho1])
+    applied = 1 + delay_steps if delay_steps else None  # column of the u acting this step
+    hold = np.array([h * h / 2, h])
+    if applied is None:
+        A[:2, :2] += np.outer(hold, gain)
+    else:
+        A[:2, applied] += hold
+        A[2, :2] = gain  # u_k enters the delay line
+        for i in range(3, n):
+            A[i, i - 1] = 1.0
+    return A
+
+
+def error_loop_radius(rho0: float, rho1: float, dt: float, plant: str = "kinematic",
+                      delay_steps: int = 0) -> float:
+    """Spectral radius of the discrete flat-error loop (< 1: the error decays).
+
+    ``plant = "kinematic"``: RK4 with the law inside each stage, ``max |R(dt s)|``
+    over the poles ``s`` of ``s^2 + rho1 s + rho0``. ``"dynamic"``: the law
+    sampled every ``dt``, held, and applied ``delay_steps`` steps late.
+    """
+    with np.errstate(all="ignore"):
+        if plant == "kinematic":
+            poles = np.roots([1.0, rho1, rho0])
+            r = float(np.max(np.abs(rk4_factor(dt * poles))))
+        else:
+            A = _zoh_matrix(rho0, rho1, dt, delay_steps)
+            if not np.all(np.isfinite(A)):
+                return math.inf
+            r = float(np.max(np.abs(np.linalg.eigvals(A))))
+    return r if math.isfinite(r) else math.inf
+
+
+def max_stable_dt(rho0: float, rho1: float, plant: str = "kinematic", delay: float = 0.0,
+                  *, rtol: float = 1e-4) -> float:
+    """Largest step ``dt`` (s) for which :func:`error_loop_radius` stays below 1.
+
+    With a ``delay`` (s) the delay counts whole steps, ``round(delay / dt)``.
+    Found by bisection from the step at which ``|s| dt = 1`` (always stable).
+    """
+    fast = float(np.max(np.abs(np.roots([1.0, rho1, rho0]))))
+
+    def stable(h):
+        nd = round(delay / h) if delay else 0
+        return error_loop_radius(rho0, rho1, h, plant, nd) < 1.0
+
+    lo, hi = 0.0, 4.0 / fast
+    while stable(hi):  # pragma: no cover - 4/|s| is past both stability regions
+        lo, hi = hi, 2 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= rtol * hi:
+            break
+    return lo
+
+
+def first_order_radius(gain: float, delay_steps: int = 0) -> float:
+    """Spectral radius of ``w[k+1] = w[k] + gain (w_cmd - w[k - delay_steps])``.
+
+    The computed-torque turn-rate loop of the dynamic plant, with
+    ``gain = omega_bandwidth * dt``: roots of ``z^(d+1) - z^d + gain``.
+    """
+    coeffs = np.zeros(delay_steps + 2)
+    coeffs[0], coeffs[1] = 1.0, -1.0
+    coeffs[-1] += gain
+    with np.errstate(all="ignore"):
+        if not np.all(np.isfinite(coeffs)):
+            return math.inf
+        return float(np.max(np.abs(np.roots(coeffs))))
+
+
+def max_stable_gain(delay_steps: int = 0) -> float:
+    """Largest ``omega_bandwidth * dt`` keeping :func:`first_order_radius` below 1."""
+    lo, hi = 0.0, 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if first_order_radius(mid, delay_steps) < 1.0 else (lo, mid)
+    return lo
+
+
+# --------------------------------------------------------------------------- divergence
+
+
+def divergence(result, initial=None) -> dict | None:
+    """Whether a finished run diverged: ``None`` if not, else where and how.
+
+    A run has diverged when a state is non-finite, or when some robot's
+    tracking error exceeds :data:`DIVERGENCE_FACTOR` times the scene size: the
+    diagonal of the box holding every reference position and start position
+    (at least 1 m). Returns ``{"robot", "time", "error", "scene"}``.
+    """
+    err = result.tracking_error  # (n, robots)
+    ref = result.reference[..., 0]  # (n, robots, 2)
+    with np.errstate(all="ignore"):
+        pts = np.concatenate([ref.reshape(-1, 2), result.state[0, ..., :2].reshape(-1, 2)])
+        finite = np.all(np.isfinite(pts), axis=1)
+        box = pts[finite]
+        scene = float(np.hypot(*(box.max(0) - box.min(0)))) if len(box) else 0.0
+        scene = max(scene, 1.0)
+        bad = ~np.isfinite(err) | (err > DIVERGENCE_FACTOR * scene)
+        bad |= ~np.all(np.isfinite(result.state), axis=-1)
+    if not bad.any():
+        return None
+    k, i = np.unravel_index(int(np.argmax(bad.reshape(-1))), bad.shape)
+    e = float(err[k, i])
+    return {"robot": result.names[i], "index": int(i), "time": float(result.t[k]),
+            "error": e if math.isfinite(e) else None, "scene": scene}
