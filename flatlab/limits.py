@@ -83,16 +83,31 @@ _PER_TRIAL_ROBOT_STEP_STATE = 800  # per-step temporaries of a chunk (states, re
 _DELAY_SLOT = 112  # per delayed step: one small array object
 
 
-_UNITS = {"": 1, "b": 1, "k": 1e3, "kb": 1e3, "m": 1e6, "mb": 1e6, "g": 1e9, "gb": 1e9,
-          "t": 1e12, "tb": 1e12, "kib": 1 << 10, "mib": 1 << 20, "gib": 1 << 30, "tib": 1 << 40}
+_UNITS = {
+    "": 1,
+    "b": 1,
+    "k": 1e3,
+    "kb": 1e3,
+    "m": 1e6,
+    "mb": 1e6,
+    "g": 1e9,
+    "gb": 1e9,
+    "t": 1e12,
+    "tb": 1e12,
+    "kib": 1 << 10,
+    "mib": 1 << 20,
+    "gib": 1 << 30,
+    "tib": 1 << 40,
+}
 
 
 def parse_bytes(text: str) -> int:
     """``"4GiB"``, ``"500MB"``, ``"2e9"`` -> bytes; ``ValueError`` otherwise."""
     m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", text)
     if m is None or m[2].lower() not in _UNITS:
-        raise ValueError(f"{MEMORY_ENV} must be a size such as 4GiB, 500MB or 2e9 (bytes), "
-                         f"got {text!r}")
+        raise ValueError(
+            f"{MEMORY_ENV} must be a size such as 4GiB, 500MB or 2e9 (bytes), got {text!r}"
+        )
     value = float(m[1]) * _UNITS[m[2].lower()]
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"{MEMORY_ENV} must be a positive size, got {text!r}")
@@ -176,12 +191,14 @@ def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
         chunk = min(mc.chunk_size, mc.trials)
         step = _PER_TRIAL_ROBOT_STEP_NOISE if any(sc.noise.pose) else 0
         parts["one Monte Carlo chunk"] = (
-            chunk * robots * (steps * step + _PER_TRIAL_ROBOT_STEP_STATE
-                              + nd * 16),
-            "monte_carlo.chunk_size" + (", duration, dt (pose noise is drawn per step)"
-                                        if step else ""))
-        parts["the Monte Carlo metrics"] = (mc.trials * robots * _PER_TRIAL_ROBOT_METRICS,
-                                            "monte_carlo.trials")
+            chunk * robots * (steps * step + _PER_TRIAL_ROBOT_STEP_STATE + nd * 16),
+            "monte_carlo.chunk_size"
+            + (", duration, dt (pose noise is drawn per step)" if step else ""),
+        )
+        parts["the Monte Carlo metrics"] = (
+            mc.trials * robots * _PER_TRIAL_ROBOT_METRICS,
+            "monte_carlo.trials",
+        )
     return MemoryEstimate(steps, robots, parts)
 
 
@@ -202,10 +219,11 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
     if total <= limit:
         return est
     what, size, keys = est.largest()
-    steps = (f"{est.steps:.3g}" if math.isfinite(est.steps) else "too many")
+    steps = f"{est.steps:.3g}" if math.isfinite(est.steps) else "too many"
     shown = format_bytes(total)
     raise ScenarioError(
-        sc.source, keys,
+        sc.source,
+        keys,
         f"the run would need about {shown} ({steps} steps x {est.robots} robots; "
         f"{what}: {format_bytes(size)}), above the limit of {format_bytes(limit)}; "
         f"lower {keys.split(' (')[0]} (or fewer robots/trials), or raise the limit with "
@@ -240,8 +258,9 @@ def _zoh_matrix(rho0: float, rho1: float, h: float, delay_steps: int) -> np.ndar
     return A
 
 
-def error_loop_radius(rho0: float, rho1: float, dt: float, plant: str = "kinematic",
-                      delay_steps: int = 0) -> float:
+def error_loop_radius(
+    rho0: float, rho1: float, dt: float, plant: str = "kinematic", delay_steps: int = 0
+) -> float:
     """Spectral radius of the discrete flat-error loop (< 1: the error decays).
 
     ``plant = "kinematic"``: RK4 with the law inside each stage, ``max |R(dt s)|``
@@ -260,8 +279,9 @@ def error_loop_radius(rho0: float, rho1: float, dt: float, plant: str = "kinemat
     return r if math.isfinite(r) else math.inf
 
 
-def max_stable_dt(rho0: float, rho1: float, plant: str = "kinematic", delay: float = 0.0,
-                  *, rtol: float = 1e-4) -> float:
+def max_stable_dt(
+    rho0: float, rho1: float, plant: str = "kinematic", delay: float = 0.0, *, rtol: float = 1e-4
+) -> float:
     """Largest step ``dt`` (s) for which :func:`error_loop_radius` stays below 1.
 
     With a ``delay`` (s) the delay counts whole steps, ``round(delay / dt)``.
@@ -336,5 +356,10 @@ def divergence(result, initial=None) -> dict | None:
         return None
     k, i = np.unravel_index(int(np.argmax(bad.reshape(-1))), bad.shape)
     e = float(err[k, i])
-    return {"robot": result.names[i], "index": int(i), "time": float(result.t[k]),
-            "error": e if math.isfinite(e) else None, "scene": scene}
+    return {
+        "robot": result.names[i],
+        "index": int(i),
+        "time": float(result.t[k]),
+        "error": e if math.isfinite(e) else None,
+        "scene": scene,
+    }

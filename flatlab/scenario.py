@@ -46,7 +46,6 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import KW_ONLY, dataclass, field, fields, replace
 from os import PathLike
-from pathlib import Path
 from typing import Any, Literal, NoReturn
 
 from flatlab.params import RobotParams
@@ -136,7 +135,7 @@ def _rebuild_error(source: str, key: str, message: str, line: int | None) -> Sce
 
 #: Largest scenario file read, bytes: room for about 10,000 followers written out in full.
 MAX_FILE_BYTES = 16 << 20
-#: Deepest nesting of tables and arrays accepted (the schema itself needs 4: followers[i].gains.x[j]).
+#: Deepest nesting of tables and arrays accepted (the schema needs 4: followers[i].gains.x[j]).
 MAX_NESTING = 16
 _BOM = b"\xef\xbb\xbf"
 
