@@ -1,16 +1,22 @@
 """The ``flatlab`` command: ``simulate``, ``paper``, ``report``, ``bench``.
 
-Errors in the input (a bad scenario file, a bad value) end with exit status 2
-and one message on stderr naming the file, the key and what is accepted; no
-traceback, and nothing is written under ``--out``.
+Errors in the input (a bad scenario file, a bad value, a run that would not fit
+the memory limit or that diverged) end with exit status 2 and one message on
+stderr naming the file, the key and what is accepted; no traceback, and nothing
+is written under ``--out``. SIGINT and SIGTERM end with 130 and 143, also
+leaving nothing behind.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
@@ -46,63 +52,138 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _num(v, width: int) -> str:
+    """A value in a summary column: 3 significant digits, scientific when tiny or huge."""
+    if v is None:
+        return f"{'n/a':>{width}}"
+    return f"{v:>{width}.3g}"
+
+
+def _print_json(doc: dict) -> None:
+    from .run import strict_json
+
+    doc, bad = strict_json(doc)
+    if bad:
+        doc["non_finite"] = bad
+    print(json.dumps(doc, indent=2, allow_nan=False))
+
+
 def _simulate(args) -> int:
-    from .run import run_monte_carlo, run_scenario, summary, write_outputs
+    from .limits import check_resources
+    from .run import OutputError, OutputStage
     from .scenario import ScenarioError, load_scenario
 
+    if args.out is not None and not args.out.strip():
+        return _fail("--out: must name a folder, got an empty string")
     try:
         sc = load_scenario(args.scenario)
+        check_resources(sc, out=args.out is not None)
     except ScenarioError as exc:
         return _fail(str(exc))
     try:
-        with np.errstate(over="ignore", invalid="ignore"):
+        stage = OutputStage(args.out) if args.out is not None else None
+    except OutputError as exc:
+        return _fail(str(exc))
+    try:
+        return _run_and_report(args, sc, stage)
+    finally:
+        if stage is not None:
+            stage.cleanup()
+
+
+def _run_and_report(args, sc, stage) -> int:
+    from .run import (
+        OutputError,
+        diverged_summary,
+        monte_carlo_divergence,
+        run_divergence,
+        run_monte_carlo,
+        run_scenario,
+        summary,
+        write_files,
+    )
+
+    source = args.scenario
+    try:
+        with np.errstate(all="ignore"):
             _, result = run_scenario(sc)
             mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
     except FloatingPointError as exc:
-        return _fail(f"{args.scenario}: the simulation diverged ({exc}); use a smaller dt or "
-                     "slower gains (fastest error pole * dt well below 1), or a shorter "
-                     "plant.delay")
+        message = (f"the simulation diverged ({exc}); use a smaller dt or slower gains "
+                   "(fastest error pole * dt well below 1), or a shorter plant.delay")
+        if args.json:
+            _print_json(diverged_summary(sc, message))
+        return _fail(f"{source}: dt: {message}; nothing written")
     except ValueError as exc:  # e.g. dt vs duration, caught by the simulator
-        return _fail(f"{args.scenario}: {exc}")
-    doc = summary(sc, result)
-    if mc is not None:
-        doc["monte_carlo"] = mc.to_json()
-    if args.out:
+        return _fail(f"{source}: {exc}")
+    doc = summary(sc, result, mc)
+    with np.errstate(all="ignore"):
+        diverged = run_divergence(sc, result)
+        if diverged is None and mc is not None:
+            diverged = monte_carlo_divergence(sc, mc, result)
+    if diverged is not None:
+        keys, message = diverged
+        doc["diverged"] = True
+        doc["divergence"] = message
+        if args.json:
+            _print_json(doc)
+        return _fail(f"{source}: {keys}: {message}; nothing written")
+    if stage is not None:
         try:
-            files = write_outputs(sc, result, args.out)
+            write_files(sc, result, stage.tmp, mc, doc)
+            doc["files"] = [str(f) for f in stage.commit()]
+        except OutputError as exc:
+            return _fail(str(exc))
         except OSError as exc:
             return _fail(f"--out {args.out}: cannot write: {exc.strerror or exc}")
-        doc["files"] = [str(f) for f in files]
     if args.json:
-        print(json.dumps(doc, indent=2))
+        _print_json(doc)
         return 0
-    print(f"{sc.source}: {len(doc['robots'])} robots, {sc.duration:g} s, "
-          f"dt = {doc['scenario']['dt']:g} s, bearing frame {sc.formation.bearing_frame}, "
-          f"references {sc.formation.reference}")
-    print(f"{'robot':<12} {'final err (m)':>14} {'max err (m)':>12} {'rms err (m)':>12} "
-          f"{'dist err (m)':>13} {'bear err (rad)':>15}")
+    _print_summary(sc, doc)
+    return 0
+
+
+def _print_summary(sc, doc: dict) -> None:
+    print(f"{sc.source}: {len(doc['robots'])} robots, {sc.duration:g} s"
+          + (f" + {sc.settle:g} s settling" if sc.settle else "")
+          + f", dt = {doc['scenario']['dt']:g} s, plant {sc.plant.model}, bearing frame "
+          f"{sc.formation.bearing_frame}, references {sc.formation.reference}")
+    cols = [("final err [m]", "final_tracking_error", 13),
+            ("max err [m]", "max_tracking_error", 11), ("rms err [m]", "rms_tracking_error", 11),
+            ("final dist err [m]", "final_distance_error", 18),
+            ("final bear err [rad]", "final_bearing_error", 20)]
+    print(f"{'robot':<12} " + " ".join(f"{h:>{w}}" for h, _, w in cols))
     for r in doc["robots"]:
-        d = f"{r['final_distance_error']:13.2e}" if "final_distance_error" in r else " " * 13
-        b = f"{r['final_bearing_error']:15.2e}" if "final_bearing_error" in r else " " * 15
-        print(f"{r['name']:<12} {r['final_tracking_error']:14.2e} {r['max_tracking_error']:12.4f}"
-              f" {r['rms_tracking_error']:12.4f} {d} {b}")
+        cells = [(_num(r[k], w) if k in r else " " * w) for _, k, w in cols]
+        print(f"{r['name']:<12} " + " ".join(cells))
+    print("err: distance to the robot's own reference; dist/bear err: separation and bearing "
+          "to the robot followed minus the slot's")
     if "monte_carlo" in doc:
         _print_monte_carlo(doc["monte_carlo"])
     for f in doc.get("files", []):
         print(f"wrote {f}")
-    return 0
+
+
+_MC_ROWS = (
+    ("final_tracking_error", "final tracking err", "m"),
+    ("max_tracking_error", "max tracking err", "m"),
+    ("final_distance_error", "final dist err", "m"),
+    ("final_bearing_error", "final bear err", "rad"),
+    ("peak_wheel_speed", "peak wheel speed", "rad/s"),
+)
 
 
 def _print_monte_carlo(mc: dict) -> None:
     print(f"\nMonte Carlo: {mc['trials']} trials (seed {mc['seed']}), formation kept in "
-          f"{100 * mc['fraction_kept_formation']:.1f}% (every follower within tolerance)")
-    print(f"{'robot':<12} {'quantity':<22} {'p50':>10} {'p95':>10} {'max':>10}")
+          f"{100 * mc['fraction_kept_formation']:.1f}% (every follower within tolerance at "
+          "the end)")
+    print(f"{'robot':<12} {'quantity':<20} {'unit':<6} {'p50':>10} {'p95':>10} {'max':>10}")
     for r in mc["robots"]:
-        for key in ("final_tracking_error", "final_distance_error", "final_bearing_error"):
+        for key, label, unit in _MC_ROWS:
             if key in r:
                 p = r[key]
-                print(f"{r['name']:<12} {key:<22} {p['p50']:10.2e} {p['p95']:10.2e} "
-                      f"{p['max']:10.2e}")
+                print(f"{r['name']:<12} {label:<20} {unit:<6} {_num(p['p50'], 10)} "
+                      f"{_num(p['p95'], 10)} {_num(p['max'], 10)}")
 
 
 def _fmt(v) -> str:
@@ -138,8 +219,19 @@ def _paper(args) -> int:
 def _report(args) -> int:
     from .report import main as report_main
 
+    out = Path(args.out) if args.out.strip() else None
+    if out is None:
+        return _fail("--out: must name a folder, got an empty string")
+    if out.exists() and not out.is_dir():
+        return _fail(f"--out {out}: exists and is not a folder")
+    probe = out if out.exists() else next(p for p in out.absolute().parents if p.exists())
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        return _fail(f"--out {out}: cannot write: {probe} is not a writable folder")
     argv = ["--out", args.out] + (["--notebooks", args.notebooks] if args.notebooks else [])
-    return report_main(argv)
+    try:
+        return report_main(argv)
+    except OSError as exc:
+        return _fail(f"--out {out}: cannot write: {exc.strerror or exc}")
 
 
 def _bench(args) -> int:
@@ -153,11 +245,72 @@ def _bench(args) -> int:
     return 0
 
 
+class Terminated(BaseException):
+    """Raised in the main process on SIGTERM (a BaseException, like KeyboardInterrupt)."""
+
+
+@contextmanager
+def _signals() -> Iterator[None]:
+    """SIGINT and SIGTERM raise in this process; forked workers leave quietly.
+
+    The simulator may fork worker processes, which inherit these handlers: in a
+    worker the handler exits at once (status 128 + signal, no traceback), and
+    the main process, which gets the signal too or kills its workers on the
+    way out, unwinds through its ``finally`` clauses (temporary folders are
+    removed) before :func:`main` prints one line.
+    """
+    main_pid = os.getpid()
+
+    def handler(signum, frame):
+        if os.getpid() != main_pid:
+            os._exit(128 + signum)
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated
+
+    try:
+        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _silence_stdout() -> None:
+    """After a closed pipe: point stdout at /dev/null so the exit flush does not complain."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # not a real file (captured in tests)
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``flatlab`` console script; returns the exit status."""
+    """Entry point of the ``flatlab`` console script; returns the exit status.
+
+    0: done; 1: a notebook failed (``report``); 2: bad input, including a
+    scenario whose run diverged (one line on stderr); 130 / 143: interrupted by
+    SIGINT / SIGTERM. A closed stdout (``flatlab ... | head -1``) is not an error.
+    """
     args = _parser().parse_args(argv)
     handlers = {"simulate": _simulate, "paper": _paper, "report": _report, "bench": _bench}
-    return handlers[args.command](args)
+    with _signals():
+        try:
+            return handlers[args.command](args)
+        except KeyboardInterrupt:
+            print("flatlab: interrupted (SIGINT); nothing written", file=sys.stderr)
+            return 130
+        except Terminated:
+            print("flatlab: terminated (SIGTERM); nothing written", file=sys.stderr)
+            return 143
+        except BrokenPipeError:
+            _silence_stdout()
+            return 0
 
 
 if __name__ == "__main__":

@@ -54,8 +54,10 @@ __all__ = [
     "rk4_factor",
     "error_loop_radius",
     "max_stable_dt",
+    "EXACT_DELAY_STEPS",
     "first_order_radius",
     "max_stable_gain",
+    "scene_size",
     "divergence",
 ]
 
@@ -116,7 +118,9 @@ def parse_bytes(text: str) -> int:
 
 def format_bytes(n: float) -> str:
     """Bytes in binary units, 3 significant digits (``1.5 GiB``); huge values in powers of 10."""
-    if not math.isfinite(n) or n >= 1 << 60:
+    if not math.isfinite(n):
+        return "an unbounded number of bytes"
+    if n >= 1 << 60:
         return f"{n:.1e} B"
     for unit, size in (("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
         if n >= size:
@@ -134,19 +138,19 @@ def memory_limit() -> int:
 class MemoryEstimate:
     """Estimated peak memory of a run, in bytes, by part.
 
-    ``parts`` maps a description to ``(bytes, keys)``: the scenario keys that
-    drive that part (what to change to go lower).
+    ``parts`` maps a description to ``(bytes, keys, hint)``: the scenario keys
+    that drive that part and what to change to go lower.
     """
 
     steps: float
     robots: int
-    parts: dict[str, tuple[float, str]]
+    parts: dict[str, tuple[float, str, str]]
 
     @property
     def total(self) -> float:
-        return float(sum(b for b, _ in self.parts.values()))
+        return float(sum(p[0] for p in self.parts.values()))
 
-    def largest(self) -> tuple[str, float, str]:
+    def largest(self) -> tuple[str, float, str, str]:
         name = max(self.parts, key=lambda k: self.parts[k][0])
         return name, *self.parts[name]
 
@@ -182,22 +186,35 @@ def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
     robots = 1 + len(sc.followers)
     per = _PER_ROBOT_SAMPLE[sc.plant.model] + (_PER_ROBOT_SAMPLE_OUT if out else 0)
     size_keys = "duration, dt" + (", settle" if sc.settle else "")
-    parts = {"the recorded run": (steps * robots * per, size_keys)}
+    parts = {
+        "the recorded run": (
+            steps * robots * per,
+            size_keys,
+            "a shorter duration"
+            + (" or settle" if sc.settle else "")
+            + ", a larger dt or fewer followers",
+        ),
+    }
     nd = round(sc.plant.delay / dt) if sc.plant.delay else 0
     if nd:
-        parts["the delay line"] = (nd * (robots * 16 + _DELAY_SLOT), "plant.delay, dt")
+        parts["the delay line"] = (
+            nd * (robots * 16 + _DELAY_SLOT),
+            "plant.delay, dt",
+            "a shorter plant.delay or a larger dt",
+        )
     mc = sc.monte_carlo
     if mc is not None:
         chunk = min(mc.chunk_size, mc.trials)
         step = _PER_TRIAL_ROBOT_STEP_NOISE if any(sc.noise.pose) else 0
         parts["one Monte Carlo chunk"] = (
             chunk * robots * (steps * step + _PER_TRIAL_ROBOT_STEP_STATE + nd * 16),
-            "monte_carlo.chunk_size"
-            + (", duration, dt (pose noise is drawn per step)" if step else ""),
+            "monte_carlo.chunk_size",
+            "a smaller monte_carlo.chunk_size (the results do not depend on it)",
         )
         parts["the Monte Carlo metrics"] = (
             mc.trials * robots * _PER_TRIAL_ROBOT_METRICS,
             "monte_carlo.trials",
+            "fewer monte_carlo.trials",
         )
     return MemoryEstimate(steps, robots, parts)
 
@@ -218,16 +235,14 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
     total = est.total
     if total <= limit:
         return est
-    what, size, keys = est.largest()
-    steps = f"{est.steps:.3g}" if math.isfinite(est.steps) else "too many"
-    shown = format_bytes(total)
+    what, size, keys, hint = est.largest()
+    steps = f"{est.steps:.3g} steps" if math.isfinite(est.steps) else "an unbounded number of steps"
     raise ScenarioError(
         sc.source,
         keys,
-        f"the run would need about {shown} ({steps} steps x {est.robots} robots; "
-        f"{what}: {format_bytes(size)}), above the limit of {format_bytes(limit)}; "
-        f"lower {keys.split(' (')[0]} (or fewer robots/trials), or raise the limit with "
-        f"{MEMORY_ENV}=<size, e.g. 16GiB>",
+        f"the run would need about {format_bytes(total)} ({steps} x {est.robots} robots; "
+        f"{what}: {format_bytes(size)}), above the limit of {format_bytes(limit)}; use {hint}, "
+        f"or raise the limit with {MEMORY_ENV}=<size, e.g. 16GiB>",
     )
 
 
@@ -258,19 +273,39 @@ def _zoh_matrix(rho0: float, rho1: float, h: float, delay_steps: int) -> np.ndar
     return A
 
 
+#: Above this many delay steps the sampled loops are judged by their continuous delay margin.
+EXACT_DELAY_STEPS = 64
+
+
+def _delay_margin_ratio(rho0: float, rho1: float, tau: float) -> float:
+    """``tau / (delay margin)`` of ``L(s) = (rho1 s + rho0) e^(-s tau) / s^2`` (< 1: stable).
+
+    ``|L(jw)|`` falls monotonically, so there is one crossover ``wc``
+    (``wc^4 = rho1^2 wc^2 + rho0^2``); the loop stays stable while
+    ``wc tau < atan2(rho1 wc, rho0)``, its phase margin.
+    """
+    wc2 = 0.5 * (rho1 * rho1 + math.sqrt(rho1**4 + 4 * rho0 * rho0))
+    wc = math.sqrt(wc2)
+    return wc * tau / math.atan2(rho1 * wc, rho0)
+
+
 def error_loop_radius(
     rho0: float, rho1: float, dt: float, plant: str = "kinematic", delay_steps: int = 0
 ) -> float:
-    """Spectral radius of the discrete flat-error loop (< 1: the error decays).
+    """Stability measure of the discrete flat-error loop: < 1 when the error decays.
 
     ``plant = "kinematic"``: RK4 with the law inside each stage, ``max |R(dt s)|``
-    over the poles ``s`` of ``s^2 + rho1 s + rho0``. ``"dynamic"``: the law
-    sampled every ``dt``, held, and applied ``delay_steps`` steps late.
+    over the poles ``s`` of ``s^2 + rho1 s + rho0``. ``"dynamic"``: the spectral
+    radius of the law sampled every ``dt``, held, and applied ``delay_steps``
+    steps late; beyond :data:`EXACT_DELAY_STEPS` steps, the ratio of the
+    delay (plus half a step for the hold) to the continuous loop's delay margin.
     """
     with np.errstate(all="ignore"):
         if plant == "kinematic":
             poles = np.roots([1.0, rho1, rho0])
             r = float(np.max(np.abs(rk4_factor(dt * poles))))
+        elif delay_steps > EXACT_DELAY_STEPS:
+            r = _delay_margin_ratio(rho0, rho1, (delay_steps + 0.5) * dt)
         else:
             A = _zoh_matrix(rho0, rho1, dt, delay_steps)
             if not np.all(np.isfinite(A)):
@@ -308,11 +343,15 @@ def max_stable_dt(
 
 
 def first_order_radius(gain: float, delay_steps: int = 0) -> float:
-    """Spectral radius of ``w[k+1] = w[k] + gain (w_cmd - w[k - delay_steps])``.
+    """Stability measure of ``w[k+1] = w[k] + gain (w_cmd - w[k - delay_steps])`` (< 1: stable).
 
     The computed-torque turn-rate loop of the dynamic plant, with
-    ``gain = omega_bandwidth * dt``: roots of ``z^(d+1) - z^d + gain``.
+    ``gain = omega_bandwidth * dt``: the largest root of ``z^(d+1) - z^d + gain``;
+    beyond :data:`EXACT_DELAY_STEPS` steps, ``gain (d + 1/2) / (pi/2)``, the
+    delay over the delay margin of ``w' = bw (w_cmd - w(t - tau))``.
     """
+    if delay_steps > EXACT_DELAY_STEPS:
+        return gain * (delay_steps + 0.5) / (math.pi / 2)
     coeffs = np.zeros(delay_steps + 2)
     coeffs[0], coeffs[1] = 1.0, -1.0
     coeffs[-1] += gain
@@ -334,7 +373,17 @@ def max_stable_gain(delay_steps: int = 0) -> float:
 # --------------------------------------------------------------------------- divergence
 
 
-def divergence(result, initial=None) -> dict | None:
+def scene_size(result) -> float:
+    """Diagonal of the box holding every reference and start position of a run, >= 1 m."""
+    ref = result.reference[..., 0]  # (n, robots, 2)
+    pts = np.concatenate([ref.reshape(-1, 2), result.state[0, ..., :2].reshape(-1, 2)])
+    with np.errstate(all="ignore"):
+        box = pts[np.all(np.isfinite(pts), axis=1)]
+        scene = float(np.hypot(*(box.max(0) - box.min(0)))) if len(box) else 0.0
+    return max(scene, 1.0) if math.isfinite(scene) else 1.0
+
+
+def divergence(result) -> dict | None:
     """Whether a finished run diverged: ``None`` if not, else where and how.
 
     A run has diverged when a state is non-finite, or when some robot's
@@ -343,13 +392,8 @@ def divergence(result, initial=None) -> dict | None:
     (at least 1 m). Returns ``{"robot", "time", "error", "scene"}``.
     """
     err = result.tracking_error  # (n, robots)
-    ref = result.reference[..., 0]  # (n, robots, 2)
+    scene = scene_size(result)
     with np.errstate(all="ignore"):
-        pts = np.concatenate([ref.reshape(-1, 2), result.state[0, ..., :2].reshape(-1, 2)])
-        finite = np.all(np.isfinite(pts), axis=1)
-        box = pts[finite]
-        scene = float(np.hypot(*(box.max(0) - box.min(0)))) if len(box) else 0.0
-        scene = max(scene, 1.0)
         bad = ~np.isfinite(err) | (err > DIVERGENCE_FACTOR * scene)
         bad |= ~np.all(np.isfinite(result.state), axis=-1)
     if not bad.any():

@@ -29,15 +29,30 @@ from .trajectory import rest_to_rest
 
 __all__ = [
     "DEFAULT_DT",
+    "OUTPUT_NAMES",
+    "CSV_MAX_ROBOTS",
+    "OutputError",
+    "OutputStage",
     "scenario_formation",
     "robust_setup",
     "run_scenario",
     "run_monte_carlo",
     "summary",
+    "diverged_summary",
+    "run_divergence",
+    "monte_carlo_divergence",
+    "strict_json",
+    "write_files",
     "write_outputs",
 ]
 
-
+#: Files ``--out`` may write; a new run into the same folder removes the previous run's ones.
+OUTPUT_NAMES = frozenset({
+    "trajectories.csv", "trajectories.npz", "summary.json", "paths.png", "tracking_errors.png",
+    "formation_errors.png", "monte_carlo.png", "formation.gif", "formation.mp4",
+})
+#: Runs of up to this many robots write ``trajectories.csv``; larger ones ``trajectories.npz``.
+CSV_MAX_ROBOTS = 100
 
 
 def _gains(spec) -> FlatGains:
@@ -119,6 +134,9 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
     perturbations (:func:`flatlab.robust.simulate_robust`); see
     :func:`run_monte_carlo` for the sweep.
     """
+    from .limits import check_resources
+
+    check_resources(sc)
     fm = scenario_formation(sc)
     if sc.plant.model == "dynamic":
         from .robust import simulate_robust
@@ -139,19 +157,26 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
 
 def run_monte_carlo(sc, client=None):
     """The scenario's ``[monte_carlo]`` sweep (:func:`flatlab.robust.monte_carlo`)."""
+    from .limits import check_resources
     from .robust import monte_carlo
 
     if sc.monte_carlo is None:
         raise ValueError("the scenario has no [monte_carlo] table")
+    check_resources(sc)
     fm = scenario_formation(sc)
     mc = sc.monte_carlo
     return monte_carlo(robust_setup(sc, fm), mc.trials, seed=mc.seed, chunk_size=mc.chunk_size,
                        initial=_initial(sc, fm, 5), client=client)
 
 
-def summary(sc, result: FormationResult) -> dict:
-    """The ``--json`` document: ``{"scenario": ..., "robots": [...]}``."""
-    return {
+def summary(sc, result: FormationResult, mc=None) -> dict:
+    """The ``--json`` document: ``{"scenario": ..., "robots": [...], "diverged": false}``.
+
+    With ``mc`` (a :class:`flatlab.robust.MonteCarloResult`) it adds the
+    ``"monte_carlo"`` statistics. Values may still be non-finite here; see
+    :func:`strict_json`.
+    """
+    doc = {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
                      "settle": sc.settle,
                      "dt": float(result.t[1] - result.t[0]), "robots": len(result.names),
@@ -159,7 +184,105 @@ def summary(sc, result: FormationResult) -> dict:
                      "bearing_frame": sc.formation.bearing_frame,
                      "reference": sc.formation.reference},
         "robots": robot_summaries(result),
+        "diverged": False,
     }
+    if mc is not None:
+        doc["monte_carlo"] = mc.to_json()
+    return doc
+
+
+def diverged_summary(sc, reason: str) -> dict:
+    """The ``--json`` document of a run that stopped on a non-finite state: every value null."""
+    from .limits import _dt
+
+    fm_order = [sc.leader.name] + [sc.followers[i].name for i in sc.topological_order()]
+    leader_of = {f.name: f.leader for f in sc.followers}
+    robots = []
+    for name in fm_order:
+        row = {"name": name, "role": "leader" if name == sc.leader.name else "follower",
+               "final_pose": None, "final_tracking_error": None, "max_tracking_error": None,
+               "rms_tracking_error": None}
+        if name in leader_of:
+            row |= {"leader": leader_of[name], "final_distance_error": None,
+                    "final_bearing_error": None}
+        robots.append(row)
+    return {
+        "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
+                     "settle": sc.settle, "dt": _dt(sc), "robots": len(robots),
+                     "plant": sc.plant.model, "controller": sc.controller.variant,
+                     "bearing_frame": sc.formation.bearing_frame,
+                     "reference": sc.formation.reference},
+        "robots": robots,
+        "diverged": True,
+        "divergence": reason,
+    }
+
+
+def _gains_key(sc, name: str) -> str:
+    if name == sc.leader.name:
+        return "leader.gains"
+    index = {f.name: i for i, f in enumerate(sc.followers)}
+    return f"followers[{index[name]}].gains"
+
+
+def _remedy(sc) -> str:
+    extra = ", a shorter plant.delay" if sc.plant.delay else ""
+    return f"use a smaller dt or slower gains{extra}"
+
+
+def run_divergence(sc, result: FormationResult) -> tuple[str, str] | None:
+    """``(keys, message)`` if the run diverged (:func:`flatlab.limits.divergence`), else None."""
+    from .limits import DIVERGENCE_FACTOR, divergence
+
+    d = divergence(result)
+    if d is None:
+        return None
+    size = "a non-finite value" if d["error"] is None else f"{d['error']:.3g} m"
+    return (f"dt, {_gains_key(sc, d['robot'])}",
+            f"the simulation diverged: the tracking error of {d['robot']!r} reached {size} at "
+            f"t = {d['time']:.4g} s (more than {DIVERGENCE_FACTOR:g} x the scene size of "
+            f"{d['scene']:.3g} m); {_remedy(sc)}")
+
+
+def monte_carlo_divergence(sc, mc, result: FormationResult) -> tuple[str, str] | None:
+    """``(keys, message)`` if some Monte Carlo trials diverged, else None."""
+    from .limits import DIVERGENCE_FACTOR, scene_size
+
+    err = mc.metrics["max_tracking_error"]  # (trials, robots)
+    bound = DIVERGENCE_FACTOR * scene_size(result)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(err) | (err > bound)
+    count = int(np.any(bad, axis=1).sum())
+    if not count:
+        return None
+    return ("dt, plant, uncertainty",
+            f"{count} of {mc.trials} Monte Carlo trials diverged (a tracking error above "
+            f"{bound:.3g} m or non-finite); {_remedy(sc)}, or smaller [uncertainty] spreads")
+
+
+def strict_json(doc):
+    """``(doc, paths)``: ``doc`` with every non-finite float replaced by ``None``.
+
+    ``paths`` lists where (``robots[1].max_tracking_error``), so the document
+    can carry a flag; ``json.dumps(doc, allow_nan=False)`` then always works.
+    """
+    paths: list[str] = []
+
+    def clean(value, path):
+        if isinstance(value, dict):
+            return {k: clean(v, f"{path}.{k}" if path else str(k)) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v, f"{path}[{i}]") for i, v in enumerate(value)]
+        if isinstance(value, float | np.floating) and not np.isfinite(value):
+            paths.append(path)
+            return None
+        if isinstance(value, np.floating):
+            return float(value)
+        if isinstance(value, np.integer):
+            return int(value)
+        return value
+
+    return clean(doc, ""), paths
 
 
 _COLUMNS = [
@@ -170,22 +293,50 @@ _COLUMNS = [
 ]
 
 
+def _columns(result: FormationResult, sl=slice(None)) -> list[np.ndarray]:
+    return [result.state[sl, :, 0], result.state[sl, :, 1], result.state[sl, :, 2],
+            result.state[sl, :, 3], result.reference[sl, :, 0, 0], result.reference[sl, :, 1, 0],
+            result.error[sl, :, 0], result.error[sl, :, 1], result.inputs[sl, :, 0],
+            result.inputs[sl, :, 1], result.wheel_speeds[sl, :, 0],
+            result.wheel_speeds[sl, :, 1], result.distance_error[sl],
+            result.bearing_error[sl], result.guarded[sl].astype(float)]
+
+
 def _table(result: FormationResult) -> tuple[list[str], np.ndarray]:
-    cols = [result.state[..., 0], result.state[..., 1], result.state[..., 2],
-            result.state[..., 3], result.reference[..., 0, 0], result.reference[..., 1, 0],
-            result.error[..., 0], result.error[..., 1], result.inputs[..., 0],
-            result.inputs[..., 1], result.wheel_speeds[..., 0], result.wheel_speeds[..., 1],
-            result.distance_error, result.bearing_error, result.guarded.astype(float)]
-    data = np.stack(cols, axis=-1)  # (n, robots, columns)
+    data = np.stack(_columns(result), axis=-1)  # (n, robots, columns)
     header = ["t [s]"] + [f"{name}.{c} [{u}]" for name in result.names for c, u in _COLUMNS]
     return header, np.concatenate([result.t[:, None], data.reshape(len(result.t), -1)], axis=1)
 
 
-def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike) -> list[Path]:
-    """Write ``trajectories.csv``, ``summary.json`` and the standard PNG figures.
+def _write_csv(result: FormationResult, path: Path, block: int = 1000) -> None:
+    """The trajectory table, written a block of rows at a time (bounded memory)."""
+    header = ["t [s]"] + [f"{name}.{c} [{u}]" for name in result.names for c, u in _COLUMNS]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for lo in range(0, len(result.t), block):
+            sl = slice(lo, lo + block)
+            data = np.stack(_columns(result, sl), axis=-1)
+            rows = np.concatenate([result.t[sl, None], data.reshape(data.shape[0], -1)], axis=1)
+            w.writerows(np.round(rows, 9).tolist())
 
-    Everything is written to a temporary folder first and moved into
-    ``out_dir`` only when complete, so a failure leaves nothing half-written.
+
+def _write_npz(result: FormationResult, path: Path) -> None:
+    """All recorded arrays of a large run (``names`` gives the robot axis)."""
+    arrays = {c: col for (c, _), col in zip(_COLUMNS, _columns(result), strict=True)}
+    units = np.array([f"{c} [{u}]" for c, u in _COLUMNS])
+    np.savez(path, t=result.t, names=np.array(result.names), units=units, **arrays)
+
+
+def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
+                doc: dict | None = None) -> list[str]:
+    """Write the output set of a run into ``folder``; returns the file names.
+
+    ``trajectories.csv`` (runs of up to :data:`CSV_MAX_ROBOTS` robots) or
+    ``trajectories.npz`` (larger runs), ``summary.json`` (``doc``, default
+    :func:`summary`, with the list of files), ``paths.png``,
+    ``tracking_errors.png``, ``formation_errors.png`` (with followers) and, for
+    a Monte Carlo scenario, ``monte_carlo.png`` (histograms over the trials).
     """
     import matplotlib
 
@@ -198,27 +349,150 @@ def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike) -> li
         style,
     )
 
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".flatlab-", dir=out.parent))
-    try:
-        header, table = _table(result)
-        with open(tmp / "trajectories.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(header)
-            w.writerows(np.round(table, 9).tolist())
-        (tmp / "summary.json").write_text(json.dumps(summary(sc, result), indent=2) + "\n")
-        style()
-        save_figure(plot_paths(result, title=f"Paths ({sc.name or Path(sc.source).stem})"),
-                    tmp / "paths.png")
-        save_figure(plot_tracking_errors(result), tmp / "tracking_errors.png")
-        if len(result.names) > 1:
-            save_figure(plot_formation_errors(result), tmp / "formation_errors.png")
-        out.mkdir(parents=True, exist_ok=True)
-        written = []
-        for f in sorted(tmp.iterdir()):
-            os.replace(f, out / f.name)
-            written.append(out / f.name)
-        return written
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    folder = Path(folder)
+    names = []
+    if len(result.names) <= CSV_MAX_ROBOTS:
+        _write_csv(result, folder / "trajectories.csv")
+        names.append("trajectories.csv")
+    else:
+        _write_npz(result, folder / "trajectories.npz")
+        names.append("trajectories.npz")
+    style()
+    figures = [("paths.png", lambda: plot_paths(
+                    result, title=f"Paths ({sc.name or Path(sc.source).stem})")),
+               ("tracking_errors.png", lambda: plot_tracking_errors(result))]
+    if len(result.names) > 1:
+        figures.append(("formation_errors.png", lambda: plot_formation_errors(result)))
+    if mc is not None:
+        from .plotting.montecarlo import plot_monte_carlo
+
+        title = f"{sc.name or Path(sc.source).stem}: {mc.trials} Monte Carlo trials"
+        figures.append(("monte_carlo.png", lambda: plot_monte_carlo(
+            mc, tolerance=sc.monte_carlo.tolerance, title=title)))
+    for name, draw in figures:
+        save_figure(draw(), folder / name)
+        names.append(name)
+    names.append("summary.json")
+    doc = summary(sc, result, mc) if doc is None else doc
+    doc, _ = strict_json({**doc, "files": sorted(names)})
+    (folder / "summary.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    return sorted(names)
+
+
+class OutputError(OSError):
+    """``--out`` cannot be used: names the folder and why (one line)."""
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+class OutputStage:
+    """A temporary folder beside ``out`` that becomes ``out``'s output set in one step.
+
+    Created before the run (so a bad ``--out`` fails before any work), filled
+    with :func:`write_files`, then :meth:`commit` moves the files in: a new
+    folder is renamed into place; an existing one loses the previous run's
+    outputs (:data:`OUTPUT_NAMES` and the files its ``summary.json`` lists)
+    and gains the new ones, other files untouched. :meth:`cleanup` (also on
+    errors and signals) removes the temporary folder and any parent folders
+    created for it. Usable as a context manager.
+    """
+
+    def __init__(self, out: str | os.PathLike):
+        text = os.fspath(out)
+        if not str(text).strip():
+            raise OutputError("--out: must name a folder, got an empty string")
+        self.out = Path(out)
+        if self.out.exists() and not self.out.is_dir():
+            raise OutputError(f"--out {self.out}: exists and is not a folder")
+        self._created: list[Path] = []
+        parent = self.out.absolute().parent
+        missing = []
+        while not parent.exists():
+            missing.append(parent)
+            parent = parent.parent
+        try:
+            for p in reversed(missing):
+                p.mkdir()
+                self._created.append(p)
+            self.tmp = Path(tempfile.mkdtemp(prefix=".flatlab-", dir=self.out.absolute().parent))
+        except OSError as exc:
+            self._remove_created()
+            raise OutputError(f"--out {self.out}: cannot write: {exc.strerror or exc}") from None
+        self.committed = False
+
+    def __enter__(self) -> OutputStage:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.cleanup()
+
+    def _previous(self) -> set[str]:
+        names = set(OUTPUT_NAMES)
+        try:
+            listed = json.loads((self.out / "summary.json").read_text()).get("files", [])
+            names |= {n for n in listed if isinstance(n, str) and n == Path(n).name}
+        except (OSError, ValueError, AttributeError):
+            pass
+        return names
+
+    def commit(self) -> list[Path]:
+        """Move the staged files into ``out`` as one set; returns their paths there."""
+        import signal
+
+        names = sorted(p.name for p in self.tmp.iterdir())
+        blocked = {signal.SIGINT, signal.SIGTERM}
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+        try:
+            if not self.out.exists():
+                os.chmod(self.tmp, 0o777 & ~_umask())
+                os.rename(self.tmp, self.out)
+            else:
+                for name in sorted(self._previous() - set(names)):
+                    target = self.out / name
+                    if target.is_file() or target.is_symlink():
+                        target.unlink()
+                for name in names:
+                    os.replace(self.tmp / name, self.out / name)
+            self.committed = True
+        except OSError as exc:
+            raise OutputError(f"--out {self.out}: cannot write: {exc.strerror or exc}") from None
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        return [self.out / n for n in names]
+
+    def _remove_created(self) -> None:
+        for p in reversed(self._created):
+            try:
+                p.rmdir()
+            except OSError:
+                break
+        self._created = []
+
+    def cleanup(self) -> None:
+        """Remove the temporary folder (and, unless committed, the parents made for it)."""
+        import signal
+
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            if not self.committed:
+                self._remove_created()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike, mc=None
+                  ) -> list[Path]:
+    """Write the output set of :func:`write_files` into ``out_dir`` as one set.
+
+    Everything is written to a temporary folder beside ``out_dir`` first and
+    moved in only when complete (:class:`OutputStage`), so a failure leaves
+    nothing half-written, and a previous run's outputs there are replaced.
+    """
+    with OutputStage(out_dir) as stage:
+        write_files(sc, result, stage.tmp, mc)
+        return stage.commit()

@@ -650,11 +650,22 @@ class Scenario:
                     continue
                 fast = max(abs(complex(-rho1 / 2, 0) + s * complex(rho1 * rho1 / 4 - rho0) ** 0.5)
                            for s in (1, -1))
+                if nd and error_loop_radius(rho0, rho1, dt, model, 0) <= 1.0:
+                    ok, bad = 0, nd  # bisection on whole steps: stable at ok, not at bad
+                    while bad - ok > 1:
+                        mid = (ok + bad) // 2
+                        stable = error_loop_radius(rho0, rho1, dt, model, mid) <= 1.0
+                        ok, bad = (mid, bad) if stable else (ok, mid)
+                    _fail("plant.delay", f"{_fmt(self.plant.delay)} s ({nd} steps of dt = "
+                          f"{_fmt(dt)} s) makes the sampled error loop of {path}.{axis} "
+                          f"([rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}]) unstable: growth "
+                          f"factor {radius:.3g} > 1 per step; accepted: a delay of at most "
+                          f"{_fmt(ok * dt)} s ({ok} steps) for these gains, or slower gains")
                 bound = max_stable_dt(rho0, rho1, model, self.plant.delay)
                 dt_src = "dt" if self.dt is not None else "dt (default)"
                 _fail(f"{path}.{axis}", f"[rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}] with "
                       f"{dt_src} = {_fmt(dt)} s is numerically unstable: fastest error pole "
-                      f"|s| = {fast:.3g} rad/s, |s| dt = {fast * dt:.3g}, amplification "
+                      f"|s| = {fast:.3g} rad/s, |s| dt = {fast * dt:.3g}, growth factor "
                       f"{radius:.3g} > 1 per step ({how}); accepted: dt < {bound:.3g} s for "
                       f"these gains, or slower gains")
         if model == "dynamic" and self.plant.actuation == "computed_torque":
