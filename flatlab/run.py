@@ -358,11 +358,14 @@ def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
         _write_npz(result, folder / "trajectories.npz")
         names.append("trajectories.npz")
     style()
-    figures = [("paths.png", lambda: plot_paths(
-                    result, title=f"Paths ({sc.name or Path(sc.source).stem})")),
-               ("tracking_errors.png", lambda: plot_tracking_errors(result))]
-    if len(result.names) > 1:
-        figures.append(("formation_errors.png", lambda: plot_formation_errors(result)))
+    label = sc.name or Path(sc.source).stem
+    if len(result.names) > FIGURE_MAX_LINES:
+        figures = _crowd_figures(result, label)
+    else:
+        figures = [("paths.png", lambda: plot_paths(result, title=f"Paths ({label})")),
+                   ("tracking_errors.png", lambda: plot_tracking_errors(result))]
+        if len(result.names) > 1:
+            figures.append(("formation_errors.png", lambda: plot_formation_errors(result)))
     if mc is not None:
         from .plotting.montecarlo import plot_monte_carlo
 
@@ -377,6 +380,73 @@ def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
     doc, _ = strict_json({**doc, "files": sorted(names)})
     (folder / "summary.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     return sorted(names)
+
+
+#: Above this many robots the --out figures show the spread over the robots, not one line each.
+FIGURE_MAX_LINES = 30
+
+
+def _crowd_figures(result: FormationResult, label: str):
+    """Figures of a large formation: every path in one LineCollection, errors as bands.
+
+    One line (and legend entry) per robot is unreadable, and slow to lay out,
+    beyond a few dozen robots; the bands give the median, 95th percentile and
+    largest value over the robots at every time.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    step = max(1, len(result.t) // 400)  # at most ~400 points per path
+    t = result.t[::step]
+
+    def paths():
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        X = result.state[::step, :, :2]
+        ref = result.reference[::step, :, :, 0]
+        ax.add_collection(LineCollection(np.moveaxis(ref, 1, 0), colors="0.6", linewidths=0.5,
+                                         linestyles="--", label="references"))
+        ax.add_collection(LineCollection(np.moveaxis(X, 1, 0), colors="C0", linewidths=0.6,
+                                         alpha=0.6, label="robots"))
+        ax.plot(X[0, :, 0], X[0, :, 1], "o", color="C0", ms=1.5, label="start")
+        ax.plot(X[0, 0, 0], X[0, 0, 1], "*", color="C3", ms=9, label="leader start")
+        ax.autoscale()
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"Paths of {len(result.names)} robots ({label})")
+        ax.legend(fontsize=8)
+        return fig
+
+    def bands(series, ylabels, title, robots):
+        fig, axes = plt.subplots(1, len(series), figsize=(9, 3.5), sharex=True)
+        for ax, y, ylabel in zip(np.atleast_1d(axes), series, ylabels, strict=True):
+            a = np.abs(y[::step][:, robots])
+            with np.errstate(invalid="ignore"):
+                p50, p95, mx = np.percentile(a, [50, 95, 100], axis=1)
+            ax.fill_between(t, p50, p95, color="C0", alpha=0.3, label="median to p95")
+            ax.plot(t, p50, color="C0", label="median")
+            ax.plot(t, mx, color="C3", lw=0.8, label="max")
+            ax.set_yscale("symlog", linthresh=1e-6)
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel(ylabel)
+        np.atleast_1d(axes)[0].legend(fontsize=8)
+        fig.suptitle(f"{title}, spread over {len(robots)} robots")
+        fig.tight_layout()
+        return fig
+
+    every = np.arange(len(result.names))
+    followers = every[1:]
+    figures = [
+        ("paths.png", paths),
+        ("tracking_errors.png", lambda: bands(
+            [result.error[..., 0], result.error[..., 1]],
+            ["$|e_1| = |x^d - x|$ (m)", "$|e_2| = |y^d - y|$ (m)"], "Tracking errors", every)),
+        ("formation_errors.png", lambda: bands(
+            [result.distance_error, result.bearing_error],
+            [r"$|l - l^{ref}|$ (m)", r"$|\phi - \phi^{ref}|$ (rad)"], "Formation errors",
+            followers)),
+    ]
+    return figures
 
 
 class OutputError(OSError):
