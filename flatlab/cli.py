@@ -94,6 +94,7 @@ def _simulate(args) -> int:
 def _run_and_report(args, sc, stage) -> int:
     from .run import (
         OutputError,
+        _remedy,
         diverged_summary,
         monte_carlo_divergence,
         run_divergence,
@@ -109,8 +110,7 @@ def _run_and_report(args, sc, stage) -> int:
             _, result = run_scenario(sc)
             mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
     except FloatingPointError as exc:
-        message = (f"the simulation diverged ({exc}); use a smaller dt or slower gains "
-                   "(fastest error pole * dt well below 1), or a shorter plant.delay")
+        message = f"the simulation diverged ({exc}); {_remedy(sc)}"
         if args.json:
             _print_json(diverged_summary(sc, message))
         return _fail(f"{source}: dt: {message}; nothing written")

@@ -74,11 +74,15 @@ MAX_V_FLOOR = 1e3
 #: A run has diverged when a tracking error exceeds this many times the scene size.
 DIVERGENCE_FACTOR = 10.0
 
-# Bytes per robot and sample, measured with ru_maxrss on 7-robot runs of 3e3 to 3e5 samples
-# (kinematic fused kernel 210-250, kinematic general path about 400, dynamic plant about 230)
-# and rounded up; --out adds the figures' copies of the curves and a block of CSV rows.
+# Bytes per sample (time grids, references shared by the robots), per robot and sample, and
+# fixed, from tracemalloc peaks of runs with 2-8 robots and 1e3-4e3 samples (kinematic fused
+# kernel about 740 + 140 R per sample, general path about 1340 for 2 robots, dynamic plant
+# about 1900 + 25 R) and ru_maxrss of 7- and 1201-robot runs (210-400 per robot-sample),
+# rounded up; --out adds the figures' copies of the curves and a block of CSV rows.
+_PER_SAMPLE = {"kinematic": 1000, "dynamic": 2000}
 _PER_ROBOT_SAMPLE = {"kinematic": 420, "dynamic": 300}
 _PER_ROBOT_SAMPLE_OUT = 120
+_FIXED = 2 << 20
 _PER_TRIAL_ROBOT_STEP_NOISE = 24  # pose noise drawn for a whole chunk: (n, chunk, robots, 3)
 _PER_TRIAL_ROBOT_METRICS = 14 * 8 * 3  # 14 metrics, float64, chunk + concatenation + percentiles
 _PER_TRIAL_ROBOT_STEP_STATE = 800  # per-step temporaries of a chunk (states, references, torques)
@@ -188,7 +192,7 @@ def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
     size_keys = "duration, dt" + (", settle" if sc.settle else "")
     parts = {
         "the recorded run": (
-            steps * robots * per,
+            steps * (robots * per + _PER_SAMPLE[sc.plant.model]) + _FIXED,
             size_keys,
             "a shorter duration"
             + (" or settle" if sc.settle else "")

@@ -226,7 +226,12 @@ def _gains_key(sc, name: str) -> str:
 
 
 def _remedy(sc) -> str:
-    extra = ", a shorter plant.delay" if sc.plant.delay else ""
+    """What to change when a run of ``sc`` diverged."""
+    extra = ""
+    if sc.plant.model == "dynamic":
+        extra = (", smaller plant.wheel_pi gains" if sc.plant.actuation == "wheel_pi"
+                 else ", a lower plant.omega_bandwidth")
+        extra += ", a shorter plant.delay" if sc.plant.delay else ""
     return f"use a smaller dt or slower gains{extra}"
 
 
