@@ -96,11 +96,17 @@ def test_simulate_human_summary_lists_every_robot(capsys, paper_json):
     assert out.lstrip()[0] != "{"
     lines = out.splitlines()
     assert "3 robots" in lines[0] and "15 s" in lines[0]
+    header = lines[1]
+    for title in ("final err [m]", "max err [m]", "rms err [m]", "final dist err [m]",
+                  "final bear err [rad]"):
+        assert title in header
     for r in paper_json["robots"]:
         (line,) = [ln for ln in lines if ln.split() and ln.split()[0] == r["name"]]
-        assert f"{r['final_tracking_error']:.2e}" in line
+        assert f"{r['final_tracking_error']:.3g}" in line
+        assert f"{r['max_tracking_error']:.3g}" in line
         if r["role"] == "follower":
-            assert f"{r['final_distance_error']:.2e}" in line
+            assert f"{r['final_distance_error']:.3g}" in line
+    assert "0.0000" not in out  # tiny values in scientific notation, not a wall of zeros
 
 
 def _png_size(path):
@@ -440,3 +446,40 @@ def test_argparse_misuse_exits_2(capsys, argv):
     assert out == ""
     assert "usage: flatlab" in err and "flatlab: error:" in err
     assert "Traceback" not in err
+
+
+def test_monte_carlo_out_writes_statistics_and_histograms(capsys, tmp_path):
+    text = (EXAMPLES / "monte_carlo.toml").read_text()
+    path = tmp_path / "mc.toml"
+    path.write_text(MC_TRIALS.sub(r"\g<1>6", text.replace("duration = 15.0", "duration = 4.0")
+                                  .replace("settle = 5.0", "settle = 1.0")))
+    out_dir = tmp_path / "out"
+    rc, out, err = run(capsys, "simulate", path, "--out", out_dir)
+    assert rc == 0, err
+    assert "Monte Carlo: 6 trials" in out
+    table = out[out.index("Monte Carlo:"):]
+    for label in ("final tracking err   m", "final dist err       m", "final bear err       rad",
+                  "peak wheel speed     rad/s"):
+        assert label in table
+    assert "unit" in table.splitlines()[1]
+    doc = json.loads((out_dir / "summary.json").read_text())
+    mc = doc["monte_carlo"]
+    assert mc["trials"] == 6 and 0.0 <= mc["fraction_kept_formation"] <= 1.0
+    for r in mc["robots"]:
+        p = r["final_tracking_error"]
+        assert 0.0 <= p["p50"] <= p["p95"] <= p["max"]
+    assert "monte_carlo.png" in doc["files"]
+    (w, h), size = _png_size(out_dir / "monte_carlo.png")
+    assert w > 600 and h > 400 and size > 20000
+
+
+def test_large_formation_starts_off_its_slots(capsys):
+    from flatlab.run import run_scenario
+    from flatlab.scenario import load_scenario
+
+    sc = load_scenario(EXAMPLES / "large_formation.toml")
+    assert all(f.initial is not None for f in sc.followers)
+    _, res = run_scenario(sc)
+    err = res.tracking_error
+    assert np.all(err[0, 1:] > 0.1)  # every follower starts at least 10 cm from its slot
+    assert np.all(err[-1] < 1e-6)
