@@ -659,14 +659,14 @@ class Scenario:
                     _fail("plant.delay", f"{_fmt(self.plant.delay)} s ({nd} steps of dt = "
                           f"{_fmt(dt)} s) makes the sampled error loop of {path}.{axis} "
                           f"([rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}]) unstable: growth "
-                          f"factor {radius:.3g} > 1 per step; accepted: a delay of at most "
+                          f"factor {_growth(radius)} > 1 per step; accepted: a delay of at most "
                           f"{_fmt(ok * dt)} s ({ok} steps) for these gains, or slower gains")
                 bound = max_stable_dt(rho0, rho1, model, self.plant.delay)
                 dt_src = "dt" if self.dt is not None else "dt (default)"
                 _fail(f"{path}.{axis}", f"[rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}] with "
                       f"{dt_src} = {_fmt(dt)} s is numerically unstable: fastest error pole "
                       f"|s| = {fast:.3g} rad/s, |s| dt = {fast * dt:.3g}, growth factor "
-                      f"{radius:.3g} > 1 per step ({how}); accepted: dt < {bound:.3g} s for "
+                      f"{_growth(radius)} > 1 per step ({how}); accepted: dt < {bound:.3g} s for "
                       f"these gains, or slower gains")
         if model == "dynamic" and self.plant.actuation == "computed_torque":
             a = self.plant.omega_bandwidth * dt
@@ -1184,6 +1184,11 @@ def _check_hurwitz(pair: tuple[float, ...], key: str) -> None:
         f"[rho0, rho1] = [{rho0!r}, {rho1!r}] is {verdict}; accepted: rho0 > 0 and rho1 > 0 "
         "(Hurwitz: both poles of s^2 + rho1 s + rho0 in the open left half-plane)",
     )
+
+
+def _growth(radius: float) -> str:
+    """A growth factor just above 1 with enough digits to show it is above 1."""
+    return f"{radius:.6f}" if radius < 1.01 else f"{radius:.3g}"
 
 
 def _fmt_pole(p: complex) -> str:
