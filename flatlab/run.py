@@ -6,6 +6,7 @@ the ``flatlab simulate`` command.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -458,6 +459,21 @@ class OutputError(OSError):
     """``--out`` cannot be used: names the folder and why (one line)."""
 
 
+@contextlib.contextmanager
+def _signals_held():
+    """Defer SIGINT and SIGTERM (delivered on exit) where the platform allows it."""
+    import signal
+
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -516,27 +532,23 @@ class OutputStage:
 
     def commit(self) -> list[Path]:
         """Move the staged files into ``out`` as one set; returns their paths there."""
-        import signal
-
         names = sorted(p.name for p in self.tmp.iterdir())
-        blocked = {signal.SIGINT, signal.SIGTERM}
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
-        try:
-            if not self.out.exists():
-                os.chmod(self.tmp, 0o777 & ~_umask())
-                os.rename(self.tmp, self.out)
-            else:
-                for name in sorted(self._previous() - set(names)):
-                    target = self.out / name
-                    if target.is_file() or target.is_symlink():
-                        target.unlink()
-                for name in names:
-                    os.replace(self.tmp / name, self.out / name)
-            self.committed = True
-        except OSError as exc:
-            raise OutputError(f"--out {self.out}: cannot write: {exc.strerror or exc}") from None
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        with _signals_held():
+            try:
+                if not self.out.exists():
+                    os.chmod(self.tmp, 0o777 & ~_umask())
+                    os.rename(self.tmp, self.out)
+                else:
+                    for name in sorted(self._previous() - set(names)):
+                        target = self.out / name
+                        if target.is_file() or target.is_symlink():
+                            target.unlink()
+                    for name in names:
+                        os.replace(self.tmp / name, self.out / name)
+                self.committed = True
+            except OSError as exc:
+                raise OutputError(f"--out {self.out}: cannot write: {exc.strerror or exc}"
+                                  ) from None
         return [self.out / n for n in names]
 
     def _remove_created(self) -> None:
@@ -549,15 +561,10 @@ class OutputStage:
 
     def cleanup(self) -> None:
         """Remove the temporary folder (and, unless committed, the parents made for it)."""
-        import signal
-
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        try:
+        with _signals_held():
             shutil.rmtree(self.tmp, ignore_errors=True)
             if not self.committed:
                 self._remove_created()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike, mc=None
