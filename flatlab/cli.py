@@ -241,7 +241,10 @@ def _bench(args) -> int:
         print(f"flatlab bench: {msg} ...", file=sys.stderr, flush=True)
 
     results = run(quick=args.quick, progress=progress)
-    print(json.dumps(results, indent=2) if args.json else format_report(results))
+    if args.json:
+        _print_json(results)
+    else:
+        print(format_report(results))
     return 0
 
 
