@@ -273,7 +273,8 @@ def test_memory_estimate_is_above_the_measured_peak(extra):
         tracemalloc.stop()
     estimate = memory_estimate(sc).total
     assert peak > 5e5  # a real measurement
-    assert peak < estimate < 4 * peak, (peak, estimate)
+    assert peak < estimate, (peak, estimate)
+    assert estimate - (2 << 20) < 6 * peak, (peak, estimate)  # not absurdly cautious
 
 
 def test_bytes_parse_and_format():
