@@ -200,22 +200,55 @@ def _fmt(v) -> str:
 
 
 def _paper(args) -> int:
-    from .paper import reproduction_table
+    import textwrap
 
+    from .paper import STATUSES, reproduction_table
+
+    try:
+        from .errata import errata
+
+        records = [r.to_json() for r in errata()]
+    except ImportError as exc:  # sympy is an extra
+        return _fail(f"paper: the errata checks need sympy ({exc}); install it with "
+                     "pip install 'flatlab[notebooks]'")
     rows = reproduction_table()
     if args.json:
-        print(json.dumps({"rows": rows}, indent=2, default=str))
+        print(json.dumps({"rows": rows, "errata": records}, indent=2, default=str, allow_nan=False))
         return 0
-    mark = {True: "yes", False: "NO", None: "-"}
-    print(f"{'quantity':<70} {'paper':<26} {'flatlab':<30} agrees")
+    width = 100
+
+    def block(label: str, text: str) -> list[str]:
+        return textwrap.wrap(text, width, initial_indent=f"    {label}: ",
+                             subsequent_indent=" " * (6 + len(label)))
+
+    print(f"{'status':<13}quantity")
+    previous = None
     for r in rows:
-        print(f"{r['quantity']:<70} {_fmt(r['paper']):<26} {_fmt(r['flatlab']):<30} "
-              f"{mark[r['agrees']]}")
+        head = textwrap.wrap(r["quantity"], width - 13)
+        print(f"{r['status']:<13}{head[0]}")
+        for line in head[1:]:
+            print(" " * 13 + line)
+        lines = block("paper", _fmt(r["paper"])) + block("flatlab", _fmt(r["flatlab"]))
         if r["note"]:
-            print(f"    note: {r['note']}")
-    n_no = sum(r["agrees"] is False for r in rows)
-    print(f"\n{len(rows)} quantities, {n_no} disagree with the paper as printed "
-          "(each explained in its note and in notebooks/08-reproduction-and-errata.ipynb)")
+            lines += block("note", r["note"])
+        if r["assumptions"] and r["assumptions"] == previous:
+            lines += block("under", "the assumptions of the row above")
+        elif r["assumptions"]:
+            lines += block("under", "; ".join(f"{k}: {_fmt(v)}"
+                                              for k, v in r["assumptions"].items()))
+        previous = r["assumptions"]
+        print("\n".join(lines))
+    counts = ", ".join(f"{sum(r['status'] == s for r in rows)} {s}" for s in STATUSES)
+    print(f"\n{len(rows)} quantities: {counts}")
+    print(f"\n{len(records)} errata and omissions (check fails on the printed form, passes on "
+          "the corrected one):")
+    for e in records:
+        mark = "passed" if e["passed"] else "FAILED"
+        print("\n".join(textwrap.wrap(f"{mark:<7}{e['check']:<9}{e['where']}: {e['correct']}",
+                                      width, subsequent_indent=" " * 16)))
+    print("\nstatus:")
+    for k, v in STATUSES.items():
+        print("\n".join(textwrap.wrap(f"{k:<13}{v}", width, subsequent_indent=" " * 13)))
     return 0
 
 
