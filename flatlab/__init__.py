@@ -13,6 +13,7 @@ part of the pipeline::
 from .flatness import UnicycleFlatSystem, flat_to_state, state_to_flat
 from .formation import Follower, Formation
 from .params import RobotParams
+from .paths import FlatPath, circle, lemniscate, waypoints
 from .simulate import (
     FormationResult,
     Plant,
@@ -29,6 +30,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ControllerConfig",
     "FlatGains",
+    "FlatPath",
     "Follower",
     "Formation",
     "FormationResult",
@@ -38,12 +40,15 @@ __all__ = [
     "RobotParams",
     "TrackingResult",
     "UnicycleFlatSystem",
+    "circle",
     "feasibility",
     "fit_to_limits",
     "flat_to_state",
+    "lemniscate",
     "rest_to_rest",
     "simulate_formation",
     "simulate_open_loop",
     "simulate_tracking",
     "state_to_flat",
+    "waypoints",
 ]

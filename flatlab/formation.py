@@ -41,6 +41,7 @@ import numpy as np
 
 from .jets import heading_jet, jet_sin_cos
 from .params import check_finite, check_positive
+from .paths import path_direction, path_stopping
 from .tracking import FlatGains
 from .trajectory import PolynomialTrajectory
 
@@ -262,6 +263,7 @@ class Formation:
         shape = np.shape(t)
         t = np.asarray(t, dtype=float).reshape(-1)
         tc, stopping, lead = self._leader_flag(t, order)
+        reverse = np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         K = lead.shape[-1]
         out = np.empty(t.shape + (self.n_robots, 2, order + 1))
         out[:, 0, :, :] = lead[..., : order + 1]
@@ -274,6 +276,7 @@ class Formation:
             theta = heading_jet(
                 src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None]
             )
+            theta[..., 0] += reverse[..., None]
             k = theta.shape[-1]
             followed = np.isin(level, par)
             if followed.any():  # every order (k, then nan: what this depth cannot provide)
@@ -308,7 +311,7 @@ class Formation:
         moving = self._ends_moving
         direct = ((t > tr.tf) & moving[1]) | ((t < tr.t0) & moving[0])
         tc = np.where(direct, t, np.clip(t, tr.t0, tr.tf))
-        stopping = (tc >= tr.tf) & ~moving[1]
+        stopping = path_stopping(tr, tc) & ~((tc >= tr.tf) & moving[1])
         return tc, stopping, tr.flag(tc, top)
 
     def _slot_basis(self, t, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -330,6 +333,7 @@ class Formation:
         tc, stopping, lead = self._leader_flag(t, order)
         theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
                             stopping=stopping)
+        theta[..., 0] += np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         s, c = jet_sin_cos(theta)
         P = np.ascontiguousarray(lead[..., : order + 1])
         CS = np.zeros(t.shape + (2, order + 1))  # (a leader alone may have fewer orders)

@@ -21,7 +21,8 @@ import numpy as np
 
 from .models import dynamic_rhs, extended_rhs, inverse_dynamics, wheel_speeds
 from .params import RobotParams, check_positive
-from .tracking import ControllerConfig, FlatGains, _tracking, tracking_inputs
+from .paths import guard_direction
+from .tracking import ControllerConfig, FlatGains, _tracking, direction_guard, tracking_inputs
 from .trajectory import PolynomialTrajectory
 
 __all__ = [
@@ -168,22 +169,26 @@ class Plant:
         return np.clip(tau, -self.params.torque_max, self.params.torque_max)
 
 
-def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: ControllerConfig):
+def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: ControllerConfig,
+                    direction: np.ndarray | None = None):
     """RHS ``f(j, x)`` for :func:`rk4`: reference flags ``refs[j]`` tracked by the flat law.
 
-    ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid.
+    ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid;
+    ``direction`` (optional, ``(2 n - 1, ...)`` broadcastable) the plan's driving
+    sign for the law's start-up guard (:func:`flatlab.tracking.direction_guard`).
     """
     model = plant.model
+    sig = (lambda j: None) if direction is None else (lambda j: direction[j])  # noqa: E731
     if plant.kind == "kinematic":  # eq. (19): dx/dt, dy/dt are the law's F' = v (cos, sin)
 
         def f(j: int, x: np.ndarray) -> np.ndarray:
-            inputs, _, _, vel = _tracking(x, refs[j], rho0, rho1, config, model)
+            inputs, _, _, vel = _tracking(x, refs[j], rho0, rho1, config, model, None, sig(j))
             return np.concatenate([vel, inputs[..., ::-1]], axis=-1)
 
         return f
 
     def f(j: int, x: np.ndarray) -> np.ndarray:
-        inputs, _, _ = tracking_inputs(x, refs[j], rho0, rho1, config, model)
+        inputs, _, _ = tracking_inputs(x, refs[j], rho0, rho1, config, model, None, sig(j))
         return plant.rhs(x, inputs)
 
     return f
@@ -255,6 +260,7 @@ def simulate_tracking(
     initial=None,
     plant: Plant | str = "kinematic",
     config: ControllerConfig | None = None,
+    direction: float = 1.0,
 ) -> TrackingResult:
     """Simulate robots tracking flat trajectories with the flatness law.
 
@@ -271,11 +277,18 @@ def simulate_tracking(
         or a full plant state. Default: on the trajectory.
     plant : Plant or {"kinematic", "dynamic"}
     config : ControllerConfig, optional
+    direction : {1, -1}
+        The sense the plan is meant to be driven in (multiplying each path's own
+        segment signs): the law's start-up guard keeps it
+        (:func:`flatlab.tracking.direction_guard`; off with
+        ``ControllerConfig(keep_direction=False)``).
 
     Returns
     -------
     TrackingResult
     """
+    if direction not in (1, -1):
+        raise ValueError(f"direction must be 1 (forward) or -1 (reverse), got {direction!r}")
     plant = Plant(plant) if isinstance(plant, str) else plant
     config = ControllerConfig() if config is None else config
     single = isinstance(trajectory, PolynomialTrajectory)
@@ -286,7 +299,10 @@ def simulate_tracking(
     t0 = trajs[0].t0
     T = max(tr.tf for tr in trajs) - t0 if duration is None else duration
     t = time_grid(T, dt, t0)
-    refs = _stack_references(trajectory if single else trajs, half_step_grid(t))
+    th = half_step_grid(t)
+    refs = _stack_references(trajectory if single else trajs, th)
+    sigma = direction * (guard_direction(trajectory, th) if single
+                         else np.stack([guard_direction(tr, th) for tr in trajs], -1))
     rho0 = np.array([g.rho0 for g in glist])
     rho1 = np.array([g.rho1 for g in glist])
     if single:
@@ -298,14 +314,15 @@ def simulate_tracking(
                                  np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2)),
                                  np.arange(R))
         X, inputs, raw = _fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
-                                    np.broadcast_to(rho1, (R, 2)), config, record_inputs=True)
+                                    np.broadcast_to(rho1, (R, 2)), config, record_inputs=True,
+                                    direction=sigma.reshape(len(th), -1))
         shape = (len(t),) + x0.shape[:-1]
         X = X.reshape(shape + (4,))
         recorded = _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
     else:
-        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t)
+        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config, sigma), x0, t)
         recorded = None
-    return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded)
+    return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded, sigma[0::2])
 
 
 def _initial_state(trajs, initial, n_states: int, t0: float, single: bool) -> np.ndarray:
@@ -330,9 +347,10 @@ def _initial_state(trajs, initial, n_states: int, t0: float, single: bool) -> np
     return x0[0] if single else x0
 
 
-def _record(plant: Plant, t, X, refs, rho0, rho1, config, recorded=None) -> TrackingResult:
+def _record(plant: Plant, t, X, refs, rho0, rho1, config, recorded=None,
+            direction=None) -> TrackingResult:
     if recorded is None:
-        recorded = tracking_inputs(X, refs, rho0, rho1, config, plant.model)
+        recorded = tracking_inputs(X, refs, rho0, rho1, config, plant.model, None, direction)
     inputs, guarded, clipped = recorded
     v = X[..., 3]
     actual = np.stack([X[..., 0], X[..., 1]], -1)
@@ -372,10 +390,14 @@ class FormationResult(TrackingResult):
 
 
 def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1):
-    """``stage(planned, theta_dd, x, extra=None) -> (refs, inputs, guarded, clipped)``.
+    """The closed-loop law of a formation as ``stage(planned, theta_dd, x, extra, direction)``.
+
+    ``stage`` returns ``(refs, inputs, guarded, clipped)``.
 
     Evaluates the references level by level (a chain's links in order), each
-    level as one vectorised operation over its robots.
+    level as one vectorised operation over its robots. ``direction`` (the plan's
+    driving sign, broadcastable to ``x.shape[:-1]``) enables the law's start-up
+    guard.
     """
     from .jets import jet_sin_cos
 
@@ -387,7 +409,7 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     own_frame = formation.bearing_frame == "follower"
     levels = formation.levels
 
-    def stage(planned, theta_dd, x, extra=None):
+    def stage(planned, theta_dd, x, extra=None, direction=None):
         if measured or own_frame:  # written per level below: one copy per trial
             refs = np.broadcast_to(planned, x.shape[:-1] + planned.shape[-2:]).copy()
         else:
@@ -420,9 +442,10 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
                 sn, cs = jet_sin_cos(frame)
                 refs[..., level, 0, :] = src[..., 0, :] - dist[level, None] * cs
                 refs[..., level, 1, :] = src[..., 1, :] - dist[level, None] * sn
+            sig = None if direction is None else np.broadcast_to(direction, shape)[..., level]
             u, g, cl = tracking_inputs(
                 x[..., level, :], refs[..., level, :, :], rho0[level], rho1[level], config, model,
-                None if extra is None else extra[..., level, :],
+                None if extra is None else extra[..., level, :], sig,
             )
             inputs[..., level, :], guarded[..., level], clipped[..., level] = u, g, cl
         return refs, inputs, guarded, clipped
@@ -480,6 +503,8 @@ def simulate_formation(
     samples = t if fused else half_step_grid(t)
     jets = formation.planned_jets(samples, 3)
     planned = jets[..., :3]
+    # the plan's driving sign on the half-step grid, for the law's start-up guard
+    sigma = guard_direction(tr, half_step_grid(t))
     # theta'' of the plan: only measured references in the leader frame use it
     if formation.reference == "measured" and formation.bearing_frame == "leader":
         theta_dd = _planned_heading_accel(jets, formation.v_floor, samples >= tr.tf)
@@ -488,20 +513,22 @@ def simulate_formation(
     planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
     theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
     recorded = None
+    sigma = sigma.reshape(sigma.shape[:1] + (1,) * (nb + 1))
     if fused:
-        X, recorded = _fused_formation(formation, x0, t, config)
+        X, recorded = _fused_formation(formation, x0, t, config, sigma)
     else:
         if planned_frame:
-            f = closed_loop_rhs(plant, planned, rho0, rho1, config)
+            f = closed_loop_rhs(plant, planned, rho0, rho1, config, sigma)
         else:
 
             def f(j, x):
-                return plant.rhs(x, stage(planned[j], theta_dd[j], x)[1])
+                return plant.rhs(x, stage(planned[j], theta_dd[j], x, None, sigma[j])[1])
 
         X = rk4(f, x0, t)
         planned, theta_dd = planned[0::2], theta_dd[0::2]
+    sigma = sigma[0::2]
     refs, inputs, guarded, clipped, derr, berr, wheels = _record_formation(
-        formation, stage, planned, theta_dd, X, plant, recorded
+        formation, stage, planned, theta_dd, X, plant, recorded, sigma
     )
     return FormationResult(
         t=t,
@@ -525,7 +552,8 @@ def simulate_formation(
 _BLOCK = 1 << 18
 
 
-def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recorded=None):
+def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recorded=None,
+                      direction=None):
     """References, inputs, guard flags, formation errors and wheel speeds, in time blocks.
 
     ``recorded``: ``(inputs, guarded, clipped)`` already known (fused kernel), with
@@ -549,7 +577,8 @@ def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, reco
         b = slice(lo, lo + step)
         given = planned[b]
         if recorded is None:
-            r, inputs[b], guarded[b], clipped[b] = stage(given, theta_dd[b], X[b])
+            r, inputs[b], guarded[b], clipped[b] = stage(
+                given, theta_dd[b], X[b], None, None if direction is None else direction[b])
         else:
             r = given
         if r is not given:  # references built from the state: one copy per trial
@@ -563,7 +592,8 @@ def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, reco
     return refs, inputs, guarded, clipped, derr, berr, wheels
 
 
-def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig):
+def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig,
+                     direction=None):
     """States ``(n, [batch,] robots, 4)`` of a planned, leader-frame formation (fused kernel).
 
     Also returns ``(inputs, guarded, clipped)`` at every sample.
@@ -579,8 +609,9 @@ def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: Controlle
                                np.nan_to_num(formation.bearings), rho0, rho1, robot)
     else:
         refs = _TableReferences(formation.planned_jets(th, 3)[..., :3], rho0, rho1, robot)
+    sig = None if direction is None else np.asarray(direction).reshape(len(th), -1)[:, :1]
     X, inputs, raw = _fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config,
-                                record_inputs=True)
+                                record_inputs=True, direction=sig)
     shape = (len(t),) + x0.shape[:-1]
     X = X.reshape(shape + (4,))
     return X, _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
@@ -782,7 +813,7 @@ class _SlotReferences:
 
 def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=None,
                chunk: int = _CHUNK, out: np.ndarray | None = None,
-               record_inputs: bool = False):
+               record_inputs: bool = False, direction: np.ndarray | None = None):
     """RK4 of kinematic robots under the flat law: the fused equivalent of ``rk4(closed_loop_rhs)``.
 
     Parameters
@@ -802,6 +833,9 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
         ``workers > 1`` it must be shared memory (:func:`_shared_empty`).
     record_inputs : bool
         Also return the law's inputs at every sample.
+    direction : ndarray, shape (2 n - 1, 1) or (2 n - 1, agents), optional
+        The plan's driving sign on the half-step grid, for the law's start-up
+        guard (:func:`flatlab.tracking.direction_guard`); None: eqs. (27)-(28).
 
     Returns
     -------
@@ -824,9 +858,12 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
         size = -(-(hi - lo) // -(-(hi - lo) // chunk))  # equal chunks of at most `chunk`
         for a in range(lo, hi, size):
             b = min(a + size, hi)
+            sig = None
+            if direction is not None and config.keep_direction and np.any(direction):
+                sig = direction if direction.shape[1] == 1 else direction[:, a:b]
             _fused_chunk(x0[a:b], t, references.chunk(a, b), r0[a:b], r1[a:b], config,
                          out[:, a:b], None if inputs is None else inputs[:, a:b],
-                         None if raw is None else raw[:, a:b])
+                         None if raw is None else raw[:, a:b], sig)
 
     if len(ranges) > 1:
         _in_forked_workers(work, ranges)
@@ -879,7 +916,7 @@ def _in_forked_workers(work, ranges) -> None:
 
 
 def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None,
-                 raw=None) -> None:
+                 raw=None, direction=None) -> None:
     """Integrate one chunk of agents; ``out`` (n, agents, 4) receives the states.
 
     ``inputs`` (n, agents, 2), optional, receives the law's ``[u_bar, omega]`` at every
@@ -908,7 +945,7 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
         xy, th, v = src[:2], src[2], src[3]
         vxy, vx, vy, om, ub = dst[:2], dst[0], dst[1], dst[2], dst[3]
 
-        def rhs(K, raw=None):
+        def rhs(K, raw=None, sig=None):
             # cos, sin from tau = tan(theta / 2): c = 2 / (1 + tau^2) - 1, s = tau (1 + c)
             mul(th, 0.5, out=t1)
             tan(t1, out=s)
@@ -935,6 +972,12 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
             mul(v, v, out=t1)
             np.maximum(t1, vf2, out=t1)
             div(t2, t1, out=om)
+            if sig is not None and np.any(sig):  # start-up guard (near rest only)
+                perp = dy * c - dx * s
+                ub_g, om_g = direction_guard(ub, perp, om, v, sig, config)
+                if ub_g is not ub:
+                    np.copyto(ub, ub_g)
+                    np.copyto(om, om_g)
             if raw is not None:
                 np.copyto(raw, om)
             if clip:
@@ -954,32 +997,35 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
         inputs[k, :, 0] = acc[3]
         inputs[k, :, 1] = acc[2]
 
+    def sg(j):
+        return None if direction is None else direction[j]
+
     for k in range(len(t) - 1):
         h = float(t[k + 1] - t[k])
         fill(2 * k + 1, 2 * k + 3, Kb[1:3])
         if record:
-            first(K0, raw[k])
+            first(K0, raw[k], sg(2 * k))
             keep(k)
         else:
-            first(K0)
+            first(K0, None, sg(2 * k))
         mul(acc, 0.5 * h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K1)
+        stage(K1, None, sg(2 * k + 1))
         add(acc, kb, out=acc)
         add(acc, kb, out=acc)
         mul(kb, 0.5 * h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K1)
+        stage(K1, None, sg(2 * k + 1))
         add(acc, kb, out=acc)
         add(acc, kb, out=acc)
         mul(kb, h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K2)
+        stage(K2, None, sg(2 * k + 2))
         add(acc, kb, out=acc)
         mul(acc, h / 6.0, out=acc)
         add(S, acc, out=S)
         K0[...] = K2
         out[k + 1] = S.T
     if record:
-        first(K0, raw[-1])
+        first(K0, raw[-1], sg(2 * (len(t) - 1)))
         keep(len(t) - 1)

@@ -41,6 +41,7 @@ __all__ = [
     "flat_feedback",
     "endogenous_inputs",
     "tracking_inputs",
+    "direction_guard",
 ]
 
 
@@ -214,14 +215,30 @@ class ControllerConfig:
     saturate_wheels : bool
         Keep the commanded wheel speeds within ``RobotParams.wheel_speed_max``
         by limiting ``omega`` and stopping ``|v|`` from growing past the limit.
+    keep_direction : bool
+        Apply the start-up guard :func:`direction_guard` where the simulator
+        supplies the plan's driving direction (default True).
+    startup_rate : float
+        ``k_v`` of the guard, 1/s, > 0: near rest the speed along the plan's
+        direction cannot fall faster than ``exp(-k_v t)``.
+    turn_gain : float
+        ``k_h`` of the guard, rad/s per rad, > 0: the turn-in-place rate toward
+        the direction the flat law wants to accelerate in.
     """
 
     v_floor: float = 0.01
     omega_max: float = 5.0
     saturate_wheels: bool = False
+    keep_direction: bool = True
+    startup_rate: float = 2.0
+    turn_gain: float = 2.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "v_floor", check_positive("v_floor", self.v_floor))
+        if not isinstance(self.keep_direction, bool | np.bool_):
+            raise ValueError(f"keep_direction must be True or False, got {self.keep_direction!r}")
+        object.__setattr__(self, "startup_rate", check_positive("startup_rate", self.startup_rate))
+        object.__setattr__(self, "turn_gain", check_positive("turn_gain", self.turn_gain))
         if not isinstance(self.saturate_wheels, bool | np.bool_):
             raise ValueError(f"saturate_wheels must be True or False, got {self.saturate_wheels!r}")
         object.__setattr__(
@@ -284,7 +301,7 @@ def endogenous_inputs(
     return _endogenous(delta, v, np.cos(theta), np.sin(theta), config, params)
 
 
-def _endogenous(delta, v, c, s, config, params):
+def _endogenous(delta, v, c, s, config, params, direction=None):
     """:func:`endogenous_inputs` given ``cos`` and ``sin`` of the heading."""
     config = ControllerConfig() if config is None else config
     u_bar = delta[..., 0] * c + delta[..., 1] * s
@@ -293,6 +310,8 @@ def _endogenous(delta, v, c, s, config, params):
     v2 = v * v
     guarded = v2 < vf2
     omega_raw = perp * v / np.maximum(v2, vf2)
+    if direction is not None and config.keep_direction:
+        u_bar, omega_raw = direction_guard(u_bar, perp, omega_raw, v, direction, config)
     if config.saturate_wheels:
         p = RobotParams() if params is None else params
         v_max = p.wheel_speed_max * p.r
@@ -315,18 +334,21 @@ def tracking_inputs(
     config: ControllerConfig | None = None,
     params: RobotParams | None = None,
     extra: np.ndarray | None = None,
+    direction: np.ndarray | float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The whole law: flat flag of ``state``, eq. (27), then :func:`endogenous_inputs`.
 
     ``state`` has shape ``(..., >=4)`` (``[x, y, theta, v, ...]``), ``ref`` shape
     ``(..., 2, >=3)``. ``extra`` (shape ``(..., 2)``) is added to ``delta``
-    (e.g. an integral term). Returns ``(inputs, guarded, clipped)`` as
-    :func:`endogenous_inputs`.
+    (e.g. an integral term). ``direction`` (broadcastable to ``(...)``, values
+    +1, -1 or 0) is the plan's driving direction for :func:`direction_guard`;
+    ``None`` leaves the law as eqs. (27)-(28). Returns
+    ``(inputs, guarded, clipped)`` as :func:`endogenous_inputs`.
     """
-    return _tracking(state, ref, rho0, rho1, config, params, extra)[:3]
+    return _tracking(state, ref, rho0, rho1, config, params, extra, direction)[:3]
 
 
-def _tracking(state, ref, rho0, rho1, config=None, params=None, extra=None):
+def _tracking(state, ref, rho0, rho1, config=None, params=None, extra=None, direction=None):
     """:func:`tracking_inputs`, plus the flat velocity ``F' = v (cos, sin)`` (..., 2).
 
     ``cos`` and ``sin`` of the heading are computed once, for the flat flag and
@@ -341,4 +363,76 @@ def _tracking(state, ref, rho0, rho1, config=None, params=None, extra=None):
     delta = ref[..., 2] + rho1 * (ref[..., 1] - vel) + rho0 * (ref[..., 0] - state[..., :2])
     if extra is not None:
         delta = delta + extra
-    return (*_endogenous(delta, v, c, s, config, params), vel)
+    return (*_endogenous(delta, v, c, s, config, params, direction), vel)
+
+
+#: |delta| (m/s^2) below which the start-up guard treats delta as round-off and stays off.
+_DELTA_TOL = 1e-9
+
+
+def direction_guard(u_bar, perp, omega, v, direction, config: ControllerConfig):
+    """Start-up guard: drive off in the plan's direction instead of backing along it.
+
+    The dynamic extension ``v' = u_bar`` with ``u_bar = delta . e_theta`` is
+    symmetric under ``(theta, v) -> (theta + pi, -v)``: from rest, an initial
+    error that points behind the robot makes ``u_bar < 0`` and the robot can
+    track the whole plan in reverse, every flat-output error converging. The
+    guard breaks the symmetry near rest only, with the plan's driving sign
+    ``sigma`` (+1 forward, -1 on a reversed leg, 0 free). With ``w = sigma v``
+    (speed along the plan's sense), ``v_f`` the guard speed ``v_floor``,
+    ``k_v = startup_rate`` and ``k_h = turn_gain``:
+
+    - **speed**: ``sigma u_bar >= lim(w)``, ``lim(w) = -k_v w v_f / (v_f - w)``
+      for ``w < v_f`` (no limit for ``w >= v_f``): ``w`` cannot cross zero (near 0
+      it decays at most like ``exp(-k_v t)``) and a robot already moving the
+      wrong way is brought back to rest;
+    - **heading**: where that limit binds (and ``|delta| > 1e-9`` m/s^2: a
+      round-off ``delta`` does not steer) the robot turns toward the direction
+      ``sigma delta`` the flat law wants to accelerate in,
+      ``omega <- omega + beta (k_h angle(e_theta, sigma delta) - omega)`` with
+      ``beta = 1 - w / v_f`` clipped to [0, 1]. The turn is switched, not blended,
+      at the binding boundary (``delta`` perpendicular to the heading): a blend that
+      fades there stalls the robot at 90 degrees, where ``u_bar = 0`` and eq. (28)
+      gives ``omega = 0`` at rest. Past the boundary ``u_bar > 0`` and eq. (28)
+      takes over, so the switch is crossed once.
+
+    Where ``sigma = 0`` or ``w >= v_f`` nothing changes: the inputs are exactly
+    eqs. (27)-(28) and the flat errors obey eq. (29). The planners supply
+    ``sigma`` = the segment's sign while the plan speeds up and 0 while it comes
+    to rest (:func:`flatlab.paths.guard_direction`), so that settling at a stop
+    may correct in either sense. It is the turn-then-go start of the
+    posture-stabilisation literature (the robot at rest first rotates, then
+    drives) grafted onto the dynamic extension, whose initial speed state the
+    tracking literature sets with the sign of the desired motion (De Luca,
+    Oriolo and Vendittelli, "Control of wheeled mobile robots: an experimental
+    overview", 2001, Sect. on dynamic feedback linearisation).
+
+    Parameters
+    ----------
+    u_bar, perp, omega, v : ndarray, shape (...)
+        ``delta . e_theta``, ``delta . e_perp``, the guarded ``omega`` of eq. (28)
+        and the extension state.
+    direction : ndarray or float, broadcastable to (...)
+    config : ControllerConfig
+
+    Returns
+    -------
+    u_bar, omega : ndarray, shape (...)
+    """
+    sigma = np.broadcast_to(np.asarray(direction, dtype=float), np.shape(v))
+    vf, kv = config.v_floor, config.startup_rate
+    w = sigma * v
+    near = (sigma != 0) & (w < vf)
+    if not np.any(near):
+        return u_bar, omega
+    gap = np.where(near, vf - w, 1.0)
+    lim = np.where(near, -kv * w * vf / gap, -np.inf)
+    su = sigma * u_bar
+    binds = near & (su < lim) & (np.hypot(u_bar, perp) > _DELTA_TOL)
+    if not np.any(binds):
+        return u_bar, omega
+    lim = np.where(binds, lim, 0.0)
+    beta = np.where(binds, np.clip(1.0 - w / vf, 0.0, 1.0), 0.0)
+    turn = config.turn_gain * np.arctan2(sigma * perp, su)
+    u_new = np.where(binds, sigma * lim, u_bar)
+    return u_new, np.where(binds, omega + beta * (turn - omega), omega)

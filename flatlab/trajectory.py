@@ -362,3 +362,17 @@ def fit_to_limits(
 ) -> PolynomialTrajectory:
     """Stretch ``traj`` in time just enough for its wheel speeds to respect the limit."""
     return traj.stretched(feasibility(traj, params, **kwargs).stretch_needed)
+
+
+# Leader paths beyond the polynomial (waypoint routes, circles, figure-eights) live in
+# flatlab.paths; they are re-exported here, next to the polynomial plans they stand in for.
+from .paths import (  # noqa: E402
+    CurvePath,
+    FlatPath,
+    WaypointPath,
+    circle,
+    lemniscate,
+    waypoints,
+)
+
+__all__ += ["FlatPath", "CurvePath", "WaypointPath", "circle", "lemniscate", "waypoints"]

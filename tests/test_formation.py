@@ -26,7 +26,7 @@ from flatlab.simulate import (
     simulate_formation,
     simulate_open_loop,
 )
-from flatlab.tracking import FlatGains
+from flatlab.tracking import ControllerConfig, FlatGains
 from flatlab.trajectory import PolynomialTrajectory, rest_to_rest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -547,7 +547,8 @@ def test_follower_frame_from_table2_start_differs_and_follower1_does_not_converg
     its reference, driving in reverse: the own-heading geometry does not converge here.
     """
     r = simulate_formation(
-        paper.formation(bearing_frame="follower"), initial=paper.table2_initial_poses(), dt=0.01
+        paper.formation(bearing_frame="follower"), initial=paper.table2_initial_poses(), dt=0.01,
+        config=ControllerConfig(keep_direction=False),
     )
     assert np.all(np.isfinite(r.state))
     np.testing.assert_allclose(r.state[:, 0], paper_run.state[:, 0], atol=1e-12)

@@ -158,7 +158,8 @@ def test_rest_to_rest_runs_are_finite_and_guarded(case, plant):
     # simulate past tf so that every robot comes to rest again
     duration = traj.duration + (10.0 if case == "short" else 0.0)
     res = simulate_tracking(traj, PAPER_GAINS, dt=0.02, initial=initial, plant=plant,
-                            duration=duration, config=cfg)
+                            duration=duration, config=cfg,
+                            direction=-1 if case.startswith("reverse") else 1)
     assert all_finite(res)
     assert np.abs(res.inputs[:, 1]).max() <= cfg.omega_max
     if plant == "dynamic":
@@ -171,7 +172,8 @@ def test_rest_to_rest_runs_are_finite_and_guarded(case, plant):
 
 def test_reverse_trajectory_is_driven_backwards():
     traj = rest_to_rest([1.5, 0.5], [0, 0], 15)
-    res = simulate_tracking(traj, PAPER_GAINS, dt=0.01, initial=[1.5, 0.5, HEADING])
+    res = simulate_tracking(traj, PAPER_GAINS, dt=0.01, initial=[1.5, 0.5, HEADING],
+                            direction=-1)
     assert res.state[:, 3].max() <= 1e-9
     assert res.state[:, 3].min() == pytest.approx(-1.875 * math.hypot(1.5, 0.5) / 15, rel=1e-6)
     np.testing.assert_allclose(res.state[:, 2], HEADING, atol=1e-9)

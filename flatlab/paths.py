@@ -1,0 +1,558 @@
+"""Leader paths beyond the straight line: waypoint routes, circles, figure-eights.
+
+Every path here starts and ends at rest and is a flat-output trajectory
+``F(t) = (x(t), y(t))`` usable wherever the leader's
+:class:`~flatlab.trajectory.PolynomialTrajectory` is: it has the same
+``flag(t, order)``, ``__call__``, ``state(t, direction=...)``, ``t0``, ``tf``,
+``duration``, ``degree`` and ``speed_scale`` (the :class:`FlatPath` protocol),
+plus the driving direction of each segment (:meth:`direction`) and the
+end-of-segment phases (:meth:`stopping`, :meth:`guard_direction`) that the
+formation references and the tracking law's start-up guard use.
+
+Construction
+------------
+- :func:`circle` and :func:`lemniscate` compose a geometric curve ``p(a)`` with a
+  rest-to-rest timing law: the angle ``a(t) = a0 + A s(t)`` where
+  ``s(t) = 10 tau^3 - 15 tau^4 + 6 tau^5`` (``tau = (t - t0) / T``) is the
+  quintic smooth step of eq. (23) (``s'`` and ``s''`` vanish at both ends). All
+  derivatives are exact: the jet of ``a`` is linear in the jet of ``s`` and the
+  trigonometric curves are evaluated with :func:`flatlab.jets.jet_sin_cos`
+  (chain rule in truncated Taylor arithmetic). On a straight segment the same
+  construction is exactly the paper's quintic.
+- :func:`waypoints` fits, on each leg between rest points (the ends and the
+  ``stop_at`` indices), an interpolating quintic spline in time
+  (``scipy.interpolate.make_interp_spline(k=5)``) with zero velocity and
+  acceleration at both ends of the leg; a prescribed heading at a rest end (the
+  path's ``start_heading`` / ``goal_heading``, or the heading kept through a
+  cusp) adds a jerk condition along it and raises that leg to ``k = 7``.
+
+Driving direction
+-----------------
+At a ``stop_at`` point the robot is at rest. If the next leg leaves against the
+arrival direction of travel (negative dot product of the departure and arrival
+velocity directions), it is driven in the opposite sense from the previous leg:
+the robot backs up with its heading kept (a cusp, not a U-turn) and the leg
+leaves exactly along the line of arrival. ``direction(t)`` is +1 on forward legs
+and -1 on reversed ones; :meth:`state` returns ``theta`` and the signed ``v``
+accordingly (``theta = atan2(F') + pi`` and ``v = -|F'|`` on a reversed leg).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .jets import heading_jet, jet_sin_cos
+from .params import RobotParams, check_finite, check_positive
+
+__all__ = [
+    "FlatPath",
+    "SegmentedPath",
+    "CurvePath",
+    "WaypointPath",
+    "circle",
+    "lemniscate",
+    "waypoints",
+    "smooth_step",
+    "path_direction",
+    "path_stopping",
+    "guard_direction",
+    "path_feasibility",
+]
+
+
+@runtime_checkable
+class FlatPath(Protocol):
+    """What the formation, the simulators and the plots need of a leader's plan.
+
+    :class:`~flatlab.trajectory.PolynomialTrajectory` and every path of this
+    module satisfy it. ``flag(t, order)`` has shape ``t.shape + (2, order + 1)``
+    (``flag[..., i, k]`` the k-th derivative of output i); outside ``[t0, tf]``
+    the plan holds its boundary position and velocity.
+    """
+
+    t0: float
+    tf: float
+
+    @property
+    def duration(self) -> float: ...
+
+    @property
+    def degree(self) -> int: ...
+
+    @property
+    def speed_scale(self) -> float: ...
+
+    def flag(self, t, order: int = 2) -> np.ndarray: ...
+
+    def __call__(self, t) -> np.ndarray: ...
+
+    def state(self, t, *, direction: float = 1.0) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def smooth_step(tau, order: int) -> np.ndarray:
+    """Jet of the quintic smooth step ``s = 10 tau^3 - 15 tau^4 + 6 tau^5`` in ``tau``.
+
+    ``tau`` is clipped to [0, 1] (``s`` holds 0 before, 1 after). Returns shape
+    ``tau.shape + (order + 1,)``, derivatives with respect to ``tau``.
+    """
+    raw = np.asarray(tau, dtype=float)
+    tau = np.clip(raw, 0.0, 1.0)
+    c = np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])
+    out = np.zeros(tau.shape + (order + 1,))
+    for k in range(min(order, 5) + 1):
+        out[..., k] = np.polynomial.polynomial.polyval(tau, c)
+        c = np.polynomial.polynomial.polyder(c)
+    # Outside [0, 1] the step holds its end value: every derivative vanishes there.
+    out[..., 1:] *= ((raw >= 0.0) & (raw <= 1.0))[..., None]
+    return out
+
+
+class SegmentedPath:
+    """Shared behaviour of the paths: heading, state, direction phases, feasibility.
+
+    Subclasses provide ``t0``, ``tf``, ``flag(t, order)``, ``degree`` and the
+    segment boundaries ``_bounds`` (rest instants, increasing, first ``t0`` and
+    last ``tf``) with one driving sign per segment in ``_signs``.
+    """
+
+    t0: float
+    tf: float
+    _bounds: np.ndarray
+    _signs: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return self.tf - self.t0
+
+    @property
+    def rest_times(self) -> np.ndarray:
+        """The instants the plan is at rest (segment ends), s."""
+        return np.array(self._bounds, dtype=float)
+
+    @property
+    def speed_scale(self) -> float:
+        """Peak ``|F'|`` on 513 samples (m/s; 1 for a path at rest)."""
+        t = np.linspace(self.t0, self.tf, 513)
+        peak = float(np.max(np.linalg.norm(self.flag(t, 1)[..., 1], axis=-1)))
+        return peak if peak > 0 else 1.0
+
+    def __call__(self, t) -> np.ndarray:
+        """Flat outputs at ``t``, shape ``t.shape + (2,)``."""
+        return self.flag(t, 0)[..., 0]
+
+    def _segment(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        i = np.searchsorted(self._bounds, t, side="right") - 1
+        return np.clip(i, 0, len(self._signs) - 1)
+
+    def direction(self, t) -> np.ndarray:
+        """Driving sign (+1 forward, -1 reversed) of the segment containing each ``t``.
+
+        A rest instant belongs to the segment that starts there (the last
+        segment keeps ``tf``).
+        """
+        return self._signs[self._segment(t)].astype(float)
+
+    def stopping(self, t) -> np.ndarray:
+        """True in the second half of each segment (coming to rest) and after ``tf``."""
+        t = np.asarray(t, dtype=float)
+        i = self._segment(t)
+        mid = 0.5 * (self._bounds[i] + self._bounds[i + 1])
+        return (t >= mid) | (t >= self.tf)
+
+    def guard_direction(self, t) -> np.ndarray:
+        """The direction the tracking law keeps: the segment's sign while it speeds up, else 0.
+
+        See :func:`flatlab.tracking.direction_guard`. 0 (free) in the second half
+        of every segment, where the plan comes to rest and small corrections in
+        either sense are part of settling, and outside ``[t0, tf]``.
+        """
+        t = np.asarray(t, dtype=float)
+        inside = (t >= self.t0) & (t <= self.tf)
+        return np.where(self.stopping(t) | ~inside, 0.0, self.direction(t))
+
+    def state(self, t, *, direction: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """State ``[x, y, theta, v]`` and inputs ``[u_bar, omega]`` along the path.
+
+        ``theta`` follows the direction of travel turned by pi on reversed
+        segments; ``v`` is signed. At rest the heading is the limit of the
+        direction of motion (the first non-zero derivative, its sign flipped
+        where the motion comes to rest) and ``omega = 0``. ``direction = -1``
+        reverses every segment.
+        """
+        if direction not in (1, -1):
+            raise ValueError(f"direction must be 1 (forward) or -1 (reverse), got {direction!r}")
+        t = np.asarray(t, dtype=float)
+        flag = self.flag(t, max(self.degree, 2))
+        sign = direction * self.direction(t)
+        tol = 1e-9 * self.speed_scale
+        theta = heading_jet(flag[..., 0, :], flag[..., 1, :], rest_tol=tol,
+                            stopping=self.stopping(t))[..., 0]
+        theta = np.where(sign < 0, np.pi - np.mod(np.pi - (theta + np.pi), 2 * np.pi), theta)
+        d1, d2 = flag[..., :, 1], flag[..., :, 2]
+        speed = np.hypot(d1[..., 0], d1[..., 1])
+        moving = speed > tol
+        c, s = np.cos(theta), np.sin(theta)
+        v = np.where(moving, sign * speed, 0.0)
+        u_bar = d2[..., 0] * c + d2[..., 1] * s
+        cross = d2[..., 1] * c - d2[..., 0] * s
+        omega = np.where(moving, cross / np.where(moving, v, 1.0), 0.0)
+        state = np.stack([flag[..., 0, 0], flag[..., 1, 0], theta, v], axis=-1)
+        return state, np.stack([u_bar, omega], axis=-1)
+
+    def feasibility(self, params: RobotParams | None = None, **kwargs):
+        """:func:`flatlab.trajectory.feasibility` of this path (peak wheel speeds)."""
+        from .trajectory import feasibility
+
+        return feasibility(self, params, **kwargs)
+
+
+@dataclass(frozen=True, eq=False)
+class CurvePath(SegmentedPath):
+    """A closed trigonometric curve traversed once or more, rest to rest.
+
+    ``kind`` ``"circle"``: ``p = center + radius (cos a, sin a)``;
+    ``"lemniscate"`` (Gerono's figure-eight): ``p = center + size (sin a, sin(2a) / 2)``.
+    The angle is ``a(t) = start_angle + sweep s((t - t0) / duration)`` with the
+    quintic smooth step ``s``. Build with :func:`circle` or :func:`lemniscate`.
+    """
+
+    kind: str
+    center: tuple[float, float]
+    scale: float
+    start_angle: float
+    sweep: float
+    t0: float
+    tf: float
+    _bounds: np.ndarray = field(init=False, repr=False)
+    _signs: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("circle", "lemniscate"):
+            raise ValueError(f"kind must be 'circle' or 'lemniscate', got {self.kind!r}")
+        if self.tf <= self.t0:
+            raise ValueError(f"tf must be greater than t0 = {self.t0}, got {self.tf}")
+        object.__setattr__(self, "_bounds", np.array([self.t0, self.tf], dtype=float))
+        object.__setattr__(self, "_signs", np.array([1.0]))
+
+    @property
+    def degree(self) -> int:
+        """Orders that carry the heading at rest (the smooth step's degree)."""
+        return 5
+
+    def flag(self, t, order: int = 2) -> np.ndarray:
+        """Values and derivatives at ``t``, shape ``t.shape + (2, order + 1)`` (exact jets)."""
+        if order < 0:
+            raise ValueError(f"order must be >= 0, got {order}")
+        t = np.asarray(t, dtype=float)
+        T = self.duration
+        ds = smooth_step((t - self.t0) / T, order)
+        ds = ds / T ** np.arange(order + 1)  # d^k s / dt^k
+        a = self.sweep * ds
+        a[..., 0] += self.start_angle
+        cx, cy = self.center
+        if self.kind == "circle":
+            sn, cs = jet_sin_cos(a)
+            x, y = self.scale * cs, self.scale * sn
+        else:
+            sn, _ = jet_sin_cos(a)
+            sn2, _ = jet_sin_cos(2.0 * a)
+            x, y = self.scale * sn, 0.5 * self.scale * sn2
+        x[..., 0] += cx
+        y[..., 0] += cy
+        return np.stack([x, y], axis=-2)
+
+    def stretched(self, factor: float) -> CurvePath:
+        """The same curve traversed ``factor`` times slower."""
+        k = check_positive("factor", factor)
+        return CurvePath(self.kind, self.center, self.scale, self.start_angle, self.sweep,
+                         self.t0, self.t0 + k * self.duration)
+
+
+def _check_point(value, name: str) -> tuple[float, float]:
+    p = np.asarray(value, dtype=float)
+    if p.shape != (2,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be [x, y] with finite numbers (m), got {value!r}")
+    return float(p[0]), float(p[1])
+
+
+def circle(center=(0.0, 0.0), radius: float = 0.5, duration: float = 20.0, *, laps: float = 1.0,
+           start_angle: float = -math.pi / 2, direction: str = "ccw", t0: float = 0.0
+           ) -> CurvePath:
+    """A circle of ``radius`` about ``center``, ``laps`` times, rest to rest in ``duration``.
+
+    The robot starts at angle ``start_angle`` on the circle (default ``-pi/2``,
+    the bottom, heading +x for ``"ccw"``) and ends there after whole laps.
+
+    Examples
+    --------
+    >>> c = circle((0, 0), 0.5, 20.0)
+    >>> np.round(c(np.array([0.0, 10.0, 20.0])), 6) + 0.0
+    array([[ 0. , -0.5],
+           [ 0. ,  0.5],
+           [ 0. , -0.5]])
+    """
+    center = _check_point(center, "center")
+    r = check_positive("radius (m)", radius)
+    n = check_positive("laps", laps)
+    T = check_positive("duration (s)", duration)
+    a0 = check_finite("start_angle (rad)", start_angle)
+    if direction not in ("ccw", "cw"):
+        raise ValueError(f"direction must be 'ccw' or 'cw', got {direction!r}")
+    sweep = (1.0 if direction == "ccw" else -1.0) * 2.0 * math.pi * n
+    return CurvePath("circle", center, r, a0, sweep, float(t0), float(t0) + T)
+
+
+def lemniscate(center=(0.0, 0.0), size: float = 0.6, duration: float = 30.0, *, laps: float = 1.0,
+               t0: float = 0.0) -> CurvePath:
+    """A figure-eight (Gerono's lemniscate) through ``center``, x spanning ``center +- size``.
+
+    ``p(a) = center + size (sin a, sin(2a) / 2)`` for ``a`` from 0 to
+    ``2 pi laps``: it starts and ends at ``center`` heading ``pi/4``, first into
+    the lobe at ``+x``.
+    """
+    center = _check_point(center, "center")
+    A = check_positive("size (m)", size)
+    n = check_positive("laps", laps)
+    T = check_positive("duration (s)", duration)
+    return CurvePath("lemniscate", center, A, 0.0, 2.0 * math.pi * n, float(t0), float(t0) + T)
+
+
+@dataclass(frozen=True, eq=False)
+class WaypointPath(SegmentedPath):
+    """Piecewise-spline route through waypoints; rest at the ends and at ``stop_at``.
+
+    Build with :func:`waypoints`. ``legs`` holds one
+    :class:`scipy.interpolate.BSpline` per leg (2-D values, time as argument),
+    ``_bounds`` the rest instants and ``_signs`` each leg's driving sign.
+    """
+
+    points: np.ndarray
+    times: np.ndarray
+    stop_at: tuple[int, ...]
+    legs: tuple
+    _bounds: np.ndarray
+    _signs: np.ndarray
+
+    @property
+    def t0(self) -> float:  # type: ignore[override]
+        return float(self._bounds[0])
+
+    @property
+    def tf(self) -> float:  # type: ignore[override]
+        return float(self._bounds[-1])
+
+    @property
+    def degree(self) -> int:
+        return max(spl.k for spl in self.legs)
+
+    def flag(self, t, order: int = 2) -> np.ndarray:
+        """Values and derivatives at ``t``, shape ``t.shape + (2, order + 1)``."""
+        if order < 0:
+            raise ValueError(f"order must be >= 0, got {order}")
+        t = np.asarray(t, dtype=float)
+        tc = np.clip(t, self.t0, self.tf)
+        seg = self._segment(tc)
+        out = np.zeros(t.shape + (2, order + 1))
+        for i, spl in enumerate(self.legs):
+            m = seg == i
+            if not np.any(m):
+                continue
+            ti = tc[m]
+            for k in range(min(order, spl.k) + 1):
+                out[m, :, k] = spl(ti, nu=k)
+        return out
+
+    def stretched(self, factor: float) -> WaypointPath:
+        """The same route driven ``factor`` times slower."""
+        k = check_positive("factor", factor)
+        t0 = self.t0
+        return waypoints(self.points, (self.tf - t0) * k, times=t0 + (self.times - t0) * k,
+                         stop_at=self.stop_at, t0=0.0, _headings=self._headings)
+
+    _headings: tuple = field(default=(None, None), repr=False)
+
+
+def _inverse_smooth_step(frac: np.ndarray) -> np.ndarray:
+    """``tau`` with ``s(tau) = frac`` (the quintic smooth step is increasing on [0, 1])."""
+    tau = np.linspace(0.0, 1.0, 20001)
+    return np.interp(frac, smooth_step(tau, 0)[..., 0], tau)
+
+
+def _leg_spline(tk, pk, start_jerk=None, end_jerk=None):
+    from scipy.interpolate import make_interp_spline
+
+    zero = np.zeros(2)
+    left = [(1, zero), (2, zero)]
+    right = [(1, zero), (2, zero)]
+    k = 5
+    if start_jerk is not None or end_jerk is not None:
+        k = 7
+        left.append((3, zero if start_jerk is None else start_jerk))
+        right.append((3, zero if end_jerk is None else end_jerk))
+    return make_interp_spline(tk, pk, k=k, bc_type=(left, right))
+
+
+def _end_direction(spl, t, end: bool) -> np.ndarray:
+    """Unit direction of travel at a rest end of a leg (first non-zero derivative)."""
+    for k in range(1, spl.k + 1):
+        d = np.asarray(spl(t, nu=k), dtype=float)
+        n = float(np.hypot(*d))
+        if n > 1e-12:
+            return ((-1.0) ** (k - 1) if end else 1.0) * d / n
+    return np.zeros(2)
+
+
+def waypoints(points, duration: float, *, times=None, stop_at=(), start_heading=None,
+              goal_heading=None, t0: float = 0.0, _headings=None) -> WaypointPath:
+    """A route through ``points`` in order, at rest at both ends and at ``stop_at``.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2), n >= 2
+        Waypoints, m; consecutive points must differ.
+    duration : float
+        s, > 0.
+    times : array_like, shape (n,), optional
+        Arrival times relative to the start, strictly increasing, first 0,
+        last ``duration``. Default: each leg (between rest points) takes a share
+        of ``duration`` proportional to its chord length, and inside a leg the
+        points are reached when a rest-to-rest quintic timing along the chord
+        length would reach them.
+    stop_at : sequence of int
+        Interior indices (1 .. n - 2) where the robot comes to rest. A leg that
+        leaves a stop against the arrival direction is driven backwards with
+        the heading kept (a cusp).
+    start_heading, goal_heading : float, optional
+        Heading (rad) at the start and at the goal, at rest.
+
+    Examples
+    --------
+    >>> w = waypoints([[0, 0], [1, 0], [0.4, 0.0]], 12.0, stop_at=[1])
+    >>> w.direction(np.array([1.0, 11.0])).tolist()
+    [1.0, -1.0]
+    """
+    P = np.asarray(points, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 2 or not np.all(np.isfinite(P)):
+        raise ValueError(
+            f"points must be a list of [x, y] pairs of finite numbers (m), got {points!r}")
+    n = len(P)
+    if n < 2:
+        raise ValueError(f"points must hold at least 2 waypoints, got {n}")
+    chords = np.hypot(*np.diff(P, axis=0).T)
+    if np.any(chords <= 1e-9):
+        i = int(np.argmax(chords <= 1e-9))
+        raise ValueError(
+            f"points[{i}] and points[{i + 1}] coincide: consecutive waypoints must differ")
+    T = check_positive("duration (s)", duration)
+    stops = []
+    for s in stop_at:
+        if isinstance(s, bool) or not isinstance(s, int | np.integer):
+            raise ValueError(f"stop_at must hold integer indices, got {s!r}")
+        if not 1 <= int(s) <= n - 2:
+            raise ValueError(
+                f"stop_at index {int(s)} is not an interior waypoint (accepted 1 .. {n - 2}; "
+                "the ends are always rest points)"
+            )
+        stops.append(int(s))
+    if len(set(stops)) != len(stops):
+        raise ValueError(f"stop_at must not repeat an index, got {list(stop_at)}")
+    stops = sorted(stops)
+    rests = [0] + stops + [n - 1]
+    if times is None:
+        cum = np.concatenate([[0.0], np.cumsum(chords)])
+        tk = np.empty(n)
+        total = cum[-1]
+        for a, b in zip(rests[:-1], rests[1:], strict=True):
+            ta, tb = T * cum[a] / total, T * cum[b] / total
+            frac = (cum[a: b + 1] - cum[a]) / (cum[b] - cum[a])
+            tk[a: b + 1] = ta + (tb - ta) * _inverse_smooth_step(frac)
+        tk[0], tk[-1] = 0.0, T
+    else:
+        tk = np.asarray(times, dtype=float)
+        if tk.shape != (n,) or not np.all(np.isfinite(tk)):
+            raise ValueError(f"times must hold {n} finite numbers (one per point), got {times!r}")
+        if np.any(np.diff(tk) <= 0):
+            raise ValueError(f"times must be strictly increasing, got {tk.tolist()}")
+        if tk[0] != 0.0 or not math.isclose(tk[-1], T, rel_tol=1e-12, abs_tol=1e-12):
+            raise ValueError(f"times must start at 0 and end at duration = {T:g} s, got "
+                             f"{tk[0]:g} .. {tk[-1]:g}")
+        tk = tk.copy()
+        tk[-1] = T
+    tk = tk + float(t0)
+    if _headings is not None:
+        start_heading, goal_heading = _headings
+
+    def jerk_along(h, a, b):
+        L = float(np.sum(chords[a:b]))
+        j = 60.0 * L / (tk[b] - tk[a]) ** 3
+        return j * np.array([math.cos(h), math.sin(h)])
+
+    legs = []
+    signs = []
+    prev_dir = None
+    for i, (a, b) in enumerate(zip(rests[:-1], rests[1:], strict=True)):
+        sj = None if (i > 0 or start_heading is None) else jerk_along(
+            check_finite("start_heading (rad)", start_heading), a, b)
+        last = i == len(rests) - 2
+        ej = None
+        if last and goal_heading is not None:
+            # arriving at rest along h: velocity ~ F''' (t - tf)^2 / 2, so F''' points along h
+            ej = jerk_along(check_finite("goal_heading (rad)", goal_heading), a, b)
+        spl = _leg_spline(tk[a: b + 1], P[a: b + 1], sj, ej)
+        sign = 1.0
+        if prev_dir is not None:
+            out_dir = _end_direction(spl, tk[a], end=False)
+            if float(out_dir @ prev_dir) < 0:  # a cusp: back up (or resume forward), heading kept
+                sign = -signs[-1]
+                spl = _leg_spline(tk[a: b + 1], P[a: b + 1], -jerk_along(0.0, a, b)[0]
+                                  * prev_dir, ej)
+            else:
+                sign = signs[-1]
+        legs.append(spl)
+        signs.append(sign)
+        prev_dir = _end_direction(spl, tk[b], end=True)
+    bounds = tk[rests]
+    return WaypointPath(P.copy(), tk, tuple(stops), tuple(legs), bounds, np.array(signs),
+                        (start_heading, goal_heading))
+
+
+# --- dispatch for plans that may be plain polynomials --------------------------------------
+
+
+def path_direction(path, t) -> np.ndarray:
+    """Driving sign of ``path`` at ``t`` (+1 for a :class:`PolynomialTrajectory`)."""
+    if hasattr(path, "direction") and callable(path.direction):
+        return path.direction(t)
+    return np.ones(np.shape(t))
+
+
+def path_stopping(path, t) -> np.ndarray:
+    """Where the plan is coming to rest (a polynomial: only at and after ``tf``)."""
+    if hasattr(path, "stopping") and callable(path.stopping):
+        return path.stopping(t)
+    return np.asarray(t, dtype=float) >= path.tf
+
+
+def guard_direction(path, t) -> np.ndarray:
+    """The direction the tracking law's start-up guard keeps at ``t`` (0: free).
+
+    For a :class:`~flatlab.trajectory.PolynomialTrajectory`: +1 in the first
+    half of ``[t0, tf]``, 0 afterwards (the motion comes to rest there).
+    """
+    if hasattr(path, "guard_direction") and callable(path.guard_direction):
+        return path.guard_direction(t)
+    t = np.asarray(t, dtype=float)
+    mid = 0.5 * (path.t0 + path.tf)
+    return np.where((t >= path.t0) & (t < mid), 1.0, 0.0)
+
+
+def path_feasibility(path, params: RobotParams | None = None, **kwargs):
+    """:func:`flatlab.trajectory.feasibility` of any path (per-segment direction respected)."""
+    from .trajectory import feasibility
+
+    return feasibility(path, params, **kwargs)
