@@ -20,19 +20,25 @@ Construction
   (chain rule in truncated Taylor arithmetic). On a straight segment the same
   construction is exactly the paper's quintic.
 - :func:`waypoints` fits, on each leg between rest points (the ends and the
-  ``stop_at`` indices), an interpolating quintic spline in time
-  (``scipy.interpolate.make_interp_spline(k=5)``) with zero velocity and
-  acceleration at both ends of the leg; a prescribed heading at a rest end (the
-  path's ``start_heading`` / ``goal_heading``, or the heading kept through a
-  cusp) adds a jerk condition along it and raises that leg to ``k = 7``.
+  ``stop_at`` indices), an interpolating spline in time
+  (``scipy.interpolate.make_interp_spline``). A first quintic fit (``k = 5``,
+  zero velocity and acceleration at both ends) gives the direction the leg
+  naturally leaves and arrives in; the leg is then fitted with ``k = 11`` and, at
+  both rest ends, a jerk along the end direction (the path's ``start_heading`` /
+  ``goal_heading`` where given) and zero 4th and 5th derivatives. Near a rest end
+  the velocity is then ``J d (t - t_end)^2 / 2`` plus terms of order 5: the heading has settled
+  to ``d`` before the speed drops below the tracking law's guard speed, below
+  which the law no longer turns the robot.
 
 Driving direction
 -----------------
-At a ``stop_at`` point the robot is at rest. If the next leg leaves against the
-arrival direction of travel (negative dot product of the departure and arrival
-velocity directions), it is driven in the opposite sense from the previous leg:
-the robot backs up with its heading kept (a cusp, not a U-turn) and the leg
-leaves exactly along the line of arrival. ``direction(t)`` is +1 on forward legs
+At a ``stop_at`` point the robot is at rest, and the flat law cannot turn a
+robot at rest: every leg leaving a stop does so along the line of arrival (its
+jerk condition), so the heading is kept through the stop. If the leg
+would leave against the arrival direction of travel (negative dot product of its
+unconstrained departure and the arrival velocity directions), it is driven in
+the opposite sense from the previous leg: the robot backs up with its heading
+kept (a cusp, not a U-turn). ``direction(t)`` is +1 on forward legs
 and -1 on reversed ones; :meth:`state` returns ``theta`` and the signed ``v``
 accordingly (``theta = atan2(F') + pi`` and ``v = -|F'|`` on a reversed leg).
 """
@@ -190,8 +196,10 @@ class SegmentedPath:
         flag = self.flag(t, max(self.degree, 2))
         sign = direction * self.direction(t)
         tol = 1e-9 * self.speed_scale
-        theta = heading_jet(flag[..., 0, :], flag[..., 1, :], rest_tol=tol,
-                            stopping=self.stopping(t))[..., 0]
+        with np.errstate(over="ignore", invalid="ignore"):  # only the heading itself is used
+            theta = heading_jet(
+                flag[..., 0, :], flag[..., 1, :], rest_tol=tol, stopping=self.stopping(t)
+            )[..., 0]
         theta = np.where(sign < 0, np.pi - np.mod(np.pi - (theta + np.pi), 2 * np.pi), theta)
         d1, d2 = flag[..., :, 1], flag[..., :, 2]
         speed = np.hypot(d1[..., 0], d1[..., 1])
@@ -269,8 +277,15 @@ class CurvePath(SegmentedPath):
     def stretched(self, factor: float) -> CurvePath:
         """The same curve traversed ``factor`` times slower."""
         k = check_positive("factor", factor)
-        return CurvePath(self.kind, self.center, self.scale, self.start_angle, self.sweep,
-                         self.t0, self.t0 + k * self.duration)
+        return CurvePath(
+            self.kind,
+            self.center,
+            self.scale,
+            self.start_angle,
+            self.sweep,
+            self.t0,
+            self.t0 + k * self.duration,
+        )
 
 
 def _check_point(value, name: str) -> tuple[float, float]:
@@ -280,9 +295,16 @@ def _check_point(value, name: str) -> tuple[float, float]:
     return float(p[0]), float(p[1])
 
 
-def circle(center=(0.0, 0.0), radius: float = 0.5, duration: float = 20.0, *, laps: float = 1.0,
-           start_angle: float = -math.pi / 2, direction: str = "ccw", t0: float = 0.0
-           ) -> CurvePath:
+def circle(
+    center=(0.0, 0.0),
+    radius: float = 0.5,
+    duration: float = 20.0,
+    *,
+    laps: float = 1.0,
+    start_angle: float = -math.pi / 2,
+    direction: str = "ccw",
+    t0: float = 0.0,
+) -> CurvePath:
     """A circle of ``radius`` about ``center``, ``laps`` times, rest to rest in ``duration``.
 
     The robot starts at angle ``start_angle`` on the circle (default ``-pi/2``,
@@ -307,8 +329,14 @@ def circle(center=(0.0, 0.0), radius: float = 0.5, duration: float = 20.0, *, la
     return CurvePath("circle", center, r, a0, sweep, float(t0), float(t0) + T)
 
 
-def lemniscate(center=(0.0, 0.0), size: float = 0.6, duration: float = 30.0, *, laps: float = 1.0,
-               t0: float = 0.0) -> CurvePath:
+def lemniscate(
+    center=(0.0, 0.0),
+    size: float = 0.6,
+    duration: float = 30.0,
+    *,
+    laps: float = 1.0,
+    t0: float = 0.0,
+) -> CurvePath:
     """A figure-eight (Gerono's lemniscate) through ``center``, x spanning ``center +- size``.
 
     ``p(a) = center + size (sin a, sin(2a) / 2)`` for ``a`` from 0 to
@@ -371,8 +399,14 @@ class WaypointPath(SegmentedPath):
         """The same route driven ``factor`` times slower."""
         k = check_positive("factor", factor)
         t0 = self.t0
-        return waypoints(self.points, (self.tf - t0) * k, times=t0 + (self.times - t0) * k,
-                         stop_at=self.stop_at, t0=0.0, _headings=self._headings)
+        return waypoints(
+            self.points,
+            (self.tf - t0) * k,
+            times=t0 + (self.times - t0) * k,
+            stop_at=self.stop_at,
+            t0=0.0,
+            _headings=self._headings,
+        )
 
     _headings: tuple = field(default=(None, None), repr=False)
 
@@ -384,6 +418,11 @@ def _inverse_smooth_step(frac: np.ndarray) -> np.ndarray:
 
 
 def _leg_spline(tk, pk, start_jerk=None, end_jerk=None):
+    """Interpolating spline of one rest-to-rest leg.
+
+    Without jerks: ``k = 5`` with zero velocity and acceleration at both ends.
+    With them: ``k = 11``, also the given jerk and zero 4th and 5th derivatives at both ends.
+    """
     from scipy.interpolate import make_interp_spline
 
     zero = np.zeros(2)
@@ -391,9 +430,9 @@ def _leg_spline(tk, pk, start_jerk=None, end_jerk=None):
     right = [(1, zero), (2, zero)]
     k = 5
     if start_jerk is not None or end_jerk is not None:
-        k = 7
-        left.append((3, zero if start_jerk is None else start_jerk))
-        right.append((3, zero if end_jerk is None else end_jerk))
+        k = 11
+        left += [(3, zero if start_jerk is None else start_jerk), (4, zero), (5, zero)]
+        right += [(3, zero if end_jerk is None else end_jerk), (4, zero), (5, zero)]
     return make_interp_spline(tk, pk, k=k, bc_type=(left, right))
 
 
@@ -407,8 +446,17 @@ def _end_direction(spl, t, end: bool) -> np.ndarray:
     return np.zeros(2)
 
 
-def waypoints(points, duration: float, *, times=None, stop_at=(), start_heading=None,
-              goal_heading=None, t0: float = 0.0, _headings=None) -> WaypointPath:
+def waypoints(
+    points,
+    duration: float,
+    *,
+    times=None,
+    stop_at=(),
+    start_heading=None,
+    goal_heading=None,
+    t0: float = 0.0,
+    _headings=None,
+) -> WaypointPath:
     """A route through ``points`` in order, at rest at both ends and at ``stop_at``.
 
     Parameters
@@ -439,7 +487,8 @@ def waypoints(points, duration: float, *, times=None, stop_at=(), start_heading=
     P = np.asarray(points, dtype=float)
     if P.ndim != 2 or P.shape[1] != 2 or not np.all(np.isfinite(P)):
         raise ValueError(
-            f"points must be a list of [x, y] pairs of finite numbers (m), got {points!r}")
+            f"points must be a list of [x, y] pairs of finite numbers (m), got {points!r}"
+        )
     n = len(P)
     if n < 2:
         raise ValueError(f"points must hold at least 2 waypoints, got {n}")
@@ -447,7 +496,8 @@ def waypoints(points, duration: float, *, times=None, stop_at=(), start_heading=
     if np.any(chords <= 1e-9):
         i = int(np.argmax(chords <= 1e-9))
         raise ValueError(
-            f"points[{i}] and points[{i + 1}] coincide: consecutive waypoints must differ")
+            f"points[{i}] and points[{i + 1}] coincide: consecutive waypoints must differ"
+        )
     T = check_positive("duration (s)", duration)
     stops = []
     for s in stop_at:
@@ -469,8 +519,8 @@ def waypoints(points, duration: float, *, times=None, stop_at=(), start_heading=
         total = cum[-1]
         for a, b in zip(rests[:-1], rests[1:], strict=True):
             ta, tb = T * cum[a] / total, T * cum[b] / total
-            frac = (cum[a: b + 1] - cum[a]) / (cum[b] - cum[a])
-            tk[a: b + 1] = ta + (tb - ta) * _inverse_smooth_step(frac)
+            frac = (cum[a : b + 1] - cum[a]) / (cum[b] - cum[a])
+            tk[a : b + 1] = ta + (tb - ta) * _inverse_smooth_step(frac)
         tk[0], tk[-1] = 0.0, T
     else:
         tk = np.asarray(times, dtype=float)
@@ -479,8 +529,9 @@ def waypoints(points, duration: float, *, times=None, stop_at=(), start_heading=
         if np.any(np.diff(tk) <= 0):
             raise ValueError(f"times must be strictly increasing, got {tk.tolist()}")
         if tk[0] != 0.0 or not math.isclose(tk[-1], T, rel_tol=1e-12, abs_tol=1e-12):
-            raise ValueError(f"times must start at 0 and end at duration = {T:g} s, got "
-                             f"{tk[0]:g} .. {tk[-1]:g}")
+            raise ValueError(
+                f"times must start at 0 and end at duration = {T:g} s, got {tk[0]:g} .. {tk[-1]:g}"
+            )
         tk = tk.copy()
         tk[-1] = T
     tk = tk + float(t0)
@@ -492,33 +543,50 @@ def waypoints(points, duration: float, *, times=None, stop_at=(), start_heading=
         j = 60.0 * L / (tk[b] - tk[a]) ** 3
         return j * np.array([math.cos(h), math.sin(h)])
 
+    def unit(h):
+        return np.array([math.cos(h), math.sin(h)])
+
     legs = []
     signs = []
     prev_dir = None
     for i, (a, b) in enumerate(zip(rests[:-1], rests[1:], strict=True)):
-        sj = None if (i > 0 or start_heading is None) else jerk_along(
-            check_finite("start_heading (rad)", start_heading), a, b)
-        last = i == len(rests) - 2
-        ej = None
-        if last and goal_heading is not None:
-            # arriving at rest along h: velocity ~ F''' (t - tf)^2 / 2, so F''' points along h
-            ej = jerk_along(check_finite("goal_heading (rad)", goal_heading), a, b)
-        spl = _leg_spline(tk[a: b + 1], P[a: b + 1], sj, ej)
+        tl, pl = tk[a : b + 1], P[a : b + 1]
+        base = _leg_spline(tl, pl)  # unconstrained quintic: where the leg wants to go
         sign = 1.0
         if prev_dir is not None:
-            out_dir = _end_direction(spl, tk[a], end=False)
-            if float(out_dir @ prev_dir) < 0:  # a cusp: back up (or resume forward), heading kept
-                sign = -signs[-1]
-                spl = _leg_spline(tk[a: b + 1], P[a: b + 1], -jerk_along(0.0, a, b)[0]
-                                  * prev_dir, ej)
-            else:
-                sign = signs[-1]
+            # Leaving a stop the heading is kept (the flat law cannot turn a robot at rest).
+            # Against the arrival direction the leg is a cusp: driven in the other sense,
+            # leaving backwards along the line of arrival; otherwise forwards along it.
+            cusp = float(_end_direction(base, tl[0], end=False) @ prev_dir) < 0
+            sign = -signs[-1] if cusp else signs[-1]
+            d0 = -prev_dir if cusp else prev_dir
+        elif start_heading is not None:
+            d0 = unit(check_finite("start_heading (rad)", start_heading))
+        else:
+            d0 = _end_direction(base, tl[0], end=False)
+        if i == len(rests) - 2 and goal_heading is not None:
+            d1 = unit(check_finite("goal_heading (rad)", goal_heading))
+        else:
+            d1 = _end_direction(base, tl[-1], end=True)
+        # Rest ends along d: velocity ~ J d (t - t_end)^2 / 2 + O(|t - t_end|^5), so the heading
+        # has settled to d while the speed is still above the law's guard speed.
+        # Jerk magnitudes: the unconstrained fit's own (the quintic's 60 L / T^3 if nil).
+        J = 60.0 * float(np.sum(chords[a:b])) / (tl[-1] - tl[0]) ** 3
+        j0, j1 = (float(np.hypot(*base(tq, nu=3))) or J for tq in (tl[0], tl[-1]))
+        spl = _leg_spline(tl, pl, j0 * d0, j1 * d1)
         legs.append(spl)
         signs.append(sign)
-        prev_dir = _end_direction(spl, tk[b], end=True)
+        prev_dir = _end_direction(spl, tl[-1], end=True)
     bounds = tk[rests]
-    return WaypointPath(P.copy(), tk, tuple(stops), tuple(legs), bounds, np.array(signs),
-                        (start_heading, goal_heading))
+    return WaypointPath(
+        P.copy(),
+        tk,
+        tuple(stops),
+        tuple(legs),
+        bounds,
+        np.array(signs),
+        (start_heading, goal_heading),
+    )
 
 
 # --- dispatch for plans that may be plain polynomials --------------------------------------

@@ -25,7 +25,6 @@ from .simulate import (
     simulate_formation,
 )
 from .tracking import ControllerConfig, FlatGains
-from .trajectory import rest_to_rest
 
 __all__ = [
     "DEFAULT_DT",
@@ -46,13 +45,7 @@ def _gains(spec) -> FlatGains:
 
 def scenario_formation(sc) -> Formation:
     """The :class:`~flatlab.formation.Formation` a scenario describes."""
-    traj = rest_to_rest(
-        sc.leader.start,
-        sc.leader.goal,
-        sc.duration,
-        heading0=sc.leader.start_heading,
-        headingf=sc.leader.goal_heading,
-    )
+    traj = sc.leader.trajectory(sc.duration)
     followers = [
         Follower(f.name, f.distance, f.bearing, _gains(f.gains), leader=f.leader)
         for f in sc.followers

@@ -55,6 +55,7 @@ __all__ = [
     "ScenarioError",
     "GainSpec",
     "LeaderSpec",
+    "LEADER_PATHS",
     "FollowerSpec",
     "FormationSpec",
     "ControllerSpec",
@@ -170,48 +171,189 @@ class GainSpec:
             object.__setattr__(self, name, pair)
 
 
+#: ``[leader] path`` kinds and the keys each accepts besides name, path, gains, initial.
+LEADER_PATHS: Mapping[str, tuple[str, ...]] = {
+    "rest_to_rest": ("start", "goal", "start_heading", "goal_heading"),
+    "waypoints": ("points", "times", "stop_at", "start_heading", "goal_heading"),
+    "circle": ("center", "radius", "laps", "start_angle", "direction"),
+    "lemniscate": ("center", "size", "laps"),
+}
+_LEADER_REQUIRED: Mapping[str, tuple[str, ...]] = {
+    "rest_to_rest": ("start", "goal"),
+    "waypoints": ("points",),
+    "circle": ("center", "radius"),
+    "lemniscate": ("center", "size"),
+}
+_LEADER_PATH_KEYS = ("start", "goal", "start_heading", "goal_heading", "points", "times",
+                     "stop_at", "center", "radius", "laps", "start_angle", "direction", "size")
+
+
 @dataclass(frozen=True)
 class LeaderSpec:
-    """The leader: a rest-to-rest quintic manoeuvre from ``start`` to ``goal``.
+    """The leader and its planned path (``path``: one of :data:`LEADER_PATHS`).
 
-    All parameters but ``name`` are keyword-only.
+    All parameters but ``name`` are keyword-only. Each path kind takes its own
+    keys (a key of another kind is an error); unset optional keys are ``None``
+    and take the defaults listed.
 
     Parameters
     ----------
     name : str, default "leader"
         Robot name (non-empty, unique in the scenario).
-    start, goal : tuple of 2 floats
-        Start and goal positions ``[x, y]``, m.
+    path : str, default "rest_to_rest"
+        ``"rest_to_rest"`` (the paper's quintic), ``"waypoints"``, ``"circle"`` or
+        ``"lemniscate"`` (:mod:`flatlab.paths`).
     gains : GainSpec
         Tracking gains.
     initial : tuple of 3 floats or None
         Actual start pose ``[x, y, theta]`` (m, m, rad); ``None`` starts the robot
         on its reference.
+    start, goal : tuple of 2 floats
+        rest_to_rest: start and goal positions ``[x, y]``, m (required).
     start_heading, goal_heading : float or None
-        Headings (rad) at the rest points. Without them the trajectory is the
-        straight-line quintic of the paper's eq. (23); with either, a degree-7
-        polynomial that leaves/arrives along the given heading
+        rest_to_rest and waypoints: headings (rad) at the rest ends. For
+        rest_to_rest, without them the trajectory is the straight-line quintic
+        of the paper's eq. (23); with either, a degree-7 polynomial that
+        leaves/arrives along the given heading
         (:func:`flatlab.trajectory.rest_to_rest`).
+    points : tuple of [x, y] pairs
+        waypoints: at least 2, consecutive ones distinct (required).
+    times : tuple of floats or None
+        waypoints: arrival time of each point, s, strictly increasing from 0 to
+        the scenario's duration (default: by arc length).
+    stop_at : tuple of int or None
+        waypoints: interior indices (1 .. n - 2) where the leader comes to rest.
+    center : tuple of 2 floats
+        circle, lemniscate: centre, m (required).
+    radius : float
+        circle: m, > 0 (required).
+    size : float
+        lemniscate: half-width along x, m, > 0 (required).
+    laps : float or None
+        circle, lemniscate: > 0, default 1.
+    start_angle : float or None
+        circle: where on the circle the leader starts, rad, default -pi/2 (the bottom).
+    direction : str or None
+        circle: ``"ccw"`` (default) or ``"cw"``.
     """
 
     name: str = "leader"
     _: KW_ONLY
-    start: tuple[float, float]
-    goal: tuple[float, float]
     gains: GainSpec
+    path: str = "rest_to_rest"
+    start: tuple[float, float] | None = None
+    goal: tuple[float, float] | None = None
     initial: tuple[float, float, float] | None = None
     start_heading: float | None = None
     goal_heading: float | None = None
+    points: tuple[tuple[float, float], ...] | None = None
+    times: tuple[float, ...] | None = None
+    stop_at: tuple[int, ...] | None = None
+    center: tuple[float, float] | None = None
+    radius: float | None = None
+    size: float | None = None
+    laps: float | None = None
+    start_angle: float | None = None
+    direction: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "name", _name(self.name, "name"))
-        object.__setattr__(self, "start", _vector(self.start, "start", ("x", "y"), ("m", "m")))
-        object.__setattr__(self, "goal", _vector(self.goal, "goal", ("x", "y"), ("m", "m")))
+        kind = _choice(self.path, "path", tuple(LEADER_PATHS))
         _instance(self.gains, GainSpec, "gains")
         object.__setattr__(self, "initial", _pose(self.initial, "initial"))
-        for key in ("start_heading", "goal_heading"):
+        allowed = LEADER_PATHS[kind]
+        for key in _LEADER_PATH_KEYS:
+            if getattr(self, key) is not None and key not in allowed:
+                owners = [k for k, keys in LEADER_PATHS.items() if key in keys]
+                _fail(key, f"is a key of path = {' / '.join(map(repr, owners))}, not of path = "
+                           f"{kind!r} (its keys: {', '.join(allowed)})")
+        for key in _LEADER_REQUIRED[kind]:
+            if getattr(self, key) is None:
+                _fail(key, f"missing required key for path = {kind!r} ({_LEADER_KEYS[key][1]})")
+        for key in ("start", "goal", "center"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _vector(getattr(self, key), key, ("x", "y"),
+                                                      ("m", "m")))
+        for key in ("start_heading", "goal_heading", "start_angle"):
             if getattr(self, key) is not None:
                 object.__setattr__(self, key, _real(getattr(self, key), key, unit="rad"))
+        for key, unit in (("radius", "m"), ("size", "m"), ("laps", "")):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _real(getattr(self, key), key, lo=0.0,
+                                                    unit=unit or "laps"))
+        if self.direction is not None:
+            _choice(self.direction, "direction", ("ccw", "cw"))
+        if self.points is not None:
+            object.__setattr__(self, "points", _points(self.points, "points"))
+        if self.times is not None:
+            times = self.times
+            if isinstance(times, (str, bytes, Mapping)) or not hasattr(times, "__len__"):
+                _fail("times", f"must be an array of numbers in s, got {_describe(times)}")
+            times = tuple(_real(v, f"times[{i}]", unit="s") for i, v in enumerate(times))
+            n = len(self.points)
+            if len(times) != n:
+                _fail("times", f"must hold one time per point ({n}), got {len(times)}")
+            if times[0] != 0.0:
+                _fail("times", f"must start at 0 s, got {_fmt(times[0])}")
+            for i in range(1, n):
+                if times[i] <= times[i - 1]:
+                    _fail(f"times[{i}]", f"must be greater than times[{i - 1}] = "
+                                         f"{_fmt(times[i - 1])} s (strictly increasing), got "
+                                         f"{_fmt(times[i])}")
+            object.__setattr__(self, "times", times)
+        if self.stop_at is not None:
+            object.__setattr__(self, "stop_at", _stops(self.stop_at, len(self.points)))
+
+    def trajectory(self, duration: float):
+        """The planned path over ``duration`` s (a polynomial or a :mod:`flatlab.paths` path)."""
+        from . import paths
+        from .trajectory import rest_to_rest
+
+        if self.path == "rest_to_rest":
+            return rest_to_rest(self.start, self.goal, duration, heading0=self.start_heading,
+                                headingf=self.goal_heading)
+        if self.path == "waypoints":
+            return paths.waypoints(self.points, duration, times=self.times,
+                                   stop_at=self.stop_at or (), start_heading=self.start_heading,
+                                   goal_heading=self.goal_heading)
+        laps = 1.0 if self.laps is None else self.laps
+        if self.path == "circle":
+            return paths.circle(self.center, self.radius, duration, laps=laps,
+                                start_angle=-math.pi / 2 if self.start_angle is None
+                                else self.start_angle,
+                                direction=self.direction or "ccw")
+        return paths.lemniscate(self.center, self.size, duration, laps=laps)
+
+
+def _points(value: Any, key: str) -> tuple[tuple[float, float], ...]:
+    """At least 2 ``[x, y]`` waypoints, consecutive ones distinct."""
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+        _fail(key, f"must be an array of [x, y] points in m, got {_describe(value)}")
+    pts = tuple(_vector(p, f"{key}[{i}]", ("x", "y"), ("m", "m")) for i, p in enumerate(value))
+    if len(pts) < 2:
+        _fail(key, f"must hold at least 2 points [x, y], got {len(pts)}")
+    for i in range(1, len(pts)):
+        if math.hypot(pts[i][0] - pts[i - 1][0], pts[i][1] - pts[i - 1][1]) <= 1e-9:
+            _fail(f"{key}[{i}]", f"repeats {key}[{i - 1}] = {list(pts[i])}: consecutive points "
+                                 "must differ")
+    return pts
+
+
+def _stops(value: Any, n: int) -> tuple[int, ...]:
+    """Interior waypoint indices ``1 .. n - 2``, distinct."""
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+        _fail("stop_at", f"must be an array of waypoint indices, got {_describe(value)}")
+    out = []
+    for i, s in enumerate(value):
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral):
+            _fail(f"stop_at[{i}]", f"must be an integer index, got {_describe(s)}")
+        if not 1 <= int(s) <= n - 2:
+            _fail(f"stop_at[{i}]", f"must be an interior point index in [1, {n - 2}] (the ends "
+                                   f"are always rest points), got {int(s)}")
+        if int(s) in out:
+            _fail(f"stop_at[{i}]", f"repeats index {int(s)}")
+        out.append(int(s))
+    return tuple(sorted(out))
 
 
 @dataclass(frozen=True)
@@ -708,7 +850,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
     """
     with _located(source, ""):
         top = _table(data, "", _TOP_KEYS)
-        leader = _parse_leader(top["leader"])
+        leader = _parse_leader(top["leader"], top.get("duration"))
         followers = _parse_followers(top.get("followers", []), leader.name)
         formation = _parse_simple(top.get("formation", {}), "formation", FormationSpec)
         controller = _parse_simple(top.get("controller", {}), "controller", ControllerSpec)
@@ -768,12 +910,22 @@ _GAIN_TEXT = "a table { x = [rho0, rho1], y = [rho0, rho1] } with all gains > 0"
 _POSE_TEXT = "an array of 3 numbers [x, y, theta] in m, m, rad"
 _LEADER_KEYS: _Schema = {
     "name": (False, "a non-empty string"),
-    "start": (True, "an array of 2 numbers [x, y] in m"),
-    "goal": (True, "an array of 2 numbers [x, y] in m"),
+    "path": (False, "one of 'rest_to_rest' (default), 'waypoints', 'circle', 'lemniscate'"),
+    "start": (False, "an array of 2 numbers [x, y] in m"),
+    "goal": (False, "an array of 2 numbers [x, y] in m"),
     "gains": (True, _GAIN_TEXT),
     "initial": (False, _POSE_TEXT),
     "start_heading": (False, "a number in rad (heading when leaving start at rest)"),
     "goal_heading": (False, "a number in rad (heading when arriving at goal at rest)"),
+    "points": (False, "an array of at least 2 points [x, y] in m"),
+    "times": (False, "one time per point in s, strictly increasing from 0 to duration"),
+    "stop_at": (False, "an array of interior point indices where the leader rests"),
+    "center": (False, "an array of 2 numbers [x, y] in m"),
+    "radius": (False, "a number in (0, inf) m"),
+    "size": (False, "a number in (0, inf) m (half-width along x)"),
+    "laps": (False, "a number in (0, inf)"),
+    "start_angle": (False, "a number in rad (where on the circle the path starts)"),
+    "direction": (False, "'ccw' or 'cw'"),
 }
 _FOLLOWER_KEYS: _Schema = {
     "name": (True, "a non-empty string, unique among the robots"),
@@ -832,12 +984,23 @@ _SIMPLE_SCHEMAS: dict[type, _Schema] = {
 }
 
 
-def _parse_leader(data: Any) -> LeaderSpec:
+def _parse_leader(data: Any, duration: Any = None) -> LeaderSpec:
     table = _table(data, "leader", _LEADER_KEYS)
     kwargs = dict(table)
     kwargs["gains"] = _parse_gains(table["gains"], "leader.gains")
     with _located(None, "leader"):
-        return LeaderSpec(**kwargs)
+        spec = LeaderSpec(**kwargs)
+        if _is_real(duration) and math.isfinite(duration) and duration > 0:
+            if spec.times is not None and not math.isclose(spec.times[-1], duration,
+                                                           rel_tol=1e-12, abs_tol=1e-12):
+                _fail(f"times[{len(spec.times) - 1}]", f"must equal duration = "
+                                                     f"{_fmt(float(duration))} s, got "
+                                                     f"{_fmt(spec.times[-1])}")
+            try:
+                spec.trajectory(float(duration))
+            except ValueError as err:  # what the planner itself rejects
+                _fail("path", f"cannot be planned: {err}")
+        return spec
 
 
 def _parse_followers(data: Any, leader_name: str) -> tuple[FollowerSpec, ...]:
