@@ -246,7 +246,7 @@ class TrackingResult:
 
 
 def _stack_references(trajectories, times: np.ndarray) -> np.ndarray:
-    if isinstance(trajectories, PolynomialTrajectory):
+    if hasattr(trajectories, "flag"):
         return trajectories.flag(times, 2)
     return np.stack([tr.flag(times, 2) for tr in trajectories], axis=-3)
 
@@ -291,7 +291,7 @@ def simulate_tracking(
         raise ValueError(f"direction must be 1 (forward) or -1 (reverse), got {direction!r}")
     plant = Plant(plant) if isinstance(plant, str) else plant
     config = ControllerConfig() if config is None else config
-    single = isinstance(trajectory, PolynomialTrajectory)
+    single = hasattr(trajectory, "flag")  # one plan (a polynomial or a flatlab.paths path)
     trajs = [trajectory] if single else list(trajectory)
     glist = [gains] * len(trajs) if isinstance(gains, FlatGains) else list(gains)
     if len(glist) != len(trajs):
