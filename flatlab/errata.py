@@ -353,9 +353,23 @@ def settling_time(gains, *, tol: float = 0.02, horizon: float = 60.0) -> float:
 
 @lru_cache(maxsize=4)
 def _paper_run(bearing_frame: str = "leader", dt: float | None = None):
-    """The paper's closed loop from Table 2's start (``dt=None``: the simulator's default)."""
-    return simulate_formation(paper.formation(bearing_frame=bearing_frame),
-                              initial=paper.table2_initial_poses(), dt=dt)
+    """The paper's closed loop from Table 2's start (``dt=None``: the simulator's default).
+
+    The follower frame is run with the frozen approximation (reference at the measured
+    heading, its theta_i terms dropped, no start-up guard): the law this record has always
+    characterised. The complete follower-frame law converges from the same start
+    (:func:`flatlab.tracking.follower_frame_inputs`).
+    """
+    from dataclasses import replace
+
+    from .tracking import ControllerConfig
+
+    fm = paper.formation(bearing_frame=bearing_frame)
+    config = None
+    if bearing_frame == "follower":
+        fm = replace(fm, follower_frame_law="frozen")
+        config = ControllerConfig(v_floor=fm.v_floor, keep_direction=False)
+    return simulate_formation(fm, initial=paper.table2_initial_poses(), dt=dt, config=config)
 
 
 def _flat_accel_vs_delta(result, robot: int, target: int) -> float:
@@ -509,7 +523,8 @@ def _eq30_31() -> Erratum:
         "reference whose derivatives (11)-(12) follow from the leader's motion",
         "with theta_i1 in (31), follower 2's slot moves when only follower 1 turns "
         f"({moved:.3f} m for a 0.3 rad turn); simulating the paper's formation from Table 2's "
-        "start with each follower's own heading (bearing_frame='follower') leaves follower1 "
+        "start with each follower's own heading (bearing_frame='follower', frozen law: the "
+        "theta_i terms of (11)-(12) dropped) leaves follower1 "
         f"{ff.final_error[1]:.3f} m off its reference at 15 s, with the leader's heading all "
         f"errors are < 1 mm",
         ok, (30, 31), "equation",

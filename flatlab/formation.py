@@ -14,10 +14,13 @@ where ``theta`` is chosen by the bearing frame:
   parent's flat-output derivatives through :mod:`flatlab.jets`, one order being
   used up per link of a chain.
 - ``"follower"``: the follower's own heading, eq. (10) read literally. The
-  reference then depends on the follower's state and, through ``theta_i'``, on
-  its own control: an implicit definition. flatlab evaluates it with the
-  follower's measured heading and omits the terms in ``theta_i'`` and
-  ``theta_i''`` of eqs. (11)-(12), which would need the input being computed.
+  reference then depends on the follower's state and, through ``theta_i'`` and
+  ``theta_i''``, on its own control. The complete law
+  (:func:`flatlab.tracking.follower_frame_inputs`, the default) keeps those
+  terms of eqs. (11)-(12): ``omega`` becomes a controller state and the law solves
+  for ``(u_bar, omega')`` through a matrix of determinant ``l cos(phi)``.
+  ``follower_frame_law="frozen"`` is the older approximation that evaluates the
+  reference at the measured heading and drops them.
 
 The inverse of eq. (10) is ``l = |p_parent - p_i|``,
 ``phi = atan2(y_parent - y_i, x_parent - x_i) - theta``; the paper's eq. (9),
@@ -33,6 +36,7 @@ actual flat output), with the heading acceleration taken from the plan.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -47,6 +51,7 @@ from .trajectory import PolynomialTrajectory
 
 __all__ = [
     "BEARING_FRAMES",
+    "FOLLOWER_FRAME_LAWS",
     "REFERENCE_SOURCES",
     "Follower",
     "Formation",
@@ -56,6 +61,7 @@ __all__ = [
 ]
 
 BEARING_FRAMES = ("leader", "follower")
+FOLLOWER_FRAME_LAWS = ("complete", "frozen")
 REFERENCE_SOURCES = ("planned", "measured")
 
 
@@ -132,6 +138,14 @@ class Formation:
     leader_name : str
     v_floor : float
         Speed floor of the heading-rate regularisation near rest, m/s.
+    follower_frame_law : {"complete", "frozen"}
+        With ``bearing_frame="follower"``: ``"complete"`` (default) keeps the
+        follower's own ``theta_i'`` and ``theta_i''`` terms of eqs. (11)-(12)
+        (:func:`flatlab.tracking.follower_frame_inputs`; ``omega`` becomes a state,
+        kinematic plant); ``"frozen"`` evaluates eq. (10) at the measured heading and
+        drops them (the earlier approximation, kept for comparison: it does not
+        converge from Table 2's start). The complete law needs
+        ``|cos(bearing)| >= FOLLOWER_FRAME_MIN_COS`` for every follower.
     """
 
     trajectory: PolynomialTrajectory
@@ -141,6 +155,7 @@ class Formation:
     reference: str = "planned"
     leader_name: str = "leader"
     v_floor: float = 0.01
+    follower_frame_law: str = "complete"
     _order: tuple[int, ...] = field(init=False, repr=False)
     _ends_moving: tuple[bool, bool] = field(init=False, repr=False, compare=False)
 
@@ -155,6 +170,21 @@ class Formation:
                 f"reference must be one of {REFERENCE_SOURCES}, got {self.reference!r}"
             )
         check_positive("v_floor", self.v_floor)
+        if self.follower_frame_law not in FOLLOWER_FRAME_LAWS:
+            raise ValueError(f"follower_frame_law must be one of {FOLLOWER_FRAME_LAWS}, got "
+                             f"{self.follower_frame_law!r}")
+        if self.bearing_frame == "follower" and self.follower_frame_law == "complete":
+            from .tracking import FOLLOWER_FRAME_MIN_COS
+
+            for i, f in enumerate(self.followers):
+                if abs(math.cos(f.bearing)) < FOLLOWER_FRAME_MIN_COS:
+                    raise ValueError(
+                        f"followers[{i}].bearing: {f.name}'s bearing {f.bearing:g} rad has "
+                        f"|cos(bearing)| = {abs(math.cos(f.bearing)):.3g} < "
+                        f"{FOLLOWER_FRAME_MIN_COS}: with bearing_frame = 'follower' the law's "
+                        "matrix (determinant l cos(bearing)) is singular or near it; accepted "
+                        "|cos(bearing)| >= 0.1 (bearing within about 84 degrees of 0 or pi)"
+                    )
         names = [self.leader_name] + [f.name for f in self.followers]
         dup = {n for n, k in Counter(names).items() if k > 1}
         if dup:

@@ -492,6 +492,8 @@ def simulate_formation(
     if dt is None:
         dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
+    if formation.bearing_frame == "follower" and formation.follower_frame_law == "complete":
+        return _simulate_follower_frame(formation, t, initial, plant, config)
     x0 = formation_initial_state(formation, initial, plant.n_states)
     nb = x0.ndim - 2  # batch dims
     rho0 = formation.rho0
@@ -623,6 +625,105 @@ def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.nda
 
     h = heading_jet(jets[..., 0, :], jets[..., 1, :], v_floor=v_floor, stopping=stopping[:, None])
     return np.nan_to_num(h[..., 2]) if h.shape[-1] > 2 else np.zeros(h.shape[:-1])
+
+
+#: Bound on the complete follower-frame law's turn acceleration, in units of omega_max per s.
+_OMEGA_DOT_PER_OMEGA_MAX = 10.0
+
+
+def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams):
+    """``law(x, lead, sigma)`` of a formation in the follower frame with the complete law.
+
+    ``x`` is ``(..., robots, 5)`` = ``[x, y, theta, v, omega]`` (``omega`` the
+    followers' controller state), ``lead`` the leader's planned flag ``(..., 2, 3)``.
+    Returns ``(refs, u_bar, omega, omega_dot, guarded, clipped)``.
+    """
+    from .tracking import follower_frame_inputs
+
+    par = formation.parent
+    dist = np.nan_to_num(formation.distances)
+    bear = np.nan_to_num(formation.bearings)
+    rho0, rho1 = formation.rho0, formation.rho1
+    measured = formation.reference == "measured"
+    wmax = config.omega_max
+    wdmax = _OMEGA_DOT_PER_OMEGA_MAX * wmax
+
+    def law(x, lead, sigma=None):
+        shape = x.shape[:-1]
+        refs = np.empty(shape + (2, 3))
+        u, w, wd = np.empty(shape), np.empty(shape), np.zeros(shape)
+        guarded, clipped = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
+        inp, g, cl = tracking_inputs(x[..., 0, :4], lead, rho0[0], rho1[0], config, model, None,
+                                     None if sigma is None else sigma[..., 0])
+        refs[..., 0, :, :] = lead
+        u[..., 0], w[..., 0], guarded[..., 0], clipped[..., 0] = inp[..., 0], inp[..., 1], g, cl
+        for level in formation.levels[1:]:
+            p = par[level]
+            if measured:  # the parent's actual flag: p, v e_theta, u e_theta + v omega e_perp
+                xp, up, wp = x[..., p, :], u[..., p], w[..., p]
+                vp, cp, sp = xp[..., 3], np.cos(xp[..., 2]), np.sin(xp[..., 2])
+                src = np.stack([np.stack([xp[..., 0], vp * cp, up * cp - vp * wp * sp], -1),
+                                np.stack([xp[..., 1], vp * sp, up * sp + vp * wp * cp], -1)], -2)
+            else:
+                src = refs[..., p, :, :]
+            om = x[..., level, 4]
+            uu, raw, ref = follower_frame_inputs(src, x[..., level, :4], om, dist[level],
+                                                 bear[level], rho0[level], rho1[level])
+            wdc = np.clip(raw, -wdmax, wdmax)
+            wdc = np.where((np.abs(om) >= wmax) & (om * wdc > 0), 0.0, wdc)  # |omega| <= max
+            refs[..., level, :, :] = ref
+            u[..., level], w[..., level], wd[..., level] = uu, om, wdc
+            clipped[..., level] = wdc != raw
+        return refs, u, w, wd, guarded, clipped
+
+    return law
+
+
+def _simulate_follower_frame(formation, t, initial, plant: Plant,
+                             config: ControllerConfig) -> FormationResult:
+    """:func:`simulate_formation` for ``bearing_frame="follower"`` with the complete law.
+
+    The followers' turn rate is a controller state (integrated from the law's
+    ``omega'``); the state recorded is the kinematic ``[x, y, theta, v]``, the
+    turn rates are in ``inputs[..., 1]``. Kinematic plant only.
+    """
+    if plant.kind != "kinematic":
+        raise ValueError(
+            "bearing_frame = 'follower' with the complete law (omega a controller state) runs "
+            "on the kinematic plant; use plant 'kinematic' or follower_frame_law = 'frozen'"
+        )
+    x0 = formation_initial_state(formation, initial, 5)
+    nb = x0.ndim - 2
+    th = half_step_grid(t)
+    lead = formation.planned_jets(th, 2)[:, 0]
+    lead = lead.reshape(lead.shape[:1] + (1,) * nb + lead.shape[1:])
+    sigma = guard_direction(formation.trajectory, th)
+    sigma = sigma.reshape(sigma.shape[:1] + (1,) * (nb + 1))
+    law = _follower_frame_law(formation, config, plant.model)
+
+    def f(j, x):
+        _, u, w, wd, _, _ = law(x, lead[j], sigma[j])
+        v, heading = x[..., 3], x[..., 2]
+        return np.stack([v * np.cos(heading), v * np.sin(heading), w, u, wd], -1)
+
+    X = rk4(f, x0, t)
+    refs, u, w, _, guarded, clipped = law(X, lead[0::2], sigma[0::2])
+    X = np.ascontiguousarray(X[..., :4])  # the kinematic state; omega is in the inputs
+    derr, berr = formation.formation_errors(X)
+    return FormationResult(
+        t=t,
+        state=X,
+        inputs=np.stack([u, w], -1),
+        reference=refs,
+        error=refs[..., 0] - X[..., :2],
+        wheel_speeds=wheel_speeds(X[..., 3], w, plant.params),
+        guarded=guarded,
+        clipped=clipped,
+        names=formation.names,
+        parent=formation.parent,
+        distance_error=derr,
+        bearing_error=berr,
+    )
 
 
 def formation_initial_state(formation, initial=None, n_states: int = 4) -> np.ndarray:

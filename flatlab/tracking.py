@@ -42,6 +42,8 @@ __all__ = [
     "endogenous_inputs",
     "tracking_inputs",
     "direction_guard",
+    "follower_frame_inputs",
+    "FOLLOWER_FRAME_MIN_COS",
 ]
 
 
@@ -436,3 +438,73 @@ def direction_guard(u_bar, perp, omega, v, direction, config: ControllerConfig):
     turn = config.turn_gain * np.arctan2(sigma * perp, su)
     u_new = np.where(binds, sigma * lim, u_bar)
     return u_new, np.where(binds, omega + beta * (turn - omega), omega)
+
+
+#: Smallest ``|cos(phi_ref)|`` accepted for the complete follower-frame law: its decoupling
+#: matrix has determinant ``l cos(phi_ref)`` (see :func:`follower_frame_inputs`).
+FOLLOWER_FRAME_MIN_COS = 0.1
+
+
+def follower_frame_inputs(parent, state, omega, distance, bearing, rho0, rho1):
+    """The complete follower-frame law: eq. (10) with the follower's heading, eqs. (11)-(12) whole.
+
+    With ``a = phi + theta_i`` the reference is ``p_r = p_j - l (cos a, sin a)``;
+    its derivatives carry the follower's own turn rate ``omega = theta_i'`` and
+    turn acceleration ``omega'``::
+
+        p_r'  = p_j'  + l omega (sin a, -cos a)
+        p_r'' = p_j'' + l omega' (sin a, -cos a) + l omega^2 (cos a, sin a)
+
+    With ``p_i'' = u_bar (cos, sin)(theta) + v omega (-sin, cos)(theta)`` and
+    ``e = p_r - p_i``, imposing ``e'' + rho1 e' + rho0 e = 0`` (eq. 29) gives a
+    linear system in ``(u_bar, omega')``::
+
+        [[cos th, -l sin a], [sin th, l cos a]] [u_bar, omega'] = delta
+        delta = p_j'' + l omega^2 (cos a, sin a) - v omega (-sin th, cos th) + rho1 e' + rho0 e
+
+    whose determinant is ``l cos(a - theta) = l cos(phi)`` (the sign convention
+    ``[[cos th, l sin a], [sin th, -l cos a]]`` with ``-omega'`` gives ``-l cos(phi)``;
+    verified in ``tests/test_follower_frame.py``). ``omega`` becomes a state of
+    the controller (integrated from ``omega'``); the matrix does not involve ``v``,
+    so this law has no ``v = 0`` singularity, only ``cos(phi_ref) = 0`` (a slot
+    straight abeam of the parent in the follower's frame), which
+    :class:`flatlab.formation.Formation` rejects below :data:`FOLLOWER_FRAME_MIN_COS`.
+
+    Parameters
+    ----------
+    parent : ndarray, shape (..., 2, >=3)
+        Flat flag of the robot followed (planned or measured).
+    state : ndarray, shape (..., >=4)
+        Follower ``[x, y, theta, v]``.
+    omega : ndarray, shape (...)
+        The follower's turn rate (the controller state).
+    distance, bearing, rho0, rho1 : array_like
+        ``l_ref``, ``phi_ref`` (broadcastable to (...)) and gains (broadcastable to (..., 2)).
+
+    Returns
+    -------
+    u_bar, omega_dot : ndarray, shape (...)
+    reference : ndarray, shape (..., 2, 3)
+        The follower's reference flag ``(p_r, p_r', p_r'')``.
+    """
+    parent = np.asarray(parent, dtype=float)
+    state = np.asarray(state, dtype=float)
+    th, v = state[..., 2], state[..., 3]
+    c, s = np.cos(th), np.sin(th)
+    a = np.asarray(bearing) + th
+    ca, sa = np.cos(a), np.sin(a)
+    l_ref = np.asarray(distance, dtype=float)
+    off = np.stack([ca, sa], -1)
+    side = np.stack([sa, -ca], -1)
+    ref0 = parent[..., 0] - l_ref[..., None] * off
+    ref1 = parent[..., 1] + (l_ref * omega)[..., None] * side
+    e = ref0 - state[..., :2]
+    de = ref1 - v[..., None] * np.stack([c, s], -1)
+    delta = (parent[..., 2] + (l_ref * omega**2)[..., None] * off
+             - (v * omega)[..., None] * np.stack([-s, c], -1) + rho1 * de + rho0 * e)
+    det = l_ref * np.cos(np.asarray(bearing))
+    u_bar = l_ref * (ca * delta[..., 0] + sa * delta[..., 1]) / det
+    omega_dot = (c * delta[..., 1] - s * delta[..., 0]) / det
+    ref2 = (parent[..., 2] + (l_ref * omega_dot)[..., None] * side
+            + (l_ref * omega**2)[..., None] * off)
+    return u_bar, omega_dot, np.stack([ref0, ref1, ref2], -1)

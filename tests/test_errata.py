@@ -222,10 +222,14 @@ def test_settling_time_matches_the_numeric_response(pair):
 
 def test_follower_frame_failure_does_not_depend_on_the_step():
     """The (30)-(31) record runs the follower frame at the default step; 0.01 s agrees."""
-    from flatlab import simulate_formation
+    from dataclasses import replace
 
-    fm = paper.formation(bearing_frame="follower")
-    runs = [simulate_formation(fm, initial=paper.table2_initial_poses(), dt=dt)
+    from flatlab import simulate_formation
+    from flatlab.tracking import ControllerConfig
+
+    fm = replace(paper.formation(bearing_frame="follower"), follower_frame_law="frozen")
+    cfg = ControllerConfig(keep_direction=False)
+    runs = [simulate_formation(fm, initial=paper.table2_initial_poses(), dt=dt, config=cfg)
             for dt in (None, 0.01)]
     assert runs[0].t[1] - runs[0].t[0] < 0.01
     assert min(r.final_error[1] for r in runs) > 0.1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -533,11 +534,15 @@ def test_follower_frame_on_slot_stays_on_slot_at_default_dt():
     assert np.abs(own.distance_error).max() < 1e-6
 
 
-def test_follower_frame_at_dt_001_drifts_by_about_a_centimetre():
-    # why the follower frame has its own default step: at 0.01 s on-slot followers drift
+def test_frozen_follower_frame_at_dt_001_drifts_by_about_a_centimetre():
+    # why the follower frame has its own default step: with the frozen approximation, at
+    # 0.01 s on-slot followers drift; the complete law (omega a state) does not
     x0 = formation_initial_state(paper.formation())
-    own = simulate_formation(paper.formation(bearing_frame="follower"), initial=x0, dt=0.01)
-    assert 1e-3 < np.abs(own.distance_error).max() < 5e-2
+    fm = paper.formation(bearing_frame="follower")
+    frozen = simulate_formation(replace(fm, follower_frame_law="frozen"), initial=x0, dt=0.01)
+    assert 1e-3 < np.abs(frozen.distance_error).max() < 5e-2
+    own = simulate_formation(fm, initial=x0, dt=0.01)
+    assert np.abs(own.distance_error).max() < 1e-9
 
 
 def test_follower_frame_from_table2_start_differs_and_follower1_does_not_converge(paper_run):
@@ -546,8 +551,9 @@ def test_follower_frame_from_table2_start_differs_and_follower1_does_not_converg
     The leader is unaffected; follower2 still settles near its slot; follower1 ends far from
     its reference, driving in reverse: the own-heading geometry does not converge here.
     """
+    fm = paper.formation(bearing_frame="follower")
     r = simulate_formation(
-        paper.formation(bearing_frame="follower"), initial=paper.table2_initial_poses(), dt=0.01,
+        replace(fm, follower_frame_law="frozen"), initial=paper.table2_initial_poses(), dt=0.01,
         config=ControllerConfig(keep_direction=False),
     )
     assert np.all(np.isfinite(r.state))
