@@ -392,6 +392,28 @@ class Formation:
         """
         return _formation_errors(np.asarray(state, dtype=float), self._error_terms())
 
+    def slot_errors(self, state: np.ndarray) -> np.ndarray:
+        """Distance of every follower from its slot computed from the *actual* poses, m.
+
+        The slot of eq. (10) is placed at the parent's actual position with the
+        heading of :attr:`bearing_frame` (the parent's, or the follower's own), so a
+        leader that ends on its goal with the wrong heading shows up here even when
+        every follower tracks its planned reference. 0 for the leader.
+
+        Parameters
+        ----------
+        state : ndarray, shape (..., n_robots, >=3)
+
+        Returns
+        -------
+        ndarray, shape (..., n_robots)
+        """
+        state = np.asarray(state, dtype=float)
+        par, frame, is_f, l_ref, phi_ref = self._error_terms()
+        slots = slot_position(state[..., par, :2], state[..., frame, 2], l_ref, phi_ref)
+        err = np.hypot(*np.moveaxis(state[..., :2] - slots, -1, 0))
+        return np.where(is_f, err, 0.0)
+
     def _error_terms(self):
         """The per-robot constants of :meth:`formation_errors` (once for many calls)."""
         parent = self.parent
