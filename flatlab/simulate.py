@@ -1039,6 +1039,7 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
     R1 = np.ascontiguousarray(r1.T)
     Kb = np.empty((3, 2, C))  # K at half-steps 2k, 2k + 1, 2k + 2
     vf2 = config.v_floor**2
+    vf = config.v_floor
     wmax = config.omega_max
     clip = np.isfinite(wmax)
 
@@ -1073,7 +1074,7 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
             mul(v, v, out=t1)
             np.maximum(t1, vf2, out=t1)
             div(t2, t1, out=om)
-            if sig is not None and np.any(sig):  # start-up guard (near rest only)
+            if sig is not None and np.any((sig != 0) & (sig * v < vf)):  # start-up guard
                 perp = dy * c - dx * s
                 ub_g, om_g = direction_guard(ub, perp, om, v, sig, config)
                 if ub_g is not ub:
