@@ -14,10 +14,13 @@ where ``theta`` is chosen by the bearing frame:
   parent's flat-output derivatives through :mod:`flatlab.jets`, one order being
   used up per link of a chain.
 - ``"follower"``: the follower's own heading, eq. (10) read literally. The
-  reference then depends on the follower's state and, through ``theta_i'``, on
-  its own control: an implicit definition. flatlab evaluates it with the
-  follower's measured heading and omits the terms in ``theta_i'`` and
-  ``theta_i''`` of eqs. (11)-(12), which would need the input being computed.
+  reference then depends on the follower's state and, through ``theta_i'`` and
+  ``theta_i''``, on its own control. The complete law
+  (:func:`flatlab.tracking.follower_frame_inputs`, the default) keeps those
+  terms of eqs. (11)-(12): ``omega`` becomes a controller state and the law solves
+  for ``(u_bar, omega')`` through a matrix of determinant ``l cos(phi)``.
+  ``follower_frame_law="frozen"`` is the older approximation that evaluates the
+  reference at the measured heading and drops them.
 
 The inverse of eq. (10) is ``l = |p_parent - p_i|``,
 ``phi = atan2(y_parent - y_i, x_parent - x_i) - theta``; the paper's eq. (9),
@@ -33,6 +36,7 @@ actual flat output), with the heading acceleration taken from the plan.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,11 +45,13 @@ import numpy as np
 
 from .jets import heading_jet, jet_sin_cos
 from .params import check_finite, check_positive
+from .paths import path_direction, path_stopping
 from .tracking import FlatGains
 from .trajectory import PolynomialTrajectory
 
 __all__ = [
     "BEARING_FRAMES",
+    "FOLLOWER_FRAME_LAWS",
     "REFERENCE_SOURCES",
     "Follower",
     "Formation",
@@ -55,6 +61,7 @@ __all__ = [
 ]
 
 BEARING_FRAMES = ("leader", "follower")
+FOLLOWER_FRAME_LAWS = ("complete", "frozen")
 REFERENCE_SOURCES = ("planned", "measured")
 
 
@@ -171,6 +178,14 @@ class Formation:
     leader_name : str
     v_floor : float
         Speed floor of the heading-rate regularisation near rest, m/s.
+    follower_frame_law : {"complete", "frozen"}
+        With ``bearing_frame="follower"``: ``"complete"`` (default) keeps the
+        follower's own ``theta_i'`` and ``theta_i''`` terms of eqs. (11)-(12)
+        (:func:`flatlab.tracking.follower_frame_inputs`; ``omega`` becomes a state,
+        kinematic plant); ``"frozen"`` evaluates eq. (10) at the measured heading and
+        drops them (the earlier approximation, kept for comparison: it does not
+        converge from Table 2's start). The complete law needs
+        ``|cos(bearing)| >= FOLLOWER_FRAME_MIN_COS`` for every follower.
     """
 
     trajectory: PolynomialTrajectory
@@ -180,6 +195,7 @@ class Formation:
     reference: str = "planned"
     leader_name: str = "leader"
     v_floor: float = 0.01
+    follower_frame_law: str = "complete"
     _order: tuple[int, ...] = field(init=False, repr=False)
     _ends_moving: tuple[bool, bool] = field(init=False, repr=False, compare=False)
 
@@ -194,6 +210,21 @@ class Formation:
                 f"reference must be one of {REFERENCE_SOURCES}, got {self.reference!r}"
             )
         check_positive("v_floor", self.v_floor)
+        if self.follower_frame_law not in FOLLOWER_FRAME_LAWS:
+            raise ValueError(f"follower_frame_law must be one of {FOLLOWER_FRAME_LAWS}, got "
+                             f"{self.follower_frame_law!r}")
+        if self.bearing_frame == "follower" and self.follower_frame_law == "complete":
+            from .tracking import FOLLOWER_FRAME_MIN_COS
+
+            for i, f in enumerate(self.followers):
+                if abs(math.cos(f.bearing)) < FOLLOWER_FRAME_MIN_COS:
+                    raise ValueError(
+                        f"followers[{i}].bearing: {f.name}'s bearing {f.bearing:g} rad has "
+                        f"|cos(bearing)| = {abs(math.cos(f.bearing)):.3g} < "
+                        f"{FOLLOWER_FRAME_MIN_COS}: with bearing_frame = 'follower' the law's "
+                        "matrix (determinant l cos(bearing)) is singular or near it; accepted "
+                        "|cos(bearing)| >= 0.1 (bearing within about 84 degrees of 0 or pi)"
+                    )
         names = [self.leader_name] + [f.name for f in self.followers]
         dup = {n for n, k in Counter(names).items() if k > 1}
         if dup:
@@ -302,6 +333,7 @@ class Formation:
         shape = np.shape(t)
         t = np.asarray(t, dtype=float).reshape(-1)
         tc, stopping, lead = self._leader_flag(t, order)
+        reverse = np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         K = lead.shape[-1]
         out = np.empty(t.shape + (self.n_robots, 2, order + 1))
         out[:, 0, :, :] = lead[..., : order + 1]
@@ -314,6 +346,7 @@ class Formation:
             theta = heading_jet(
                 src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None]
             )
+            theta[..., 0] += reverse[..., None]
             k = theta.shape[-1]
             followed = np.isin(level, par)
             if followed.any():  # every order (k, then nan: what this depth cannot provide)
@@ -348,7 +381,7 @@ class Formation:
         moving = self._ends_moving
         direct = ((t > tr.tf) & moving[1]) | ((t < tr.t0) & moving[0])
         tc = np.where(direct, t, np.clip(t, tr.t0, tr.tf))
-        stopping = (tc >= tr.tf) & ~moving[1]
+        stopping = path_stopping(tr, tc) & ~((tc >= tr.tf) & moving[1])
         return tc, stopping, tr.flag(tc, top)
 
     def _slot_basis(self, t, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -370,6 +403,7 @@ class Formation:
         tc, stopping, lead = self._leader_flag(t, order)
         theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
                             stopping=stopping)
+        theta[..., 0] += np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         s, c = jet_sin_cos(theta)
         P = np.ascontiguousarray(lead[..., : order + 1])
         CS = np.zeros(t.shape + (2, order + 1))  # (a leader alone may have fewer orders)
@@ -397,6 +431,28 @@ class Formation:
             The bearing is measured in :attr:`bearing_frame`.
         """
         return _formation_errors(np.asarray(state, dtype=float), self._error_terms())
+
+    def slot_errors(self, state: np.ndarray) -> np.ndarray:
+        """Distance of every follower from its slot computed from the *actual* poses, m.
+
+        The slot of eq. (10) is placed at the parent's actual position with the
+        heading of :attr:`bearing_frame` (the parent's, or the follower's own), so a
+        leader that ends on its goal with the wrong heading shows up here even when
+        every follower tracks its planned reference. 0 for the leader.
+
+        Parameters
+        ----------
+        state : ndarray, shape (..., n_robots, >=3)
+
+        Returns
+        -------
+        ndarray, shape (..., n_robots)
+        """
+        state = np.asarray(state, dtype=float)
+        par, frame, is_f, l_ref, phi_ref = self._error_terms()
+        slots = slot_position(state[..., par, :2], state[..., frame, 2], l_ref, phi_ref)
+        err = np.hypot(*np.moveaxis(state[..., :2] - slots, -1, 0))
+        return np.where(is_f, err, 0.0)
 
     def _error_terms(self):
         """The per-robot constants of :meth:`formation_errors` (once for many calls)."""

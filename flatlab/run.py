@@ -26,7 +26,6 @@ from .simulate import (
     simulate_formation,
 )
 from .tracking import ControllerConfig, FlatGains
-from .trajectory import rest_to_rest
 
 __all__ = [
     "DEFAULT_DT",
@@ -62,13 +61,7 @@ def _gains(spec) -> FlatGains:
 
 def scenario_formation(sc) -> Formation:
     """The :class:`~flatlab.formation.Formation` a scenario describes."""
-    traj = rest_to_rest(
-        sc.leader.start,
-        sc.leader.goal,
-        sc.duration,
-        heading0=sc.leader.start_heading,
-        headingf=sc.leader.goal_heading,
-    )
+    traj = sc.leader.trajectory(sc.duration)
     followers = [
         Follower(f.name, f.distance, f.bearing, _gains(f.gains), leader=f.leader)
         for f in sc.followers
@@ -81,6 +74,9 @@ def scenario_formation(sc) -> Formation:
         reference=sc.formation.reference,
         leader_name=sc.leader.name,
         v_floor=sc.controller.v_floor,
+        # the complete follower-frame law runs on the kinematic plant; the dynamic plant's
+        # simulator evaluates the follower frame with the frozen approximation
+        follower_frame_law="complete" if sc.plant.model == "kinematic" else "frozen",
     )
 
 

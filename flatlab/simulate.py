@@ -21,7 +21,8 @@ import numpy as np
 
 from .models import dynamic_rhs, extended_rhs, inverse_dynamics, wheel_speeds
 from .params import RobotParams, check_positive
-from .tracking import ControllerConfig, FlatGains, _tracking, tracking_inputs
+from .paths import guard_direction
+from .tracking import ControllerConfig, FlatGains, _tracking, direction_guard, tracking_inputs
 from .trajectory import PolynomialTrajectory
 
 __all__ = [
@@ -206,10 +207,13 @@ class Plant:
         return np.clip(tau, -self.params.torque_max, self.params.torque_max)
 
 
-def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: ControllerConfig):
+def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: ControllerConfig,
+                    direction: np.ndarray | None = None):
     """RHS ``f(j, x)`` for :func:`rk4`: reference flags ``refs[j]`` tracked by the flat law.
 
-    ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid.
+    ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid;
+    ``direction`` (optional, ``(2 n - 1, ...)`` broadcastable) the plan's driving
+    sign for the law's start-up guard (:func:`flatlab.tracking.direction_guard`).
 
     Parameters
     ----------
@@ -217,6 +221,8 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
     refs : ndarray, shape (2 n - 1, ..., 2, 3)
     rho0, rho1 : array_like, broadcastable to (..., 2)
     config : ControllerConfig
+    direction : ndarray, optional
+        The plan's driving sign on the half-step grid.
 
     Returns
     -------
@@ -224,16 +230,17 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
         ``f(j, x) -> dx/dt``.
     """
     model = plant.model
+    sig = (lambda j: None) if direction is None else (lambda j: direction[j])  # noqa: E731
     if plant.kind == "kinematic":  # eq. (19): dx/dt, dy/dt are the law's F' = v (cos, sin)
 
         def f(j: int, x: np.ndarray) -> np.ndarray:
-            inputs, _, _, vel = _tracking(x, refs[j], rho0, rho1, config, model)
+            inputs, _, _, vel = _tracking(x, refs[j], rho0, rho1, config, model, None, sig(j))
             return np.concatenate([vel, inputs[..., ::-1]], axis=-1)
 
         return f
 
     def f(j: int, x: np.ndarray) -> np.ndarray:
-        inputs, _, _ = tracking_inputs(x, refs[j], rho0, rho1, config, model)
+        inputs, _, _ = tracking_inputs(x, refs[j], rho0, rho1, config, model, None, sig(j))
         return plant.rhs(x, inputs)
 
     return f
@@ -291,7 +298,7 @@ class TrackingResult:
 
 
 def _stack_references(trajectories, times: np.ndarray) -> np.ndarray:
-    if isinstance(trajectories, PolynomialTrajectory):
+    if hasattr(trajectories, "flag"):
         return trajectories.flag(times, 2)
     return np.stack([tr.flag(times, 2) for tr in trajectories], axis=-3)
 
@@ -305,6 +312,7 @@ def simulate_tracking(
     initial=None,
     plant: Plant | str = "kinematic",
     config: ControllerConfig | None = None,
+    direction: float = 1.0,
 ) -> TrackingResult:
     """Simulate robots tracking flat trajectories with the flatness law.
 
@@ -321,14 +329,21 @@ def simulate_tracking(
         or a full plant state. Default: on the trajectory.
     plant : Plant or {"kinematic", "dynamic"}
     config : ControllerConfig, optional
+    direction : {1, -1}
+        The sense the plan is meant to be driven in (multiplying each path's own
+        segment signs): the law's start-up guard keeps it
+        (:func:`flatlab.tracking.direction_guard`; off with
+        ``ControllerConfig(keep_direction=False)``).
 
     Returns
     -------
     TrackingResult
     """
+    if direction not in (1, -1):
+        raise ValueError(f"direction must be 1 (forward) or -1 (reverse), got {direction!r}")
     plant = Plant(plant) if isinstance(plant, str) else plant
     config = ControllerConfig() if config is None else config
-    single = isinstance(trajectory, PolynomialTrajectory)
+    single = hasattr(trajectory, "flag")  # one plan (a polynomial or a flatlab.paths path)
     trajs = [trajectory] if single else list(trajectory)
     glist = [gains] * len(trajs) if isinstance(gains, FlatGains) else list(gains)
     if len(glist) != len(trajs):
@@ -336,7 +351,10 @@ def simulate_tracking(
     t0 = trajs[0].t0
     T = max(tr.tf for tr in trajs) - t0 if duration is None else duration
     t = time_grid(T, dt, t0)
-    refs = _stack_references(trajectory if single else trajs, half_step_grid(t))
+    th = half_step_grid(t)
+    refs = _stack_references(trajectory if single else trajs, th)
+    sigma = direction * (guard_direction(trajectory, th) if single
+                         else np.stack([guard_direction(tr, th) for tr in trajs], -1))
     rho0 = np.array([g.rho0 for g in glist])
     rho1 = np.array([g.rho1 for g in glist])
     if single:
@@ -348,14 +366,15 @@ def simulate_tracking(
                                  np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2)),
                                  np.arange(R))
         X, inputs, raw = _fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
-                                    np.broadcast_to(rho1, (R, 2)), config, record_inputs=True)
+                                    np.broadcast_to(rho1, (R, 2)), config, record_inputs=True,
+                                    direction=sigma.reshape(len(th), -1))
         shape = (len(t),) + x0.shape[:-1]
         X = X.reshape(shape + (4,))
         recorded = _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
     else:
-        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t)
+        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config, sigma), x0, t)
         recorded = None
-    return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded)
+    return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded, sigma[0::2])
 
 
 def _initial_state(trajs, initial, n_states: int, t0: float, single: bool) -> np.ndarray:
@@ -380,9 +399,10 @@ def _initial_state(trajs, initial, n_states: int, t0: float, single: bool) -> np
     return x0[0] if single else x0
 
 
-def _record(plant: Plant, t, X, refs, rho0, rho1, config, recorded=None) -> TrackingResult:
+def _record(plant: Plant, t, X, refs, rho0, rho1, config, recorded=None,
+            direction=None) -> TrackingResult:
     if recorded is None:
-        recorded = tracking_inputs(X, refs, rho0, rho1, config, plant.model)
+        recorded = tracking_inputs(X, refs, rho0, rho1, config, plant.model, None, direction)
     inputs, guarded, clipped = recorded
     v = X[..., 3]
     actual = np.stack([X[..., 0], X[..., 1]], -1)
@@ -430,10 +450,14 @@ class FormationResult(TrackingResult):
 
 
 def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1):
-    """``stage(planned, theta_dd, x, extra=None) -> (refs, inputs, guarded, clipped)``.
+    """The closed-loop law of a formation as ``stage(planned, theta_dd, x, extra, direction)``.
+
+    ``stage`` returns ``(refs, inputs, guarded, clipped)``.
 
     Evaluates the references level by level (a chain's links in order), each
-    level as one vectorised operation over its robots.
+    level as one vectorised operation over its robots. ``direction`` (the plan's
+    driving sign, broadcastable to ``x.shape[:-1]``) enables the law's start-up
+    guard.
 
     Parameters
     ----------
@@ -445,7 +469,7 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     Returns
     -------
     callable
-        ``stage(planned, theta_dd, x, extra=None)``.
+        ``stage(planned, theta_dd, x, extra=None, direction=None)``.
     """
     from .jets import jet_sin_cos
 
@@ -457,7 +481,7 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     own_frame = formation.bearing_frame == "follower"
     levels = formation.levels
 
-    def stage(planned, theta_dd, x, extra=None):
+    def stage(planned, theta_dd, x, extra=None, direction=None):
         if measured or own_frame:  # written per level below: one copy per trial
             refs = np.broadcast_to(planned, x.shape[:-1] + planned.shape[-2:]).copy()
         else:
@@ -490,9 +514,10 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
                 sn, cs = jet_sin_cos(frame)
                 refs[..., level, 0, :] = src[..., 0, :] - dist[level, None] * cs
                 refs[..., level, 1, :] = src[..., 1, :] - dist[level, None] * sn
+            sig = None if direction is None else np.broadcast_to(direction, shape)[..., level]
             u, g, cl = tracking_inputs(
                 x[..., level, :], refs[..., level, :, :], rho0[level], rho1[level], config, model,
-                None if extra is None else extra[..., level, :],
+                None if extra is None else extra[..., level, :], sig,
             )
             inputs[..., level, :], guarded[..., level], clipped[..., level] = u, g, cl
         return refs, inputs, guarded, clipped
@@ -539,6 +564,8 @@ def simulate_formation(
     if dt is None:
         dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
+    if formation.bearing_frame == "follower" and formation.follower_frame_law == "complete":
+        return _simulate_follower_frame(formation, t, initial, plant, config)
     x0 = formation_initial_state(formation, initial, plant.n_states)
     nb = x0.ndim - 2  # batch dims
     rho0 = formation.rho0
@@ -550,6 +577,8 @@ def simulate_formation(
     samples = t if fused else half_step_grid(t)
     jets = formation.planned_jets(samples, 3)
     planned = jets[..., :3]
+    # the plan's driving sign on the half-step grid, for the law's start-up guard
+    sigma = guard_direction(tr, half_step_grid(t))
     # theta'' of the plan: only measured references in the leader frame use it
     if formation.reference == "measured" and formation.bearing_frame == "leader":
         theta_dd = _planned_heading_accel(jets, formation.v_floor, samples >= tr.tf)
@@ -558,20 +587,22 @@ def simulate_formation(
     planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
     theta_dd = theta_dd.reshape(theta_dd.shape[:1] + (1,) * nb + theta_dd.shape[1:])
     recorded = None
+    sigma = sigma.reshape(sigma.shape[:1] + (1,) * (nb + 1))
     if fused:
-        X, recorded = _fused_formation(formation, x0, t, config)
+        X, recorded = _fused_formation(formation, x0, t, config, sigma)
     else:
         if planned_frame:
-            f = closed_loop_rhs(plant, planned, rho0, rho1, config)
+            f = closed_loop_rhs(plant, planned, rho0, rho1, config, sigma)
         else:
 
             def f(j, x):
-                return plant.rhs(x, stage(planned[j], theta_dd[j], x)[1])
+                return plant.rhs(x, stage(planned[j], theta_dd[j], x, None, sigma[j])[1])
 
         X = rk4(f, x0, t)
         planned, theta_dd = planned[0::2], theta_dd[0::2]
+    sigma = sigma[0::2]
     refs, inputs, guarded, clipped, derr, berr, wheels = _record_formation(
-        formation, stage, planned, theta_dd, X, plant, recorded
+        formation, stage, planned, theta_dd, X, plant, recorded, sigma
     )
     return FormationResult(
         t=t,
@@ -595,7 +626,8 @@ def simulate_formation(
 _BLOCK = 1 << 18
 
 
-def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recorded=None):
+def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recorded=None,
+                      direction=None):
     """References, inputs, guard flags, formation errors and wheel speeds, in time blocks.
 
     ``recorded``: ``(inputs, guarded, clipped)`` already known (fused kernel), with
@@ -619,7 +651,8 @@ def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, reco
         b = slice(lo, lo + step)
         given = planned[b]
         if recorded is None:
-            r, inputs[b], guarded[b], clipped[b] = stage(given, theta_dd[b], X[b])
+            r, inputs[b], guarded[b], clipped[b] = stage(
+                given, theta_dd[b], X[b], None, None if direction is None else direction[b])
         else:
             r = given
         if r is not given:  # references built from the state: one copy per trial
@@ -633,7 +666,8 @@ def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, reco
     return refs, inputs, guarded, clipped, derr, berr, wheels
 
 
-def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig):
+def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig,
+                     direction=None):
     """States ``(n, [batch,] robots, 4)`` of a planned, leader-frame formation (fused kernel).
 
     Also returns ``(inputs, guarded, clipped)`` at every sample.
@@ -649,8 +683,9 @@ def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: Controlle
                                np.nan_to_num(formation.bearings), rho0, rho1, robot)
     else:
         refs = _TableReferences(formation.planned_jets(th, 3)[..., :3], rho0, rho1, robot)
+    sig = None if direction is None else np.asarray(direction).reshape(len(th), -1)[:, :1]
     X, inputs, raw = _fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config,
-                                record_inputs=True)
+                                record_inputs=True, direction=sig)
     shape = (len(t),) + x0.shape[:-1]
     X = X.reshape(shape + (4,))
     return X, _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
@@ -662,6 +697,105 @@ def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.nda
 
     h = heading_jet(jets[..., 0, :], jets[..., 1, :], v_floor=v_floor, stopping=stopping[:, None])
     return np.nan_to_num(h[..., 2]) if h.shape[-1] > 2 else np.zeros(h.shape[:-1])
+
+
+#: Bound on the complete follower-frame law's turn acceleration, in units of omega_max per s.
+_OMEGA_DOT_PER_OMEGA_MAX = 10.0
+
+
+def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams):
+    """``law(x, lead, sigma)`` of a formation in the follower frame with the complete law.
+
+    ``x`` is ``(..., robots, 5)`` = ``[x, y, theta, v, omega]`` (``omega`` the
+    followers' controller state), ``lead`` the leader's planned flag ``(..., 2, 3)``.
+    Returns ``(refs, u_bar, omega, omega_dot, guarded, clipped)``.
+    """
+    from .tracking import follower_frame_inputs
+
+    par = formation.parent
+    dist = np.nan_to_num(formation.distances)
+    bear = np.nan_to_num(formation.bearings)
+    rho0, rho1 = formation.rho0, formation.rho1
+    measured = formation.reference == "measured"
+    wmax = config.omega_max
+    wdmax = _OMEGA_DOT_PER_OMEGA_MAX * wmax
+
+    def law(x, lead, sigma=None):
+        shape = x.shape[:-1]
+        refs = np.empty(shape + (2, 3))
+        u, w, wd = np.empty(shape), np.empty(shape), np.zeros(shape)
+        guarded, clipped = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
+        inp, g, cl = tracking_inputs(x[..., 0, :4], lead, rho0[0], rho1[0], config, model, None,
+                                     None if sigma is None else sigma[..., 0])
+        refs[..., 0, :, :] = lead
+        u[..., 0], w[..., 0], guarded[..., 0], clipped[..., 0] = inp[..., 0], inp[..., 1], g, cl
+        for level in formation.levels[1:]:
+            p = par[level]
+            if measured:  # the parent's actual flag: p, v e_theta, u e_theta + v omega e_perp
+                xp, up, wp = x[..., p, :], u[..., p], w[..., p]
+                vp, cp, sp = xp[..., 3], np.cos(xp[..., 2]), np.sin(xp[..., 2])
+                src = np.stack([np.stack([xp[..., 0], vp * cp, up * cp - vp * wp * sp], -1),
+                                np.stack([xp[..., 1], vp * sp, up * sp + vp * wp * cp], -1)], -2)
+            else:
+                src = refs[..., p, :, :]
+            om = x[..., level, 4]
+            uu, raw, ref = follower_frame_inputs(src, x[..., level, :4], om, dist[level],
+                                                 bear[level], rho0[level], rho1[level])
+            wdc = np.clip(raw, -wdmax, wdmax)
+            wdc = np.where((np.abs(om) >= wmax) & (om * wdc > 0), 0.0, wdc)  # |omega| <= max
+            refs[..., level, :, :] = ref
+            u[..., level], w[..., level], wd[..., level] = uu, om, wdc
+            clipped[..., level] = wdc != raw
+        return refs, u, w, wd, guarded, clipped
+
+    return law
+
+
+def _simulate_follower_frame(formation, t, initial, plant: Plant,
+                             config: ControllerConfig) -> FormationResult:
+    """:func:`simulate_formation` for ``bearing_frame="follower"`` with the complete law.
+
+    The followers' turn rate is a controller state (integrated from the law's
+    ``omega'``); the state recorded is the kinematic ``[x, y, theta, v]``, the
+    turn rates are in ``inputs[..., 1]``. Kinematic plant only.
+    """
+    if plant.kind != "kinematic":
+        raise ValueError(
+            "bearing_frame = 'follower' with the complete law (omega a controller state) runs "
+            "on the kinematic plant; use plant 'kinematic' or follower_frame_law = 'frozen'"
+        )
+    x0 = formation_initial_state(formation, initial, 5)
+    nb = x0.ndim - 2
+    th = half_step_grid(t)
+    lead = formation.planned_jets(th, 2)[:, 0]
+    lead = lead.reshape(lead.shape[:1] + (1,) * nb + lead.shape[1:])
+    sigma = guard_direction(formation.trajectory, th)
+    sigma = sigma.reshape(sigma.shape[:1] + (1,) * (nb + 1))
+    law = _follower_frame_law(formation, config, plant.model)
+
+    def f(j, x):
+        _, u, w, wd, _, _ = law(x, lead[j], sigma[j])
+        v, heading = x[..., 3], x[..., 2]
+        return np.stack([v * np.cos(heading), v * np.sin(heading), w, u, wd], -1)
+
+    X = rk4(f, x0, t)
+    refs, u, w, _, guarded, clipped = law(X, lead[0::2], sigma[0::2])
+    X = np.ascontiguousarray(X[..., :4])  # the kinematic state; omega is in the inputs
+    derr, berr = formation.formation_errors(X)
+    return FormationResult(
+        t=t,
+        state=X,
+        inputs=np.stack([u, w], -1),
+        reference=refs,
+        error=refs[..., 0] - X[..., :2],
+        wheel_speeds=wheel_speeds(X[..., 3], w, plant.params),
+        guarded=guarded,
+        clipped=clipped,
+        names=formation.names,
+        parent=formation.parent,
+        distance_error=derr,
+        bearing_error=berr,
+    )
 
 
 def formation_initial_state(formation, initial=None, n_states: int = 4) -> np.ndarray:
@@ -878,7 +1012,7 @@ class _SlotReferences:
 
 def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=None,
                chunk: int = _CHUNK, out: np.ndarray | None = None,
-               record_inputs: bool = False):
+               record_inputs: bool = False, direction: np.ndarray | None = None):
     """RK4 of kinematic robots under the flat law: the fused equivalent of ``rk4(closed_loop_rhs)``.
 
     Parameters
@@ -898,6 +1032,9 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
         ``workers > 1`` it must be shared memory (:func:`_shared_empty`).
     record_inputs : bool
         Also return the law's inputs at every sample.
+    direction : ndarray, shape (2 n - 1, 1) or (2 n - 1, agents), optional
+        The plan's driving sign on the half-step grid, for the law's start-up
+        guard (:func:`flatlab.tracking.direction_guard`); None: eqs. (27)-(28).
 
     Returns
     -------
@@ -920,9 +1057,12 @@ def _fused_rk4(x0, t, references, r0, r1, config: ControllerConfig, *, workers=N
         size = -(-(hi - lo) // -(-(hi - lo) // chunk))  # equal chunks of at most `chunk`
         for a in range(lo, hi, size):
             b = min(a + size, hi)
+            sig = None
+            if direction is not None and config.keep_direction and np.any(direction):
+                sig = direction if direction.shape[1] == 1 else direction[:, a:b]
             _fused_chunk(x0[a:b], t, references.chunk(a, b), r0[a:b], r1[a:b], config,
                          out[:, a:b], None if inputs is None else inputs[:, a:b],
-                         None if raw is None else raw[:, a:b])
+                         None if raw is None else raw[:, a:b], sig)
 
     if len(ranges) > 1:
         _in_forked_workers(work, ranges)
@@ -975,7 +1115,7 @@ def _in_forked_workers(work, ranges) -> None:
 
 
 def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None,
-                 raw=None) -> None:
+                 raw=None, direction=None) -> None:
     """Integrate one chunk of agents; ``out`` (n, agents, 4) receives the states.
 
     ``inputs`` (n, agents, 2), optional, receives the law's ``[u_bar, omega]`` at every
@@ -997,6 +1137,7 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
     R1 = np.ascontiguousarray(r1.T)
     Kb = np.empty((3, 2, C))  # K at half-steps 2k, 2k + 1, 2k + 2
     vf2 = config.v_floor**2
+    vf = config.v_floor
     wmax = config.omega_max
     clip = np.isfinite(wmax)
 
@@ -1004,7 +1145,7 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
         xy, th, v = src[:2], src[2], src[3]
         vxy, vx, vy, om, ub = dst[:2], dst[0], dst[1], dst[2], dst[3]
 
-        def rhs(K, raw=None):
+        def rhs(K, raw=None, sig=None):
             # cos, sin from tau = tan(theta / 2): c = 2 / (1 + tau^2) - 1, s = tau (1 + c)
             mul(th, 0.5, out=t1)
             tan(t1, out=s)
@@ -1031,6 +1172,12 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
             mul(v, v, out=t1)
             np.maximum(t1, vf2, out=t1)
             div(t2, t1, out=om)
+            if sig is not None and np.any((sig != 0) & (sig * v < vf)):  # start-up guard
+                perp = dy * c - dx * s
+                ub_g, om_g = direction_guard(ub, perp, om, v, sig, config)
+                if ub_g is not ub:
+                    np.copyto(ub, ub_g)
+                    np.copyto(om, om_g)
             if raw is not None:
                 np.copyto(raw, om)
             if clip:
@@ -1050,32 +1197,35 @@ def _fused_chunk(x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None
         inputs[k, :, 0] = acc[3]
         inputs[k, :, 1] = acc[2]
 
+    def sg(j):
+        return None if direction is None else direction[j]
+
     for k in range(len(t) - 1):
         h = float(t[k + 1] - t[k])
         fill(2 * k + 1, 2 * k + 3, Kb[1:3])
         if record:
-            first(K0, raw[k])
+            first(K0, raw[k], sg(2 * k))
             keep(k)
         else:
-            first(K0)
+            first(K0, None, sg(2 * k))
         mul(acc, 0.5 * h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K1)
+        stage(K1, None, sg(2 * k + 1))
         add(acc, kb, out=acc)
         add(acc, kb, out=acc)
         mul(kb, 0.5 * h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K1)
+        stage(K1, None, sg(2 * k + 1))
         add(acc, kb, out=acc)
         add(acc, kb, out=acc)
         mul(kb, h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K2)
+        stage(K2, None, sg(2 * k + 2))
         add(acc, kb, out=acc)
         mul(acc, h / 6.0, out=acc)
         add(S, acc, out=S)
         K0[...] = K2
         out[k + 1] = S.T
     if record:
-        first(K0, raw[-1])
+        first(K0, raw[-1], sg(2 * (len(t) - 1)))
         keep(len(t) - 1)

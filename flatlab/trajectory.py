@@ -483,3 +483,17 @@ def fit_to_limits(
         itself stretched by 1 if already feasible).
     """
     return traj.stretched(feasibility(traj, params, **kwargs).stretch_needed)
+
+
+# Leader paths beyond the polynomial (waypoint routes, circles, figure-eights) live in
+# flatlab.paths; they are re-exported here, next to the polynomial plans they stand in for.
+from .paths import (  # noqa: E402
+    CurvePath,
+    FlatPath,
+    WaypointPath,
+    circle,
+    lemniscate,
+    waypoints,
+)
+
+__all__ += ["FlatPath", "CurvePath", "WaypointPath", "circle", "lemniscate", "waypoints"]
