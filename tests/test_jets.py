@@ -70,7 +70,10 @@ def test_jet_div_inverts_jet_mul(a, b, t0, K):
     bj = poly_jet(b, t0, K)
     bj[0] = 1.0 + abs(bj[0])
     aj = poly_jet(a, t0, K)
-    np.testing.assert_allclose(jet_mul(jet_div(aj, bj), bj), aj, rtol=1e-9, atol=1e-9)
+    q = jet_div(aj, bj)
+    # round-off of the product is relative to the size of the terms it sums, not of its result
+    scale = jet_mul(np.abs(q), np.abs(bj))
+    np.testing.assert_array_less(np.abs(jet_mul(q, bj) - aj), 1e-11 * scale + 1e-12)
 
 
 @settings(max_examples=15, deadline=None)
