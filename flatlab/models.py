@@ -22,6 +22,19 @@ torque sum would then slow the robot down); the form above is derived with
 sympy in ``flatlab.derivations`` (checked in ``tests/test_derivations.py``) and
 listed in the errata notebook.
 Wheel friction (viscous + smoothed Coulomb) opposes each wheel's rotation.
+
+Two friction treatments
+-----------------------
+:func:`friction_torque` is the smooth model ``c_v w + c_c tanh(w / w_s)`` used
+by the continuous-time :func:`dynamic_rhs` (and so by ``dynamic_nlsys``, the
+inverse dynamics and the ``Plant("dynamic")`` of :mod:`flatlab.simulate`). Its
+slope at rest is ``c_c / w_s``: a large Coulomb torque makes it stiff, and an
+explicit integrator then turns it into a driving torque. The sampled plant of
+:mod:`flatlab.robust` uses :func:`stick_slip_friction` instead, an implicit
+(backward-Euler) update of exact Coulomb and viscous friction over one step:
+the friction torque opposes the wheel speed at the end of the step, it can at
+most stop a wheel within a step, and it holds a wheel at rest while the torque
+driving it stays below the Coulomb torque (static friction).
 """
 
 from __future__ import annotations
@@ -38,6 +51,8 @@ __all__ = [
     "body_velocity",
     "nonholonomic_residual",
     "friction_torque",
+    "wheel_mobility",
+    "stick_slip_friction",
     "dynamic_rhs",
     "inverse_dynamics",
     "kinematic_nlsys",
@@ -183,6 +198,132 @@ def inverse_dynamics(s: np.ndarray, accel: np.ndarray, params: RobotParams) -> n
     diff = p.r * (p.yaw_inertia_axle * accel[..., 1] + p.m * p.d * v * omega) / p.b
     tau = np.stack([(total + diff) / 2.0, (total - diff) / 2.0], axis=-1)
     return tau + friction_torque(wheel_speeds(v, omega, p), p)
+
+
+def wheel_mobility(params: RobotParams, r_wheels=None) -> np.ndarray:
+    """Wheel accelerations per unit wheel torque, ``A`` with ``dw/dt = A tau + ...``.
+
+    From the dynamic model: a torque ``tau_i`` on wheel ``i`` is a force
+    ``tau_i / r_i`` at the ground, ``m dv/dt = F_r + F_l`` and
+    ``(I + m d^2) domega/dt = b (F_r - F_l)``, and ``w_i = (v + s_i b omega) / r_i``
+    with ``s = (+1, -1)``, so
+    ``A_ij = (1/m + s_i s_j b^2 / (I + m d^2)) / (r_i r_j)``: symmetric positive
+    definite (the inverse of the wheel-space inertia matrix).
+
+    Parameters
+    ----------
+    params : RobotParams or ParamArrays
+    r_wheels : array_like, shape (..., 2), optional
+        Right and left wheel radii, m; default ``params.r`` for both.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+    """
+    if r_wheels is None:
+        r = np.asarray(params.r, dtype=float)
+        r_wheels = np.stack([r, r], axis=-1)
+    r_wheels = np.asarray(r_wheels, dtype=float)
+    inv_m = 1.0 / np.asarray(params.m, dtype=float)
+    rot = np.asarray(params.b, dtype=float) ** 2 / np.asarray(params.yaw_inertia_axle, dtype=float)
+    same, cross = inv_m + rot, inv_m - rot
+    rr = r_wheels[..., :, None] * r_wheels[..., None, :]
+    core = np.stack([np.stack([same, cross], -1), np.stack([cross, same], -1)], -2)
+    return core / rr
+
+
+def _inverse_2x2(a: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of 2 x 2 matrices (..., 2, 2), in closed form."""
+    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    adj = np.stack([np.stack([a[..., 1, 1], -a[..., 0, 1]], -1),
+                    np.stack([-a[..., 1, 0], a[..., 0, 0]], -1)], -2)
+    return adj / det[..., None, None]
+
+
+# The nine active sets of a two-wheel box problem: per wheel 0 = sticking (torque free
+# inside the box), +1 / -1 = slipping with the friction torque at +c / -c.
+_ACTIVE_SETS = np.array([(a, b) for a in (0, 1, -1) for b in (0, 1, -1)], dtype=float)
+
+
+def stick_slip_friction(
+    wheels_free: np.ndarray, h: float, params: RobotParams, r_wheels=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Implicit Coulomb + viscous wheel friction over one step of length ``h``.
+
+    ``wheels_free`` are the wheel speeds the step would end with without
+    friction; a friction torque ``tau_f`` held over the step changes them to
+    ``w+ = wheels_free - h A tau_f`` (``A`` from :func:`wheel_mobility`). The
+    friction torque is ``tau_f = c_v w+ + tau_c`` with, per wheel, either
+    ``w+_i = 0`` and ``|tau_c,i| <= c_c`` (sticking: static friction holds the
+    wheel) or ``tau_c,i = c_c sign(w+_i)`` (slipping). These are the optimality
+    conditions of ``min 1/2 tau_c' G tau_c - tau_c' u`` over the box
+    ``|tau_c| <= c_c``, with ``G = h (M + h V)^-1``, ``u = (M + h V)^-1 M wheels_free``,
+    ``M = A^-1``, ``V = c_v I``: a strictly convex problem solved exactly by
+    checking its nine active sets (vectorised). Consequences, whatever the
+    friction coefficients and ``h``: ``tau_f,i w+_i >= 0`` (friction never does
+    positive work at the end of the step), a wheel that friction stops ends the
+    step at rest rather than reversed, and the kinetic energy
+    ``1/2 w' M w`` after friction is at most that without it.
+
+    Parameters
+    ----------
+    wheels_free : array_like, shape (..., 2)
+        Right and left wheel speeds at the end of the step without friction, rad/s.
+    h : float
+        Step, s.
+    params : RobotParams or ParamArrays
+        ``viscous``, ``coulomb`` and the inertia parameters (arrays over ``...``).
+    r_wheels : array_like, shape (..., 2), optional
+        Per-wheel radii (default ``params.r``).
+
+    Returns
+    -------
+    tau_f : ndarray, shape (..., 2)
+        Friction torque on each wheel over the step, N m (subtract it from the
+        motor torque).
+    wheels : ndarray, shape (..., 2)
+        The wheel speeds at the end of the step, ``w+``.
+    stuck : ndarray of bool, shape (..., 2)
+        Wheels held at rest by static friction.
+    """
+    w = np.asarray(wheels_free, dtype=float)
+    A = wheel_mobility(params, r_wheels)
+    A = np.broadcast_to(A, w.shape[:-1] + (2, 2))
+    M = _inverse_2x2(A)
+
+    def per_wheel(value):
+        a = np.asarray(value, dtype=float)
+        return np.broadcast_to(a[..., None] if a.ndim else a, w.shape)
+
+    visc, coul = per_wheel(params.viscous), per_wheel(params.coulomb)
+    K = M + h * visc[..., :, None] * np.eye(2)  # M + h V
+    K_inv = _inverse_2x2(K)
+    G = h * K_inv
+    u = np.einsum("...ij,...jk,...k->...i", K_inv, M, w)
+    # Candidates: (..., 9, 2). Fixed wheels carry +-c; each free wheel is solved from w+_i = 0.
+    sets = _ACTIVE_SETS
+    c = coul[..., None, :]
+    tau = sets * c
+    free0, free1 = sets[:, 0] == 0, sets[:, 1] == 0
+    g00, g01, g11 = G[..., None, 0, 0], G[..., None, 0, 1], G[..., None, 1, 1]
+    u0, u1 = u[..., None, 0], u[..., None, 1]
+    both = free0 & free1
+    det_g = g00 * g11 - g01 * g01
+    t0 = np.where(free0, (u0 - g01 * tau[..., 1]) / g00, tau[..., 0])
+    t1 = np.where(free1, (u1 - g01 * tau[..., 0]) / g11, tau[..., 1])
+    t0 = np.where(both, (g11 * u0 - g01 * u1) / det_g, t0)
+    t1 = np.where(both, (g00 * u1 - g01 * u0) / det_g, t1)
+    tau = np.stack([t0, t1], -1)
+    w_end = u[..., None, :] - np.einsum("...ij,...kj->...ki", G, tau)
+    gd = np.stack([G[..., 0, 0], G[..., 1, 1]], -1)[..., None, :]
+    excess = np.where(sets == 0, gd * np.maximum(np.abs(tau) - c, 0.0),
+                      np.maximum(-sets * w_end, 0.0))
+    best = np.argmin(excess.sum(-1), axis=-1)[..., None, None]
+    tau_c = np.take_along_axis(tau, best, -2)[..., 0, :]
+    w_end = np.take_along_axis(w_end, best, -2)[..., 0, :]
+    stuck = (_ACTIVE_SETS[best[..., 0, 0]] == 0) & (coul > 0)
+    w_end = np.where(stuck, 0.0, w_end)
+    return visc * w_end + tau_c, w_end, stuck
 
 
 # --- python-control exports -------------------------------------------------------------

@@ -24,6 +24,13 @@ Controller structure (sampled at ``dt``, zero-order hold)
      — needs no model beyond ``r, b``, rejects constant friction in the loop.
 
 4. Torques clipped to the true ``torque_max`` and applied after ``delay`` s.
+5. Plant step: wheel friction by the implicit stick-slip update of
+   :func:`flatlab.models.stick_slip_friction` (it opposes the wheel speeds at
+   the end of the step, can at most stop a wheel and holds a wheel at rest
+   while the driving torque stays below the Coulomb torque, however large the
+   coefficients), RK4 of the frictionless dynamics under motor minus friction
+   torque, and with ``saturate_wheels`` the wheel speeds capped at the true
+   ``wheel_speed_max`` (the motor drivers' limit).
 
 All randomness for trial ``i`` comes from ``numpy.random.default_rng([seed, i])``,
 so a trial's numbers do not depend on how trials are chunked or where they run
@@ -33,12 +40,19 @@ so a trial's numbers do not depend on how trials are chunked or where they run
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .formation import Formation
-from .models import body_velocity, dynamic_rhs, friction_torque, inverse_dynamics, wheel_speeds
+from .models import (
+    body_velocity,
+    dynamic_rhs,
+    friction_torque,
+    inverse_dynamics,
+    stick_slip_friction,
+    wheel_speeds,
+)
 from .params import PERTURBABLE, RobotParams, check_finite, check_nonnegative, check_positive
 from .simulate import (
     FormationResult,
@@ -280,7 +294,9 @@ class RobustResult:
     (``record=True``): ``t (n,)``, ``state (n, trials, robots, 5)``,
     ``reference (n, trials, robots, 2, 3)``, ``torques``, ``inputs`` (``u_bar``,
     ``omega_cmd``), ``wheel_speeds`` ``(n, trials, robots, 2)``, ``distance_error``,
-    ``bearing_error``, ``guarded``, ``clipped`` ``(n, trials, robots)``.
+    ``bearing_error``, ``guarded``, ``clipped`` ``(n, trials, robots)``, and
+    ``friction`` ``(n, trials, robots, 2)``: the wheel friction torque acting from
+    sample ``k`` to ``k + 1`` (it opposes the wheel speeds at ``k + 1``).
     """
 
     names: tuple[str, ...]
@@ -296,6 +312,7 @@ class RobustResult:
     bearing_error: np.ndarray | None = None
     guarded: np.ndarray | None = None
     clipped: np.ndarray | None = None
+    friction: np.ndarray | None = None
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -392,13 +409,45 @@ def simulate_robust(
     acc = _Accumulator(n, B, R, record)
     torque_saturated = np.zeros((B, R), dtype=bool)  # at the previous control step
 
+    # Friction acts through the implicit stick-slip update of plant_step, so the smooth
+    # right-hand side integrated by RK4 carries no friction of its own.
+    smooth = replace(true, viscous=np.zeros_like(true.viscous),
+                     coulomb=np.zeros_like(true.coulomb))
+    has_friction = bool(np.any(true.viscous > 0) or np.any(true.coulomb > 0))
+    w_limit = true.wheel_speed_max[..., None] if setup.config.saturate_wheels else None
+
     def plant_rhs(tau):
         def f(_j, s):
             if equal_wheels:
-                return dynamic_rhs(s, tau, true)
-            return _dynamic_rhs_wheels(s, tau, true, r_wheels)
+                return dynamic_rhs(s, tau, smooth)
+            return _dynamic_rhs_wheels(s, tau, smooth, r_wheels)
 
         return f
+
+    def plant_step(x, tau, step):
+        """One step of the plant: friction (implicit), RK4 of the rest, the speed limit."""
+        tau_f = np.zeros_like(tau)
+        if has_friction:
+            # Wheel speeds the step would end with without friction (explicit predictor).
+            a = plant_rhs(tau)(0, x)[..., 3:]
+            ahead = x.copy()
+            ahead[..., 3:] += step * a
+            tau_f, _, stuck = stick_slip_friction(_wheel_rates(ahead, true, r_wheels), step,
+                                                  true, r_wheels)
+        x = rk4_step(plant_rhs(tau - tau_f), x, step)
+        if has_friction or w_limit is not None:
+            wheels = _wheel_rates(x, true, r_wheels)
+            if has_friction:
+                # A wheel held by static friction ends at rest, and friction cannot turn a
+                # wheel round: what the predictor missed of the nonlinear terms is removed.
+                stop = stuck | (tau_f * wheels < 0) & (np.abs(tau_f) > 0)
+                wheels = np.where(stop, 0.0, wheels)
+            if w_limit is not None:  # the motor drivers cap the wheel speed
+                wheels = np.clip(wheels, -w_limit, w_limit)
+            rolled = r_wheels * wheels  # ground speed of each wheel
+            x[..., 3] = 0.5 * (rolled[..., 0] + rolled[..., 1])
+            x[..., 4] = (rolled[..., 0] - rolled[..., 1]) / (2.0 * true.b)
+        return x, tau_f
 
     for k in range(n):
         wheels = _wheel_rates(x, true, r_wheels)  # what the encoders measure, rad/s
@@ -432,9 +481,13 @@ def simulate_robust(
             pending.append(tau)
             tau = pending.pop(0)
         derr, berr = fm.formation_errors(x)
-        acc.add(k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped)
         if k < n - 1:
-            x = rk4_step(plant_rhs(tau), x, t[k + 1] - t[k])
+            x_next, tau_f = plant_step(x, tau, t[k + 1] - t[k])
+        else:
+            tau_f = np.zeros_like(tau)
+        acc.add(k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped, tau_f)
+        if k < n - 1:
+            x = x_next
     if not np.all(np.isfinite(x)):
         raise FloatingPointError("robust simulation became non-finite; check gains and limits")
     return acc.result(fm.names, idx, t, setup.tolerance)
@@ -473,13 +526,14 @@ class _Accumulator:
         self.guard = z.copy()
         if record:
             shapes = {"state": (5,), "reference": (2, 3), "torques": (2,), "inputs": (2,),
+                      "friction": (2,),
                       "wheel_speeds": (2,), "distance_error": (), "bearing_error": (),
                       "guarded": (), "clipped": ()}
             self.hist = {key: np.empty((n, B, R) + shape, dtype=bool if key in
                                        ("guarded", "clipped") else float)
                          for key, shape in shapes.items()}
 
-    def add(self, k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped):
+    def add(self, k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped, tau_f):
         h = (t[k + 1] - t[k]) if k < self.n - 1 else 0.0
         values = {"tracking": np.linalg.norm(refs[..., 0] - x[..., :2], axis=-1),
                   "distance": np.abs(derr), "bearing": np.abs(berr)}
@@ -494,7 +548,7 @@ class _Accumulator:
             for key, val in (("state", x), ("reference", refs), ("torques", tau),
                              ("distance_error", derr), ("bearing_error", berr),
                              ("inputs", inputs), ("wheel_speeds", wheels),
-                             ("guarded", guarded), ("clipped", clipped)):
+                             ("guarded", guarded), ("clipped", clipped), ("friction", tau_f)):
                 self.hist[key][k] = val
 
     def result(self, names, idx, t, tolerance) -> RobustResult:
