@@ -468,11 +468,16 @@ def simulate_robust(
             tau = inverse_dynamics(meas, accel, nominal)
         else:
             target = wheel_speeds(v_cmd, inputs[..., 1], nominal)
+            if setup.config.saturate_wheels:  # set points within the wheels' limit
+                target = np.clip(target, -nominal.wheel_speed_max, nominal.wheel_speed_max)
             err = target - wheels
             kp, kip = setup.wheel_pi
             tau = kp * err + kip * pi_state
             pi_state = pi_state + h * err
             v_cmd = v_cmd + h * inputs[..., 0]
+            if setup.config.saturate_wheels:
+                v_lim = nominal.wheel_speed_max * nominal.r
+                v_cmd = np.clip(v_cmd, -v_lim, v_lim)
         limit = true.torque_max[..., None]
         saturated = np.any(np.abs(tau) > limit, axis=-1)
         tau = np.clip(tau, -limit, limit)

@@ -73,7 +73,8 @@ def half_step_grid(t: np.ndarray) -> np.ndarray:
     return out
 
 
-def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarray) -> np.ndarray:
+def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarray,
+        project: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
     """Classical fixed-step Runge-Kutta 4 on an array state of any shape.
 
     Parameters
@@ -84,6 +85,9 @@ def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarra
     x0 : ndarray, any shape
     t : ndarray, shape (n,)
         Increasing sample times.
+    project : callable ``project(x) -> x``, optional
+        Applied to the initial state and after every step (e.g. a wheel-speed
+        limit, :meth:`Plant.speed_limit`).
 
     Returns
     -------
@@ -95,10 +99,14 @@ def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarra
         If the state stops being finite (names the step and time).
     """
     x = np.array(x0, dtype=float)
+    if project is not None:
+        x = project(x)
     out = np.empty((len(t),) + x.shape)
     out[0] = x
     for k in range(len(t) - 1):
         x = rk4_step(f, x, t[k + 1] - t[k], 2 * k)
+        if project is not None:
+            x = project(x)
         out[k + 1] = x
     if not np.all(np.isfinite(out[-1])):
         bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
@@ -158,6 +166,24 @@ class Plant:
         if self.kind == "kinematic":
             return extended_rhs(x, inputs)
         return dynamic_rhs(x, self.torques(x, inputs), self.params)
+
+    def speed_limit(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with the wheel speeds clipped to ``params.wheel_speed_max`` (the motors' limit).
+
+        Kinematic plant: ``|v| <= wheel_speed_max r`` (the turn rate is limited by the
+        law, :class:`~flatlab.tracking.ControllerConfig`); dynamic plant: each wheel.
+        """
+        p = self.params
+        x = np.array(x, dtype=float)
+        if self.kind == "kinematic":
+            v_max = p.wheel_speed_max * p.r
+            x[..., 3] = np.clip(x[..., 3], -v_max, v_max)
+            return x
+        wheels = np.clip(wheel_speeds(x[..., 3], x[..., 4], p), -p.wheel_speed_max,
+                         p.wheel_speed_max)
+        x[..., 3] = p.r * (wheels[..., 0] + wheels[..., 1]) / 2.0
+        x[..., 4] = p.r * (wheels[..., 0] - wheels[..., 1]) / (2.0 * p.b)
+        return x
 
     def torques(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """Computed torques ``[tau_r, tau_l]`` (dynamic plant), clipped to ``torque_max``."""
@@ -303,7 +329,8 @@ def simulate_tracking(
         X = X.reshape(shape + (4,))
         recorded = _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
     else:
-        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t)
+        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t,
+                plant.speed_limit if config.saturate_wheels else None)
         recorded = None
     return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded)
 
@@ -498,7 +525,7 @@ def simulate_formation(
             def f(j, x):
                 return plant.rhs(x, stage(planned[j], theta_dd[j], x)[1])
 
-        X = rk4(f, x0, t)
+        X = rk4(f, x0, t, plant.speed_limit if config.saturate_wheels else None)
         planned, theta_dd = planned[0::2], theta_dd[0::2]
     refs, inputs, guarded, clipped, derr, berr, wheels = _record_formation(
         formation, stage, planned, theta_dd, X, plant, recorded

@@ -568,3 +568,144 @@ def test_cli_monte_carlo_json_is_reproducible(capsys, tmp_path):
     check_monte_carlo_doc(first["monte_carlo"], 12, ["leader", "follower1", "follower2"])
     assert first["monte_carlo"] == second["monte_carlo"]
     assert first["robots"] == second["robots"]
+
+
+# --- friction that only dissipates, saturation that clips ---------------------------------
+
+
+def kinetic_energy(res: RobustResult, params: RobotParams) -> np.ndarray:
+    """1/2 m v^2 + 1/2 (I + m d^2) omega^2, shape (n, trials, robots)."""
+    v, om = res.state[..., 3], res.state[..., 4]
+    return 0.5 * params.m * v**2 + 0.5 * params.yaw_inertia_axle * om**2
+
+
+@pytest.mark.parametrize("actuation", ACTUATIONS)
+def test_friction_power_is_never_positive(formation, actuation):
+    """Paper-sized and absurd friction: the torque acting over each step opposes the wheel
+    speeds it ends with, and stays within the Coulomb + viscous bound."""
+    for true in (FRICTION, NOMINAL.with_(viscous=50.0, coulomb=30.0)):
+        setup = RobustSetup(formation, nominal=NOMINAL, true=true, duration=4.0,
+                            actuation=actuation, uncertainty=Uncertainty(coulomb=0.5, r=0.02),
+                            pose_noise=(0.001, 0.001, 0.002))
+        res = simulate_robust(setup, 3, seed=1, initial=[[0.1, -0.1, 0.5], [-0.6, 0.0, 0.0],
+                                                         [-1.0, -0.3, -0.4]])
+        power = -(res.friction[:-1] * res.wheel_speeds[1:]).sum(-1)
+        assert power.max() <= 1e-12
+        assert np.abs(res.friction).max() <= true.coulomb * 1.5 + true.viscous * np.abs(
+            res.wheel_speeds).max() + 1e-9
+
+
+def test_coasting_robot_loses_energy_monotonically_and_stops():
+    """No motor torque (torque_max tiny), a robot launched at speed: friction only slows it."""
+    traj = PolynomialTrajectory.from_boundary(0, 3, [[0, 0], [0, 0]], [[0, 0], [0, 0]])
+    solo = Formation(traj, PAPER_GAINS, [])
+    true = NOMINAL.with_(coulomb=0.05, viscous=0.001, torque_max=1e-12)
+    res = simulate_robust(RobustSetup(solo, nominal=NOMINAL, true=true, duration=3.0), 1,
+                          initial=[[0.0, 0.0, 0.0, 0.5, 1.0]])
+    ke = kinetic_energy(res, true)[:, 0, 0]
+    assert ke[0] > 0.1
+    assert np.all(np.diff(ke) <= 1e-12 * ke[0])
+    assert ke[-1] == 0.0  # stopped for good: static friction holds it, no creep
+    stop = np.argmax(ke == 0.0)
+    np.testing.assert_array_equal(res.state[stop:, 0, 0, :2], res.state[-1:, 0, 0, :2].repeat(
+        len(res.t) - stop, 0))
+
+
+def test_huge_coulomb_friction_keeps_the_robots_put():
+    """coulomb = 1e6 N m: the explicit smooth model once drove the robots kilometres away;
+    static friction now holds them where they start, and nothing diverges."""
+    fm = paper.formation()
+    initial = [[0.0, 0.0, 0.0], [-0.49, -0.11, 0.0], [-1.03, -0.22, 0.0]]
+    for true in (NOMINAL.with_(coulomb=1e6), NOMINAL.with_(coulomb=1e6, viscous=1e6)):
+        for actuation in ACTUATIONS:
+            res = simulate_robust(RobustSetup(fm, nominal=NOMINAL, true=true, duration=15.0,
+                                              actuation=actuation), 1, initial=initial)
+            assert np.all(np.isfinite(res.state))
+            moved = np.abs(res.state[..., :2] - res.state[:1, ..., :2]).max()
+            assert moved < 1e-9, (actuation, moved)
+            assert np.all(res.state[..., 3:] == 0.0)
+
+
+def test_friction_is_a_disturbance_below_static_friction_and_none_above():
+    """Cruise under paper-sized friction keeps the steady error w / rho0 of the smooth model
+    (the wheels slip all the way, where tanh(w / w_s) = 1 to 1e-30)."""
+    res = simulate_robust(RobustSetup(cruise(15.0), nominal=NOMINAL, true=FRICTION), 1)
+    e1 = flat_error(res)[-1, 0]
+    expected = steady_error(friction_disturbance(FRICTION, V0), PAPER_GAINS.x.rho0)
+    assert e1 == pytest.approx(expected, rel=1e-3)
+
+
+def peak_wheels(res) -> float:
+    return float(np.abs(res.wheel_speeds).max())
+
+
+STIFF = FlatGains.from_pairs([400.0, 40.0], [400.0, 40.0])
+FAR = [[-1.0, 1.0, 3.0], [2.0, -1.0, 1.0]]
+
+
+def stiff_pair(bearing_frame: str = "leader") -> Formation:
+    from flatlab.formation import Follower
+    from flatlab.trajectory import rest_to_rest
+
+    traj = rest_to_rest([0.0, 0.0], [1.5, 0.5], 15.0)
+    return Formation(traj, STIFF, [Follower("f1", 0.52, 0.2276, STIFF)],
+                     bearing_frame=bearing_frame)
+
+
+@pytest.mark.parametrize("limit", [20.0, 5.0])
+def test_saturated_kinematic_plant_never_exceeds_the_wheel_limit(limit):
+    """Stiff gains far from the plan used to reach several times the limit."""
+    from flatlab.simulate import Plant
+    from flatlab.tracking import ControllerConfig
+
+    params = NOMINAL.with_(wheel_speed_max=limit)
+    for frame in ("leader", "follower"):
+        fm = stiff_pair(frame)
+        free = simulate_formation(fm, dt=0.01, initial=FAR, plant=Plant("kinematic", params))
+        assert peak_wheels(free) > 2 * limit  # the case is a real test of the limit
+        sat = simulate_formation(fm, dt=0.01, initial=FAR, plant=Plant("kinematic", params),
+                                 config=ControllerConfig(saturate_wheels=True))
+        assert peak_wheels(sat) <= limit * (1 + 1e-12)
+        assert np.abs(sat.state[..., 3]).max() <= limit * params.r * (1 + 1e-12)
+        assert sat.clipped.any()
+        # The leader still gets there. (A follower driven at the speed limit keeps no margin
+        # to turn, omega <= (v_max - |v|) / b = 0, and the law does not slow it down to make
+        # room: with these stiff gains it ends metres off its slot, before and after the
+        # clipping became exact.)
+        assert sat.tracking_error[-1, 0] < 1e-2
+
+
+@pytest.mark.parametrize("actuation", ACTUATIONS)
+def test_saturated_dynamic_plant_never_exceeds_the_wheel_limit(actuation):
+    from flatlab.tracking import ControllerConfig
+
+    fm = stiff_pair()
+    true = NOMINAL.with_(viscous=0.005, coulomb=0.01)
+    kw = dict(nominal=NOMINAL, true=true, duration=15.0, actuation=actuation)
+    free = simulate_robust(RobustSetup(fm, **kw), 1, initial=FAR)
+    assert peak_wheels(free) > 40.0
+    sat = simulate_robust(RobustSetup(fm, config=ControllerConfig(saturate_wheels=True), **kw),
+                          2, initial=FAR, seed=3)
+    assert peak_wheels(sat) <= NOMINAL.wheel_speed_max * (1 + 1e-12)
+    assert sat.metrics["peak_wheel_speed"].max() <= NOMINAL.wheel_speed_max * (1 + 1e-12)
+
+
+def test_saturated_dynamic_formation_plant_never_exceeds_the_wheel_limit():
+    """simulate_formation's continuous dynamic plant clips the same way."""
+    from flatlab.simulate import Plant
+    from flatlab.tracking import ControllerConfig
+
+    fm = stiff_pair()
+    sat = simulate_formation(fm, dt=0.005, initial=FAR, plant=Plant("dynamic", NOMINAL),
+                             config=ControllerConfig(saturate_wheels=True))
+    assert peak_wheels(sat) <= NOMINAL.wheel_speed_max * (1 + 1e-12)
+
+
+def test_torque_limit_is_honoured_in_the_record(formation):
+    true = FRICTION.with_(torque_max=0.02)
+    res = simulate_robust(RobustSetup(formation, nominal=NOMINAL, true=true, duration=5.0,
+                                      delay=0.02), 1, initial=[[0.2, 0.1, 1.0],
+                                                               [-0.6, 0.0, 0.0],
+                                                               [-1.0, -0.3, 0.0]])
+    assert np.abs(res.torques).max() <= 0.02
+    assert np.isclose(np.abs(res.torques).max(), 0.02)  # the limit was reached
