@@ -56,7 +56,7 @@ def _simulate(args) -> int:
         return _fail(str(exc))
     try:
         with np.errstate(over="ignore", invalid="ignore"):
-            _, result = run_scenario(sc)
+            fm, result = run_scenario(sc)
             mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
     except FloatingPointError as exc:
         return _fail(f"{args.scenario}: the simulation diverged ({exc}); use a smaller dt or "
@@ -73,6 +73,11 @@ def _simulate(args) -> int:
         except OSError as exc:
             return _fail(f"--out {args.out}: cannot write: {exc.strerror or exc}")
         doc["files"] = [str(f) for f in files]
+    from .metrics import wheel_speed_warnings  # an infeasible plan must not run silently
+
+    limits = sc.true_robot if sc.plant.model == "dynamic" and sc.true_robot else sc.robot
+    for line in wheel_speed_warnings(fm, result, limits, sc.controller.saturate_wheels):
+        print(f"flatlab: warning: {line}", file=sys.stderr)
     if args.json:
         print(json.dumps(doc, indent=2))
         return 0

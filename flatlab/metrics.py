@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["final_max_rms", "robot_summaries"]
+__all__ = [
+    "final_max_rms",
+    "robot_summaries",
+    "planned_wheel_speeds",
+    "wheel_speed_warnings",
+]
 
 
 def final_max_rms(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -28,7 +33,9 @@ def robot_summaries(result, trial: int | None = None) -> list[dict]:
         ``name``, ``role``, ``leader``, ``final_pose``, ``final/max/rms_tracking_error``
         (m), and for followers ``final/max_distance_error`` (m),
         ``final/max_bearing_error`` (rad), plus ``guard_time`` (s during which the
-        ``1/v`` guard was active).
+        ``1/v`` guard was active) and ``max_wheel_speed`` (rad/s, the largest
+        recorded ``|wheel speed|`` of either wheel; when the result records wheel
+        speeds, as every simulator's does).
     """
     pick = (lambda a: a) if trial is None else (lambda a: a[:, trial])
     err = pick(result.tracking_error)
@@ -38,6 +45,8 @@ def robot_summaries(result, trial: int | None = None) -> list[dict]:
     guarded = pick(result.guarded)
     dt = np.diff(result.t, prepend=result.t[0])
     fin, mx, rms = final_max_rms(err)
+    wheels = getattr(result, "wheel_speeds", None)
+    peak_wheel = None if wheels is None else np.abs(pick(wheels)).max(axis=(0, -1))
     out = []
     for i, name in enumerate(result.names):
         row = {
@@ -49,6 +58,8 @@ def robot_summaries(result, trial: int | None = None) -> list[dict]:
             "rms_tracking_error": float(rms[i]),
             "guard_time": float(np.sum(dt * guarded[:, i])),
         }
+        if peak_wheel is not None:
+            row["max_wheel_speed"] = float(peak_wheel[i])
         if result.parent[i] >= 0:
             row["leader"] = result.names[result.parent[i]]
             row["final_distance_error"] = float(dist[-1, i])
@@ -57,3 +68,55 @@ def robot_summaries(result, trial: int | None = None) -> list[dict]:
             row["max_bearing_error"] = float(np.abs(bear[:, i]).max())
         out.append(row)
     return out
+
+
+def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:
+    """Peak wheel speed (rad/s) each robot's *plan* asks for, shape (robots,).
+
+    From the planned flat flags (:meth:`flatlab.formation.Formation.planned_jets`)
+    on ``samples`` instants over the leader's motion: ``v = |F'|``,
+    ``omega = (F1' F2'' - F2' F1'') / max(v^2, v_floor^2)`` (the turn rate the
+    law's regularised ``1/v`` would ask for near rest), and the larger wheel
+    ``(|v| + b |omega|) / r`` of :func:`flatlab.models.wheel_speeds`.
+    """
+    from .models import wheel_speeds
+
+    tr = formation.trajectory
+    t = np.linspace(tr.t0, tr.tf, int(samples))
+    jets = formation.planned_jets(t, 2)  # (n, robots, 2, 3)
+    d1, d2 = jets[..., 1], jets[..., 2]
+    v2 = d1[..., 0] ** 2 + d1[..., 1] ** 2
+    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+    omega = cross / np.maximum(v2, formation.v_floor**2)
+    wheels = wheel_speeds(np.sqrt(v2), omega, params)
+    return np.nan_to_num(np.abs(wheels), nan=np.inf).max(axis=(0, -1))
+
+
+def wheel_speed_warnings(formation, result, params, saturate_wheels: bool) -> list[str]:
+    """One line per robot whose plan or run exceeds ``params.wheel_speed_max``.
+
+    Nothing when ``saturate_wheels`` is set (the limit is then enforced) or the
+    limit is infinite. ``result`` is the run's
+    :class:`~flatlab.simulate.FormationResult` (its recorded wheel speeds), or
+    ``None`` to check the plan only.
+    """
+    limit = float(np.max(params.wheel_speed_max))
+    if saturate_wheels or not np.isfinite(limit):
+        return []
+    plan = planned_wheel_speeds(formation, params)
+    run = None if result is None else np.abs(result.wheel_speeds).max(
+        axis=tuple(range(result.wheel_speeds.ndim - 2)) + (-1,))
+    lines = []
+    for i, name in enumerate(formation.names):
+        ran = None if run is None else float(run[i])
+        if plan[i] <= limit and (ran is None or ran <= limit):
+            continue
+        what = [f"its plan needs {plan[i]:.4g} rad/s"] if plan[i] > limit else []
+        if ran is not None and ran > limit:
+            what.append(f"the run reached {ran:.4g} rad/s")
+        fix = "set [controller] saturate_wheels = true"
+        if plan[i] > limit:
+            fix += f", or a duration {plan[i] / limit:.3g} times longer"
+        lines.append(f"{name}: {' and '.join(what)} at the wheels, above wheel_speed_max = "
+                     f"{limit:g} rad/s ({fix})")
+    return lines

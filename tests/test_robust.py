@@ -709,3 +709,72 @@ def test_torque_limit_is_honoured_in_the_record(formation):
                                                                [-1.0, -0.3, 0.0]])
     assert np.abs(res.torques).max() <= 0.02
     assert np.isclose(np.abs(res.torques).max(), 0.02)  # the limit was reached
+
+
+# --- max_wheel_speed in the JSON and the infeasible-plan warning --------------------------
+
+FAST = """\
+duration = {duration}
+[leader]
+start = [0.0, 0.0]
+goal = [1.5, 0.5]
+gains = {{ x = [2.0, 1.0], y = [9.0, 6.0] }}
+[[followers]]
+name = "follower1"
+distance = 0.52
+bearing = 0.2276
+gains = {{ x = [3.0, 2.0], y = [8.0, 5.0] }}
+"""
+
+
+def test_planned_wheel_speeds_match_the_trajectory_feasibility(formation):
+    """The leader's planned peak is feasibility()'s; a rest-to-rest quintic peaks at
+    15/8 L/T / r (no turning), and halving the duration doubles it."""
+    from flatlab.metrics import planned_wheel_speeds
+    from flatlab.trajectory import feasibility
+
+    peaks = planned_wheel_speeds(formation, NOMINAL)
+    lead = feasibility(formation.trajectory, NOMINAL).peak_wheel_speed
+    assert peaks[0] == pytest.approx(lead, rel=1e-6)
+    assert peaks[0] == pytest.approx(15 / 8 * math.hypot(1.5, 0.5) / 15 / NOMINAL.r, rel=1e-6)
+    assert np.all(peaks[1:] >= peaks[0] * 0.99)  # the followers move as far, and turn
+
+
+@pytest.mark.parametrize("duration, warned", [(15.0, False), (0.2, True)])
+def test_max_wheel_speed_in_json_and_a_warning_when_the_plan_is_infeasible(
+        tmp_path, capsys, duration, warned):
+    path = tmp_path / "fast.toml"
+    path.write_text(FAST.format(duration=duration))
+    assert main(["simulate", str(path), "--json"]) == 0
+    out, err = capsys.readouterr()
+    robots = json.loads(out)["robots"]
+    peaks = [r["max_wheel_speed"] for r in robots]
+    assert all(isinstance(p, float) and p > 0 for p in peaks)
+    lines = [ln for ln in err.splitlines() if ln]
+    if warned:
+        assert min(peaks) > 200.0  # 296 rad/s against a 20 rad/s limit
+        assert len(lines) == 2
+        assert all(ln.startswith("flatlab: warning: ") and "wheel_speed_max = 20 rad/s" in ln
+                   and "saturate_wheels" in ln for ln in lines)
+        assert lines[0].startswith("flatlab: warning: leader: its plan needs 296")
+    else:
+        assert max(peaks) < 20.0 and lines == []
+    # saturated: the limit is enforced, no warning, and the JSON shows it
+    path.write_text(FAST.format(duration=duration) + "[controller]\nsaturate_wheels = true\n")
+    assert main(["simulate", str(path), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    assert max(r["max_wheel_speed"] for r in json.loads(out)["robots"]) <= 20.0 * (1 + 1e-12)
+
+
+def test_max_wheel_speed_of_the_dynamic_plant_is_the_recorded_one(tmp_path, capsys):
+    path = tmp_path / "dyn.toml"
+    path.write_text(FAST.format(duration=15.0) + '[plant]\nmodel = "dynamic"\n')
+    assert main(["simulate", str(path), "--json"]) == 0
+    robots = json.loads(capsys.readouterr()[0])["robots"]
+    sc = loads_scenario(path.read_text(), str(path))
+    from flatlab.run import run_scenario
+
+    _, res = run_scenario(sc)
+    for i, r in enumerate(robots):
+        assert r["max_wheel_speed"] == pytest.approx(np.abs(res.wheel_speeds[:, i]).max())
