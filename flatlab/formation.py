@@ -42,7 +42,7 @@ import numpy as np
 from .jets import heading_jet, jet_sin_cos
 from .params import check_finite, check_positive
 from .tracking import FlatGains
-from .trajectory import PolynomialTrajectory
+from .trajectory import PolynomialTrajectory, heading_at_rest
 
 __all__ = [
     "BEARING_FRAMES",
@@ -183,6 +183,11 @@ class Formation:
         speed = np.linalg.norm(tr.flag(np.array([tr.t0, tr.tf]), 1)[..., 1], axis=-1)
         moving = speed > 1e-9 * tr.speed_scale  # does the plan start / end moving?
         object.__setattr__(self, "_ends_moving", (bool(moving[0]), bool(moving[1])))
+        # Rest is relative to the plan's own speed (a 1 nm move is a move), and a plan that
+        # never moves keeps the heading it was given: the slots stay where the leader faces.
+        object.__setattr__(self, "_rest_tol", 1e-12 * tr.speed_scale)
+        still = not np.any(tr.coefficients[:, 1:])
+        object.__setattr__(self, "_still_heading", heading_at_rest(tr)[0] if still else None)
 
     # --- structure --------------------------------------------------------------------
     @property
@@ -272,8 +277,11 @@ class Formation:
             up, inv = np.unique(par[level], return_inverse=True)
             src = np.stack([full[q] for q in up], axis=-3)
             theta = heading_jet(
-                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None]
+                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None],
+                rest_tol=self._rest_tol,
             )
+            if self._still_heading is not None:
+                theta[..., 0] = self._still_heading
             k = theta.shape[-1]
             followed = np.isin(level, par)
             if followed.any():  # every order (k, then nan: what this depth cannot provide)
@@ -308,7 +316,9 @@ class Formation:
         moving = self._ends_moving
         direct = ((t > tr.tf) & moving[1]) | ((t < tr.t0) & moving[0])
         tc = np.where(direct, t, np.clip(t, tr.t0, tr.tf))
-        stopping = (tc >= tr.tf) & ~moving[1]
+        # A rest in the second half of the plan is its final stop (the heading is then the
+        # limit of the arriving motion), whatever the size of the move.
+        stopping = (tc >= tr.t0 + 0.5 * tr.duration) & ~moving[1]
         return tc, stopping, tr.flag(tc, top)
 
     def _slot_basis(self, t, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -329,7 +339,9 @@ class Formation:
         t = np.asarray(t, dtype=float)
         tc, stopping, lead = self._leader_flag(t, order)
         theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
-                            stopping=stopping)
+                            stopping=stopping, rest_tol=self._rest_tol)
+        if self._still_heading is not None:
+            theta[..., 0] = self._still_heading
         s, c = jet_sin_cos(theta)
         P = np.ascontiguousarray(lead[..., : order + 1])
         CS = np.zeros(t.shape + (2, order + 1))  # (a leader alone may have fewer orders)

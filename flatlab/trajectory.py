@@ -19,6 +19,16 @@ just after the start it tends to ``cross(F''', F'''') / (3 |F'''|^2)`` (the
 snap across the heading), while :func:`flatlab.flatness.flat_to_state`
 reports ``omega = 0`` at the rest instant itself; adding ``snap = 0``
 conditions (degree 9, :meth:`PolynomialTrajectory.from_boundary`) removes the jump.
+
+Degenerate moves
+----------------
+A move too small for the arithmetic (``goal`` within round-off of ``start``,
+or a speed whose square would underflow) is no move: :func:`rest_to_rest`
+returns a :class:`StationaryTrajectory` that stays at ``start`` facing
+``heading0`` (else ``headingf``, else :data:`REST_HEADING` = 0 rad, along +x).
+Tolerances on derivatives are relative to the polynomial's own displacement
+scale, so a 1e-9 m move or a 5e4 s manoeuvre keeps the headings of the
+same motion at any other scale.
 """
 
 from __future__ import annotations
@@ -35,6 +45,8 @@ from .params import RobotParams, check_finite, check_positive
 
 __all__ = [
     "PolynomialTrajectory",
+    "StationaryTrajectory",
+    "REST_HEADING",
     "rest_to_rest",
     "heading_at_rest",
     "Feasibility",
@@ -207,6 +219,39 @@ class PolynomialTrajectory:
         return state, inputs
 
 
+#: Heading (rad) of a plan that never moves and was given none.
+REST_HEADING = 0.0
+# Smallest speed (m/s) of a move: below it v^2 underflows and the flat maps lose the heading.
+_SPEED_FLOOR = 1e4 * math.sqrt(np.finfo(float).tiny)
+
+
+@dataclass(frozen=True)
+class StationaryTrajectory(PolynomialTrajectory):
+    """A plan that stays at one point over ``[t0, tf]``, facing ``heading`` (rad).
+
+    What :func:`rest_to_rest` returns when there is nothing to do; its heading
+    at rest (:func:`heading_at_rest`) is ``heading`` at both ends.
+    """
+
+    heading: float = REST_HEADING
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if np.any(self.coefficients[:, 1:]):
+            raise ValueError("a StationaryTrajectory has only constant coefficients")
+        object.__setattr__(self, "heading", check_finite("heading", self.heading))
+
+
+def _displacement_scale(traj: PolynomialTrajectory) -> float:
+    """``max_j |c_j| T^j`` over outputs and ``j >= 1``: how far the polynomial moves, m."""
+    c = traj.coefficients[:, 1:]
+    if c.size == 0:
+        return 0.0
+    with np.errstate(over="ignore"):
+        powers = traj.duration ** np.arange(1, c.shape[1] + 1, dtype=float)
+        return float(np.max(np.abs(c) * powers))
+
+
 def _derivative_row(tau: float, j: int, n: int) -> np.ndarray:
     """Row of the j-th derivative of ``[1, tau, ..., tau^(n-1)]``."""
     row = np.zeros(n)
@@ -223,18 +268,27 @@ def heading_at_rest(
     Near a rest point the velocity behaves like ``F^(k) (t - t*)^(k-1) / (k-1)!``
     with ``F^(k)`` the first non-zero derivative, so the heading tends to the
     direction of ``F^(k)`` at the start and of ``(-1)^(k-1) F^(k)`` at the end
-    (reversed again for ``direction = -1``). Returns ``nan`` where the
-    polynomial never moves.
+    (reversed again for ``direction = -1``). "Non-zero" is relative: the
+    derivative's displacement ``|F^(k)| T^k / k!`` must exceed ``tol`` times the
+    polynomial's own displacement scale ``max_j |c_j| T^j``, so the answer does
+    not depend on the units or the size of the move. A trajectory that never
+    moves has the heading of a :class:`StationaryTrajectory`, else
+    :data:`REST_HEADING`, at both ends.
     """
     if traj.n_outputs != 2:
         raise ValueError(f"heading needs 2 flat outputs (x, y), got {traj.n_outputs}")
+    scale = _displacement_scale(traj)
+    if not scale > 0:
+        h = traj.heading if isinstance(traj, StationaryTrajectory) else REST_HEADING
+        return h, h
+    T = traj.duration
     out = []
     for t, sign_end in ((traj.t0, False), (traj.tf, True)):
         flag = traj.flag(t, max(traj.degree, 1))
         heading = math.nan
         for k in range(1, flag.shape[-1]):
             dk = flag[:, k]
-            if np.hypot(dk[0], dk[1]) > tol:
+            if np.hypot(dk[0], dk[1]) * (T**k / factorial(k)) > tol * scale:
                 sgn = (-1.0) ** (k - 1) if sign_end else 1.0
                 sgn *= direction
                 heading = math.atan2(sgn * dk[1], sgn * dk[0])
@@ -263,6 +317,12 @@ def rest_to_rest(
     the prescribed heading at that end (a free end heading keeps zero jerk).
     The default ``jerk`` is the straight quintic's, ``60 |pf - p0| / T^3``.
 
+    A move too small for the arithmetic -- ``|pf - p0|`` within round-off of the
+    positions, or a mean speed ``|pf - p0| / T`` whose square underflows -- is no
+    move: the result is a :class:`StationaryTrajectory` at ``start`` facing
+    ``heading0`` (else ``headingf``, else :data:`REST_HEADING`); a robot cannot
+    turn on a flat plan that does not move, so ``headingf`` is then not reached.
+
     Parameters
     ----------
     start, goal : array_like, shape (2,)
@@ -275,12 +335,25 @@ def rest_to_rest(
         raise ValueError(f"start and goal must be [x, y], got {p0.tolist()} and {pf.tolist()}")
     T = check_positive("duration", duration)
     zeros = np.zeros(2)
+    if not (np.all(np.isfinite(p0)) and np.all(np.isfinite(pf))):
+        raise ValueError("boundary conditions must be finite")
+    move = float(np.hypot(*(pf - p0)))
+    roundoff = 4.0 * np.finfo(float).eps * float(np.max(np.abs(np.concatenate([p0, pf]))))
+    if move <= roundoff or move / T <= _SPEED_FLOOR:
+        for name, h in (("heading0", heading0), ("headingf", headingf)):
+            if h is not None:
+                check_finite(name, h)
+        facing = heading0 if heading0 is not None else headingf
+        coefficients = np.zeros((2, 6))
+        coefficients[:, 0] = p0
+        return StationaryTrajectory(coefficients, t0, t0 + T,
+                                    REST_HEADING if facing is None else float(facing))
     if heading0 is None and headingf is None:
         return PolynomialTrajectory.from_boundary(
             t0, t0 + T, np.stack([p0, zeros, zeros], 1), np.stack([pf, zeros, zeros], 1)
         )
     if jerk is None:
-        jerk = 60.0 * max(float(np.hypot(*(pf - p0))), 1e-3) / T**3
+        jerk = 60.0 * move / T**3
     j = check_positive("jerk", jerk)
 
     def jerk_vec(h):

@@ -13,8 +13,10 @@ from numpy.polynomial import polynomial as P
 
 from flatlab.params import RobotParams
 from flatlab.trajectory import (
+    REST_HEADING,
     Feasibility,
     PolynomialTrajectory,
+    StationaryTrajectory,
     feasibility,
     fit_to_limits,
     heading_at_rest,
@@ -254,10 +256,9 @@ def test_heading_at_rest_reverse_differs_by_pi(paper, paper7):
     np.testing.assert_allclose(s_r[:, 3], -s_f[:, 3], atol=1e-15)
 
 
-def test_heading_at_rest_never_moving_is_nan_and_needs_two_outputs():
+def test_heading_at_rest_never_moving_is_the_default_and_needs_two_outputs():
     still = PolynomialTrajectory([[1.0, 0.0], [2.0, 0.0]], 0, 1)
-    h0, hf = heading_at_rest(still)
-    assert math.isnan(h0) and math.isnan(hf)
+    assert heading_at_rest(still) == (REST_HEADING, REST_HEADING) == (0.0, 0.0)
     with pytest.raises(ValueError, match="2 flat outputs"):
         heading_at_rest(PolynomialTrajectory([[0.0, 1.0]], 0, 1))
 
@@ -470,3 +471,110 @@ def test_derivative_row_matches_factorial_formula():
     np.testing.assert_allclose(
         traj.coefficients[0, :4], [s / factorial(j) for j, s in enumerate(start[0])], atol=1e-12
     )
+
+
+# --- degenerate plans: zero, tiny and very slow moves --------------------------------------
+
+
+@pytest.mark.parametrize(
+    "start, goal, duration",
+    [((0, 0), (0, 0), 2.0), ((3.0, -1.0), (3.0, -1.0), 15.0), ((0, 0), (1e-300, 0), 2.0),
+     ((1e6, 1e6), (1e6 + 1e-10, 1e6), 15.0), ((0, 0), (1e-160, 1e-160), 5e4)],
+)
+def test_a_move_too_small_for_the_arithmetic_stays_put(start, goal, duration):
+    traj = rest_to_rest(start, goal, duration)
+    assert isinstance(traj, StationaryTrajectory)
+    t = np.linspace(-1.0, duration + 1.0, 101)
+    state, inputs = traj.state(t)
+    assert np.all(np.isfinite(state)) and np.all(np.isfinite(inputs))
+    np.testing.assert_array_equal(state[:, :2], np.broadcast_to(start, (101, 2)))
+    assert np.all(state[:, 2] == REST_HEADING) and np.all(state[:, 3] == 0.0)
+    assert np.all(inputs == 0.0)
+    assert heading_at_rest(traj) == (REST_HEADING, REST_HEADING)
+
+
+def test_a_zero_move_keeps_the_given_heading():
+    traj = rest_to_rest((1.0, 2.0), (1.0, 2.0), 5.0, heading0=1.2, headingf=-0.4)
+    assert heading_at_rest(traj) == (1.2, 1.2)
+    assert np.all(traj.state(np.linspace(0, 5, 11))[0][:, 2] == 1.2)
+    assert heading_at_rest(rest_to_rest((0, 0), (0, 0), 5.0, headingf=-0.4)) == (-0.4, -0.4)
+    with pytest.raises(ValueError, match="heading0 must be a finite"):
+        rest_to_rest((0, 0), (0, 0), 5.0, heading0=math.nan)
+
+
+@pytest.mark.parametrize("size", [1e-12, 1e-9, 1.0, 1e6])
+@pytest.mark.parametrize("duration", [0.5, 15.0, 5e4])
+def test_headings_do_not_depend_on_the_size_or_pace_of_a_move(size, duration):
+    """The same straight move at any scale: the paper's path heading at both ends and on
+    every sample, with and without prescribed end headings."""
+    goal = (1.5 * size, 0.5 * size)
+    traj = rest_to_rest((0, 0), goal, duration)
+    assert not isinstance(traj, StationaryTrajectory)
+    h0, hf = heading_at_rest(traj)
+    assert h0 == pytest.approx(PAPER_HEADING, abs=1e-9)
+    assert hf == pytest.approx(PAPER_HEADING, abs=1e-9)
+    theta = traj.state(np.linspace(0, duration, 301))[0][:, 2]
+    np.testing.assert_allclose(theta, PAPER_HEADING, atol=1e-6)
+    shaped = rest_to_rest((0, 0), goal, duration, heading0=0.0, headingf=-0.5)
+    np.testing.assert_allclose(heading_at_rest(shaped), (0.0, -0.5), atol=1e-9)
+    # a tiny move with prescribed headings stays tiny (no millimetre-sized loop)
+    reach = np.abs(shaped(np.linspace(0, duration, 301))).max()
+    assert reach < 3 * size
+
+
+def test_follower_slots_stay_where_the_leader_faces():
+    """A 1e-9 m leader move used to swing a follower's slot to the front at the stop; a
+    leader that does not move at all keeps the slots behind its given heading."""
+    from flatlab.formation import Follower, Formation
+    from flatlab.tracking import FlatGains
+
+    g = FlatGains.from_pairs([2, 1], [9, 6])
+    for size, duration in ((1e-9, 2.0), (1e-9, 15.0), (1.0, 5e4), (1.5, 15.0)):
+        fm = Formation(rest_to_rest((0, 0), (size, 0), duration), g, [Follower("f", 0.5, 0.0, g)])
+        t = np.linspace(-1.0, duration + 1.0, 2001)
+        lead, slot = fm.planned_jets(t, 2)[:, 0, :, 0], fm.planned_jets(t, 2)[:, 1, :, 0]
+        behind = lead[:, 0] - slot[:, 0]
+        np.testing.assert_allclose(behind, 0.5, rtol=1e-9)
+        np.testing.assert_allclose(slot[:, 1], 0.0, atol=1e-12)
+    still = Formation(rest_to_rest((1.0, 1.0), (1.0, 1.0), 10.0, heading0=math.pi / 2), g,
+                      [Follower("f", 0.5, 0.0, g), Follower("g", 1.0, 0.3, g)])
+    jets = still.planned_jets(np.linspace(-1, 11, 97), 2)
+    np.testing.assert_allclose(jets[:, 1, :, 0], np.broadcast_to([1.0, 0.5], (97, 2)),
+                               atol=1e-12)
+    np.testing.assert_allclose(jets[:, 2, :, 0],
+                               np.broadcast_to([1.0 + math.sin(0.3), 1.0 - math.cos(0.3)],
+                                               (97, 2)), atol=1e-12)
+    assert np.all(jets[..., 1:] == 0.0)  # nobody moves
+
+
+@pytest.mark.parametrize("goal", [(0.0, 0.0), (1e-300, 0.0)])
+def test_a_formation_with_nothing_to_do_stays_put(goal):
+    from flatlab.formation import Follower, Formation
+    from flatlab.simulate import simulate_formation
+    from flatlab.tracking import FlatGains
+
+    g = FlatGains.from_pairs([2, 1], [9, 6])
+    fm = Formation(rest_to_rest((0.0, 0.0), goal, 15.0), g, [Follower("f", 0.52, 0.2276, g)])
+    res = simulate_formation(fm, dt=0.05)
+    assert np.all(np.isfinite(res.state))
+    np.testing.assert_array_equal(res.state, np.broadcast_to(res.state[0], res.state.shape))
+    assert res.state[0, 0, 2] == REST_HEADING
+    np.testing.assert_allclose(res.state[0, 1, :2],
+                               [-0.52 * math.cos(0.2276), -0.52 * math.sin(0.2276)], atol=1e-15)
+
+
+@pytest.mark.parametrize("goal, duration", [("[0.0, 0.0]", "15.0"), ("[1e-300, 0.0]", "15.0"),
+                                            ("[1.5, 0.5]", "5e4")])
+def test_scenarios_with_degenerate_plans_build_a_finite_start(goal, duration):
+    """These said "initial must be finite" although no initial was given."""
+    from flatlab.run import _initial, scenario_formation
+    from flatlab.scenario import loads_scenario
+
+    sc = loads_scenario(f"duration = {duration}\n[leader]\nstart = [0.0, 0.0]\ngoal = {goal}\n"
+                        "gains = { x = [2.0, 1.0], y = [9.0, 6.0] }\n[[followers]]\n"
+                        'name = "f1"\ndistance = 0.52\nbearing = 0.2276\n'
+                        "gains = { x = [3.0, 2.0], y = [8.0, 5.0] }\n")
+    x0 = _initial(sc, scenario_formation(sc))
+    assert np.all(np.isfinite(x0))
+    expected = REST_HEADING if duration == "15.0" else PAPER_HEADING
+    np.testing.assert_allclose(x0[:, 2], expected, atol=1e-12)
