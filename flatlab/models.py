@@ -298,8 +298,11 @@ def stick_slip_friction(
     visc, coul = per_wheel(params.viscous), per_wheel(params.coulomb)
     K = M + h * visc[..., :, None] * np.eye(2)  # M + h V
     K_inv = _inverse_2x2(K)
-    G = h * K_inv
-    u = np.einsum("...ij,...jk,...k->...i", K_inv, M, w)
+    G = h * K_inv  # symmetric: M is, V is diagonal
+    mw0 = M[..., 0, 0] * w[..., 0] + M[..., 0, 1] * w[..., 1]
+    mw1 = M[..., 1, 0] * w[..., 0] + M[..., 1, 1] * w[..., 1]
+    u = np.stack([K_inv[..., 0, 0] * mw0 + K_inv[..., 0, 1] * mw1,
+                  K_inv[..., 1, 0] * mw0 + K_inv[..., 1, 1] * mw1], -1)
     # Candidates: (..., 9, 2). Fixed wheels carry +-c; each free wheel is solved from w+_i = 0.
     sets = _ACTIVE_SETS
     c = coul[..., None, :]
@@ -314,7 +317,7 @@ def stick_slip_friction(
     t0 = np.where(both, (g11 * u0 - g01 * u1) / det_g, t0)
     t1 = np.where(both, (g00 * u1 - g01 * u0) / det_g, t1)
     tau = np.stack([t0, t1], -1)
-    w_end = u[..., None, :] - np.einsum("...ij,...kj->...ki", G, tau)
+    w_end = np.stack([u0 - g00 * t0 - g01 * t1, u1 - g01 * t0 - g11 * t1], -1)
     gd = np.stack([G[..., 0, 0], G[..., 1, 1]], -1)[..., None, :]
     excess = np.where(sets == 0, gd * np.maximum(np.abs(tau) - c, 0.0),
                       np.maximum(-sets * w_end, 0.0))
