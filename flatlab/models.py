@@ -53,6 +53,8 @@ __all__ = [
     "friction_torque",
     "wheel_mobility",
     "stick_slip_friction",
+    "stick_slip_terms",
+    "stick_slip_solve",
     "dynamic_rhs",
     "inverse_dynamics",
     "kinematic_nlsys",
@@ -287,23 +289,40 @@ def stick_slip_friction(
         Wheels held at rest by static friction.
     """
     w = np.asarray(wheels_free, dtype=float)
-    A = wheel_mobility(params, r_wheels)
-    A = np.broadcast_to(A, w.shape[:-1] + (2, 2))
+    return _stick_slip_solve(w, *stick_slip_terms(w.shape, h, params, r_wheels))
+
+
+def stick_slip_terms(shape, h: float, params: RobotParams, r_wheels=None) -> tuple:
+    """What :func:`stick_slip_friction` needs besides the speeds, for wheel speeds of ``shape``.
+
+    Constant over a run with a fixed step; compute it once and pass it to
+    :func:`stick_slip_solve` (the sampled plant of :mod:`flatlab.robust` does).
+    Returns ``(P, G, viscous, coulomb)`` with ``P = (M + h V)^-1 M`` and
+    ``G = h (M + h V)^-1``, shapes ``shape[:-1] + (2, 2)`` and ``shape``.
+    """
+    shape = tuple(shape)
+    A = np.broadcast_to(wheel_mobility(params, r_wheels), shape[:-1] + (2, 2))
     M = _inverse_2x2(A)
 
     def per_wheel(value):
         a = np.asarray(value, dtype=float)
-        return np.broadcast_to(a[..., None] if a.ndim else a, w.shape)
+        return np.broadcast_to(a[..., None] if a.ndim else a, shape)
 
     visc, coul = per_wheel(params.viscous), per_wheel(params.coulomb)
-    K = M + h * visc[..., :, None] * np.eye(2)  # M + h V
-    K_inv = _inverse_2x2(K)
-    G = h * K_inv  # symmetric: M is, V is diagonal
-    mw0 = M[..., 0, 0] * w[..., 0] + M[..., 0, 1] * w[..., 1]
-    mw1 = M[..., 1, 0] * w[..., 0] + M[..., 1, 1] * w[..., 1]
-    u = np.stack([K_inv[..., 0, 0] * mw0 + K_inv[..., 0, 1] * mw1,
-                  K_inv[..., 1, 0] * mw0 + K_inv[..., 1, 1] * mw1], -1)
+    K_inv = _inverse_2x2(M + h * visc[..., :, None] * np.eye(2))  # (M + h V)^-1
+    return K_inv @ M, h * K_inv, visc, coul
+
+
+def stick_slip_solve(wheels_free, terms) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`stick_slip_friction` with ``terms`` from :func:`stick_slip_terms`."""
+    return _stick_slip_solve(np.asarray(wheels_free, dtype=float), *terms)
+
+
+def _stick_slip_solve(w, P, G, visc, coul):
+    u = np.stack([P[..., 0, 0] * w[..., 0] + P[..., 0, 1] * w[..., 1],
+                  P[..., 1, 0] * w[..., 0] + P[..., 1, 1] * w[..., 1]], -1)
     # Candidates: (..., 9, 2). Fixed wheels carry +-c; each free wheel is solved from w+_i = 0.
+    # G is symmetric (M is, V is diagonal).
     sets = _ACTIVE_SETS
     c = coul[..., None, :]
     tau = sets * c

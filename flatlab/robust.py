@@ -50,7 +50,8 @@ from .models import (
     dynamic_rhs,
     friction_torque,
     inverse_dynamics,
-    stick_slip_friction,
+    stick_slip_solve,
+    stick_slip_terms,
     wheel_speeds,
 )
 from .params import PERTURBABLE, RobotParams, check_finite, check_nonnegative, check_positive
@@ -415,6 +416,7 @@ def simulate_robust(
                      coulomb=np.zeros_like(true.coulomb))
     has_friction = bool(np.any(true.viscous > 0) or np.any(true.coulomb > 0))
     w_limit = true.wheel_speed_max[..., None] if setup.config.saturate_wheels else None
+    friction_terms = {}
 
     def plant_rhs(tau):
         def f(_j, s):
@@ -432,8 +434,10 @@ def simulate_robust(
             a = plant_rhs(tau)(0, x)[..., 3:]
             ahead = x.copy()
             ahead[..., 3:] += step * a
-            tau_f, _, stuck = stick_slip_friction(_wheel_rates(ahead, true, r_wheels), step,
-                                                  true, r_wheels)
+            if step not in friction_terms:  # constant over the run for a fixed step
+                friction_terms[step] = stick_slip_terms(x.shape[:-1] + (2,), step, true, r_wheels)
+            tau_f, _, stuck = stick_slip_solve(_wheel_rates(ahead, true, r_wheels),
+                                               friction_terms[step])
         x = rk4_step(plant_rhs(tau - tau_f), x, step)
         if has_friction or w_limit is not None:
             wheels = _wheel_rates(x, true, r_wheels)
