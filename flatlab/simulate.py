@@ -19,7 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .models import dynamic_rhs, extended_rhs, inverse_dynamics, wheel_speeds
+from .models import (
+    body_velocity,
+    dynamic_rhs,
+    extended_rhs,
+    inverse_dynamics,
+    stick_slip_friction,
+    wheel_speeds,
+)
 from .params import RobotParams, check_positive
 from .tracking import ControllerConfig, FlatGains, _tracking, tracking_inputs
 from .trajectory import PolynomialTrajectory
@@ -74,7 +81,7 @@ def half_step_grid(t: np.ndarray) -> np.ndarray:
 
 
 def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarray,
-        project: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+        project: Callable[[np.ndarray, float], np.ndarray] | None = None) -> np.ndarray:
     """Classical fixed-step Runge-Kutta 4 on an array state of any shape.
 
     Parameters
@@ -85,9 +92,9 @@ def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarra
     x0 : ndarray, any shape
     t : ndarray, shape (n,)
         Increasing sample times.
-    project : callable ``project(x) -> x``, optional
-        Applied to the initial state and after every step (e.g. a wheel-speed
-        limit, :meth:`Plant.speed_limit`).
+    project : callable ``project(x, h) -> x``, optional
+        Applied after every step of size ``h`` (e.g. friction and a wheel-speed
+        limit, :meth:`Plant.end_of_step`).
 
     Returns
     -------
@@ -99,14 +106,12 @@ def rk4(f: Callable[[int, np.ndarray], np.ndarray], x0: np.ndarray, t: np.ndarra
         If the state stops being finite (names the step and time).
     """
     x = np.array(x0, dtype=float)
-    if project is not None:
-        x = project(x)
     out = np.empty((len(t),) + x.shape)
     out[0] = x
     for k in range(len(t) - 1):
         x = rk4_step(f, x, t[k + 1] - t[k], 2 * k)
         if project is not None:
-            x = project(x)
+            x = project(x, t[k + 1] - t[k])
         out[k + 1] = x
     if not np.all(np.isfinite(out[-1])):
         bad = int(np.argmax(~np.all(np.isfinite(out.reshape(len(t), -1)), axis=1)))
@@ -152,6 +157,11 @@ class Plant:
         if self.kind not in PLANTS:
             raise ValueError(f"plant kind must be one of {PLANTS}, got {self.kind!r}")
         check_positive("omega_bandwidth", self.omega_bandwidth)
+        # Wheel friction of the dynamic plant acts at the end of each step (stick-slip,
+        # end_of_step), so the right-hand side integrated by RK4 is frictionless.
+        p = self.params
+        rough = self.kind == "dynamic" and (p.viscous > 0 or p.coulomb > 0)
+        object.__setattr__(self, "_smooth", p.with_(viscous=0.0, coulomb=0.0) if rough else p)
 
     @property
     def model(self) -> RobotParams:
@@ -165,7 +175,36 @@ class Plant:
         """State derivative for the controller's ``inputs = [u_bar, omega_cmd]``."""
         if self.kind == "kinematic":
             return extended_rhs(x, inputs)
-        return dynamic_rhs(x, self.torques(x, inputs), self.params)
+        return dynamic_rhs(x, self.torques(x, inputs), self._smooth)
+
+    def end_of_step(self, saturate_wheels: bool = False):
+        """``project(x, h)`` for :func:`rk4`, or ``None`` when there is nothing to do.
+
+        Dynamic plant with friction: the implicit stick-slip update of
+        :func:`flatlab.models.stick_slip_friction` on the step's end speeds (the
+        friction torque, held over the step, changes the speeds by ``dv`` and the
+        pose by ``h dv / 2`` along the heading); then, with ``saturate_wheels``,
+        :meth:`speed_limit`.
+        """
+        rough = self._smooth is not self.params
+        if not (rough or saturate_wheels):
+            return None
+        p = self.params
+
+        def project(x: np.ndarray, h: float) -> np.ndarray:
+            if rough:
+                x = np.array(x, dtype=float)
+                v, om = x[..., 3], x[..., 4]
+                _, w_new, _ = stick_slip_friction(wheel_speeds(v, om, p), h, p)
+                v_new, om_new = body_velocity(w_new, p)
+                dv, dom = v_new - v, om_new - om
+                x[..., 0] += 0.5 * h * dv * np.cos(x[..., 2])
+                x[..., 1] += 0.5 * h * dv * np.sin(x[..., 2])
+                x[..., 2] += 0.5 * h * dom
+                x[..., 3], x[..., 4] = v_new, om_new
+            return self.speed_limit(x) if saturate_wheels else x
+
+        return project
 
     def speed_limit(self, x: np.ndarray) -> np.ndarray:
         """``x`` with the wheel speeds clipped to ``params.wheel_speed_max`` (the motors' limit).
@@ -329,8 +368,10 @@ def simulate_tracking(
         X = X.reshape(shape + (4,))
         recorded = _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
     else:
+        if config.saturate_wheels:
+            x0 = plant.speed_limit(x0)
         X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config), x0, t,
-                plant.speed_limit if config.saturate_wheels else None)
+                plant.end_of_step(config.saturate_wheels))
         recorded = None
     return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded)
 
@@ -525,7 +566,9 @@ def simulate_formation(
             def f(j, x):
                 return plant.rhs(x, stage(planned[j], theta_dd[j], x)[1])
 
-        X = rk4(f, x0, t, plant.speed_limit if config.saturate_wheels else None)
+        if config.saturate_wheels:
+            x0 = plant.speed_limit(x0)
+        X = rk4(f, x0, t, plant.end_of_step(config.saturate_wheels))
         planned, theta_dd = planned[0::2], theta_dd[0::2]
     refs, inputs, guarded, clipped, derr, berr, wheels = _record_formation(
         formation, stage, planned, theta_dd, X, plant, recorded

@@ -778,3 +778,21 @@ def test_max_wheel_speed_of_the_dynamic_plant_is_the_recorded_one(tmp_path, caps
     _, res = run_scenario(sc)
     for i, r in enumerate(robots):
         assert r["max_wheel_speed"] == pytest.approx(np.abs(res.wheel_speeds[:, i]).max())
+
+
+def test_continuous_dynamic_plant_friction_only_dissipates():
+    """simulate_formation's dynamic plant (law evaluated inside RK4) applies the same
+    stick-slip update at the end of each step: unknown Coulomb friction of 1e6 N m used to
+    drive the robots kilometres away; they now stay within a millimetre of their start."""
+    from flatlab.simulate import Plant
+
+    fm = paper.formation()
+    start = paper.table2_initial_poses()
+    plant = Plant("dynamic", NOMINAL.with_(coulomb=1e6, viscous=1e3), nominal=NOMINAL)
+    res = simulate_formation(fm, plant=plant, initial=start)
+    assert np.all(np.isfinite(res.state))
+    assert np.abs(res.state[..., :2] - res.state[:1, ..., :2]).max() < 2e-3
+    assert np.abs(res.state[..., 3]).max() == 0.0  # every wheel held at every sample
+    # paper-sized friction: still a tracking controller, as with the smooth model
+    res = simulate_formation(fm, plant=Plant("dynamic", FRICTION, nominal=NOMINAL))
+    assert res.tracking_error[-1].max() < 0.05 and np.all(np.isfinite(res.state))
