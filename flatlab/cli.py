@@ -110,7 +110,7 @@ def _run_and_report(args, sc, stage) -> int:
     source = args.scenario
     try:
         with np.errstate(all="ignore"):
-            _, result = run_scenario(sc)
+            fm, result = run_scenario(sc)
             mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
     except FloatingPointError as exc:
         message = f"the simulation diverged ({exc}); {_remedy(sc)}"
@@ -139,6 +139,11 @@ def _run_and_report(args, sc, stage) -> int:
             return _fail(str(exc))
         except OSError as exc:
             return _fail(f"--out {args.out}: cannot write: {exc.strerror or exc}")
+    from .metrics import wheel_speed_warnings  # an infeasible plan must not run silently
+
+    limits = sc.true_robot if sc.plant.model == "dynamic" and sc.true_robot else sc.robot
+    for line in wheel_speed_warnings(fm, result, limits, sc.controller.saturate_wheels):
+        print(f"flatlab: warning: {line}", file=sys.stderr)
     if args.json:
         _print_json(doc)
         return 0

@@ -47,7 +47,7 @@ from .jets import heading_jet, jet_sin_cos
 from .params import check_finite, check_positive
 from .paths import path_direction, path_stopping
 from .tracking import FlatGains
-from .trajectory import PolynomialTrajectory
+from .trajectory import PolynomialTrajectory, heading_at_rest
 
 __all__ = [
     "BEARING_FRAMES",
@@ -254,6 +254,11 @@ class Formation:
         speed = np.linalg.norm(tr.flag(np.array([tr.t0, tr.tf]), 1)[..., 1], axis=-1)
         moving = speed > 1e-9 * tr.speed_scale  # does the plan start / end moving?
         object.__setattr__(self, "_ends_moving", (bool(moving[0]), bool(moving[1])))
+        # Rest is relative to the plan's own speed (a 1 nm move is a move), and a plan that
+        # never moves keeps the heading it was given: the slots stay where the leader faces.
+        object.__setattr__(self, "_rest_tol", 1e-12 * tr.speed_scale)
+        still = not np.any(tr.coefficients[:, 1:])
+        object.__setattr__(self, "_still_heading", heading_at_rest(tr)[0] if still else None)
 
     # --- structure --------------------------------------------------------------------
     @property
@@ -344,9 +349,12 @@ class Formation:
             up, inv = np.unique(par[level], return_inverse=True)
             src = np.stack([full[q] for q in up], axis=-3)
             theta = heading_jet(
-                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None]
+                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None],
+                rest_tol=self._rest_tol,
             )
             theta[..., 0] += reverse[..., None]
+            if self._still_heading is not None:
+                theta[..., 0] = self._still_heading
             k = theta.shape[-1]
             followed = np.isin(level, par)
             if followed.any():  # every order (k, then nan: what this depth cannot provide)
@@ -381,7 +389,12 @@ class Formation:
         moving = self._ends_moving
         direct = ((t > tr.tf) & moving[1]) | ((t < tr.t0) & moving[0])
         tc = np.where(direct, t, np.clip(t, tr.t0, tr.tf))
-        stopping = path_stopping(tr, tc) & ~((tc >= tr.tf) & moving[1])
+        if callable(getattr(tr, "stopping", None)):  # a path that knows its stops
+            stopping = path_stopping(tr, tc) & ~((tc >= tr.tf) & moving[1])
+        else:
+            # A rest in the second half of the plan is its final stop (the heading is then the
+            # limit of the arriving motion), whatever the size of the move.
+            stopping = (tc >= tr.t0 + 0.5 * tr.duration) & ~moving[1]
         return tc, stopping, tr.flag(tc, top)
 
     def _slot_basis(self, t, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -402,8 +415,10 @@ class Formation:
         t = np.asarray(t, dtype=float)
         tc, stopping, lead = self._leader_flag(t, order)
         theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
-                            stopping=stopping)
+                            stopping=stopping, rest_tol=self._rest_tol)
         theta[..., 0] += np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
+        if self._still_heading is not None:
+            theta[..., 0] = self._still_heading
         s, c = jet_sin_cos(theta)
         P = np.ascontiguousarray(lead[..., : order + 1])
         CS = np.zeros(t.shape + (2, order + 1))  # (a leader alone may have fewer orders)

@@ -568,3 +568,231 @@ def test_cli_monte_carlo_json_is_reproducible(capsys, tmp_path):
     check_monte_carlo_doc(first["monte_carlo"], 12, ["leader", "follower1", "follower2"])
     assert first["monte_carlo"] == second["monte_carlo"]
     assert first["robots"] == second["robots"]
+
+
+# --- friction that only dissipates, saturation that clips ---------------------------------
+
+
+def kinetic_energy(res: RobustResult, params: RobotParams) -> np.ndarray:
+    """1/2 m v^2 + 1/2 (I + m d^2) omega^2, shape (n, trials, robots)."""
+    v, om = res.state[..., 3], res.state[..., 4]
+    return 0.5 * params.m * v**2 + 0.5 * params.yaw_inertia_axle * om**2
+
+
+@pytest.mark.parametrize("actuation", ACTUATIONS)
+def test_friction_power_is_never_positive(formation, actuation):
+    """Paper-sized and absurd friction: the torque acting over each step opposes the wheel
+    speeds it ends with, and stays within the Coulomb + viscous bound."""
+    for true in (FRICTION, NOMINAL.with_(viscous=50.0, coulomb=30.0)):
+        setup = RobustSetup(formation, nominal=NOMINAL, true=true, duration=4.0,
+                            actuation=actuation, uncertainty=Uncertainty(coulomb=0.5, r=0.02),
+                            pose_noise=(0.001, 0.001, 0.002))
+        res = simulate_robust(setup, 3, seed=1, initial=[[0.1, -0.1, 0.5], [-0.6, 0.0, 0.0],
+                                                         [-1.0, -0.3, -0.4]])
+        power = -(res.friction[:-1] * res.wheel_speeds[1:]).sum(-1)
+        assert power.max() <= 1e-12
+        assert np.abs(res.friction).max() <= true.coulomb * 1.5 + true.viscous * np.abs(
+            res.wheel_speeds).max() + 1e-9
+
+
+def test_coasting_robot_loses_energy_monotonically_and_stops():
+    """No motor torque (torque_max tiny), a robot launched at speed: friction only slows it."""
+    traj = PolynomialTrajectory.from_boundary(0, 3, [[0, 0], [0, 0]], [[0, 0], [0, 0]])
+    solo = Formation(traj, PAPER_GAINS, [])
+    true = NOMINAL.with_(coulomb=0.05, viscous=0.001, torque_max=1e-12)
+    res = simulate_robust(RobustSetup(solo, nominal=NOMINAL, true=true, duration=3.0), 1,
+                          initial=[[0.0, 0.0, 0.0, 0.5, 1.0]])
+    ke = kinetic_energy(res, true)[:, 0, 0]
+    assert ke[0] > 0.1
+    assert np.all(np.diff(ke) <= 1e-12 * ke[0])
+    assert ke[-1] == 0.0  # stopped for good: static friction holds it, no creep
+    stop = np.argmax(ke == 0.0)
+    np.testing.assert_array_equal(res.state[stop:, 0, 0, :2], res.state[-1:, 0, 0, :2].repeat(
+        len(res.t) - stop, 0))
+
+
+def test_huge_coulomb_friction_keeps_the_robots_put():
+    """coulomb = 1e6 N m: the explicit smooth model once drove the robots kilometres away;
+    static friction now holds them where they start, and nothing diverges."""
+    fm = paper.formation()
+    initial = [[0.0, 0.0, 0.0], [-0.49, -0.11, 0.0], [-1.03, -0.22, 0.0]]
+    for true in (NOMINAL.with_(coulomb=1e6), NOMINAL.with_(coulomb=1e6, viscous=1e6)):
+        for actuation in ACTUATIONS:
+            res = simulate_robust(RobustSetup(fm, nominal=NOMINAL, true=true, duration=15.0,
+                                              actuation=actuation), 1, initial=initial)
+            assert np.all(np.isfinite(res.state))
+            moved = np.abs(res.state[..., :2] - res.state[:1, ..., :2]).max()
+            assert moved < 1e-9, (actuation, moved)
+            assert np.all(res.state[..., 3:] == 0.0)
+
+
+def test_friction_is_a_disturbance_below_static_friction_and_none_above():
+    """Cruise under paper-sized friction keeps the steady error w / rho0 of the smooth model
+    (the wheels slip all the way, where tanh(w / w_s) = 1 to 1e-30)."""
+    res = simulate_robust(RobustSetup(cruise(15.0), nominal=NOMINAL, true=FRICTION), 1)
+    e1 = flat_error(res)[-1, 0]
+    expected = steady_error(friction_disturbance(FRICTION, V0), PAPER_GAINS.x.rho0)
+    assert e1 == pytest.approx(expected, rel=1e-3)
+
+
+def peak_wheels(res) -> float:
+    return float(np.abs(res.wheel_speeds).max())
+
+
+STIFF = FlatGains.from_pairs([400.0, 40.0], [400.0, 40.0])
+FAR = [[-1.0, 1.0, 3.0], [2.0, -1.0, 1.0]]
+
+
+def stiff_pair(bearing_frame: str = "leader") -> Formation:
+    from flatlab.formation import Follower
+    from flatlab.trajectory import rest_to_rest
+
+    traj = rest_to_rest([0.0, 0.0], [1.5, 0.5], 15.0)
+    return Formation(traj, STIFF, [Follower("f1", 0.52, 0.2276, STIFF)],
+                     bearing_frame=bearing_frame)
+
+
+@pytest.mark.parametrize("limit", [20.0, 5.0])
+def test_saturated_kinematic_plant_never_exceeds_the_wheel_limit(limit):
+    """Stiff gains far from the plan used to reach several times the limit."""
+    from flatlab.simulate import Plant
+    from flatlab.tracking import ControllerConfig
+
+    params = NOMINAL.with_(wheel_speed_max=limit)
+    for frame in ("leader", "follower"):
+        fm = stiff_pair(frame)
+        free = simulate_formation(fm, dt=0.01, initial=FAR, plant=Plant("kinematic", params))
+        assert peak_wheels(free) > 2 * limit  # the case is a real test of the limit
+        sat = simulate_formation(fm, dt=0.01, initial=FAR, plant=Plant("kinematic", params),
+                                 config=ControllerConfig(saturate_wheels=True))
+        assert peak_wheels(sat) <= limit * (1 + 1e-12)
+        assert np.abs(sat.state[..., 3]).max() <= limit * params.r * (1 + 1e-12)
+        assert sat.clipped.any()
+        # The leader still gets there. (A follower driven at the speed limit keeps no margin
+        # to turn, omega <= (v_max - |v|) / b = 0, and the law does not slow it down to make
+        # room: with these stiff gains it ends metres off its slot, before and after the
+        # clipping became exact.)
+        assert sat.tracking_error[-1, 0] < 1e-2
+
+
+@pytest.mark.parametrize("actuation", ACTUATIONS)
+def test_saturated_dynamic_plant_never_exceeds_the_wheel_limit(actuation):
+    from flatlab.tracking import ControllerConfig
+
+    fm = stiff_pair()
+    true = NOMINAL.with_(viscous=0.005, coulomb=0.01)
+    kw = dict(nominal=NOMINAL, true=true, duration=15.0, actuation=actuation)
+    free = simulate_robust(RobustSetup(fm, **kw), 1, initial=FAR)
+    assert peak_wheels(free) > 40.0
+    sat = simulate_robust(RobustSetup(fm, config=ControllerConfig(saturate_wheels=True), **kw),
+                          2, initial=FAR, seed=3)
+    assert peak_wheels(sat) <= NOMINAL.wheel_speed_max * (1 + 1e-12)
+    assert sat.metrics["peak_wheel_speed"].max() <= NOMINAL.wheel_speed_max * (1 + 1e-12)
+
+
+def test_saturated_dynamic_formation_plant_never_exceeds_the_wheel_limit():
+    """simulate_formation's continuous dynamic plant clips the same way."""
+    from flatlab.simulate import Plant
+    from flatlab.tracking import ControllerConfig
+
+    fm = stiff_pair()
+    sat = simulate_formation(fm, dt=0.005, initial=FAR, plant=Plant("dynamic", NOMINAL),
+                             config=ControllerConfig(saturate_wheels=True))
+    assert peak_wheels(sat) <= NOMINAL.wheel_speed_max * (1 + 1e-12)
+
+
+def test_torque_limit_is_honoured_in_the_record(formation):
+    true = FRICTION.with_(torque_max=0.02)
+    res = simulate_robust(RobustSetup(formation, nominal=NOMINAL, true=true, duration=5.0,
+                                      delay=0.02), 1, initial=[[0.2, 0.1, 1.0],
+                                                               [-0.6, 0.0, 0.0],
+                                                               [-1.0, -0.3, 0.0]])
+    assert np.abs(res.torques).max() <= 0.02
+    assert np.isclose(np.abs(res.torques).max(), 0.02)  # the limit was reached
+
+
+# --- max_wheel_speed in the JSON and the infeasible-plan warning --------------------------
+
+FAST = """\
+duration = {duration}
+[leader]
+start = [0.0, 0.0]
+goal = [1.5, 0.5]
+gains = {{ x = [2.0, 1.0], y = [9.0, 6.0] }}
+[[followers]]
+name = "follower1"
+distance = 0.52
+bearing = 0.2276
+gains = {{ x = [3.0, 2.0], y = [8.0, 5.0] }}
+"""
+
+
+def test_planned_wheel_speeds_match_the_trajectory_feasibility(formation):
+    """The leader's planned peak is feasibility()'s; a rest-to-rest quintic peaks at
+    15/8 L/T / r (no turning), and halving the duration doubles it."""
+    from flatlab.metrics import planned_wheel_speeds
+    from flatlab.trajectory import feasibility
+
+    peaks = planned_wheel_speeds(formation, NOMINAL)
+    lead = feasibility(formation.trajectory, NOMINAL).peak_wheel_speed
+    assert peaks[0] == pytest.approx(lead, rel=1e-6)
+    assert peaks[0] == pytest.approx(15 / 8 * math.hypot(1.5, 0.5) / 15 / NOMINAL.r, rel=1e-6)
+    assert np.all(peaks[1:] >= peaks[0] * 0.99)  # the followers move as far, and turn
+
+
+@pytest.mark.parametrize("duration, warned", [(15.0, False), (0.2, True)])
+def test_max_wheel_speed_in_json_and_a_warning_when_the_plan_is_infeasible(
+        tmp_path, capsys, duration, warned):
+    path = tmp_path / "fast.toml"
+    path.write_text(FAST.format(duration=duration))
+    assert main(["simulate", str(path), "--json"]) == 0
+    out, err = capsys.readouterr()
+    robots = json.loads(out)["robots"]
+    peaks = [r["max_wheel_speed"] for r in robots]
+    assert all(isinstance(p, float) and p > 0 for p in peaks)
+    lines = [ln for ln in err.splitlines() if ln]
+    if warned:
+        assert min(peaks) > 200.0  # 296 rad/s against a 20 rad/s limit
+        assert len(lines) == 2
+        assert all(ln.startswith("flatlab: warning: ") and "wheel_speed_max = 20 rad/s" in ln
+                   and "saturate_wheels" in ln for ln in lines)
+        assert lines[0].startswith("flatlab: warning: leader: its plan needs 296")
+    else:
+        assert max(peaks) < 20.0 and lines == []
+    # saturated: the limit is enforced, no warning, and the JSON shows it
+    path.write_text(FAST.format(duration=duration) + "[controller]\nsaturate_wheels = true\n")
+    assert main(["simulate", str(path), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    assert max(r["max_wheel_speed"] for r in json.loads(out)["robots"]) <= 20.0 * (1 + 1e-12)
+
+
+def test_max_wheel_speed_of_the_dynamic_plant_is_the_recorded_one(tmp_path, capsys):
+    path = tmp_path / "dyn.toml"
+    path.write_text(FAST.format(duration=15.0) + '[plant]\nmodel = "dynamic"\n')
+    assert main(["simulate", str(path), "--json"]) == 0
+    robots = json.loads(capsys.readouterr()[0])["robots"]
+    sc = loads_scenario(path.read_text(), str(path))
+    from flatlab.run import run_scenario
+
+    _, res = run_scenario(sc)
+    for i, r in enumerate(robots):
+        assert r["max_wheel_speed"] == pytest.approx(np.abs(res.wheel_speeds[:, i]).max())
+
+
+def test_continuous_dynamic_plant_friction_only_dissipates():
+    """simulate_formation's dynamic plant (law evaluated inside RK4) applies the same
+    stick-slip update at the end of each step: unknown Coulomb friction of 1e6 N m used to
+    drive the robots kilometres away; they now stay within a millimetre of their start."""
+    from flatlab.simulate import Plant
+
+    fm = paper.formation()
+    start = paper.table2_initial_poses()
+    plant = Plant("dynamic", NOMINAL.with_(coulomb=1e6, viscous=1e3), nominal=NOMINAL)
+    res = simulate_formation(fm, plant=plant, initial=start)
+    assert np.all(np.isfinite(res.state))
+    assert np.abs(res.state[..., :2] - res.state[:1, ..., :2]).max() < 2e-3
+    assert np.abs(res.state[..., 3]).max() == 0.0  # every wheel held at every sample
+    # paper-sized friction: still a tracking controller, as with the smooth model
+    res = simulate_formation(fm, plant=Plant("dynamic", FRICTION, nominal=NOMINAL))
+    assert res.tracking_error[-1].max() < 0.05 and np.all(np.isfinite(res.state))
