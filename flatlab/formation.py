@@ -257,7 +257,8 @@ class Formation:
         # Rest is relative to the plan's own speed (a 1 nm move is a move), and a plan that
         # never moves keeps the heading it was given: the slots stay where the leader faces.
         object.__setattr__(self, "_rest_tol", 1e-12 * tr.speed_scale)
-        still = not np.any(tr.coefficients[:, 1:])
+        coefficients = getattr(tr, "coefficients", None)  # paths (circle, ...) always move
+        still = coefficients is not None and not np.any(coefficients[:, 1:])
         object.__setattr__(self, "_still_heading", heading_at_rest(tr)[0] if still else None)
 
     # --- structure --------------------------------------------------------------------

@@ -257,11 +257,7 @@ class Plant:
             v_max = p.wheel_speed_max * p.r
             x[..., 3] = np.clip(x[..., 3], -v_max, v_max)
             return x
-        wheels = np.clip(wheel_speeds(x[..., 3], x[..., 4], p), -p.wheel_speed_max,
-                         p.wheel_speed_max)
-        x[..., 3] = p.r * (wheels[..., 0] + wheels[..., 1]) / 2.0
-        x[..., 4] = p.r * (wheels[..., 0] - wheels[..., 1]) / (2.0 * p.b)
-        return x
+        return _clip_wheels(x, p)
 
     def torques(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """Computed torques ``[tau_r, tau_l]`` (dynamic plant), clipped to ``torque_max``."""
@@ -270,6 +266,16 @@ class Plant:
         )
         tau = inverse_dynamics(x, accel, self.model)
         return np.clip(tau, -self.params.torque_max, self.params.torque_max)
+
+
+def _clip_wheels(x: np.ndarray, p: RobotParams) -> np.ndarray:
+    """A copy of ``x`` (``[x, y, theta, v, omega, ...]``) with each wheel within its limit."""
+    x = np.array(x, dtype=float)
+    wheels = np.clip(wheel_speeds(x[..., 3], x[..., 4], p), -p.wheel_speed_max,
+                     p.wheel_speed_max)
+    x[..., 3] = p.r * (wheels[..., 0] + wheels[..., 1]) / 2.0
+    x[..., 4] = p.r * (wheels[..., 0] - wheels[..., 1]) / (2.0 * p.b)
+    return x
 
 
 def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: ControllerConfig,
@@ -773,12 +779,17 @@ def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.nda
 _OMEGA_DOT_PER_OMEGA_MAX = 10.0
 
 
-def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams):
+def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
+                        limits: RobotParams | None = None):
     """``law(x, lead, sigma)`` of a formation in the follower frame with the complete law.
 
     ``x`` is ``(..., robots, 5)`` = ``[x, y, theta, v, omega]`` (``omega`` the
     followers' controller state), ``lead`` the leader's planned flag ``(..., 2, 3)``.
-    Returns ``(refs, u_bar, omega, omega_dot, guarded, clipped)``.
+    Returns ``(refs, u_bar, omega, omega_dot, guarded, clipped)``. With
+    ``config.saturate_wheels`` a follower's ``omega`` stops growing at
+    ``(v_max - |v|) / b`` and its ``u_bar`` is held where the wheels are at their
+    limit (``v_max = wheel_speed_max r`` of ``limits``, default ``model``), as the
+    slot law's :func:`flatlab.tracking.endogenous_inputs` does.
     """
     from .tracking import follower_frame_inputs
 
@@ -789,6 +800,8 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams)
     measured = formation.reference == "measured"
     wmax = config.omega_max
     wdmax = _OMEGA_DOT_PER_OMEGA_MAX * wmax
+    lim = model if limits is None else limits
+    v_max = lim.wheel_speed_max * lim.r
 
     def law(x, lead, sigma=None):
         shape = x.shape[:-1]
@@ -812,10 +825,18 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams)
             uu, raw, ref = follower_frame_inputs(src, x[..., level, :4], om, dist[level],
                                                  bear[level], rho0[level], rho1[level])
             wdc = np.clip(raw, -wdmax, wdmax)
-            wdc = np.where((np.abs(om) >= wmax) & (om * wdc > 0), 0.0, wdc)  # |omega| <= max
+            hold = np.zeros(uu.shape, dtype=bool)
+            if config.saturate_wheels:  # |v| + b |omega| <= v_max: both wheels within limits
+                vf = x[..., level, 3]
+                wlim = np.minimum(wmax, np.maximum(v_max - np.abs(vf), 0.0) / lim.b)
+                hold = (np.abs(vf) + lim.b * np.abs(om) >= v_max) & (uu * vf > 0)
+                uu = np.where(hold, 0.0, uu)
+            else:
+                wlim = wmax
+            wdc = np.where((np.abs(om) >= wlim) & (om * wdc > 0), 0.0, wdc)  # |omega| <= max
             refs[..., level, :, :] = ref
             u[..., level], w[..., level], wd[..., level] = uu, om, wdc
-            clipped[..., level] = wdc != raw
+            clipped[..., level] = (wdc != raw) | hold
         return refs, u, w, wd, guarded, clipped
 
     return law
@@ -841,14 +862,26 @@ def _simulate_follower_frame(formation, t, initial, plant: Plant,
     lead = lead.reshape(lead.shape[:1] + (1,) * nb + lead.shape[1:])
     sigma = guard_direction(formation.trajectory, th)
     sigma = sigma.reshape(sigma.shape[:1] + (1,) * (nb + 1))
-    law = _follower_frame_law(formation, config, plant.model)
+    law = _follower_frame_law(formation, config, plant.model, plant.params)
 
     def f(j, x):
         _, u, w, wd, _, _ = law(x, lead[j], sigma[j])
         v, heading = x[..., 3], x[..., 2]
         return np.stack([v * np.cos(heading), v * np.sin(heading), w, u, wd], -1)
 
-    X = rk4(f, x0, t)
+    project = None
+    if config.saturate_wheels:  # the step's end speeds within the wheels' limit
+
+        v_max = plant.params.wheel_speed_max * plant.params.r
+
+        def project(x, h):
+            x = np.array(x, dtype=float)
+            x[..., 1:, :] = _clip_wheels(x[..., 1:, :], plant.params)  # followers: omega a state
+            x[..., 0, 3] = np.clip(x[..., 0, 3], -v_max, v_max)  # the leader's omega is an input
+            return x
+
+        x0 = project(x0, 0.0)
+    X = rk4(f, x0, t, project)
     refs, u, w, _, guarded, clipped = law(X, lead[0::2], sigma[0::2])
     X = np.ascontiguousarray(X[..., :4])  # the kinematic state; omega is in the inputs
     derr, berr = formation.formation_errors(X)

@@ -318,6 +318,11 @@ def endogenous_inputs(
     return _endogenous(delta, v, np.cos(theta), np.sin(theta), config, params)
 
 
+#: With wheel saturation, the rate (1/s) at which a robot whose wanted turn does not fit
+#: within the wheels' limit slows down to make room for it (see :func:`endogenous_inputs`).
+SATURATION_ROOM_RATE = 2.0
+
+
 def _endogenous(delta, v, c, s, config, params, direction=None):
     """:func:`endogenous_inputs` given ``cos`` and ``sin`` of the heading."""
     config = ControllerConfig() if config is None else config
@@ -333,8 +338,16 @@ def _endogenous(delta, v, c, s, config, params, direction=None):
         p = RobotParams() if params is None else params
         v_max = p.wheel_speed_max * p.r
         limit = np.minimum(config.omega_max, np.maximum(v_max - np.abs(v), 0.0) / p.b)
-        hold = (np.abs(v) >= v_max) & (u_bar * v > 0)
-        u_bar = np.where(hold, 0.0, u_bar)
+        # At the limit the speed stops growing, and where the turn the law wants does not fit
+        # (|v| + b |omega| > v_max) the robot slows down to make room for it: without that a
+        # robot at full speed could never turn (omega <= (v_max - |v|) / b = 0).
+        want = np.minimum(np.abs(omega_raw), config.omega_max)
+        excess = np.abs(v) + p.b * want - v_max
+        cap = np.where(excess > 0, -SATURATION_ROOM_RATE * excess, np.inf)  # on d|v|/dt
+        cap = np.where(np.abs(v) >= v_max, np.minimum(cap, 0.0), cap)
+        sign = np.sign(v)
+        hold = (sign != 0) & (u_bar * sign > cap)
+        u_bar = np.where(hold, sign * np.where(np.isfinite(cap), cap, 0.0), u_bar)
         omega = np.clip(omega_raw, -limit, limit)
         clipped = (omega != omega_raw) | hold
     else:

@@ -542,7 +542,7 @@ def test_a_new_out_folder_gets_ordinary_permissions(capsys, tmp_path):
 
 
 def test_a_failed_write_leaves_nothing(capsys, tmp_path, monkeypatch):
-    def broken(sc, result, folder, mc=None, doc=None):
+    def broken(sc, result, folder, mc=None, doc=None, **options):
         (Path(folder) / "trajectories.csv").write_text("half")
         raise OSError(28, "No space left on device")
 
@@ -646,7 +646,8 @@ def test_a_signal_during_out_leaves_nothing(tmp_path, sig, status, word):
 
 def test_a_closed_stdout_is_not_an_error(tmp_path):
     path = tmp_path / "small.toml"
-    path.write_text(SMALL)
+    # 4 s keeps the plan within the wheels' limit, so stderr has no feasibility warning either
+    path.write_text(BASE.replace("duration = 15.0", "duration = 4.0\ndt = 0.05"))
     for extra in ([], ["--json"]):
         proc = subprocess.run(
             f"'{EXE}' simulate '{path}' {' '.join(extra)} | head -1",

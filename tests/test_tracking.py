@@ -14,6 +14,7 @@ from flatlab.flatness import state_to_flat
 from flatlab.models import wheel_speeds
 from flatlab.params import RobotParams
 from flatlab.tracking import (
+    SATURATION_ROOM_RATE,
     ControllerConfig,
     FlatGains,
     Gains,
@@ -411,13 +412,20 @@ def test_saturate_wheels_holds_speed_at_limit():
     delta = np.array([1.0, 2.0])
     state = np.array([[0, 0, 0.3, 1.0], [0, 0, 0.3, -1.0], [0, 0, 0.3 + np.pi, -1.0]])
     inputs, _, clipped = endogenous_inputs(delta, state, cfg, p)
-    # forward at the limit, accelerating forward: u_bar held at 0, no turning
-    np.testing.assert_allclose(inputs[0], [0.0, 0.0])
+    # forward at the limit with a turn wanted (perp > 0): no turning room, so the robot slows
+    # down at SATURATION_ROOM_RATE times the excess |v| + b |omega_wanted| - v_max
+    perp = delta[1] * np.cos(0.3) - delta[0] * np.sin(0.3)
+    excess = 1.0 + p.b * min(perp / 1.0, cfg.omega_max) - 1.0
+    np.testing.assert_allclose(inputs[0], [-SATURATION_ROOM_RATE * excess, 0.0])
     # reverse at the limit: u_bar > 0 slows it down and is kept; omega must be 0
     assert inputs[1, 0] > 0 and inputs[1, 1] == 0.0
-    # reverse at the limit, accelerating backwards: held
-    assert inputs[2, 0] == 0.0
+    # reverse at the limit, accelerating backwards: slowed down instead (u_bar > 0)
+    assert inputs[2, 0] > 0.0
     assert clipped.all()
+    # at the limit with no turn wanted, the speed is only held
+    along = np.array([np.cos(0.3), np.sin(0.3)])
+    held, _, _ = endogenous_inputs(along, state[:1], cfg, p)
+    np.testing.assert_allclose(held[0], [0.0, 0.0], atol=1e-15)
     w = wheel_speeds(state[:, 3], inputs[:, 1], p)
     assert np.abs(w).max() <= 20.0 + 1e-12
 
