@@ -108,7 +108,25 @@ _UNITS = {
 
 
 def parse_bytes(text: str) -> int:
-    """``"4GiB"``, ``"500MB"``, ``"2e9"`` -> bytes; ``ValueError`` otherwise."""
+    """``"4GiB"``, ``"500MB"``, ``"2e9"`` -> bytes; ``ValueError`` otherwise.
+
+    Parameters
+    ----------
+    text : str
+        A positive number, optionally followed by a unit: ``B``, ``k``/``kB``,
+        ``M``/``MB``, ``G``/``GB``, ``T``/``TB`` (powers of 10) or ``KiB``,
+        ``MiB``, ``GiB``, ``TiB`` (powers of 2); case-insensitive, blanks allowed.
+
+    Returns
+    -------
+    int
+        The size in bytes (truncated to an integer).
+
+    Raises
+    ------
+    ValueError
+        If ``text`` is not such a size, or the size is not finite and positive.
+    """
     m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*", text)
     if m is None or m[2].lower() not in _UNITS:
         raise ValueError(
@@ -121,7 +139,19 @@ def parse_bytes(text: str) -> int:
 
 
 def format_bytes(n: float) -> str:
-    """Bytes in binary units, 3 significant digits (``1.5 GiB``); huge values in powers of 10."""
+    """Bytes in binary units, 3 significant digits (``1.5 GiB``); huge values in powers of 10.
+
+    Parameters
+    ----------
+    n : float
+        A number of bytes (may be ``inf``).
+
+    Returns
+    -------
+    str
+        ``"1.5 GiB"``, ``"812 B"``, ``"2.0e+20 B"`` (from 1 EiB on) or
+        ``"an unbounded number of bytes"`` for a non-finite ``n``.
+    """
     if not math.isfinite(n):
         return "an unbounded number of bytes"
     if n >= 1 << 60:
@@ -133,7 +163,19 @@ def format_bytes(n: float) -> str:
 
 
 def memory_limit() -> int:
-    """The memory limit in bytes: ``FLATLAB_MAX_MEMORY`` if set, else 4 GiB."""
+    """The memory limit in bytes: ``FLATLAB_MAX_MEMORY`` if set, else 4 GiB.
+
+    Returns
+    -------
+    int
+        :func:`parse_bytes` of the environment variable :data:`MEMORY_ENV`, or
+        :data:`DEFAULT_MEMORY_LIMIT` when it is unset or blank.
+
+    Raises
+    ------
+    ValueError
+        If the environment variable is set but is not a valid size.
+    """
     text = os.environ.get(MEMORY_ENV, "").strip()
     return DEFAULT_MEMORY_LIMIT if not text else parse_bytes(text)
 
@@ -144,6 +186,17 @@ class MemoryEstimate:
 
     ``parts`` maps a description to ``(bytes, keys, hint)``: the scenario keys
     that drive that part and what to change to go lower.
+
+    Parameters
+    ----------
+    steps : float
+        Number of recorded time samples (a float, so that absurd sizes give
+        ``inf`` rather than overflow).
+    robots : int
+        Number of robots, leader included.
+    parts : dict[str, tuple[float, str, str]]
+        ``{description: (bytes, keys, hint)}``; :attr:`total` is the sum of the
+        bytes and :meth:`largest` the biggest part.
     """
 
     steps: float
@@ -228,6 +281,24 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
 
     The message names the keys behind the largest part, the estimate, the limit
     and how to go lower (or raise the limit with ``FLATLAB_MAX_MEMORY``).
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        The scenario to check.
+    out : bool
+        Whether ``--out`` files are written (figures and tables).
+
+    Returns
+    -------
+    MemoryEstimate
+        The estimate of :func:`memory_estimate`, when it is within the limit.
+
+    Raises
+    ------
+    flatlab.scenario.ScenarioError
+        If the estimate exceeds :func:`memory_limit`, or ``FLATLAB_MAX_MEMORY``
+        is not a valid size.
     """
     from .scenario import ScenarioError
 
@@ -254,7 +325,18 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
 
 
 def rk4_factor(z):
-    """RK4's amplification factor ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``."""
+    """RK4's amplification factor ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``.
+
+    Parameters
+    ----------
+    z : complex or array_like
+        ``h * s``: the step times an eigenvalue of the continuous system.
+
+    Returns
+    -------
+    complex or ndarray
+        ``R(z)``, of the shape of ``z``; one RK4 step multiplies the mode by it.
+    """
     return 1 + z * (1 + z * (1 / 2 + z * (1 / 6 + z / 24)))
 
 
@@ -303,6 +385,24 @@ def error_loop_radius(
     radius of the law sampled every ``dt``, held, and applied ``delay_steps``
     steps late; beyond :data:`EXACT_DELAY_STEPS` steps, the ratio of the
     delay (plus half a step for the hold) to the continuous loop's delay margin.
+
+    Parameters
+    ----------
+    rho0, rho1 : float
+        Gains of the error dynamics ``e'' + rho1 e' + rho0 e = 0`` (1/s^2, 1/s).
+    dt : float
+        Time step, s.
+    plant : {"kinematic", "dynamic"}
+        How the law is applied: inside every RK4 stage (kinematic), or sampled
+        and held (dynamic; any value other than ``"kinematic"``).
+    delay_steps : int
+        Whole steps of input delay (dynamic plant only), >= 0.
+
+    Returns
+    -------
+    float
+        The radius (``inf`` if the loop matrix is not finite); below 1 the
+        sampled error decays.
     """
     with np.errstate(all="ignore"):
         if plant == "kinematic":
@@ -325,6 +425,23 @@ def max_stable_dt(
 
     With a ``delay`` (s) the delay counts whole steps, ``round(delay / dt)``.
     Found by bisection from the step at which ``|s| dt = 1`` (always stable).
+
+    Parameters
+    ----------
+    rho0, rho1 : float
+        Gains of the error dynamics ``e'' + rho1 e' + rho0 e = 0`` (1/s^2, 1/s),
+        not both zero.
+    plant : {"kinematic", "dynamic"}
+        As for :func:`error_loop_radius`.
+    delay : float
+        Input delay, s (0: none).
+    rtol : float
+        Relative width of the final bisection bracket.
+
+    Returns
+    -------
+    float
+        The largest stable step, s (the lower end of the bracket, so stable).
     """
     fast = float(np.max(np.abs(np.roots([1.0, rho1, rho0]))))
 
@@ -353,6 +470,19 @@ def first_order_radius(gain: float, delay_steps: int = 0) -> float:
     ``gain = omega_bandwidth * dt``: the largest root of ``z^(d+1) - z^d + gain``;
     beyond :data:`EXACT_DELAY_STEPS` steps, ``gain (d + 1/2) / (pi/2)``, the
     delay over the delay margin of ``w' = bw (w_cmd - w(t - tau))``.
+
+    Parameters
+    ----------
+    gain : float
+        Loop gain per step, ``omega_bandwidth * dt`` (dimensionless).
+    delay_steps : int
+        Whole steps of input delay ``d``, >= 0.
+
+    Returns
+    -------
+    float
+        The largest root magnitude (``inf`` if ``gain`` is not finite); below 1
+        the loop is stable.
     """
     if delay_steps > EXACT_DELAY_STEPS:
         return gain * (delay_steps + 0.5) / (math.pi / 2)
@@ -366,7 +496,19 @@ def first_order_radius(gain: float, delay_steps: int = 0) -> float:
 
 
 def max_stable_gain(delay_steps: int = 0) -> float:
-    """Largest ``omega_bandwidth * dt`` keeping :func:`first_order_radius` below 1."""
+    """Largest ``omega_bandwidth * dt`` keeping :func:`first_order_radius` below 1.
+
+    Parameters
+    ----------
+    delay_steps : int
+        Whole steps of input delay, >= 0.
+
+    Returns
+    -------
+    float
+        The largest stable gain, found by bisection on ``[0, 2]`` (2 without
+        delay, falling as the delay grows).
+    """
     lo, hi = 0.0, 2.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
@@ -378,7 +520,19 @@ def max_stable_gain(delay_steps: int = 0) -> float:
 
 
 def scene_size(result) -> float:
-    """Diagonal of the box holding every reference and start position of a run, >= 1 m."""
+    """Diagonal of the box holding every reference and start position of a run, >= 1 m.
+
+    Parameters
+    ----------
+    result : flatlab.simulate.FormationResult
+        A finished run (its ``reference`` and ``state`` arrays); non-finite
+        points are left out of the box.
+
+    Returns
+    -------
+    float
+        The diagonal, m, at least 1 (also 1 if it is not finite).
+    """
     ref = result.reference[..., 0]  # (n, robots, 2)
     pts = np.concatenate([ref.reshape(-1, 2), result.state[0, ..., :2].reshape(-1, 2)])
     with np.errstate(all="ignore"):
@@ -394,6 +548,18 @@ def divergence(result) -> dict | None:
     tracking error exceeds :data:`DIVERGENCE_FACTOR` times the scene size: the
     diagonal of the box holding every reference position and start position
     (at least 1 m). Returns ``{"robot", "time", "error", "scene"}``.
+
+    Parameters
+    ----------
+    result : flatlab.simulate.FormationResult
+        A finished run.
+
+    Returns
+    -------
+    dict or None
+        ``None`` if the run stayed bounded; else the first bad sample:
+        ``{"robot": name, "index": robot index, "time": s, "error": tracking
+        error in m (``None`` if not finite), "scene": scene size in m}``.
     """
     err = result.tracking_error  # (n, robots)
     scene = scene_size(result)
