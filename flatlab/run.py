@@ -60,7 +60,21 @@ def _gains(spec) -> FlatGains:
 
 
 def scenario_formation(sc) -> Formation:
-    """The :class:`~flatlab.formation.Formation` a scenario describes."""
+    """The :class:`~flatlab.formation.Formation` a scenario describes.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+
+    Returns
+    -------
+    Formation
+        The leader's planned trajectory and gains, the followers (name,
+        distance, bearing, gains, leader) and the ``[formation]`` and
+        ``[controller]`` options; on the kinematic plant the follower-frame
+        bearing uses the complete law, on the dynamic plant the frozen one.
+    """
     traj = sc.leader.trajectory(sc.duration)
     followers = [
         Follower(f.name, f.distance, f.bearing, _gains(f.gains), leader=f.leader)
@@ -81,7 +95,25 @@ def scenario_formation(sc) -> Formation:
 
 
 def robust_setup(sc, fm: Formation | None = None):
-    """The :class:`flatlab.robust.RobustSetup` of a scenario with ``[plant] model = "dynamic"``."""
+    """The :class:`flatlab.robust.RobustSetup` of a scenario with ``[plant] model = "dynamic"``.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    fm : Formation, optional
+        The scenario's formation, if already built (default:
+        :func:`scenario_formation`).
+
+    Returns
+    -------
+    flatlab.robust.RobustSetup
+        Nominal and true robot parameters, the ``[uncertainty]`` spreads, pose
+        noise, plant (delay, actuation, bandwidth, wheel PI gains), the integral
+        term of the ``"pid"`` variant, the controller options, ``dt`` (default
+        :data:`~flatlab.simulate.DEFAULT_DT`), ``duration + settle`` and the
+        Monte Carlo tolerance (default ``(0.01, 0.02)``).
+    """
     from .robust import Integral, RobustSetup, Uncertainty
 
     fm = scenario_formation(sc) if fm is None else fm
@@ -130,6 +162,25 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
     With ``[plant] model = "dynamic"`` this is trial 0 of the scenario's
     perturbations (:func:`flatlab.robust.simulate_robust`); see
     :func:`run_monte_carlo` for the sweep.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+
+    Returns
+    -------
+    fm : Formation
+        The scenario's formation (:func:`scenario_formation`).
+    result : FormationResult
+        The run over ``duration + settle`` s; robots given an ``initial`` pose
+        start there at rest, the others on their reference.
+
+    Raises
+    ------
+    flatlab.scenario.ScenarioError
+        If the run would exceed the memory limit
+        (:func:`flatlab.limits.check_resources`).
     """
     from .limits import check_resources
 
@@ -153,7 +204,29 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
 
 
 def run_monte_carlo(sc, client=None):
-    """The scenario's ``[monte_carlo]`` sweep (:func:`flatlab.robust.monte_carlo`)."""
+    """The scenario's ``[monte_carlo]`` sweep (:func:`flatlab.robust.monte_carlo`).
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    client : dask.distributed.Client, optional
+        Passed on to :func:`flatlab.robust.monte_carlo` to spread the chunks
+        of trials over workers (default: run them here, one after the other).
+
+    Returns
+    -------
+    flatlab.robust.MonteCarloResult
+        The per-trial, per-robot metrics of ``monte_carlo.trials`` trials,
+        seeded with ``monte_carlo.seed``.
+
+    Raises
+    ------
+    ValueError
+        If the scenario has no ``[monte_carlo]`` table.
+    flatlab.scenario.ScenarioError
+        If the sweep would exceed the memory limit.
+    """
     from .limits import check_resources
     from .robust import monte_carlo
 
@@ -172,6 +245,23 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
     With ``mc`` (a :class:`flatlab.robust.MonteCarloResult`) it adds the
     ``"monte_carlo"`` statistics. Values may still be non-finite here; see
     :func:`strict_json`.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    result : FormationResult
+        The scenario's run (:func:`run_scenario`).
+    mc : flatlab.robust.MonteCarloResult, optional
+        The scenario's sweep, if one was run.
+
+    Returns
+    -------
+    dict
+        ``"scenario"`` (source, name, duration, settle, dt, robots, plant,
+        controller, bearing_frame, reference), ``"robots"``
+        (:func:`flatlab.metrics.robot_summaries`), ``"diverged": False`` and,
+        with ``mc``, ``"monte_carlo"``.
     """
     doc = {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
@@ -189,7 +279,21 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
 
 
 def diverged_summary(sc, reason: str) -> dict:
-    """The ``--json`` document of a run that stopped on a non-finite state: every value null."""
+    """The ``--json`` document of a run that stopped on a non-finite state: every value null.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    reason : str
+        Why the run stopped; stored as ``"divergence"``.
+
+    Returns
+    -------
+    dict
+        The layout of :func:`summary` (robots in the formation's order, every
+        metric ``None``), with ``"diverged": True`` and ``"divergence": reason``.
+    """
     from .limits import _dt
 
     fm_order = [sc.leader.name] + [sc.followers[i].name for i in sc.topological_order()]
@@ -233,7 +337,22 @@ def _remedy(sc) -> str:
 
 
 def run_divergence(sc, result: FormationResult) -> tuple[str, str] | None:
-    """``(keys, message)`` if the run diverged (:func:`flatlab.limits.divergence`), else None."""
+    """``(keys, message)`` if the run diverged (:func:`flatlab.limits.divergence`), else None.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    result : FormationResult
+        The scenario's run.
+
+    Returns
+    -------
+    tuple of (str, str) or None
+        ``None`` for a bounded run; else the scenario keys to change (``dt``
+        and the diverging robot's gains) and a one-line message naming the
+        robot, the error, the time and the remedy.
+    """
     from .limits import DIVERGENCE_FACTOR, divergence
 
     d = divergence(result)
@@ -247,7 +366,27 @@ def run_divergence(sc, result: FormationResult) -> tuple[str, str] | None:
 
 
 def monte_carlo_divergence(sc, mc, result: FormationResult) -> tuple[str, str] | None:
-    """``(keys, message)`` if some Monte Carlo trials diverged, else None."""
+    """``(keys, message)`` if some Monte Carlo trials diverged, else None.
+
+    A trial diverged when some robot's ``max_tracking_error`` is non-finite or
+    above :data:`~flatlab.limits.DIVERGENCE_FACTOR` times the scene size of
+    ``result``.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    mc : flatlab.robust.MonteCarloResult
+        The scenario's sweep.
+    result : FormationResult
+        The scenario's nominal run (it sets the scene size).
+
+    Returns
+    -------
+    tuple of (str, str) or None
+        ``None`` if no trial diverged; else the keys to change and a one-line
+        message with the count of diverged trials and the remedy.
+    """
     from .limits import DIVERGENCE_FACTOR, scene_size
 
     err = mc.metrics["max_tracking_error"]  # (trials, robots)
@@ -267,6 +406,20 @@ def strict_json(doc):
 
     ``paths`` lists where (``robots[1].max_tracking_error``), so the document
     can carry a flag; ``json.dumps(doc, allow_nan=False)`` then always works.
+
+    Parameters
+    ----------
+    doc : object
+        A JSON-like document: dicts, lists, tuples, numbers (numpy scalars
+        included), strings, ``None``.
+
+    Returns
+    -------
+    doc : object
+        A copy with tuples as lists, numpy scalars as Python numbers and every
+        NaN or infinity as ``None``.
+    paths : list of str
+        The locations of the replaced values, in document order.
     """
     paths: list[str] = []
 
@@ -341,6 +494,27 @@ def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
     a Monte Carlo scenario, ``monte_carlo.png`` (histograms over the trials).
     With ``animate``, also ``formation.gif``
     (:func:`flatlab.plotting.animation.animate_formation`).
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    result : FormationResult
+        The scenario's run.
+    folder : str or os.PathLike
+        An existing folder; files of the same names are overwritten.
+    mc : flatlab.robust.MonteCarloResult, optional
+        The scenario's sweep, if one was run.
+    doc : dict, optional
+        The ``summary.json`` document (default: :func:`summary`); a ``"files"``
+        list is added and non-finite values become ``null``.
+    animate : bool
+        Also write ``formation.gif``.
+
+    Returns
+    -------
+    list of str
+        The names of the files written, sorted.
     """
     import matplotlib
 
@@ -459,7 +633,15 @@ def _crowd_figures(result: FormationResult, label: str):
 
 
 class OutputError(OSError):
-    """``--out`` cannot be used: names the folder and why (one line)."""
+    """``--out`` cannot be used: names the folder and why (one line).
+
+    Parameters
+    ----------
+    *args
+        As for :class:`OSError`; in flatlab one argument, the message.
+    **kwargs
+        As for :class:`OSError` (none are used).
+    """
 
 
 @contextlib.contextmanager
@@ -493,6 +675,18 @@ class OutputStage:
     and gains the new ones, other files untouched. :meth:`cleanup` (also on
     errors and signals) removes the temporary folder and any parent folders
     created for it. Usable as a context manager.
+
+    Parameters
+    ----------
+    out : str or os.PathLike
+        The output folder; it may exist (as a folder) or not, with missing
+        parent folders created.
+
+    Raises
+    ------
+    OutputError
+        If ``out`` is empty, exists and is not a folder, or its parent cannot
+        be written.
     """
 
     def __init__(self, out: str | os.PathLike):
@@ -577,6 +771,29 @@ def write_outputs(sc, result: FormationResult, out_dir: str | os.PathLike, mc=No
     Everything is written to a temporary folder beside ``out_dir`` first and
     moved in only when complete (:class:`OutputStage`), so a failure leaves
     nothing half-written, and a previous run's outputs there are replaced.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+    result : FormationResult
+        The scenario's run.
+    out_dir : str or os.PathLike
+        The output folder (created if missing).
+    mc : flatlab.robust.MonteCarloResult, optional
+        The scenario's sweep, if one was run.
+    animate : bool
+        Also write ``formation.gif``.
+
+    Returns
+    -------
+    list of Path
+        The paths of the files in ``out_dir``, sorted by name.
+
+    Raises
+    ------
+    OutputError
+        If ``out_dir`` cannot be used or written.
     """
     with OutputStage(out_dir) as stage:
         write_files(sc, result, stage.tmp, mc, animate=animate)
