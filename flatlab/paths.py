@@ -78,6 +78,23 @@ class FlatPath(Protocol):
     module satisfy it. ``flag(t, order)`` has shape ``t.shape + (2, order + 1)``
     (``flag[..., i, k]`` the k-th derivative of output i); outside ``[t0, tf]``
     the plan holds its boundary position and velocity.
+
+    Parameters
+    ----------
+    *args, **kwargs
+        None: a protocol is not instantiated; ``isinstance(obj, FlatPath)``
+        checks that ``obj`` has the members below.
+
+    Attributes
+    ----------
+    t0, tf : float
+        Start and end of the plan, s.
+    duration : float
+        ``tf - t0``, s.
+    degree : int
+        Highest derivative order the plan carries.
+    speed_scale : float
+        Peak speed ``|F'|`` of the plan, m/s (1 for a plan at rest).
     """
 
     t0: float
@@ -104,6 +121,18 @@ def smooth_step(tau, order: int) -> np.ndarray:
 
     ``tau`` is clipped to [0, 1] (``s`` holds 0 before, 1 after). Returns shape
     ``tau.shape + (order + 1,)``, derivatives with respect to ``tau``.
+
+    Parameters
+    ----------
+    tau : array_like
+        Normalised time, dimensionless (any real values).
+    order : int
+        Highest derivative, >= 0 (orders above 5 are zero).
+
+    Returns
+    -------
+    ndarray, shape ``tau.shape + (order + 1,)``
+        ``out[..., k] = d^k s / d tau^k``; every derivative is 0 outside [0, 1].
     """
     raw = np.asarray(tau, dtype=float)
     tau = np.clip(raw, 0.0, 1.0)
@@ -227,6 +256,27 @@ class CurvePath(SegmentedPath):
     ``"lemniscate"`` (Gerono's figure-eight): ``p = center + size (sin a, sin(2a) / 2)``.
     The angle is ``a(t) = start_angle + sweep s((t - t0) / duration)`` with the
     quintic smooth step ``s``. Build with :func:`circle` or :func:`lemniscate`.
+
+    Parameters
+    ----------
+    kind : {"circle", "lemniscate"}
+        The curve.
+    center : tuple of float
+        ``(x, y)`` of the centre, m.
+    scale : float
+        The radius (circle) or half-width ``size`` (lemniscate), m.
+    start_angle : float
+        Curve parameter ``a`` at ``t0``, rad.
+    sweep : float
+        Total change of ``a`` over ``[t0, tf]``, rad (``2 pi laps``; negative
+        clockwise).
+    t0, tf : float
+        Start and end times, s, ``tf > t0``.
+
+    Raises
+    ------
+    ValueError
+        If ``kind`` is unknown or ``tf <= t0``.
     """
 
     kind: str
@@ -310,6 +360,33 @@ def circle(
     The robot starts at angle ``start_angle`` on the circle (default ``-pi/2``,
     the bottom, heading +x for ``"ccw"``) and ends there after whole laps.
 
+    Parameters
+    ----------
+    center : array_like, shape (2,)
+        Centre ``[x, y]``, m, finite.
+    radius : float
+        m, > 0.
+    duration : float
+        Time from rest to rest, s, > 0.
+    laps : float
+        Number of turns, > 0 (a fraction ends elsewhere on the circle).
+    start_angle : float
+        Polar angle of the start point about ``center``, rad.
+    direction : {"ccw", "cw"}
+        Sense of travel.
+    t0 : float
+        Start time, s.
+
+    Returns
+    -------
+    CurvePath
+        The circle, at rest at ``t0`` and ``t0 + duration``.
+
+    Raises
+    ------
+    ValueError
+        If an argument is out of range (the message names it).
+
     Examples
     --------
     >>> c = circle((0, 0), 0.5, 20.0)
@@ -342,6 +419,29 @@ def lemniscate(
     ``p(a) = center + size (sin a, sin(2a) / 2)`` for ``a`` from 0 to
     ``2 pi laps``: it starts and ends at ``center`` heading ``pi/4``, first into
     the lobe at ``+x``.
+
+    Parameters
+    ----------
+    center : array_like, shape (2,)
+        The crossing point ``[x, y]``, m, finite.
+    size : float
+        Half-width in x, m, > 0 (the height is ``size``).
+    duration : float
+        Time from rest to rest, s, > 0.
+    laps : float
+        Number of traversals, > 0.
+    t0 : float
+        Start time, s.
+
+    Returns
+    -------
+    CurvePath
+        The figure-eight, at rest at ``t0`` and ``t0 + duration``.
+
+    Raises
+    ------
+    ValueError
+        If an argument is out of range (the message names it).
     """
     center = _check_point(center, "center")
     A = check_positive("size (m)", size)
@@ -357,6 +457,24 @@ class WaypointPath(SegmentedPath):
     Build with :func:`waypoints`. ``legs`` holds one
     :class:`scipy.interpolate.BSpline` per leg (2-D values, time as argument),
     ``_bounds`` the rest instants and ``_signs`` each leg's driving sign.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        The waypoints, m.
+    times : ndarray, shape (n,)
+        Absolute arrival times at the waypoints, s, increasing.
+    stop_at : tuple of int
+        Interior waypoint indices where the robot rests, sorted.
+    legs : tuple of scipy.interpolate.BSpline
+        One spline per leg between consecutive rest points.
+    _bounds : ndarray, shape (legs + 1,)
+        Rest instants, s: ``t0``, the stops, ``tf``.
+    _signs : ndarray, shape (legs,)
+        Driving sign of each leg (+1 forward, -1 reversed).
+    _headings : tuple
+        ``(start_heading, goal_heading)`` the route was built with (rad or
+        ``None``), kept for :meth:`stretched`.
     """
 
     points: np.ndarray
@@ -477,6 +595,24 @@ def waypoints(
         the heading kept (a cusp).
     start_heading, goal_heading : float, optional
         Heading (rad) at the start and at the goal, at rest.
+    t0 : float
+        Start time, s; ``times`` are shifted by it.
+    _headings : tuple, optional
+        ``(start_heading, goal_heading)``, overriding both (used by
+        :meth:`WaypointPath.stretched`).
+
+    Returns
+    -------
+    WaypointPath
+        Degree-11 spline legs (rest ends with a jerk along the leg's end
+        directions, so the heading is defined at rest).
+
+    Raises
+    ------
+    ValueError
+        If ``points``, ``times`` or ``stop_at`` are malformed, consecutive
+        points coincide, ``duration`` is not positive or a heading is not
+        finite (the message names the argument).
 
     Examples
     --------
@@ -593,14 +729,40 @@ def waypoints(
 
 
 def path_direction(path, t) -> np.ndarray:
-    """Driving sign of ``path`` at ``t`` (+1 for a :class:`PolynomialTrajectory`)."""
+    """Driving sign of ``path`` at ``t`` (+1 for a :class:`PolynomialTrajectory`).
+
+    Parameters
+    ----------
+    path : FlatPath
+        A plan; its ``direction`` method is used if it has one.
+    t : array_like
+        Times, s.
+
+    Returns
+    -------
+    ndarray, shape of ``t``
+        +1.0 (forward) or -1.0 (reversed).
+    """
     if hasattr(path, "direction") and callable(path.direction):
         return path.direction(t)
     return np.ones(np.shape(t))
 
 
 def path_stopping(path, t) -> np.ndarray:
-    """Where the plan is coming to rest (a polynomial: only at and after ``tf``)."""
+    """Where the plan is coming to rest (a polynomial: only at and after ``tf``).
+
+    Parameters
+    ----------
+    path : FlatPath
+        A plan; its ``stopping`` method is used if it has one (paths: the
+        second half of every segment).
+    t : array_like
+        Times, s.
+
+    Returns
+    -------
+    ndarray of bool, shape of ``t``
+    """
     if hasattr(path, "stopping") and callable(path.stopping):
         return path.stopping(t)
     return np.asarray(t, dtype=float) >= path.tf
@@ -611,6 +773,18 @@ def guard_direction(path, t) -> np.ndarray:
 
     For a :class:`~flatlab.trajectory.PolynomialTrajectory`: +1 in the first
     half of ``[t0, tf]``, 0 afterwards (the motion comes to rest there).
+
+    Parameters
+    ----------
+    path : FlatPath
+        A plan; its ``guard_direction`` method is used if it has one.
+    t : array_like
+        Times, s.
+
+    Returns
+    -------
+    ndarray, shape of ``t``
+        +1.0, -1.0 (the direction kept) or 0.0 (no guard).
     """
     if hasattr(path, "guard_direction") and callable(path.guard_direction):
         return path.guard_direction(t)
@@ -620,7 +794,24 @@ def guard_direction(path, t) -> np.ndarray:
 
 
 def path_feasibility(path, params: RobotParams | None = None, **kwargs):
-    """:func:`flatlab.trajectory.feasibility` of any path (per-segment direction respected)."""
+    """:func:`flatlab.trajectory.feasibility` of any path (per-segment direction respected).
+
+    Parameters
+    ----------
+    path : FlatPath
+        A polynomial trajectory or a path of this module.
+    params : RobotParams, optional
+        Default ``RobotParams()``.
+    **kwargs
+        ``samples``, ``direction``, ``rest_tol`` of
+        :func:`flatlab.trajectory.feasibility`.
+
+    Returns
+    -------
+    flatlab.trajectory.Feasibility
+        Peak speed, turn rate, acceleration and wheel speeds, rest instants and
+        the stretch factor that would make the path feasible.
+    """
     from .trajectory import feasibility
 
     return feasibility(path, params, **kwargs)
