@@ -52,7 +52,17 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Reported:
-    """A value as the paper reports it, with where it appears."""
+    """A value as the paper reports it, with where it appears.
+
+    Parameters
+    ----------
+    value : float, tuple or dict
+        The number(s) as printed (a pair, a table row or a gain set).
+    unit : str
+        Unit of ``value`` (``""`` if dimensionless).
+    source : str
+        Where the paper gives it (section, table or equation, with a quote).
+    """
 
     value: float | tuple
     unit: str
@@ -105,7 +115,23 @@ OPEN_LOOP_END = Reported((0.78, 1.25), "m", "Sect. 4A text on Fig. 3: 'reached i
 
 
 def gains(robot: str) -> FlatGains:
-    """The Sect. 4 gains of ``robot`` ("leader", "follower1", "follower2") as :class:`FlatGains`."""
+    """The Sect. 4 gains of ``robot`` ("leader", "follower1", "follower2") as :class:`FlatGains`.
+
+    Parameters
+    ----------
+    robot : {"leader", "follower1", "follower2"}
+        A key of :data:`GAINS`.
+
+    Returns
+    -------
+    FlatGains
+        ``(rho0, rho1)`` for the x error and ``(rho0~, rho1~)`` for the y error.
+
+    Raises
+    ------
+    ValueError
+        If ``robot`` is not one of the three.
+    """
     if robot not in GAINS:
         raise ValueError(f"robot must be one of {tuple(GAINS)}, got {robot!r}")
     g = GAINS[robot].value
@@ -118,6 +144,17 @@ def leader_trajectory(**kwargs) -> PolynomialTrajectory:
     Without arguments this is eq. (24). Keyword arguments go to
     :func:`flatlab.trajectory.rest_to_rest` (e.g. ``heading0=0, headingf=0`` for
     the degree-7 trajectory that meets Table 1's headings).
+
+    Parameters
+    ----------
+    **kwargs
+        ``t0``, ``heading0``, ``headingf``, ``jerk`` of
+        :func:`flatlab.trajectory.rest_to_rest`.
+
+    Returns
+    -------
+    PolynomialTrajectory
+        From (0, 0) m at ``t0`` to (1.5, 0.5) m 15 s later, at rest at both ends.
     """
     return rest_to_rest(LEADER_START.value, LEADER_GOAL.value, DURATION.value, **kwargs)
 
@@ -125,7 +162,26 @@ def leader_trajectory(**kwargs) -> PolynomialTrajectory:
 def formation(
     *, bearing_frame: str = "leader", reference: str = "planned", **trajectory_kwargs
 ) -> Formation:
-    """The paper's three-robot formation (Table 2 slots, Sect. 4 gains)."""
+    """The paper's three-robot formation (Table 2 slots, Sect. 4 gains).
+
+    Parameters
+    ----------
+    bearing_frame : {"leader", "follower"}
+        Frame the bearings of Table 2 are measured in (see
+        :class:`~flatlab.formation.Formation`).
+    reference : {"planned", "measured"}
+        Whether a follower's slot is computed from its leader's plan or from
+        its leader's measured pose (see :class:`~flatlab.formation.Formation`).
+    **trajectory_kwargs
+        Passed to :func:`leader_trajectory`.
+
+    Returns
+    -------
+    Formation
+        The leader on :func:`leader_trajectory`, ``follower1`` and
+        ``follower2`` at Table 2's distances (m) and bearings (rad), each robot
+        with its :func:`gains`.
+    """
     followers = [
         Follower(name, TABLE2[name].value["distance"], TABLE2[name].value["bearing"], gains(name))
         for name in ("follower1", "follower2")
@@ -143,6 +199,16 @@ def table2_initial_poses(theta: float = 0.0) -> np.ndarray:
     """Start poses ``(3, 3)``: leader at Table 1's start, followers at Table 2's, heading ``theta``.
 
     The paper gives no follower headings; Table 1's ``theta = 0`` is assumed for all.
+
+    Parameters
+    ----------
+    theta : float
+        Heading of every robot, rad.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rows ``[x, y, theta]`` (m, m, rad) of leader, follower1, follower2.
     """
     pts = [LEADER_START.value] + [TABLE2[n].value["initial"] for n in ("follower1", "follower2")]
     return np.array([[x, y, theta] for x, y in pts])
@@ -157,6 +223,15 @@ def table2_consistency() -> list[dict]:
     ``atan2(0.5, 1.5)``. Also the positions the slot implies. A row is
     *consistent* when the implied distance is within 0.01 m and the bearing
     within 0.01 rad of the printed columns.
+
+    Returns
+    -------
+    list of dict
+        Eight rows (2 followers x 2 ends x 2 headings), each with ``robot``,
+        ``end``, ``leader_heading`` (label), ``theta`` (rad),
+        ``printed_position`` (m), ``implied_distance`` (m), ``implied_bearing``
+        (rad), ``slot_position`` (m, where the printed distance and bearing put
+        the follower) and ``consistent`` (bool).
     """
     path_heading = heading_at_rest(leader_trajectory())[0]
     leader_pts = {"initial": LEADER_START.value, "final": LEADER_GOAL.value}
@@ -202,7 +277,13 @@ STATUSES = {
 
 
 def path_heading() -> float:
-    """Heading of the eq. (24) plan, rad: ``atan2(0.5, 1.5)``, the plan being a straight line."""
+    """Heading of the eq. (24) plan, rad: ``atan2(0.5, 1.5)``, the plan being a straight line.
+
+    Returns
+    -------
+    float
+        The heading at rest of :func:`leader_trajectory`, about 0.3217 rad.
+    """
     return float(heading_at_rest(leader_trajectory())[0])
 
 
@@ -393,6 +474,21 @@ def open_loop_family(
     - for each of ``axle_lengths``: Table 1's heading 0 with that ``b``.
 
     No member is preferred: each is an assumption.
+
+    Parameters
+    ----------
+    headings : sequence of float, optional
+        Start headings to fit the wheel scales at, rad (default
+        ``(0, path_heading(), 0.6)``).
+    axle_lengths : sequence of float
+        Axle lengths ``b`` to fit at heading 0, m.
+    dt : float
+        Step of the open-loop simulations, s.
+
+    Returns
+    -------
+    list of OpenLoopFit
+        ``1 + len(headings) + len(axle_lengths)`` fits, in the order above.
     """
     heads = (0.0, path_heading(), 0.6) if headings is None else tuple(headings)
     out = [fit_open_loop(dt=dt)]
@@ -402,7 +498,24 @@ def open_loop_family(
 
 
 def open_loop_path(fit: OpenLoopFit, *, dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-    """Replay one fitted member: times ``(n,)`` and the leader's poses ``(n, 3)``."""
+    """Replay one fitted member: times ``(n,)`` and the leader's poses ``(n, 3)``.
+
+    Parameters
+    ----------
+    fit : OpenLoopFit
+        A member of :func:`open_loop_family` (start heading, wheel scales,
+        axle length).
+    dt : float
+        Simulation step, s.
+
+    Returns
+    -------
+    t : ndarray, shape (n,)
+        Times, s.
+    poses : ndarray, shape (n, 3)
+        The leader's ``[x, y, theta]`` (m, m, rad) driven open loop by the
+        nominal inputs of :func:`leader_trajectory`.
+    """
     from .simulate import simulate_open_loop
 
     t, poses = simulate_open_loop(
@@ -463,6 +576,16 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
     ``flatlab`` (computed now); ``status``, one of :data:`STATUSES`; ``note``;
     ``assumptions``, a dict of what the value was computed under (plan, start
     poses and headings, bearing frame, axle length, step ``dt`` in s).
+
+    Parameters
+    ----------
+    dt : float
+        Step of the simulations behind the rows, s.
+
+    Returns
+    -------
+    list of dict
+        One row per reported quantity, with the keys above.
     """
     from .errata import error_dynamics_residual, settling_time
     from .plotting.formation import open_loop_formation
