@@ -186,6 +186,18 @@ def format_value(value, *, tiny: float = 1e-9) -> str:
     level) print as ``"< 1e-09"``; booleans as yes/no, ``None`` as a dash;
     tuples, lists and dicts element by element.
 
+    Parameters
+    ----------
+    value : object
+        A number, bool, ``None``, string or a tuple, list or dict of them.
+    tiny : float
+        Magnitudes of floats below it print as ``"< {tiny:g}"``.
+
+    Returns
+    -------
+    str
+        The cell text.
+
     Examples
     --------
     >>> format_value((0.52, 3.1e-17, True))
@@ -259,6 +271,16 @@ def table(records: Iterable | None = None) -> list[dict]:
     Errata give the keys of :meth:`Erratum.to_json` (``where, paper, correct,
     check, passed, evidence, level, equations``); checks ``equation, statement,
     verification, verified``.
+
+    Parameters
+    ----------
+    records : iterable of Erratum or Check, optional
+        The records to show (default :func:`errata`); other objects are skipped.
+
+    Returns
+    -------
+    list of dict
+        One row per record, in the given order.
     """
     records = errata() if records is None else records
     rows = []
@@ -401,7 +423,11 @@ def error_dynamics_residual(result, robot: int, gains, *, margin: int = 3) -> tu
     ----------
     result : flatlab.simulate.FormationResult or TrackingResult with a robot axis
     robot : int
+        Index of the robot on the result's robot axis.
     gains : flatlab.tracking.FlatGains
+        The robot's gains, ``rho0`` and ``rho1`` of shape ``(2,)`` (x, y).
+    margin : int
+        Samples on each side of a guarded or clipped sample that are left out.
 
     Returns
     -------
@@ -428,6 +454,21 @@ def settling_time(gains, *, tol: float = 0.02, horizon: float = 60.0) -> float:
     Uses the closed-form solution of ``e'' + rho1 e' + rho0 e = 0`` from
     ``e(0) = 1, e'(0) = 0``: ``(p2 e^(p1 t) - p1 e^(p2 t)) / (p2 - p1)`` for the
     poles ``p1 != p2``, ``(1 - p t) e^(p t)`` for a double pole.
+
+    Parameters
+    ----------
+    gains : flatlab.tracking.Gains
+        Scalar ``rho0`` (1/s^2) and ``rho1`` (1/s) of one error axis.
+    tol : float
+        Band around zero, as a fraction of the initial error.
+    horizon : float
+        Time searched, s, on a grid of 60001 samples.
+
+    Returns
+    -------
+    float
+        The first grid time after the last excursion beyond ``tol``, s (0 if
+        none; ``horizon`` if the error is still outside the band there).
     """
     t = np.linspace(0.0, horizon, 60001)
     p1, p2 = np.roots([1.0, gains.rho1, gains.rho0]).astype(complex)
@@ -1315,7 +1356,15 @@ def _checked() -> tuple:
 
 
 def checked_correct() -> list[Check]:
-    """What was checked and found right (eqs. and table rows), as :class:`Check` records."""
+    """What was checked and found right (eqs. and table rows), as :class:`Check` records.
+
+    Returns
+    -------
+    list of Check
+        Symbolic checks of the derivations, numeric checks on the paper's runs
+        and the Table 2 rows, each with its computed ``verified`` flag (cached
+        after the first call).
+    """
     return list(_checked())
 
 
@@ -1325,6 +1374,12 @@ def coverage() -> list[dict]:
     ``status`` is ``"correct"``, ``"erratum"`` or ``"erratum in part"`` (an
     erratum in one row, the rest checked correct); ``records`` names the
     records covering it.
+
+    Returns
+    -------
+    list of dict
+        35 rows, ``{"equation": "(n)", "status": ..., "records": "a; b"}``;
+        an equation no record covers has status ``"not checked"``.
     """
     errs, oks = errata(), checked_correct()
     rows = []

@@ -48,12 +48,6 @@ PUBLIC = _public()
 PENDING = frozenset(
     {
         "flatlab.cli.main",
-        "flatlab.errata.checked_correct",
-        "flatlab.errata.coverage",
-        "flatlab.errata.error_dynamics_residual",
-        "flatlab.errata.format_value",
-        "flatlab.errata.settling_time",
-        "flatlab.errata.table",
         "flatlab.models.friction_torque",
         "flatlab.models.inverse_dynamics",
         "flatlab.params.ParamArrays",
