@@ -335,6 +335,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     0: done; 1: a notebook failed (``report``); 2: bad input, including a
     scenario whose run diverged (one line on stderr); 130 / 143: interrupted by
     SIGINT / SIGTERM. A closed stdout (``flatlab ... | head -1``) is not an error.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name (``["simulate", "examples/paper.toml"]``);
+        default ``sys.argv[1:]``. The commands are ``simulate``, ``paper``,
+        ``report`` and ``bench`` (``flatlab COMMAND --help``).
+
+    Returns
+    -------
+    int
+        The exit status above.
     """
     args = _parser().parse_args(argv)
     handlers = {"simulate": _simulate, "paper": _paper, "report": _report, "bench": _bench}
