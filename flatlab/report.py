@@ -77,7 +77,15 @@ _ITEM = re.compile(
 
 
 class ReportError(Exception):
-    """The report cannot be built from the given input (exit status 2)."""
+    """The report cannot be built from the given input (exit status 2).
+
+    Parameters
+    ----------
+    *args
+        As for :class:`Exception`: the one-line message.
+    **kwargs
+        As for :class:`Exception` (none are accepted).
+    """
 
     exit_status = 2
 
@@ -91,6 +99,17 @@ class NotebookExecutionError(ReportError):
         The notebook that failed.
     cell_index : int or None
         0-based index of the failing cell in the notebook, if known.
+
+    Parameters
+    ----------
+    notebook : pathlib.Path
+        The notebook that failed.
+    cell_index : int or None
+        0-based index of the failing cell, ``None`` if the kernel failed to
+        start.
+    reason : str
+        What went wrong (the error's name and message); part of the message
+        ``"{notebook}: cell {cell_index} failed: {reason}"``.
     """
 
     exit_status = 1
@@ -377,6 +396,17 @@ def reading_order_markdown(notebooks_dir: Path | str | None = None) -> str:
 
     The links name the ``.ipynb`` files (they open in Jupyter); the HTML report points them
     at the rendered pages.
+
+    Parameters
+    ----------
+    notebooks_dir : path-like, optional
+        Default as in :func:`build_report`.
+
+    Returns
+    -------
+    str
+        A two-column table (``notebook``, ``what it shows``), one row per
+        notebook, summaries cut to 200 characters.
     """
     rows = ["| notebook | what it shows |", "| --- | --- |"]
     for e in notebook_index(notebooks_dir):
@@ -552,6 +582,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ----------
     argv : sequence of str, optional
         Arguments without the program name; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        0 when every page was written, else the failure's ``exit_status``
+        (1: a notebook failed, 2: bad input), with one line on stderr.
     """
     parser = argparse.ArgumentParser(
         prog="python -m flatlab.report", description="Execute the notebooks and render HTML."

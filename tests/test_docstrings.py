@@ -47,7 +47,6 @@ PUBLIC = _public()
 #: removed here, so the list only shrinks.
 PENDING = frozenset(
     {
-        "flatlab.cli.main",
         "flatlab.models.friction_torque",
         "flatlab.models.inverse_dynamics",
         "flatlab.params.ParamArrays",
@@ -83,9 +82,6 @@ PENDING = frozenset(
         "flatlab.plotting.tracking.plot_turn_rate_vs_speed",
         "flatlab.plotting.tracking.plot_v_floor_transients",
         "flatlab.plotting.trajectory.plot_flat_trajectory",
-        "flatlab.report.NotebookExecutionError",
-        "flatlab.report.ReportError",
-        "flatlab.report.main",
         "flatlab.robust.MonteCarloResult",
         "flatlab.robust.RobustResult",
         "flatlab.robust.Uncertainty",
