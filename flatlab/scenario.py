@@ -482,6 +482,21 @@ class ControllerSpec:
         Turn-rate limit, rad/s, in (0, inf]; ``inf`` means unlimited.
     saturate_wheels : bool, default False
         Clip commanded wheel speeds to ``RobotParams.wheel_speed_max``.
+    variant : {"pd", "pid"}, default "pd"
+        ``"pd"``: the paper's law, eq. (27); ``"pid"``: with integral action
+        ``ki * integral(F_d - F) dt`` per flat output (dynamic plant only).
+    integral : tuple of 2 float, default (1.0, 1.0)
+        ``[ki_x, ki_y]``, 1/s^3, each in (0, inf); the scenario also requires
+        ``ki < rho1 * rho0`` for every robot's gains (stable PID error).
+        Used only by ``variant = "pid"``.
+    integral_limit : float, default 2.0
+        Clamp of each integrator state, m s, in (0, inf]; ``"pid"`` only.
+
+    Raises
+    ------
+    ScenarioError
+        If a value is out of range; the message names the key and the accepted
+        range.
     """
 
     v_floor: float = 0.01
@@ -517,6 +532,26 @@ class PlantSpec:
     ``[true_robot]`` (default: the same) perturbed by ``[uncertainty]``.
     ``delay`` (s) delays the torques; ``omega_bandwidth`` (rad/s) is the
     computed-torque turn-rate loop, ``wheel_pi = [kp, ki]`` the wheel PI gains.
+
+    Parameters
+    ----------
+    model : {"kinematic", "dynamic"}, default "kinematic"
+        The simulated plant.
+    actuation : {"computed_torque", "wheel_pi"}, default "computed_torque"
+        How the dynamic plant's torques are computed from ``(u_bar, omega)``.
+    omega_bandwidth : float, default 20.0
+        Bandwidth of the computed-torque turn-rate loop, rad/s, in (0, inf).
+    wheel_pi : tuple of 2 float, default (0.5, 5.0)
+        ``[kp, ki]`` of the wheel-speed PI loops, N m s/rad and N m/rad, each
+        in [0, inf) (``actuation = "wheel_pi"``).
+    delay : float, default 0.0
+        Actuation delay, s, in [0, inf); non-zero needs the dynamic plant.
+
+    Raises
+    ------
+    ScenarioError
+        If a value is out of range; the message names the key and the accepted
+        range.
     """
 
     model: Literal["kinematic", "dynamic"] = "kinematic"
@@ -545,6 +580,22 @@ class UncertaintySpec:
 
     ``distribution = "uniform"``: error uniform in ``[-spread, spread]``;
     ``"normal"``: standard deviation ``spread``. Drawn per robot and trial.
+
+    Parameters
+    ----------
+    r, b, d, m, I, viscous, coulomb : float, default 0.0
+        Spreads of the relative errors of wheel radius (drawn per wheel), half
+        axle length, centre-of-mass offset, mass, yaw inertia, viscous and
+        Coulomb friction: in [0, 1) for ``"uniform"``, [0, 1/3) for
+        ``"normal"`` (draws are clipped at 3 standard deviations).
+    distribution : {"uniform", "normal"}, default "uniform"
+        Distribution of each relative error.
+
+    Raises
+    ------
+    ScenarioError
+        If a value is out of range; the message names the key and the accepted
+        range.
     """
 
     r: float = 0.0
@@ -574,7 +625,20 @@ class UncertaintySpec:
 
 @dataclass(frozen=True)
 class NoiseSpec:
-    """Measurement noise (``[noise]``): ``pose = [sx, sy, stheta]`` standard deviations."""
+    """Measurement noise (``[noise]``): ``pose = [sx, sy, stheta]`` standard deviations.
+
+    Parameters
+    ----------
+    pose : tuple of 3 float, default (0, 0, 0)
+        Standard deviations of the Gaussian noise on the measured ``x``, ``y``
+        (m) and ``theta`` (rad), each in [0, inf).
+
+    Raises
+    ------
+    ScenarioError
+        If a value is out of range; the message names the key and the accepted
+        range.
+    """
 
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
@@ -592,6 +656,24 @@ class MonteCarloSpec:
 
     ``chunk_size`` trials run as one vectorised batch; ``tolerance =
     [distance m, bearing rad]`` decides whether a trial kept the formation.
+
+    Parameters
+    ----------
+    trials : int, default 1
+        Number of perturbed trials, >= 1.
+    seed : int, default 0
+        >= 0; trial ``i`` draws from ``numpy.random.default_rng([seed, i])``.
+    chunk_size : int, default 500
+        Trials per vectorised batch, >= 1 (the results do not depend on it).
+    tolerance : tuple of 2 float, default (0.01, 0.02)
+        ``[distance m, bearing rad]``, each in (0, inf): a trial keeps the
+        formation when every follower's final errors are within them.
+
+    Raises
+    ------
+    ScenarioError
+        If a value is out of range; the message names the key and the accepted
+        range.
     """
 
     trials: int = 1
@@ -634,6 +716,21 @@ class Scenario:
         Physical parameters (shared by all robots).
     controller : ControllerSpec, default ControllerSpec()
         Controller options.
+    plant : PlantSpec, default PlantSpec()
+        What is simulated (kinematic or dynamic plant, actuation, delay).
+    true_robot : RobotParams or None, default None
+        The simulated robots' parameters (dynamic plant only); ``None``: the
+        same as ``robot``.
+    uncertainty : UncertaintySpec, default UncertaintySpec()
+        Per-robot, per-trial relative errors of the true parameters (dynamic
+        plant only).
+    noise : NoiseSpec, default NoiseSpec()
+        Pose measurement noise (dynamic plant only).
+    monte_carlo : MonteCarloSpec or None, default None
+        A Monte Carlo sweep over the perturbations (dynamic plant only).
+    settle : float, default 0.0
+        Time simulated after the leader arrives, s, in [0, inf): the run lasts
+        ``duration + settle``.
     source : str, default "<python>"
         Where the scenario came from (file path or ``"<string>"``).
     name : str or None, default None

@@ -87,12 +87,6 @@ PENDING = frozenset(
         "flatlab.robust.Uncertainty",
         "flatlab.robust.friction_disturbance",
         "flatlab.robust.steady_error",
-        "flatlab.scenario.ControllerSpec",
-        "flatlab.scenario.MonteCarloSpec",
-        "flatlab.scenario.NoiseSpec",
-        "flatlab.scenario.PlantSpec",
-        "flatlab.scenario.Scenario",
-        "flatlab.scenario.UncertaintySpec",
         "flatlab.trajectory.rest_to_rest",
     }
 )
