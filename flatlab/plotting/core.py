@@ -47,7 +47,30 @@ def _robots(arr: np.ndarray, trial: int | None) -> np.ndarray:
 
 def plot_paths(result, *, trial: int | None = None, ax=None, title: str = "Paths",
                show_reference: bool = True, heading_every: float | None = None):
-    """Planar paths of all robots (solid) and their references (dashed)."""
+    """Planar paths of all robots (solid) and their references (dashed).
+
+    Starts are marked with circles, ends with squares.
+
+    Parameters
+    ----------
+    result : FormationResult or TrackingResult
+        A run: ``t``, ``state`` ``(n, robots, 4 or 5)``, ``reference``, ``error``
+        and ``names`` (batched runs carry a trial axis after time).
+    trial : int, optional
+        The trial to show when the arrays have a trial axis.
+    ax : matplotlib.axes.Axes, optional
+        Draw into these axes (default: a new figure).
+    title : str
+        Axes title.
+    show_reference : bool
+        Also draw the reference paths.
+    heading_every : float, optional
+        Draw a heading arrow every this many seconds (default: none).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig, ax = (ax.figure, ax) if ax is not None else plt.subplots(figsize=(6.5, 4.5))
     X = _robots(result.state, trial)
     R = _robots(result.reference, trial)
@@ -79,6 +102,25 @@ def plot_flat_outputs(t, flag, *, labels=("$F_1 = x$", "$F_2 = y$"), orders=(0, 
 
     ``flag`` has shape (n, 2, K); ``actual`` optionally (n, 2) positions drawn over
     the order-0 row.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Times, s.
+    flag : array_like, shape (n, 2, K)
+        ``flag[:, i, k]``: the k-th derivative of flat output i (m/s^k).
+    labels : tuple of 2 str
+        Axis labels of the two outputs.
+    orders : sequence of int
+        Derivative orders to show (rows), each < K and <= 4.
+    actual : array_like, shape (n, 2), optional
+        Actual positions, m, drawn dashed in the order-0 row.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     flag = np.asarray(flag)
     units = ["m", "m/s", "m/s$^2$", "m/s$^3$", "m/s$^4$"]
@@ -102,7 +144,24 @@ def plot_flat_outputs(t, flag, *, labels=("$F_1 = x$", "$F_2 = y$"), orders=(0, 
 
 def plot_tracking_errors(result, *, trial: int | None = None, log: bool = False,
                          title: str = "Tracking errors $e = F^d - F$"):
-    """Flat-output tracking errors ``e_x``, ``e_y`` of every robot against time."""
+    """Flat-output tracking errors ``e_x``, ``e_y`` of every robot against time.
+
+    Parameters
+    ----------
+    result : FormationResult or TrackingResult
+        A run: ``t``, ``state`` ``(n, robots, 4 or 5)``, ``reference``, ``error``
+        and ``names`` (batched runs carry a trial axis after time).
+    trial : int, optional
+        The trial to show when the arrays have a trial axis.
+    log : bool
+        Plot ``|e|`` on a log scale.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     E = _robots(result.error, trial)
     if E.ndim == 2:
         E = E[:, None]
@@ -125,7 +184,22 @@ def plot_tracking_errors(result, *, trial: int | None = None, log: bool = False,
 
 def plot_formation_errors(result, *, trial: int | None = None,
                           title: str = "Formation errors"):
-    """Distance error ``l - l_ref`` and bearing error ``phi - phi_ref`` of each follower."""
+    """Distance error ``l - l_ref`` and bearing error ``phi - phi_ref`` of each follower.
+
+    Parameters
+    ----------
+    result : FormationResult
+        A formation run (``distance_error``, ``bearing_error``: ``(n, robots)``,
+        the leader's column unused).
+    trial : int, optional
+        The trial to show when the arrays have a trial axis.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     D = _robots(result.distance_error, trial)
     B = _robots(result.bearing_error, trial)
     names = _names(result, D.shape[1])
@@ -145,7 +219,20 @@ def plot_formation_errors(result, *, trial: int | None = None,
 
 
 def save_figure(fig, path: str | Path) -> Path:
-    """Save ``fig`` (PNG by extension) and close it; returns the path."""
+    """Save ``fig`` (PNG by extension) and close it; returns the path.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure; it is closed after saving.
+    path : str or Path
+        Destination; the format follows the extension.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     path = Path(path)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
