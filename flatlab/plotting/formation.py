@@ -211,6 +211,12 @@ def plot_reference_trajectories(t, references, names: Sequence[str], *,
     printed : mapping name -> {"initial": (F1, F2), "final": (F1, F2)}, optional
         Terminal values as printed (Table 1/2), drawn as hollow markers at the
         first and last time.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     ref = np.asarray(references, dtype=float)
     pos = ref[..., 0] if ref.ndim == 4 else ref
@@ -239,6 +245,24 @@ def plot_flat_tracking(result, *, robots: Sequence[str] | None = None,
     """Desired (dashed) and actual (solid) ``F1``, ``F2`` of the given robots (Figs. 6, 9).
 
     ``robots`` defaults to every follower.
+
+    Parameters
+    ----------
+    result : FormationResult
+        A formation run.
+    robots : sequence of str, optional
+        Names of the robots to show (default: every follower).
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        If a name in ``robots`` is not a robot of the run.
     """
     idx = _index(result, robots)
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), sharex=True)
@@ -265,6 +289,26 @@ def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
 
     ``robots`` defaults to every follower. The legend sits outside the panels, on the right,
     with ``note`` (a few words on what the curves show, e.g. why they are flat) below it.
+
+    Parameters
+    ----------
+    result : FormationResult
+        A formation run.
+    robots : sequence of str, optional
+        Names of the robots to show (default: every follower).
+    title : str
+        Figure title.
+    note : str, optional
+        Text shown under the legend (wrapped at 34 characters).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        If a name in ``robots`` is not a robot of the run.
     """
     import textwrap
 
@@ -304,6 +348,17 @@ def plot_paths_compare(results: Mapping[str, object], *, title: str = "Paths"):
     one trial of a batched run. Solid: actual paths (circle at the start,
     square at the end); dashed: references. The robots of the first run name
     the shared legend.
+
+    Parameters
+    ----------
+    results : mapping of str to result or (result, int)
+        Panel title -> run (or run and trial), at least one.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     items = [(label, run if isinstance(run, tuple) else (run, None))
              for label, run in results.items()]
@@ -321,6 +376,19 @@ def plot_formation_overview(result, *, title: str = "Formation", floor: float = 
     """Paths (left) and every robot's tracking error ``|F_d - F|`` on a log axis (right).
 
     Errors below ``floor`` (m) are drawn at ``floor``.
+
+    Parameters
+    ----------
+    result : FormationResult
+        A formation run.
+    title : str
+        Figure title.
+    floor : float
+        Smallest error drawn, m, > 0.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.6),
                                    gridspec_kw={"width_ratios": [1.2, 1]})
@@ -343,18 +411,25 @@ def plot_table2_check(rows: Sequence[Mapping], leader: Mapping[str, Sequence[flo
                       title: str = "Table 2: printed positions against the slots of eq. (10)"):
     """Printed Table 2 positions (crosses) against the slots implied by their l, phi columns.
 
-    Parameters
-    ----------
-    rows : sequence of mapping
-        :func:`flatlab.paper.table2_consistency` rows (``robot``, ``end``,
-        ``theta``, ``printed_position``, ``slot_position``, ``consistent``).
-    leader : mapping end -> (x, y)
-        The leader's position at ``"initial"`` and ``"final"``.
-
     One panel per end; slots computed with each leader heading in ``rows``
     (circle: the first heading, square: the second); each printed position is
     joined to its slots by a solid line where the row is consistent, a dotted
     one where it is not.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        :func:`flatlab.paper.table2_consistency` rows (``robot``, ``end``,
+        ``leader_heading``, ``theta``, ``printed_position``, ``slot_position``,
+        ``consistent``).
+    leader : mapping end -> (x, y)
+        The leader's position at ``"initial"`` and ``"final"``.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     ends = ("initial", "final")
     robots = list(dict.fromkeys(r["robot"] for r in rows))
