@@ -59,6 +59,12 @@ def worst_case(metrics: Mapping[str, np.ndarray], key: str) -> np.ndarray:
         (:attr:`flatlab.robust.RobustResult.metrics`).
     key : str
         E.g. ``"final_bearing_error"`` or ``"peak_wheel_speed"``.
+
+    Returns
+    -------
+    ndarray, shape (trials,)
+        The largest ``|value|`` over the robots (followers only for distance,
+        bearing and ``kept`` metrics), in the metric's unit.
     """
     a = np.abs(np.asarray(metrics[key], dtype=float))
     if _followers_only(key):
@@ -67,7 +73,23 @@ def worst_case(metrics: Mapping[str, np.ndarray], key: str) -> np.ndarray:
 
 
 def percentile_bands(values, q: Sequence[float] = (5, 50, 95), axis: int = 1) -> np.ndarray:
-    """Percentiles of ``values`` over the trial ``axis``, shape ``(len(q),) + rest``."""
+    """Percentiles of ``values`` over the trial ``axis``, shape ``(len(q),) + rest``.
+
+    Parameters
+    ----------
+    values : array_like
+        Samples, e.g. ``(n, trials)``.
+    q : sequence of float
+        Percentiles in [0, 100].
+    axis : int
+        The trial axis, reduced away.
+
+    Returns
+    -------
+    ndarray
+        ``numpy.percentile(values, q, axis=axis)``: shape ``(len(q),)`` followed
+        by the shape of ``values`` without ``axis``.
+    """
     return np.percentile(np.asarray(values, dtype=float), q, axis=axis)
 
 
@@ -114,6 +136,25 @@ def errors_at(result, t: float, trial: int = 0) -> dict[str, np.ndarray]:
 
     Returns ``{"t": sample time, "tracking_error", "distance_error",
     "bearing_error": (robots,)}`` in m and rad (signed distance and bearing errors).
+
+    Parameters
+    ----------
+    result : RobustResult
+        A recorded run (``record=True``).
+    t : float
+        Time, s; the nearest sample is used.
+    trial : int
+        Trial index.
+
+    Returns
+    -------
+    dict
+        ``"t"`` (float, s) and the three error arrays, each ``(robots,)``.
+
+    Raises
+    ------
+    ValueError
+        If the run has no recorded histories.
     """
     if result.state is None:
         raise ValueError("the run has no histories: simulate it with record=True")
@@ -147,6 +188,16 @@ def plot_cruise_errors(results: Mapping[str, object], expected: float | None = N
         Recorded runs of a straight cruise along ``x``.
     expected : float, optional
         Predicted steady along-track error ``w / rho0``, m: drawn as a dashed line.
+    robot : int
+        Index of the robot shown.
+    trial : int
+        Trial shown of each run.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     for label, res in results.items():
@@ -177,6 +228,14 @@ def plot_friction_runs(results: Mapping[str, object], *, planned_heading: float 
         The plan's heading, rad, drawn on the heading panel.
     t_arrival : float, optional
         End of the manoeuvre, s, drawn as a dotted line.
+    trial : int
+        Trial shown of each run.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.4), sharex=True)
     colors = {label: f"C{i}" for i, label in enumerate(results)}
@@ -226,6 +285,12 @@ def plot_sensitivity(results: Mapping[str, Mapping[float, Mapping[str, np.ndarra
         The exact-model run, drawn as a horizontal line in every panel.
     log : bool
         Logarithmic value axis (errors span several decades).
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     params = list(results)
     levels = sorted({lev for row in results.values() for lev in row})
@@ -274,8 +339,16 @@ def plot_percentile_bands(bands: Mapping[str, Mapping[str, np.ndarray]], *,
         Keys of :data:`QUANTITIES`, one panel each.
     tolerance : mapping quantity -> float, optional
         Tolerances in m / rad, drawn as horizontal lines.
+    t_arrival : float, optional
+        End of the manoeuvre, s, drawn as a dotted line.
     log : bool
         Logarithmic value axes.
+    title : str
+        Figure title (the band's meaning is appended).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(1, len(quantities), figsize=(4.0 * len(quantities), 3.8),
                              sharex=True, squeeze=False)
@@ -317,6 +390,14 @@ def plot_error_histograms(sweeps: Mapping[str, object], *,
         Per-trial metrics, one panel each (logarithmic bins).
     tolerance : sequence of float, optional
         One tolerance per key (m, rad), drawn as a dashed line.
+    bins : int
+        Number of logarithmic bins per panel.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(1, len(keys), figsize=(4.8 * len(keys), 3.6), squeeze=False)
     axes = axes[0]
@@ -349,6 +430,12 @@ def plot_robustness_cost(sweeps: Mapping[str, object], *, wheel_speed_max: float
     sweeps : mapping label -> MonteCarloResult
     wheel_speed_max : float, optional
         Wheel-speed limit, rad/s, drawn as a dashed line.
+    title : str
+        Figure title (the boxes' meaning is appended).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.9))
     labels = list(sweeps)
