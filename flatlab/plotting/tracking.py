@@ -66,6 +66,12 @@ def plot_turn_rate_vs_speed(
         Guarded turn rates, rad/s.
     v_floors : sequence of float
         Drawn as vertical lines.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.loglog(v, np.abs(raw), "k--", lw=1.5, label=r"raw $\delta_\perp / v$")
@@ -109,6 +115,12 @@ def plot_guarded_start(
         Drawn on the speed panel, m/s.
     omega_floor : float
         Lower limit of the (log) turn-rate axis, rad/s.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     t = result.t
     k = t <= t_max
@@ -159,6 +171,12 @@ def plot_v_floor_transients(
         Right end of the time axis, s.
     path_heading : float, optional
         Drawn on the heading panel, rad.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(2, 2, figsize=(9.5, 6.0), sharex=True)
     for label, res in results.items():
@@ -189,6 +207,12 @@ def plot_controllability(lin, *, title: str = "Jacobian linearisation along the 
     ----------
     lin : flatlab.sweeps.FrozenLinearisation
         Linearisations of the extended (4-state) or kinematic (3-state) unicycle.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     A = np.array([s.A for s in lin.systems])
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
@@ -227,6 +251,12 @@ def plot_open_loop(
     run : flatlab.sweeps.OpenLoopRun
     paper_end : (float, float), optional
         The end point the paper reports, m, marked at the final time.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
     for c, ax in enumerate(axes):
@@ -251,6 +281,12 @@ def plot_closed_loop(
     ----------
     result : TrackingResult
         Single-robot run.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.0), sharex=True)
     for c in range(2):
@@ -282,6 +318,12 @@ def plot_error_decay(
     pred : flatlab.sweeps.ErrorPrediction
     floor : float
         Values below it are not drawn (integration round-off), m.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
     tt = pred.t - pred.t[0]
@@ -319,6 +361,12 @@ def plot_error_poles(
     Parameters
     ----------
     systems : mapping label -> LTI system
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, ax = plt.subplots(figsize=(7.5, 5))
     ct.pole_zero_plot(list(systems.values()), ax=ax, label=list(systems.keys()))
@@ -381,6 +429,12 @@ def plot_pd_root_locus(
     gains : mapping label -> Gains
     k_max : float
         Largest gain drawn, as a multiple of ``rho1`` (at least ``6 z``).
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     n = len(gains)
     cols = min(n, 2)
@@ -431,6 +485,12 @@ def plot_pole_sweep(
     sweep : flatlab.sweeps.PoleSweep
     limited : flatlab.sweeps.PoleSweep, optional
         A second sweep (e.g. with wheel saturation) drawn with other markers.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.0), sharey=True)
     series = [("unlimited", sweep, "o-")]
@@ -473,6 +533,12 @@ def plot_saturation(
         The limit, rad/s, drawn as lines.
     t_max : float
         Right end of the time axis, s.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
     for label, sw, ls in (("unlimited", free, "-"), ("saturated", limited, "--")):
