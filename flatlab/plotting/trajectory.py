@@ -131,6 +131,17 @@ def plot_flat_trajectory(traj: PolynomialTrajectory, *, samples: int = 751,
     m/s^2, ...), sampled over ``[t0, tf]``; see
     :func:`flatlab.plotting.plot_flat_outputs`.
 
+    Parameters
+    ----------
+    traj : PolynomialTrajectory
+        The plan (any :class:`~flatlab.paths.FlatPath` works).
+    samples : int
+        Number of evenly spaced samples over ``[t0, tf]``, >= 2.
+    orders : sequence of int
+        Derivative orders to show, one row each (at most 4).
+    title : str
+        Figure title.
+
     Returns
     -------
     matplotlib.figure.Figure
