@@ -249,6 +249,11 @@ def save_gif(anim: FuncAnimation, path: str | Path, *, fps: int | None = None) -
         Output file, conventionally ``*.gif``.
     fps : int, optional
         Default: the rate the animation was made with (10 if unknown).
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     path = Path(path)
     rate = fps or getattr(anim, "flatlab_fps", None) or 10
