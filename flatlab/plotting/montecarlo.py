@@ -24,6 +24,22 @@ def log_bins(values: np.ndarray, bins: int = 30, floor: float = 1e-12) -> np.nda
 
     Errors of a sweep span decades, so equal-width bins would put nearly every
     trial in the first one. Values below ``floor`` are counted at ``floor``.
+
+    Parameters
+    ----------
+    values : ndarray
+        Samples of any shape; non-finite ones are ignored.
+    bins : int
+        Number of bins.
+    floor : float
+        Smallest edge, > 0.
+
+    Returns
+    -------
+    ndarray, shape (bins + 1,)
+        Geometric edges from the smallest to just above the largest value
+        (widened by 2 each way when all values are equal; ``floor`` to
+        ``10 floor`` when there are none).
     """
     v = np.asarray(values, dtype=float)
     v = np.maximum(v[np.isfinite(v)], floor)
