@@ -159,6 +159,20 @@ def friction_torque(wheel_speed, params: RobotParams) -> np.ndarray:
     ``viscous * w + coulomb * tanh(w / coulomb_smoothing)``: the Coulomb term is
     smoothed so the model stays Lipschitz at ``w = 0`` (a true signum would make
     fixed-step integration chatter at rest-to-rest stops).
+
+    Parameters
+    ----------
+    wheel_speed : array_like, shape (..., 2)
+        Wheel speeds ``[w_r, w_l]``, rad/s.
+    params : RobotParams or ParamArrays
+        ``viscous`` (N m s/rad), ``coulomb`` (N m) and ``coulomb_smoothing``
+        (rad/s): scalars, or arrays of the leading shape ``...`` (one value per
+        robot/trial, shared by both wheels).
+
+    Returns
+    -------
+    ndarray, shape of ``wheel_speed``
+        Friction torque of each wheel, N m, of the sign of its speed.
     """
     w = np.asarray(wheel_speed, dtype=float)
 
@@ -204,6 +218,16 @@ def inverse_dynamics(s: np.ndarray, accel: np.ndarray, params: RobotParams) -> n
 
     Exact inverse of :func:`dynamic_rhs` for the same ``params`` (friction
     included), so ``dynamic_rhs(s, inverse_dynamics(s, a, p), p)[..., 3:] == a``.
+
+    Parameters
+    ----------
+    s : array_like, shape (..., 5)
+        ``[x, y, theta, v, omega]`` (m, m, rad, m/s, rad/s).
+    accel : array_like, shape (..., 2)
+        Wanted ``[dv/dt, domega/dt]``, m/s^2 and rad/s^2.
+    params : RobotParams or ParamArrays
+        The model's parameters: scalars, or arrays broadcastable to the
+        leading shape ``...``.
 
     Returns
     -------
