@@ -233,6 +233,19 @@ class ParamArrays:
 
     Built by :meth:`RobotParams.perturbed`; accepted wherever the models take
     parameters (attribute access broadcasts over the leading axes).
+
+    Parameters
+    ----------
+    r, b, d, m, I : ndarray
+        Wheel radius (m), half axle length (m), centre-of-mass offset (m),
+        mass (kg) and yaw inertia (kg m^2), as for :class:`RobotParams`.
+    wheel_speed_max, torque_max : ndarray
+        Wheel-speed (rad/s) and torque (N m) limits.
+    viscous, coulomb, coulomb_smoothing : ndarray
+        Friction: N m s/rad, N m and rad/s.
+
+    All arrays share one shape, e.g. ``(trials, robots)``; the fields are not
+    validated here (:meth:`RobotParams.perturbed` checks the perturbed values).
     """
 
     r: np.ndarray
