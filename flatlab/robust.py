@@ -76,6 +76,21 @@ class Uncertainty:
     relative error is uniform in ``[-spread, spread]``, with ``"normal"`` it has
     standard deviation ``spread`` (clipped to +-3 sigma). ``r`` is applied to
     each wheel independently (right and left radii differ), the others per robot.
+
+    Parameters
+    ----------
+    r, b, d, m, I, viscous, coulomb : float
+        Spreads of the relative errors of wheel radius, half axle length,
+        centre-of-mass offset, mass, yaw inertia, viscous and Coulomb friction:
+        in [0, 1) for ``"uniform"``, in [0, 1/3) for ``"normal"``.
+    distribution : {"uniform", "normal"}
+        Distribution of each relative error.
+
+    Raises
+    ------
+    ValueError
+        If a spread is out of range or the distribution is unknown (the
+        message names the field).
     """
 
     r: float = 0.0
@@ -281,6 +296,21 @@ class RobustResult:
     ``reference (n, trials, robots, 2, 3)``, ``torques``, ``inputs`` (``u_bar``,
     ``omega_cmd``), ``wheel_speeds`` ``(n, trials, robots, 2)``, ``distance_error``,
     ``bearing_error``, ``guarded``, ``clipped`` ``(n, trials, robots)``.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Robot names, leader first.
+    trials : ndarray of int, shape (trials,)
+        Indices of the trials run (trial ``i`` is seeded with ``[seed, i]``).
+    metrics : dict of str to ndarray
+        The per-trial metrics above, each ``(trials, robots)``.
+    t, state, reference, torques, inputs, wheel_speeds : ndarray or None
+        Histories, with the shapes above (``torques``, ``inputs``:
+        ``(n, trials, robots, 2)``); ``None`` unless recorded.
+    distance_error, bearing_error, guarded, clipped : ndarray or None
+        Histories ``(n, trials, robots)`` (m, rad, bool, bool); ``None``
+        unless recorded.
     """
 
     names: tuple[str, ...]
@@ -515,7 +545,18 @@ class _Accumulator:
 
 @dataclass(frozen=True)
 class MonteCarloResult:
-    """Per-trial metrics of a sweep, ``metrics[name]`` shaped (trials, robots)."""
+    """Per-trial metrics of a sweep, ``metrics[name]`` shaped (trials, robots).
+
+    Attributes
+    ----------
+    names : tuple of str
+        Robot names, leader first.
+    seed : int
+        The sweep seed (trial ``i`` draws from ``default_rng([seed, i])``).
+    metrics : dict of str to ndarray
+        The metrics of :class:`RobustResult`, concatenated over the chunks, each
+        ``(trials, robots)``.
+    """
 
     names: tuple[str, ...]
     seed: int
@@ -609,6 +650,18 @@ def friction_disturbance(params: RobotParams, speed: float) -> float:
     Both wheels turn at ``speed / r``; each resists with
     :func:`flatlab.models.friction_torque`, i.e. a force ``tau_f / r`` at the
     ground: ``w = 2 tau_f / (r m)``.
+
+    Parameters
+    ----------
+    params : RobotParams
+        The true robot (``r``, ``m`` and the friction parameters).
+    speed : float
+        Forward speed, m/s.
+
+    Returns
+    -------
+    float
+        ``w``, m/s^2, of the sign of ``speed``.
     """
     tau_f = float(friction_torque(np.array([speed / params.r]), params)[0])
     return 2.0 * tau_f / (params.r * params.m)
@@ -619,6 +672,24 @@ def steady_error(disturbance: float, rho0: float) -> float:
 
     From ``e'' + rho1 e' + rho0 e = w``: ``e_ss = w / rho0`` (m). Integral action
     makes it zero.
+
+    Parameters
+    ----------
+    disturbance : float
+        Constant acceleration disturbance ``w``, m/s^2
+        (e.g. :func:`friction_disturbance`).
+    rho0 : float
+        Proportional gain of the error dynamics, 1/s^2, > 0.
+
+    Returns
+    -------
+    float
+        ``w / rho0``, m.
+
+    Raises
+    ------
+    ValueError
+        If ``rho0`` is not positive.
     """
     return float(disturbance) / check_positive("rho0", rho0)
 
