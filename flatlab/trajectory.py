@@ -347,6 +347,25 @@ def rest_to_rest(
     start, goal : array_like, shape (2,)
     duration : float
         ``tf - t0``, s, > 0.
+    t0 : float
+        Start time, s.
+    heading0, headingf : float, optional
+        Heading at the start and at the goal, rad; ``None`` leaves that end's
+        heading free (zero jerk there).
+    jerk : float, optional
+        Magnitude of the end jerk along a prescribed heading, m/s^3, > 0; used
+        only with a heading. Default ``60 max(|pf - p0|, 1 mm) / T^3``.
+
+    Returns
+    -------
+    PolynomialTrajectory
+        Degree 5 without headings, degree 7 with one or both.
+
+    Raises
+    ------
+    ValueError
+        If ``start`` or ``goal`` is not ``[x, y]``, or ``duration`` or
+        ``jerk`` is not positive.
     """
     p0 = np.asarray(start, dtype=float)
     pf = np.asarray(goal, dtype=float)
