@@ -41,24 +41,6 @@ def _public():
 
 PUBLIC = _public()
 
-#: Public objects whose docstrings still lack a section, in modules maintained elsewhere
-#: (plotting, benchmarks, scenarios and runs, the reproduction record, robustness). Each is
-#: a strict xfail: completing a docstring makes its case pass, and the name must then be
-#: removed here, so the list only shrinks.
-PENDING = frozenset(
-    {
-        "flatlab.models.friction_torque",
-        "flatlab.models.inverse_dynamics",
-        "flatlab.params.ParamArrays",
-        "flatlab.robust.MonteCarloResult",
-        "flatlab.robust.RobustResult",
-        "flatlab.robust.Uncertainty",
-        "flatlab.robust.friction_disturbance",
-        "flatlab.robust.steady_error",
-        "flatlab.trajectory.rest_to_rest",
-    }
-)
-
 
 def _section(doc: str, title: str) -> str | None:
     """Body of a numpydoc section (up to the next section header), or None."""
@@ -99,16 +81,6 @@ def _signature_params(obj) -> list[str]:
 def test_public_objects_found():
     names = {name for name, _ in PUBLIC}
     assert len(PUBLIC) > 100
-    assert PENDING <= names, sorted(PENDING - names)
-    for module in ("flatness", "ctsys", "trajectory", "tracking", "models", "simulate"):
-        # the python-control facing modules are complete, apart from pieces of models
-        # and trajectory maintained with the friction and degenerate-plan work
-        left = {n for n in PENDING if n.startswith(f"flatlab.{module}.")}
-        assert left <= {
-            "flatlab.models.friction_torque",
-            "flatlab.models.inverse_dynamics",
-            "flatlab.trajectory.rest_to_rest",
-        }, left
     for expected in (
         "flatlab.flatness.UnicycleFlatSystem",
         "flatlab.ctsys.formation_closed_loop",
@@ -118,16 +90,7 @@ def test_public_objects_found():
         assert expected in names
 
 
-@pytest.mark.parametrize(
-    "name, obj",
-    [
-        pytest.param(n, o, marks=pytest.mark.xfail(strict=True, reason="docstring incomplete"))
-        if n in PENDING
-        else (n, o)
-        for n, o in PUBLIC
-    ],
-    ids=[n for n, _ in PUBLIC],
-)
+@pytest.mark.parametrize("name, obj", PUBLIC, ids=[n for n, _ in PUBLIC])
 def test_numpydoc_sections(name, obj):
     doc = inspect.getdoc(obj)
     assert doc, f"{name} has no docstring"
