@@ -92,6 +92,20 @@ def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:
     ``omega = (F1' F2'' - F2' F1'') / max(v^2, v_floor^2)`` (the turn rate the
     law's regularised ``1/v`` would ask for near rest), and the larger wheel
     ``(|v| + b |omega|) / r`` of :func:`flatlab.models.wheel_speeds`.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+        The formation whose planned references are checked.
+    params : RobotParams
+        Robot parameters (``r``, ``b``).
+    samples : int, default 1501
+        Number of instants over ``[t0, tf]`` of the leader's plan.
+
+    Returns
+    -------
+    ndarray, shape (robots,)
+        Largest planned wheel speed of each robot, rad/s, in ``formation.names`` order.
     """
     from .models import wheel_speeds
 
@@ -113,6 +127,22 @@ def wheel_speed_warnings(formation, result, params, saturate_wheels: bool) -> li
     limit is infinite. ``result`` is the run's
     :class:`~flatlab.simulate.FormationResult` (its recorded wheel speeds), or
     ``None`` to check the plan only.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+        The formation run.
+    result : flatlab.simulate.FormationResult or None
+        The run (its recorded wheel speeds), or ``None`` for the plan only.
+    params : RobotParams
+        The robots' parameters, ``wheel_speed_max`` the limit (rad/s).
+    saturate_wheels : bool
+        Whether the controller saturates the wheels (then nothing is reported).
+
+    Returns
+    -------
+    list of str
+        One message per robot over the limit (empty when none is).
     """
     limit = float(np.max(params.wheel_speed_max))
     if saturate_wheels or not np.isfinite(limit):

@@ -358,6 +358,22 @@ def stick_slip_terms(shape, h: float, params: RobotParams, r_wheels=None) -> tup
     :func:`stick_slip_solve` (the sampled plant of :mod:`flatlab.robust` does).
     Returns ``(P, G, viscous, coulomb)`` with ``P = (M + h V)^-1 M`` and
     ``G = h (M + h V)^-1``, shapes ``shape[:-1] + (2, 2)`` and ``shape``.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Shape of the wheel-speed arrays, ``(..., 2)``.
+    h : float
+        Step, s.
+    params : RobotParams or ParamArrays
+        ``viscous``, ``coulomb`` and the inertia parameters.
+    r_wheels : array_like, shape (..., 2), optional
+        Per-wheel radii (default ``params.r``).
+
+    Returns
+    -------
+    tuple
+        ``(P, G, viscous, coulomb)`` for :func:`stick_slip_solve`.
     """
     shape = tuple(shape)
     A = np.broadcast_to(wheel_mobility(params, r_wheels), shape[:-1] + (2, 2))
@@ -373,7 +389,22 @@ def stick_slip_terms(shape, h: float, params: RobotParams, r_wheels=None) -> tup
 
 
 def stick_slip_solve(wheels_free, terms) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`stick_slip_friction` with ``terms`` from :func:`stick_slip_terms`."""
+    """:func:`stick_slip_friction` with ``terms`` from :func:`stick_slip_terms`.
+
+    Parameters
+    ----------
+    wheels_free : array_like, shape (..., 2)
+        Right and left wheel speeds at the end of the step without friction, rad/s.
+    terms : tuple
+        ``(P, G, viscous, coulomb)`` from :func:`stick_slip_terms` for the same shape.
+
+    Returns
+    -------
+    tau_f, wheels_end, stuck
+        As :func:`stick_slip_friction`: the friction torques held over the step
+        (N m, ``(..., 2)``), the wheel speeds at its end (rad/s) and which wheels
+        static friction holds at rest (bool).
+    """
     return _stick_slip_solve(np.asarray(wheels_free, dtype=float), *terms)
 
 

@@ -297,6 +297,15 @@ class StationaryTrajectory(PolynomialTrajectory):
 
     What :func:`rest_to_rest` returns when there is nothing to do; its heading
     at rest (:func:`heading_at_rest`) is ``heading`` at both ends.
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (n_outputs, degree + 1)
+        Only the constant column may be non-zero (the point, m).
+    t0, tf : float
+        Time interval, s.
+    heading : float, default REST_HEADING
+        The heading the robot keeps, rad (finite).
     """
 
     heading: float = REST_HEADING
@@ -415,12 +424,13 @@ def rest_to_rest(
         heading free (zero jerk there).
     jerk : float, optional
         Magnitude of the end jerk along a prescribed heading, m/s^3, > 0; used
-        only with a heading. Default ``60 max(|pf - p0|, 1 mm) / T^3``.
+        only with a heading. Default ``60 |pf - p0| / T^3``.
 
     Returns
     -------
     PolynomialTrajectory
-        Degree 5 without headings, degree 7 with one or both.
+        Degree 5 without headings, degree 7 with one or both; a
+        :class:`StationaryTrajectory` when there is nothing to move.
 
     Raises
     ------
