@@ -321,6 +321,9 @@ def endogenous_inputs(
 #: With wheel saturation, the rate (1/s) at which a robot whose wanted turn does not fit
 #: within the wheels' limit slows down to make room for it (see :func:`endogenous_inputs`).
 SATURATION_ROOM_RATE = 2.0
+#: ... and the lowest speed, as a fraction of ``wheel_speed_max r``, it slows down to for that:
+#: at that speed it can still turn at ``(1 - SATURATION_TURN_SPEED) v_max / b``.
+SATURATION_TURN_SPEED = 0.5
 
 
 def _endogenous(delta, v, c, s, config, params, direction=None):
@@ -339,10 +342,12 @@ def _endogenous(delta, v, c, s, config, params, direction=None):
         v_max = p.wheel_speed_max * p.r
         limit = np.minimum(config.omega_max, np.maximum(v_max - np.abs(v), 0.0) / p.b)
         # At the limit the speed stops growing, and where the turn the law wants does not fit
-        # (|v| + b |omega| > v_max) the robot slows down to make room for it: without that a
-        # robot at full speed could never turn (omega <= (v_max - |v|) / b = 0).
+        # (|v| + b |omega| > v_max) a fast robot slows down to make room for it, to no less
+        # than SATURATION_TURN_SPEED v_max: without that a robot at full speed could never
+        # turn (omega <= (v_max - |v|) / b = 0); a slow one (a start-up burst) keeps its speed.
         want = np.minimum(np.abs(omega_raw), config.omega_max)
-        excess = np.abs(v) + p.b * want - v_max
+        target = np.maximum(v_max - p.b * want, SATURATION_TURN_SPEED * v_max)
+        excess = np.abs(v) - target
         cap = np.where(excess > 0, -SATURATION_ROOM_RATE * excess, np.inf)  # on d|v|/dt
         cap = np.where(np.abs(v) >= v_max, np.minimum(cap, 0.0), cap)
         sign = np.sign(v)

@@ -413,9 +413,9 @@ def test_saturate_wheels_holds_speed_at_limit():
     state = np.array([[0, 0, 0.3, 1.0], [0, 0, 0.3, -1.0], [0, 0, 0.3 + np.pi, -1.0]])
     inputs, _, clipped = endogenous_inputs(delta, state, cfg, p)
     # forward at the limit with a turn wanted (perp > 0): no turning room, so the robot slows
-    # down at SATURATION_ROOM_RATE times the excess |v| + b |omega_wanted| - v_max
+    # down at SATURATION_ROOM_RATE times its excess over max(v_max - b |omega_wanted|, v_max / 2)
     perp = delta[1] * np.cos(0.3) - delta[0] * np.sin(0.3)
-    excess = 1.0 + p.b * min(perp / 1.0, cfg.omega_max) - 1.0
+    excess = 1.0 - max(1.0 - p.b * min(perp / 1.0, cfg.omega_max), 0.5)
     np.testing.assert_allclose(inputs[0], [-SATURATION_ROOM_RATE * excess, 0.0])
     # reverse at the limit: u_bar > 0 slows it down and is kept; omega must be 0
     assert inputs[1, 0] > 0 and inputs[1, 1] == 0.0
