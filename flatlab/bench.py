@@ -623,10 +623,13 @@ def closed_loop_case(n_robots: int, *, python_control: bool = True, scipy_ivp: b
     from scipy.integrate import solve_ivp
 
     fm, initial = formation_of(n_robots)
-    config = ControllerConfig(v_floor=fm.v_floor)
+    # Every method integrates one smooth closed loop: the law of eqs. (27)-(28) with its v = 0
+    # guard, without the start-up direction guard (a switched correction near rest that the
+    # python-control and solve_ivp right-hand sides below do not carry).
+    config = ControllerConfig(v_floor=fm.v_floor, keep_direction=False)
     R = fm.n_robots
     secs, res = _timed(lambda: simulate_formation(fm, dt=dt, initial=initial,
-                                                  duration=duration), repeat)
+                                                  duration=duration, config=config), repeat)
     t = res.t
     x0 = res.state[0]
     f = formation_ode(fm, config)
