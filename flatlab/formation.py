@@ -332,10 +332,13 @@ class Formation:
             return self.planned_jets(t, 1)[..., :1]
         shape = np.shape(t)
         t = np.asarray(t, dtype=float).reshape(-1)
-        tc, stopping, lead = self._leader_flag(t, order)
+        n = t.size
+        # The plan's rest instants ride along as extra rows: near rest every heading is
+        # the Taylor polynomial of its limit there (see _near_rest_headings).
+        tc, stopping, lead = self._leader_flag(t, order, with_rests=True)
         reverse = np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         K = lead.shape[-1]
-        out = np.empty(t.shape + (self.n_robots, 2, order + 1))
+        out = np.empty(tc.shape + (self.n_robots, 2, order + 1))
         out[:, 0, :, :] = lead[..., : order + 1]
         par = self.parent
         full = {0: lead}  # every order, for the robots others follow
@@ -346,6 +349,7 @@ class Formation:
             theta = heading_jet(
                 src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None]
             )
+            _near_rest_headings(theta, src, tc, n, self.v_floor)
             theta[..., 0] += reverse[..., None]
             k = theta.shape[-1]
             followed = np.isin(level, par)
@@ -354,7 +358,7 @@ class Formation:
                 a = theta[..., j, :] + self.bearings[robots][..., None] * (np.arange(k) == 0)
                 s, c = jet_sin_cos(a)
                 l_ref = self.distances[robots][:, None]
-                jets = np.full(t.shape + (len(robots), 2, K), np.nan)
+                jets = np.full(tc.shape + (len(robots), 2, K), np.nan)
                 jets[..., 0, :k] = src[..., j, 0, :k] - l_ref * c
                 jets[..., 1, :k] = src[..., j, 1, :k] - l_ref * s
                 full.update({r: jets[..., i, :, :] for i, r in enumerate(robots)})
@@ -362,16 +366,26 @@ class Formation:
             if not followed.all():  # the others: only the orders returned
                 _leaf_slots(out, level[~followed], inv[~followed], len(up) == 1, theta, src,
                             self.distances, self.bearings)
+        out, tc = out[:n], tc[:n]
         _extend_outside(out, t, tc)
         return out.reshape(shape + out.shape[1:])
 
-    def _leader_flag(self, t: np.ndarray, order: int):
+    def _leader_flag(self, t: np.ndarray, order: int, with_rests: bool = False):
         """The leader's flag on ``t`` before the extension outside [t0, tf].
 
         Returns ``(tc, stopping, flag)``: the times the plan is evaluated at, where
         it comes to rest (headings at rest are limits), and the flag, shape
         ``t.shape + (2, top + 1)`` with every order the followers' headings need.
+        ``with_rests`` (``t`` 1-D): the plan's rest instants are appended twice,
+        as the end of a stop and as the start of the next motion.
         """
+        if with_rests:
+            tr = self.trajectory
+            rests = getattr(tr, "rest_times", None)
+            rests = np.unique(np.asarray([tr.t0, tr.tf] if rests is None else rests, float))
+            tc, stopping, flag = self._leader_flag(np.concatenate([t, rests, rests]), order)
+            stopping[t.size :] = np.arange(2 * rests.size) < rests.size
+            return tc, stopping, flag
         tr = self.trajectory
         # Headings at rest come from the first non-zero derivative: keep every order the
         # polynomial has, plus one per link of the deepest chain.
@@ -399,10 +413,14 @@ class Formation:
         CS : ndarray, shape (n, 2, order + 1)
             ``CS[:, 0]`` the jet of ``cos(theta)``, ``CS[:, 1]`` of ``sin(theta)``.
         """
-        t = np.asarray(t, dtype=float)
-        tc, stopping, lead = self._leader_flag(t, order)
+        shape = np.shape(t)
+        t = np.asarray(t, dtype=float).reshape(-1)
+        n = t.size
+        tc, stopping, lead = self._leader_flag(t, order, with_rests=True)
         theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
                             stopping=stopping)
+        _near_rest_headings(theta, lead, tc, n, self.v_floor)
+        theta, lead, tc = theta[:n], lead[:n], tc[:n]
         theta[..., 0] += np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         s, c = jet_sin_cos(theta)
         P = np.ascontiguousarray(lead[..., : order + 1])
@@ -411,7 +429,7 @@ class Formation:
         CS[..., 0, :k], CS[..., 1, :k] = c[..., :k], s[..., :k]
         _extend_outside(P, t, tc)
         _extend_outside(CS, t, tc)
-        return P, CS
+        return P.reshape(shape + P.shape[1:]), CS.reshape(shape + CS.shape[1:])
 
     def planned_references(self, t) -> np.ndarray:
         """Reference flags ``(F, F', F'')`` of all robots, shape (n, n_robots, 2, 3)."""
@@ -473,6 +491,53 @@ def _formation_errors(state: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]
     return derr, berr
 
 
+def _near_rest_headings(theta, pos, tc, n, v_floor, rest_tol: float = 1e-12) -> None:
+    """Headings near the plan's rest instants, in place: Taylor polynomials of the limits.
+
+    Below ``v_floor`` :func:`~flatlab.jets.heading_jet` regularises the heading
+    rate, so there the rates are no longer the derivatives of the heading, and a
+    slot built on them drifts off the path its robot really drives: the robot
+    ends along the true limit of its direction of motion. Exact rates are no
+    cure: near rest they amplify the rounding left in a plan's ``p'``. Instead,
+    where a motion (the leader's, or a follower's that is followed) is slower
+    than ``v_floor`` and at rest at the nearest rest instant ``t_r``, its heading
+    jet is the Taylor polynomial at ``t_r`` of the rest limit (the end of the stop
+    before ``t_r``, the start of the next motion after it), differentiated
+    exactly: every order is the derivative of the one below, and the polynomial
+    ends on the limit direction.
+
+    ``theta`` (N, ..., K) and ``pos`` (N, ..., 2, K + 1) hold ``n`` samples at
+    ``tc[:n]`` followed by the rest instants ``tc[n:]``, once as the end of a stop
+    and once as the start of a motion (see ``Formation._leader_flag``).
+    """
+    r = (tc.size - n) // 2
+    if r == 0 or n == 0:
+        return
+    rests = tc[n : n + r]
+    d = tc[:n, None] - rests[None, :]
+    i = np.argmin(np.abs(d), axis=1)
+    s = d[np.arange(n), i]
+    row = n + i + np.where(s > 0, r, 0)  # after t_r: the start of the next motion
+    speed = np.hypot(pos[:n, ..., 0, 1], pos[:n, ..., 1, 1])
+    rest_speed = np.hypot(pos[row, ..., 0, 1], pos[row, ..., 1, 1])
+    moved = (s != 0).reshape((n,) + (1,) * (speed.ndim - 1))
+    near = (speed < v_floor) & (rest_speed <= rest_tol) & moved
+    if not near.any():
+        return
+    rows = np.flatnonzero(near.reshape(n, -1).any(axis=1))
+    lim = theta[row[rows]]
+    unknown = np.isnan(lim)  # orders this depth of a chain cannot provide: they stay nan
+    lim = np.where(unknown, 0.0, lim)
+    sp = s[rows].reshape((-1,) + (1,) * (lim.ndim - 2))
+    K = theta.shape[-1]
+    powers = [sp**q / math.factorial(q) for q in range(K)]
+    taylor = np.empty_like(lim)
+    for j in range(K):
+        taylor[..., j] = sum(lim[..., j + q] * powers[q] for q in range(K - j))
+    taylor[unknown] = np.nan
+    theta[rows] = np.where(near[rows][..., None], taylor, theta[rows])
+
+
 #: Samples x robots per block of the followers' slot arithmetic: its temporaries stay
 #: small enough to be reused instead of freshly mapped (page faults cost more than the
 #: arithmetic on large arrays).
@@ -502,11 +567,12 @@ def _leaf_slots(out, robots, j, single, theta, src, distances, bearings) -> None
 
 
 def _extend_outside(jets: np.ndarray, t: np.ndarray, tc: np.ndarray) -> None:
-    """Outside [t0, tf], in place: position from the boundary velocity, higher orders zero.
+    """Outside [t0, tf] at an end where the plan rests, in place: every robot holds.
 
     ``jets`` has shape ``t.shape + (..., 2, K)``, ``tc`` (shape of ``t``) the
-    times the plan was evaluated at. At a rest end the velocity is zero: every
-    robot holds where it is.
+    times the plan was evaluated at (``t`` itself where the plan ends moving:
+    those samples are left alone). Beyond a rest end the positions are those at
+    the end and every derivative is zero.
     """
     d = t - tc
     if t.ndim != 1:
@@ -520,6 +586,8 @@ def _extend_outside(jets: np.ndarray, t: np.ndarray, tc: np.ndarray) -> None:
 
 
 def _extend(jets: np.ndarray, d: np.ndarray) -> None:
+    # Only rest ends get here (a plan that ends moving is evaluated directly). The
+    # slots hold: a heading that is still turning in the limit (a plan whose
+    # heading rate does not vanish with its speed) stops turning with the robot.
     outside = d.reshape(d.shape + (1,) * (jets.ndim - d.ndim - 1))
-    jets[..., 0] += outside * jets[..., 1]
-    jets[..., 2:] *= (outside == 0)[..., None]
+    jets[..., 1:] *= (outside == 0)[..., None]

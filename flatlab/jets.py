@@ -142,4 +142,47 @@ def heading_jet(
         speed2 = jet_mul(vx[..., :-1], vx[..., :-1]) + jet_mul(vy[..., :-1], vy[..., :-1])
         speed2[..., 0] = np.maximum(speed2[..., 0], max(v_floor**2, 1e-300))
         out[..., 1:] = jet_div(cross, speed2)
+        _rest_rates(out, vx, vy, rest_tol)
     return out
+
+
+def _rest_rates(out: np.ndarray, vx: np.ndarray, vy: np.ndarray, rest_tol: float) -> None:
+    """Heading rates at rest, in place: the limits, not ``0 / v_floor^2``.
+
+    Where ``p'`` vanishes and ``p^(m+1)`` is its first non-zero derivative,
+    ``p'(t) = (t - t_r)^m w(t)`` with ``w^(j)(t_r) = j! / (j + m)! p^(j+m+1)(t_r)``
+    and ``w(t_r) != 0``: the heading is that of ``w`` (up to a constant pi) and so
+    are its rates, exact without regularisation. Orders the jet cannot provide
+    (``j + m`` beyond it) are 0.
+    """
+    K = vx.shape[-1]
+    flat = out.reshape(-1, K)  # a view: ``out`` is a fresh contiguous array
+    vx, vy = vx.reshape(-1, K), vy.reshape(-1, K)
+    rest = np.hypot(vx[:, 0], vy[:, 0]) <= rest_tol
+    if not rest.any():
+        return
+    nz = np.hypot(vx, vy) > rest_tol
+    rest &= nz.any(axis=-1)  # (a motion that never starts keeps rates 0)
+    if not rest.any():
+        return
+    rows = np.flatnonzero(rest)
+    ux, uy = vx[rows], vy[rows]
+    m = np.argmax(nz[rows], axis=-1)  # first non-zero order (never 0: those are at rest)
+    j = np.arange(K)
+    src = np.minimum(j + m[:, None], K - 1)
+    scale = np.where(j + m[:, None] < K, _shift_scale(j, m), 0.0)
+    wx = np.take_along_axis(ux, src, -1) * scale
+    wy = np.take_along_axis(uy, src, -1) * scale
+    zero = np.zeros(wx.shape[:-1] + (1,))  # w as the derivative of a position jet
+    px, py = np.concatenate([zero, wx], -1), np.concatenate([zero, wy], -1)
+    rates = heading_jet(px, py, rest_tol=0.0)  # |w(t_r)| > 0: exact, no floor
+    flat[rows, 1:] = rates[:, 1:]
+
+
+def _shift_scale(j: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``j! / (j + m)!`` for every order ``j`` and shift ``m`` (shape (len(m), len(j)))."""
+    from math import factorial
+
+    K = len(j)
+    table = np.array([[factorial(a) / factorial(a + b) for a in range(K)] for b in range(K)])
+    return table[np.asarray(m)]
