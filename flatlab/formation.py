@@ -383,13 +383,18 @@ class Formation:
             tr = self.trajectory
             rests = getattr(tr, "rest_times", None)
             rests = np.unique(np.asarray([tr.t0, tr.tf] if rests is None else rests, float))
-            tc, stopping, flag = self._leader_flag(np.concatenate([t, rests, rests]), order)
+            # The end of a stop is evaluated an ulp earlier: a path made of legs gives the
+            # rest instant itself to the leg that starts there.
+            ends = np.nextafter(rests, -np.inf)
+            tc, stopping, flag = self._leader_flag(np.concatenate([t, ends, rests]), order)
             stopping[t.size :] = np.arange(2 * rests.size) < rests.size
             return tc, stopping, flag
         tr = self.trajectory
         # Headings at rest come from the first non-zero derivative: keep every order the
-        # polynomial has, plus one per link of the deepest chain.
-        top = max(order, tr.degree) + int(self.depth.max())
+        # polynomial has, plus one per link of the deepest chain; a followed follower's
+        # heading rates at rest use up to ``degree`` more (jets.heading_jet's limits).
+        depth = int(self.depth.max())
+        top = max(order, tr.degree) + depth + max(depth - 1, 0) * tr.degree
         # Outside [t0, tf]: a plan that ends (or starts) moving is extended at constant
         # velocity and the slots follow it; one at rest holds every robot where it is.
         moving = self._ends_moving
@@ -492,19 +497,20 @@ def _formation_errors(state: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]
 
 
 def _near_rest_headings(theta, pos, tc, n, v_floor, rest_tol: float = 1e-12) -> None:
-    """Headings near the plan's rest instants, in place: Taylor polynomials of the limits.
+    """Headings near the plan's rest instants, in place: exact, then the limit's Taylor polynomial.
 
     Below ``v_floor`` :func:`~flatlab.jets.heading_jet` regularises the heading
     rate, so there the rates are no longer the derivatives of the heading, and a
     slot built on them drifts off the path its robot really drives: the robot
-    ends along the true limit of its direction of motion. Exact rates are no
-    cure: near rest they amplify the rounding left in a plan's ``p'``. Instead,
-    where a motion (the leader's, or a follower's that is followed) is slower
-    than ``v_floor`` and at rest at the nearest rest instant ``t_r``, its heading
-    jet is the Taylor polynomial at ``t_r`` of the rest limit (the end of the stop
-    before ``t_r``, the start of the next motion after it), differentiated
-    exactly: every order is the derivative of the one below, and the polynomial
-    ends on the limit direction.
+    ends along the true limit of its direction of motion. Where a motion (the
+    leader's, or a followed follower's) is slower than ``v_floor`` and at rest at
+    the nearest rest instant ``t_r``, its heading jet is therefore exact
+    (``v_floor = 0``) down to ``_TAYLOR_SPEED * v_floor``; closer still, where
+    exact rates would amplify the rounding left in a plan's ``p'``, it is the
+    Taylor polynomial at ``t_r`` of the rest limit (the end of the stop before
+    ``t_r``, the start of the next motion after it), differentiated exactly. Every
+    order is then the derivative of the one below, and the slots end on the
+    limit direction.
 
     ``theta`` (N, ..., K) and ``pos`` (N, ..., 2, K + 1) hold ``n`` samples at
     ``tc[:n]`` followed by the rest instants ``tc[n:]``, once as the end of a stop
@@ -525,6 +531,9 @@ def _near_rest_headings(theta, pos, tc, n, v_floor, rest_tol: float = 1e-12) -> 
     if not near.any():
         return
     rows = np.flatnonzero(near.reshape(n, -1).any(axis=1))
+    stop = (s[rows] < 0).reshape((-1,) + (1,) * (speed.ndim - 1))
+    with np.errstate(all="ignore"):  # (rows closer to rest are replaced below)
+        exact = heading_jet(pos[rows, ..., 0, :], pos[rows, ..., 1, :], stopping=stop)
     lim = theta[row[rows]]
     unknown = np.isnan(lim)  # orders this depth of a chain cannot provide: they stay nan
     lim = np.where(unknown, 0.0, lim)
@@ -535,7 +544,14 @@ def _near_rest_headings(theta, pos, tc, n, v_floor, rest_tol: float = 1e-12) -> 
     for j in range(K):
         taylor[..., j] = sum(lim[..., j + q] * powers[q] for q in range(K - j))
     taylor[unknown] = np.nan
-    theta[rows] = np.where(near[rows][..., None], taylor, theta[rows])
+    close = (speed[rows] < _TAYLOR_SPEED * v_floor)[..., None]
+    exact[..., 0] = theta[rows][..., 0]  # (the same; and reverse legs are handled outside)
+    theta[rows] = np.where(near[rows][..., None], np.where(close, taylor, exact), theta[rows])
+
+
+#: Below this share of ``v_floor`` (and near a rest instant) planned headings are the
+#: Taylor polynomial of their rest limit (:func:`_near_rest_headings`).
+_TAYLOR_SPEED = 0.01
 
 
 #: Samples x robots per block of the followers' slot arithmetic: its temporaries stay
