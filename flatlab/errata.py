@@ -44,7 +44,6 @@ import numpy as np
 from . import paper
 from .flatness import state_to_flat
 from .formation import separation_bearing, slot_position, wrap_angle
-from .jets import heading_jet
 from .params import RobotParams
 from .simulate import simulate_formation
 from .tracking import ControllerConfig, flat_feedback
@@ -358,9 +357,7 @@ def check_reference_derivatives(formation, t, robot: int = 1) -> dict:
     if parent < 0:
         raise ValueError("robot must be a follower (the leader has no slot)")
     P = jets[:, parent]
-    theta = heading_jet(
-        P[:, 0, :], P[:, 1, :], v_floor=formation.v_floor, stopping=t >= formation.trajectory.tf
-    )
+    theta = formation.planned_heading_jets(t, parent, 3)  # the heading the slots are built on
     F = jets[:, robot, :, :3]
     printed = printed_follower_reference(
         P[..., :3], theta[..., :3], formation.distances[robot], formation.bearings[robot]

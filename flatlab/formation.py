@@ -328,8 +328,13 @@ class Formation:
             Flat flags: the leader's plan, and each follower's slot computed
             from its parent's planned motion with the parent's heading.
         """
+        return self._planned(t, order)[0]
+
+    def _planned(self, t, order: int, headings: dict | None = None) -> tuple[np.ndarray, dict]:
+        """:meth:`planned_jets`, and into ``headings`` every parent's heading jet (on ``t``)."""
+        headings = {} if headings is None else headings
         if order < 1:  # the extension outside [t0, tf] needs the velocity
-            return self.planned_jets(t, 1)[..., :1]
+            return self._planned(t, 1, headings)[0][..., :1], headings
         shape = np.shape(t)
         t = np.asarray(t, dtype=float).reshape(-1)
         n = t.size
@@ -351,6 +356,7 @@ class Formation:
             )
             _near_rest_headings(theta, src, tc, n, self.v_floor)
             theta[..., 0] += reverse[..., None]
+            headings.update({int(q): theta[:n, jj] for jj, q in enumerate(up)})
             k = theta.shape[-1]
             followed = np.isin(level, par)
             if followed.any():  # every order (k, then nan: what this depth cannot provide)
@@ -368,7 +374,35 @@ class Formation:
                             self.distances, self.bearings)
         out, tc = out[:n], tc[:n]
         _extend_outside(out, t, tc)
-        return out.reshape(shape + out.shape[1:])
+        return out.reshape(shape + out.shape[1:]), headings
+
+    def planned_heading_jets(self, t, robot: int, order: int = 2) -> np.ndarray:
+        """Jet of ``robot``'s planned heading as its followers' slots use it.
+
+        The heading of its planned flat output (plus pi on reversed legs); near a
+        rest instant the exact heading, then the rest limit's Taylor polynomial
+        (see :meth:`planned_jets`), elsewhere with the heading rate regularised
+        below ``v_floor``.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Times, s (outside ``[t0, tf]``: the heading at the end evaluated).
+        robot : int
+            Index in :attr:`names` order of a robot someone follows.
+        order : int
+            Highest derivative returned.
+
+        Returns
+        -------
+        ndarray, shape (n, order + 1)
+            nan for orders the robot's depth in a chain cannot provide.
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if robot not in set(self.parent.tolist()):
+            raise ValueError(f"robot {robot} ({self.names[robot]!r}) is followed by nobody")
+        theta = self._planned(t, max(order, 2))[1][robot]
+        return theta[..., : order + 1]
 
     def _leader_flag(self, t: np.ndarray, order: int, with_rests: bool = False):
         """The leader's flag on ``t`` before the extension outside [t0, tf].

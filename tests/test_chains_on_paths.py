@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flatlab.paths import path_direction
 from flatlab.run import run_scenario, scenario_formation
 from flatlab.scenario import loads_scenario
 
@@ -60,6 +61,14 @@ def outcome(text: str):
     return fm, res, slot, goal
 
 
+def wrong_way(fm, res) -> int:
+    """Samples after the first fifth of the plan where a robot drives against its leg's sense."""
+    tr = fm.trajectory
+    sense = path_direction(tr, np.clip(res.t, tr.t0, tr.tf))[:, None]
+    late = (res.t > tr.t0 + 0.2 * tr.duration)[:, None]
+    return int(((res.state[..., 3] * sense < -1e-3) & late).sum())
+
+
 TURNING_AT_REST = pytest.mark.xfail(
     strict=True,
     reason="a waypoint leg is a spline in time: the first-level slots' direction of motion "
@@ -82,6 +91,14 @@ def test_chain_reaches_its_slots_with_planned_references(name):
     assert np.all(np.isfinite(res.state))
     assert slot.max() < 0.01, (name, slot)
     assert goal < 0.002
+    assert wrong_way(fm, res) == 0
+
+
+@pytest.mark.parametrize("name", ["circle_cw", "lemniscate"])
+@pytest.mark.parametrize("reference", ["planned", "measured"])
+def test_chain_in_the_follower_frame_reaches_its_slots(name, reference):
+    fm, res, slot, goal = outcome(chain_scenario(PATHS[name], "follower", reference))
+    assert slot.max() < 0.01 and goal < 0.002, (name, slot)
 
 
 @pytest.mark.parametrize("name", ["circle_cw", "waypoints_stops"])
