@@ -352,9 +352,11 @@ class Formation:
             up, inv = np.unique(par[level], return_inverse=True)
             src = np.stack([full[q] for q in up], axis=-3)
             theta = heading_jet(
-                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None]
+                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None],
+                rest_limits=self._chained,
             )
-            _near_rest_headings(theta, src, tc, n, self.v_floor)
+            if self._chained:
+                _near_rest_headings(theta, src, tc, n, self.v_floor)
             theta[..., 0] += reverse[..., None]
             headings.update({int(q): theta[:n, jj] for jj, q in enumerate(up)})
             k = theta.shape[-1]
@@ -376,13 +378,23 @@ class Formation:
         _extend_outside(out, t, tc)
         return out.reshape(shape + out.shape[1:]), headings
 
+    @property
+    def _chained(self) -> bool:
+        """Someone follows a follower: planned headings near rest then follow the limits.
+
+        A first-level slot's heading is nobody's reference, so formations without
+        chains keep the regularised heading rates near rest (see
+        :func:`_near_rest_headings`).
+        """
+        return int(self.depth.max()) >= 2
+
     def planned_heading_jets(self, t, robot: int, order: int = 2) -> np.ndarray:
         """Jet of ``robot``'s planned heading as its followers' slots use it.
 
-        The heading of its planned flat output (plus pi on reversed legs); near a
-        rest instant the exact heading, then the rest limit's Taylor polynomial
-        (see :meth:`planned_jets`), elsewhere with the heading rate regularised
-        below ``v_floor``.
+        The heading of its planned flat output (plus pi on reversed legs), with the
+        heading rate regularised below ``v_floor``; in a formation with chains,
+        near a rest instant, the exact heading, then the rest limit's Taylor
+        polynomial (see :func:`_near_rest_headings`).
 
         Parameters
         ----------
@@ -457,8 +469,9 @@ class Formation:
         n = t.size
         tc, stopping, lead = self._leader_flag(t, order, with_rests=True)
         theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
-                            stopping=stopping)
-        _near_rest_headings(theta, lead, tc, n, self.v_floor)
+                            stopping=stopping, rest_limits=self._chained)
+        if self._chained:
+            _near_rest_headings(theta, lead, tc, n, self.v_floor)
         theta, lead, tc = theta[:n], lead[:n], tc[:n]
         theta[..., 0] += np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         s, c = jet_sin_cos(theta)

@@ -105,6 +105,7 @@ def heading_jet(
     v_floor: float = 0.0,
     rest_tol: float = 1e-12,
     stopping=False,
+    rest_limits: bool = False,
 ) -> np.ndarray:
     """Jet of the heading ``theta = atan2(y', x')`` of a planar motion.
 
@@ -122,6 +123,9 @@ def heading_jet(
         motion: ``p^(k)`` itself when starting, ``(-1)^(k-1) p^(k)`` where
         ``stopping`` (the motion comes to rest there).
     stopping : bool or ndarray of bool, broadcastable to the sample shape
+    rest_limits : bool
+        At rest, return the limits of the heading rates (from the first
+        non-zero derivative on) instead of ``0 / max(v_floor^2, ...)``.
 
     Returns
     -------
@@ -142,7 +146,8 @@ def heading_jet(
         speed2 = jet_mul(vx[..., :-1], vx[..., :-1]) + jet_mul(vy[..., :-1], vy[..., :-1])
         speed2[..., 0] = np.maximum(speed2[..., 0], max(v_floor**2, 1e-300))
         out[..., 1:] = jet_div(cross, speed2)
-        _rest_rates(out, vx, vy, rest_tol)
+        if rest_limits:
+            _rest_rates(out, vx, vy, rest_tol)
     return out
 
 

@@ -147,3 +147,25 @@ def test_final_heading_of_a_followed_follower_is_its_planned_limit():
     planned = np.arctan2(d[1], d[0])
     actual = res.state[-1, 1, 2]
     assert abs(np.angle(np.exp(1j * (actual - planned)))) < 0.02
+
+
+def test_heading_rates_at_rest_are_the_limits():
+    """p = (t^3, t^4) from rest: theta = atan(4 t / 3), so theta' = 4/3, theta''' = -2 (4/3)^3."""
+    from flatlab.jets import heading_jet
+
+    px = np.array([0.0, 0.0, 0.0, 6.0, 0.0, 0.0, 0.0])
+    py = np.array([0.0, 0.0, 0.0, 0.0, 24.0, 0.0, 0.0])
+    th = heading_jet(px, py, rest_limits=True)
+    np.testing.assert_allclose(th[:4], [0.0, 4 / 3, 0.0, -2 * (4 / 3) ** 3], atol=1e-12)
+    assert heading_jet(px, py)[1] == 0.0  # without: the regularised 0 / v_floor^2
+
+
+def test_circle_example_with_a_second_level_follower():
+    """examples/circle.toml plus a follower behind "left": 125 mm off before, now < 2 mm."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "examples" / "circle.toml").read_text()
+    text += '[[followers]]\nname = "tail"\nleader = "left"\ndistance = 0.4\nbearing = 0.0\n' + GAINS
+    for ref in ("planned", "measured"):
+        fm, res, slot, goal = outcome(text.replace('reference = "planned"', f'reference = "{ref}"'))
+        assert slot.max() < 0.005 and goal < 0.002, (ref, slot)
