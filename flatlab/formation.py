@@ -334,14 +334,22 @@ class Formation:
             Flat flags: the leader's plan, and each follower's slot computed
             from its parent's planned motion with the parent's heading.
         """
+        return self._planned(t, order)[0]
+
+    def _planned(self, t, order: int, headings: dict | None = None) -> tuple[np.ndarray, dict]:
+        """:meth:`planned_jets`, and into ``headings`` every parent's heading jet (on ``t``)."""
+        headings = {} if headings is None else headings
         if order < 1:  # the extension outside [t0, tf] needs the velocity
-            return self.planned_jets(t, 1)[..., :1]
+            return self._planned(t, 1, headings)[0][..., :1], headings
         shape = np.shape(t)
         t = np.asarray(t, dtype=float).reshape(-1)
-        tc, stopping, lead = self._leader_flag(t, order)
+        n = t.size
+        # The plan's rest instants ride along as extra rows: near rest every heading is
+        # the Taylor polynomial of its limit there (see _near_rest_headings).
+        tc, stopping, lead = self._leader_flag(t, order, with_rests=True)
         reverse = np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         K = lead.shape[-1]
-        out = np.empty(t.shape + (self.n_robots, 2, order + 1))
+        out = np.empty(tc.shape + (self.n_robots, 2, order + 1))
         out[:, 0, :, :] = lead[..., : order + 1]
         par = self.parent
         full = {0: lead}  # every order, for the robots others follow
@@ -352,10 +360,14 @@ class Formation:
             theta = heading_jet(
                 src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None],
                 rest_tol=self._rest_tol,
+                rest_limits=self._chained,
             )
+            if self._chained:
+                _near_rest_headings(theta, src, tc, n, self.v_floor)
             theta[..., 0] += reverse[..., None]
             if self._still_heading is not None:
                 theta[..., 0] = self._still_heading
+            headings.update({int(q): theta[:n, jj] for jj, q in enumerate(up)})
             k = theta.shape[-1]
             followed = np.isin(level, par)
             if followed.any():  # every order (k, then nan: what this depth cannot provide)
@@ -363,7 +375,7 @@ class Formation:
                 a = theta[..., j, :] + self.bearings[robots][..., None] * (np.arange(k) == 0)
                 s, c = jet_sin_cos(a)
                 l_ref = self.distances[robots][:, None]
-                jets = np.full(t.shape + (len(robots), 2, K), np.nan)
+                jets = np.full(tc.shape + (len(robots), 2, K), np.nan)
                 jets[..., 0, :k] = src[..., j, 0, :k] - l_ref * c
                 jets[..., 1, :k] = src[..., j, 1, :k] - l_ref * s
                 full.update({r: jets[..., i, :, :] for i, r in enumerate(robots)})
@@ -371,20 +383,73 @@ class Formation:
             if not followed.all():  # the others: only the orders returned
                 _leaf_slots(out, level[~followed], inv[~followed], len(up) == 1, theta, src,
                             self.distances, self.bearings)
+        out, tc = out[:n], tc[:n]
         _extend_outside(out, t, tc)
-        return out.reshape(shape + out.shape[1:])
+        return out.reshape(shape + out.shape[1:]), headings
 
-    def _leader_flag(self, t: np.ndarray, order: int):
+    @property
+    def _chained(self) -> bool:
+        """Someone follows a follower: planned headings near rest then follow the limits.
+
+        A first-level slot's heading is nobody's reference, so formations without
+        chains keep the regularised heading rates near rest (see
+        :func:`_near_rest_headings`).
+        """
+        return int(self.depth.max()) >= 2
+
+    def planned_heading_jets(self, t, robot: int, order: int = 2) -> np.ndarray:
+        """Jet of ``robot``'s planned heading as its followers' slots use it.
+
+        The heading of its planned flat output (plus pi on reversed legs), with the
+        heading rate regularised below ``v_floor``; in a formation with chains,
+        near a rest instant, the exact heading, then the rest limit's Taylor
+        polynomial (see :func:`_near_rest_headings`).
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Times, s (outside ``[t0, tf]``: the heading at the end evaluated).
+        robot : int
+            Index in :attr:`names` order of a robot someone follows.
+        order : int
+            Highest derivative returned.
+
+        Returns
+        -------
+        ndarray, shape (n, order + 1)
+            nan for orders the robot's depth in a chain cannot provide.
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if robot not in set(self.parent.tolist()):
+            raise ValueError(f"robot {robot} ({self.names[robot]!r}) is followed by nobody")
+        theta = self._planned(t, max(order, 2))[1][robot]
+        return theta[..., : order + 1]
+
+    def _leader_flag(self, t: np.ndarray, order: int, with_rests: bool = False):
         """The leader's flag on ``t`` before the extension outside [t0, tf].
 
         Returns ``(tc, stopping, flag)``: the times the plan is evaluated at, where
         it comes to rest (headings at rest are limits), and the flag, shape
         ``t.shape + (2, top + 1)`` with every order the followers' headings need.
+        ``with_rests`` (``t`` 1-D): the plan's rest instants are appended twice,
+        as the end of a stop and as the start of the next motion.
         """
+        if with_rests:
+            tr = self.trajectory
+            rests = getattr(tr, "rest_times", None)
+            rests = np.unique(np.asarray([tr.t0, tr.tf] if rests is None else rests, float))
+            # The end of a stop is evaluated an ulp earlier: a path made of legs gives the
+            # rest instant itself to the leg that starts there.
+            ends = np.nextafter(rests, -np.inf)
+            tc, stopping, flag = self._leader_flag(np.concatenate([t, ends, rests]), order)
+            stopping[t.size :] = np.arange(2 * rests.size) < rests.size
+            return tc, stopping, flag
         tr = self.trajectory
         # Headings at rest come from the first non-zero derivative: keep every order the
-        # polynomial has, plus one per link of the deepest chain.
-        top = max(order, tr.degree) + int(self.depth.max())
+        # polynomial has, plus one per link of the deepest chain; a followed follower's
+        # heading rates at rest use up to ``degree`` more (jets.heading_jet's limits).
+        depth = int(self.depth.max())
+        top = max(order, tr.degree) + depth + max(depth - 1, 0) * tr.degree
         # Outside [t0, tf]: a plan that ends (or starts) moving is extended at constant
         # velocity and the slots follow it; one at rest holds every robot where it is.
         moving = self._ends_moving
@@ -413,10 +478,16 @@ class Formation:
         CS : ndarray, shape (n, 2, order + 1)
             ``CS[:, 0]`` the jet of ``cos(theta)``, ``CS[:, 1]`` of ``sin(theta)``.
         """
-        t = np.asarray(t, dtype=float)
-        tc, stopping, lead = self._leader_flag(t, order)
+        shape = np.shape(t)
+        t = np.asarray(t, dtype=float).reshape(-1)
+        n = t.size
+        tc, stopping, lead = self._leader_flag(t, order, with_rests=True)
         theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
-                            stopping=stopping, rest_tol=self._rest_tol)
+                            stopping=stopping, rest_tol=self._rest_tol,
+                            rest_limits=self._chained)
+        if self._chained:
+            _near_rest_headings(theta, lead, tc, n, self.v_floor)
+        theta, lead, tc = theta[:n], lead[:n], tc[:n]
         theta[..., 0] += np.where(path_direction(self.trajectory, tc) < 0, np.pi, 0.0)
         if self._still_heading is not None:
             theta[..., 0] = self._still_heading
@@ -427,7 +498,7 @@ class Formation:
         CS[..., 0, :k], CS[..., 1, :k] = c[..., :k], s[..., :k]
         _extend_outside(P, t, tc)
         _extend_outside(CS, t, tc)
-        return P, CS
+        return P.reshape(shape + P.shape[1:]), CS.reshape(shape + CS.shape[1:])
 
     def planned_references(self, t) -> np.ndarray:
         """Reference flags ``(F, F', F'')`` of all robots, shape (n, n_robots, 2, 3)."""
@@ -489,6 +560,64 @@ def _formation_errors(state: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]
     return derr, berr
 
 
+def _near_rest_headings(theta, pos, tc, n, v_floor, rest_tol: float = 1e-12) -> None:
+    """Headings near the plan's rest instants, in place: exact, then the limit's Taylor polynomial.
+
+    Below ``v_floor`` :func:`~flatlab.jets.heading_jet` regularises the heading
+    rate, so there the rates are no longer the derivatives of the heading, and a
+    slot built on them drifts off the path its robot really drives: the robot
+    ends along the true limit of its direction of motion. Where a motion (the
+    leader's, or a followed follower's) is slower than ``v_floor`` and at rest at
+    the nearest rest instant ``t_r``, its heading jet is therefore exact
+    (``v_floor = 0``) down to ``_TAYLOR_SPEED * v_floor``; closer still, where
+    exact rates would amplify the rounding left in a plan's ``p'``, it is the
+    Taylor polynomial at ``t_r`` of the rest limit (the end of the stop before
+    ``t_r``, the start of the next motion after it), differentiated exactly. Every
+    order is then the derivative of the one below, and the slots end on the
+    limit direction.
+
+    ``theta`` (N, ..., K) and ``pos`` (N, ..., 2, K + 1) hold ``n`` samples at
+    ``tc[:n]`` followed by the rest instants ``tc[n:]``, once as the end of a stop
+    and once as the start of a motion (see ``Formation._leader_flag``).
+    """
+    r = (tc.size - n) // 2
+    if r == 0 or n == 0:
+        return
+    rests = tc[n : n + r]
+    d = tc[:n, None] - rests[None, :]
+    i = np.argmin(np.abs(d), axis=1)
+    s = d[np.arange(n), i]
+    row = n + i + np.where(s > 0, r, 0)  # after t_r: the start of the next motion
+    speed = np.hypot(pos[:n, ..., 0, 1], pos[:n, ..., 1, 1])
+    rest_speed = np.hypot(pos[row, ..., 0, 1], pos[row, ..., 1, 1])
+    moved = (s != 0).reshape((n,) + (1,) * (speed.ndim - 1))
+    near = (speed < v_floor) & (rest_speed <= rest_tol) & moved
+    if not near.any():
+        return
+    rows = np.flatnonzero(near.reshape(n, -1).any(axis=1))
+    stop = (s[rows] < 0).reshape((-1,) + (1,) * (speed.ndim - 1))
+    with np.errstate(all="ignore"):  # (rows closer to rest are replaced below)
+        exact = heading_jet(pos[rows, ..., 0, :], pos[rows, ..., 1, :], stopping=stop)
+    lim = theta[row[rows]]
+    unknown = np.isnan(lim)  # orders this depth of a chain cannot provide: they stay nan
+    lim = np.where(unknown, 0.0, lim)
+    sp = s[rows].reshape((-1,) + (1,) * (lim.ndim - 2))
+    K = theta.shape[-1]
+    powers = [sp**q / math.factorial(q) for q in range(K)]
+    taylor = np.empty_like(lim)
+    for j in range(K):
+        taylor[..., j] = sum(lim[..., j + q] * powers[q] for q in range(K - j))
+    taylor[unknown] = np.nan
+    close = (speed[rows] < _TAYLOR_SPEED * v_floor)[..., None]
+    exact[..., 0] = theta[rows][..., 0]  # (the same; and reverse legs are handled outside)
+    theta[rows] = np.where(near[rows][..., None], np.where(close, taylor, exact), theta[rows])
+
+
+#: Below this share of ``v_floor`` (and near a rest instant) planned headings are the
+#: Taylor polynomial of their rest limit (:func:`_near_rest_headings`).
+_TAYLOR_SPEED = 0.01
+
+
 #: Samples x robots per block of the followers' slot arithmetic: its temporaries stay
 #: small enough to be reused instead of freshly mapped (page faults cost more than the
 #: arithmetic on large arrays).
@@ -518,11 +647,12 @@ def _leaf_slots(out, robots, j, single, theta, src, distances, bearings) -> None
 
 
 def _extend_outside(jets: np.ndarray, t: np.ndarray, tc: np.ndarray) -> None:
-    """Outside [t0, tf], in place: position from the boundary velocity, higher orders zero.
+    """Outside [t0, tf] at an end where the plan rests, in place: every robot holds.
 
     ``jets`` has shape ``t.shape + (..., 2, K)``, ``tc`` (shape of ``t``) the
-    times the plan was evaluated at. At a rest end the velocity is zero: every
-    robot holds where it is.
+    times the plan was evaluated at (``t`` itself where the plan ends moving:
+    those samples are left alone). Beyond a rest end the positions are those at
+    the end and every derivative is zero.
     """
     d = t - tc
     if t.ndim != 1:
@@ -536,6 +666,8 @@ def _extend_outside(jets: np.ndarray, t: np.ndarray, tc: np.ndarray) -> None:
 
 
 def _extend(jets: np.ndarray, d: np.ndarray) -> None:
+    # Only rest ends get here (a plan that ends moving is evaluated directly). The
+    # slots hold: a heading that is still turning in the limit (a plan whose
+    # heading rate does not vanish with its speed) stops turning with the robot.
     outside = d.reshape(d.shape + (1,) * (jets.ndim - d.ndim - 1))
-    jets[..., 0] += outside * jets[..., 1]
-    jets[..., 2:] *= (outside == 0)[..., None]
+    jets[..., 1:] *= (outside == 0)[..., None]
