@@ -55,6 +55,7 @@ from .models import (
     wheel_speeds,
 )
 from .params import PERTURBABLE, RobotParams, check_finite, check_nonnegative, check_positive
+from .paths import guard_direction
 from .simulate import (
     FormationResult,
     Plant,
@@ -423,6 +424,8 @@ def simulate_robust(
     from .simulate import _planned_heading_accel
 
     theta_dd = _planned_heading_accel(jets, fm.v_floor, t >= fm.trajectory.tf)[:, None]
+    # the plan's driving sign, for the law's start-up guard (flatlab.tracking.direction_guard)
+    sigma = guard_direction(fm.trajectory, t)[:, None, None]
     rel, noise = _trial_draws(setup, idx, seed, n, R)
     nominal = setup.nominal
     # Right and left wheels of one robot may differ in radius: keep both radii,
@@ -493,7 +496,7 @@ def simulate_robust(
         if noise is not None:
             meas[..., :3] += noise[k]
         extra = None if ki is None else ki * integ
-        refs, inputs, guarded, clipped = stage(planned[k], theta_dd[k], meas, extra)
+        refs, inputs, guarded, clipped = stage(planned[k], theta_dd[k], meas, extra, sigma[k])
         if ki is not None:  # conditional integration + clamp (anti-windup)
             e = refs[..., 0] - meas[..., :2]
             hold = (clipped | torque_saturated)[..., None]

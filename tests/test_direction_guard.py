@@ -185,3 +185,18 @@ def test_cli_json_before_after_paper_unchanged(tmp_path):
     leader = doc["robots"][0]
     assert leader["final_tracking_error"] < 1e-6
     assert leader["final_pose"][0] == pytest.approx(1.5, abs=1e-6)
+
+
+def test_dynamic_plant_drives_forward_after_an_off_plan_start():
+    """The torque-driven plant gets the start-up guard too: the 7 cm off-start drives forwards."""
+    from flatlab.run import run_scenario
+    from flatlab.scenario import loads_scenario
+
+    text = (ROOT / "examples" / "paper.toml").read_text()
+    text = text.replace("initial = [0.0, 0.0, 0.0]", "initial = [0.05, -0.05, 0.0]", 1)
+    fm, res = run_scenario(loads_scenario(text + '\n[plant]\nmodel = "dynamic"\n'))
+    v = res.state[..., 3]
+    assert np.mean(v[:, 0] < -1e-6) < 0.02  # only the start-up transient, if at all
+    assert abs(np.cos(res.state[-1, 0, 2] - 0.3218)) > 0.999  # ends along the plan, not reversed
+    assert np.cos(res.state[-1, 0, 2] - 0.3218) > 0
+    assert np.abs(fm.slot_errors(res.state)[-1]).max() < 0.01
