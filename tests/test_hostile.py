@@ -321,17 +321,22 @@ def test_the_stability_bound(plant, expected):
         assert 20 * bound == pytest.approx(2.7853, abs=1e-3)
 
 
-def _robust_run(dt, gains=(400.0, 40.0), duration=3.0):
-    """The dynamic plant through the API (no scenario validation), leader 5 cm off."""
+def _robust_run(dt, gains=(400.0, 40.0), duration=3.0, keep_direction=False):
+    """The dynamic plant through the API (no scenario validation), leader 5 cm off.
+
+    The bound is the linear loop's (eqs. (27)-(29)); the start-up direction guard,
+    a bounded correction near rest, is off unless asked for.
+    """
     from flatlab.formation import Formation
     from flatlab.robust import RobustSetup, simulate_robust
-    from flatlab.tracking import FlatGains
+    from flatlab.tracking import ControllerConfig, FlatGains
     from flatlab.trajectory import rest_to_rest
 
     fm = Formation(
         rest_to_rest((0, 0), (1.5, 0.5), duration), FlatGains.from_pairs(gains, (9.0, 6.0)), []
     )
-    setup = RobustSetup(fm, dt=dt, duration=duration)
+    config = ControllerConfig(v_floor=fm.v_floor, keep_direction=keep_direction)
+    setup = RobustSetup(fm, dt=dt, duration=duration, config=config)
     with np.errstate(all="ignore"):
         try:
             res = simulate_robust(setup, 1, initial=[[0.05, 0.0, 0.0]])
@@ -345,6 +350,9 @@ def test_the_bound_separates_runs_that_converge_from_runs_that_diverge():
     bound = max_stable_dt(400.0, 40.0, "dynamic")
     assert _robust_run(0.8 * bound) < 0.1
     assert _robust_run(1.25 * bound) > 1e3
+    # with the guard the unstable side is held near rest, but it still does not converge
+    assert _robust_run(0.8 * bound, keep_direction=True) < 0.1
+    assert _robust_run(1.25 * bound, keep_direction=True) > 0.1
 
 
 def test_a_delay_the_loop_cannot_take_is_rejected(capsys, tmp_path):
