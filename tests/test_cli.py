@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenarios import ONE_FOLLOWER
 
 import flatlab.paper
 from flatlab.cli import main
@@ -260,19 +261,7 @@ def test_paper_json_is_valid_json_with_rows(capsys, cached_table):
 
 # --- errors -----------------------------------------------------------------------------------
 
-BASE = """\
-duration = 15.0
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
-
-[[followers]]
-name = "f1"
-distance = 0.52
-bearing = 0.2276
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-
+BASE = ONE_FOLLOWER + """
 [[followers]]
 name = "f2"
 leader = "f1"

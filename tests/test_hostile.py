@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenarios import ONE_FOLLOWER
 
 import flatlab.run
 from flatlab.cli import main
@@ -37,19 +38,7 @@ from flatlab.scenario import MAX_FILE_BYTES, ScenarioError, load_scenario, loads
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.executable).with_name("flatlab")
 
-BASE = """\
-duration = 15.0
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
-
-[[followers]]
-name = "f1"
-distance = 0.52
-bearing = 0.2276
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-"""
+BASE = ONE_FOLLOWER
 SMALL = BASE.replace("duration = 15.0", "duration = 2.0\ndt = 0.05")
 DYNAMIC = '\n[plant]\nmodel = "dynamic"\n'
 MONTE_CARLO = DYNAMIC + "[monte_carlo]\ntrials = {trials}\nseed = 1\n"
