@@ -44,6 +44,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .engine import TrackingLaw, register_plant
 from .formation import Formation
 from .models import (
     body_velocity,
@@ -74,6 +75,11 @@ __all__ = [
     "RobustSetup",
     "RobustResult",
     "simulate_robust",
+    "DynamicPlant",
+    "EncoderSensor",
+    "ComputedTorque",
+    "WheelSpeedPI",
+    "SummaryRecorder",
     "MonteCarloResult",
     "monte_carlo",
     "friction_disturbance",
@@ -392,8 +398,16 @@ def simulate_robust(
     seed: int = 0,
     initial=None,
     record: bool = True,
+    law: TrackingLaw | None = None,
+    plant: str = "dynamic",
 ) -> RobustResult:
-    """Simulate ``trials`` perturbed copies of the formation on the dynamic plant.
+    """Simulate ``trials`` perturbed copies of the formation under sampled-data control.
+
+    The engine's sampled schedule (:mod:`flatlab.engine`): at every control sample the
+    sensor (:class:`EncoderSensor`) measures, the law runs on the measurement, the
+    actuator (:class:`ComputedTorque` or :class:`WheelSpeedPI`) turns its command into
+    wheel torques, which are clipped to the motors' limit, delayed, and held while the
+    plant advances one period; a :class:`SummaryRecorder` keeps the metrics.
 
     Parameters
     ----------
@@ -406,11 +420,21 @@ def simulate_robust(
         Start states; default every robot on its planned reference.
     record : bool
         Keep the full histories (memory ``~ n * trials * robots * 80`` bytes).
+    law : flatlab.engine.TrackingLaw, optional
+        Default the flatness law with the formation's gains and ``setup.config``.
+    plant : str
+        A registered sampled-data plant (:func:`flatlab.engine.plant_names`):
+        ``"dynamic"`` (:class:`DynamicPlant`, the default) or one added with
+        :func:`flatlab.engine.register_plant`.
 
     Returns
     -------
     RobustResult
     """
+    from .engine import SAMPLED_PLANTS, plant_names
+
+    if plant not in SAMPLED_PLANTS:
+        raise ValueError(f"plant must be one of {plant_names()}, got {plant!r}")
     fm = setup.formation
     idx = np.arange(trials) if isinstance(trials, int | np.integer) else np.asarray(trials)
     if idx.ndim != 1 or idx.size == 0:
@@ -433,68 +457,25 @@ def simulate_robust(
     true = setup.true_params.perturbed({k: v.mean(-1) if k == "r" else v
                                         for k, v in rel.items()}, (B, R))
     r_wheels = setup.true_params.r * (1.0 + rel["r"])  # (B, R, 2)
-    equal_wheels = not np.any(rel["r"][..., 0] != rel["r"][..., 1])
-    stage = formation_stage(fm, Plant("dynamic", nominal), setup.config, fm.rho0, fm.rho1)
-    x = np.broadcast_to(formation_initial_state(fm, initial, 5), (B, R, 5)).copy()
+    stage = formation_stage(fm, Plant("dynamic", nominal), setup.config, fm.rho0, fm.rho1, law)
+    x0 = np.broadcast_to(formation_initial_state(fm, initial, 5), (B, R, 5)).copy()
+    body = SAMPLED_PLANTS[plant].from_setup(setup, true, r_wheels)
+    state = body.start(x0)
+    sensor = EncoderSensor(nominal, noise)
+    if setup.actuation == "computed_torque":
+        actuator = ComputedTorque(nominal, setup.omega_bandwidth)
+    else:
+        actuator = WheelSpeedPI(nominal, setup.wheel_pi, x0[..., 3], setup.config.saturate_wheels)
 
     integ = np.zeros((B, R, 2))
     ki = None if setup.integral is None else np.array(setup.integral.ki)
-    v_cmd = x[..., 3].copy()
-    pi_state = np.zeros((B, R, 2))
     nd = setup.delay_steps
     pending = [np.zeros((B, R, 2)) for _ in range(nd)]
-    acc = _Accumulator(n, B, R, record)
+    acc = SummaryRecorder(n, B, R, record)
     torque_saturated = np.zeros((B, R), dtype=bool)  # at the previous control step
-
-    # Friction acts through the implicit stick-slip update of plant_step, so the smooth
-    # right-hand side integrated by RK4 carries no friction of its own.
-    smooth = replace(true, viscous=np.zeros_like(true.viscous),
-                     coulomb=np.zeros_like(true.coulomb))
-    has_friction = bool(np.any(true.viscous > 0) or np.any(true.coulomb > 0))
-    w_limit = true.wheel_speed_max[..., None] if setup.config.saturate_wheels else None
-    friction_terms = {}
-
-    def plant_rhs(tau):
-        def f(_j, s):
-            if equal_wheels:
-                return dynamic_rhs(s, tau, smooth)
-            return _dynamic_rhs_wheels(s, tau, smooth, r_wheels)
-
-        return f
-
-    def plant_step(x, tau, step):
-        """One step of the plant: friction (implicit), RK4 of the rest, the speed limit."""
-        tau_f = np.zeros_like(tau)
-        if has_friction:
-            # Wheel speeds the step would end with without friction (explicit predictor).
-            a = plant_rhs(tau)(0, x)[..., 3:]
-            ahead = x.copy()
-            ahead[..., 3:] += step * a
-            if step not in friction_terms:  # constant over the run for a fixed step
-                friction_terms[step] = stick_slip_terms(x.shape[:-1] + (2,), step, true, r_wheels)
-            tau_f, _, stuck = stick_slip_solve(_wheel_rates(ahead, true, r_wheels),
-                                               friction_terms[step])
-        x = rk4_step(plant_rhs(tau - tau_f), x, step)
-        if has_friction or w_limit is not None:
-            wheels = _wheel_rates(x, true, r_wheels)
-            if has_friction:
-                # A wheel held by static friction ends at rest, and friction cannot turn a
-                # wheel round: what the predictor missed of the nonlinear terms is removed.
-                stop = stuck | (tau_f * wheels < 0) & (np.abs(tau_f) > 0)
-                wheels = np.where(stop, 0.0, wheels)
-            if w_limit is not None:  # the motor drivers cap the wheel speed
-                wheels = np.clip(wheels, -w_limit, w_limit)
-            rolled = r_wheels * wheels  # ground speed of each wheel
-            x[..., 3] = 0.5 * (rolled[..., 0] + rolled[..., 1])
-            x[..., 4] = (rolled[..., 0] - rolled[..., 1]) / (2.0 * true.b)
-        return x, tau_f
-
     for k in range(n):
-        wheels = _wheel_rates(x, true, r_wheels)  # what the encoders measure, rad/s
-        v_m, om_m = body_velocity(wheels, nominal)
-        meas = np.concatenate([x[..., :3], v_m[..., None], om_m[..., None]], axis=-1)
-        if noise is not None:
-            meas[..., :3] += noise[k]
+        x = body.pose(state)
+        meas, wheels = sensor.measure(k, x, body.wheel_rates(state))
         extra = None if ki is None else ki * integ
         refs, inputs, guarded, clipped = stage(planned[k], theta_dd[k], meas, extra, sigma[k])
         if ki is not None:  # conditional integration + clamp (anti-windup)
@@ -502,40 +483,294 @@ def simulate_robust(
             hold = (clipped | torque_saturated)[..., None]
             integ = np.clip(integ + np.where(hold, 0.0, h * e), -setup.integral.limit,
                             setup.integral.limit)
-        if setup.actuation == "computed_torque":
-            accel = np.stack([inputs[..., 0],
-                              setup.omega_bandwidth * (inputs[..., 1] - om_m)], axis=-1)
-            tau = inverse_dynamics(meas, accel, nominal)
-        else:
-            target = wheel_speeds(v_cmd, inputs[..., 1], nominal)
-            if setup.config.saturate_wheels:  # set points within the wheels' limit
-                target = np.clip(target, -nominal.wheel_speed_max, nominal.wheel_speed_max)
-            err = target - wheels
-            kp, kip = setup.wheel_pi
-            tau = kp * err + kip * pi_state
-            pi_state = pi_state + h * err
-            v_cmd = v_cmd + h * inputs[..., 0]
-            if setup.config.saturate_wheels:
-                v_lim = nominal.wheel_speed_max * nominal.r
-                v_cmd = np.clip(v_cmd, -v_lim, v_lim)
-        limit = true.torque_max[..., None]
-        saturated = np.any(np.abs(tau) > limit, axis=-1)
+        tau = actuator.torques(inputs, meas, wheels, h)
+        limit = body.torque_limit
+        torque_saturated = np.any(np.abs(tau) > limit, axis=-1)
         tau = np.clip(tau, -limit, limit)
-        torque_saturated = saturated
         if nd:
             pending.append(tau)
             tau = pending.pop(0)
         derr, berr = fm.formation_errors(x)
         if k < n - 1:
-            x_next, tau_f = plant_step(x, tau, t[k + 1] - t[k])
+            state, tau_f = body.step(state, tau, t[k + 1] - t[k])
         else:
             tau_f = np.zeros_like(tau)
         acc.add(k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped, tau_f)
-        if k < n - 1:
-            x = x_next
-    if not np.all(np.isfinite(x)):
+    if not np.all(np.isfinite(body.pose(state))):
         raise FloatingPointError("robust simulation became non-finite; check gains and limits")
     return acc.result(fm.names, idx, t, setup.tolerance)
+
+
+class EncoderSensor:
+    """The sampled loop's sensor: pose with additive noise, speeds from the wheel encoders.
+
+    ``v, omega`` are the true wheel rates converted with the controller's **nominal**
+    ``r, b`` (so a wrong wheel radius biases the measured speed, as on a real robot).
+
+    Parameters
+    ----------
+    nominal : RobotParams
+        The controller's model.
+    noise : ndarray, shape (n, trials, robots, 3), optional
+        The pose noise of every sample (drawn per trial, :func:`_trial_draws`).
+    """
+
+    def __init__(self, nominal: RobotParams, noise: np.ndarray | None = None) -> None:
+        self.nominal, self.noise = nominal, noise
+
+    def measure(self, k: int, pose: np.ndarray, wheels: np.ndarray):
+        """``(meas, wheels)`` at sample ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        pose : ndarray, shape (trials, robots, 5)
+            True ``[x, y, theta, v, omega]``.
+        wheels : ndarray, shape (trials, robots, 2)
+            True wheel rates, rad/s.
+
+        Returns
+        -------
+        meas : ndarray, shape (trials, robots, 5)
+        wheels : ndarray, shape (trials, robots, 2)
+            The encoders' reading (exact).
+        """
+        v_m, om_m = body_velocity(wheels, self.nominal)
+        meas = np.concatenate([pose[..., :3], v_m[..., None], om_m[..., None]], axis=-1)
+        if self.noise is not None:
+            meas[..., :3] += self.noise[k]
+        return meas, wheels
+
+
+class ComputedTorque:
+    """Actuator: nominal inverse dynamics for ``v' = u_bar``, ``omega' = w (omega_cmd - omega)``.
+
+    Parameters
+    ----------
+    nominal : RobotParams
+    omega_bandwidth : float
+        ``w``, rad/s.
+    """
+
+    def __init__(self, nominal: RobotParams, omega_bandwidth: float) -> None:
+        self.nominal, self.omega_bandwidth = nominal, omega_bandwidth
+
+    def torques(self, inputs, meas, wheels, h):
+        """Wheel torques ``(..., 2)`` for the law's ``[u_bar, omega_cmd]``.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (..., 2)
+        meas : ndarray, shape (..., 5)
+        wheels : ndarray, shape (..., 2)
+            Unused.
+        h : float
+            Unused.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+        """
+        accel = np.stack([inputs[..., 0],
+                          self.omega_bandwidth * (inputs[..., 1] - meas[..., 4])], axis=-1)
+        return inverse_dynamics(meas, accel, self.nominal)
+
+
+class WheelSpeedPI:
+    """Actuator: wheel-speed PI loops on the set points of ``v_cmd = int u_bar`` and ``omega_cmd``.
+
+    Parameters
+    ----------
+    nominal : RobotParams
+    gains : (float, float)
+        ``(kp, ki)``, N m s/rad and N m/rad.
+    v0 : ndarray, shape (trials, robots)
+        The commanded speed's start value.
+    saturate : bool
+        Keep the set points within the wheels' limit.
+    """
+
+    def __init__(self, nominal: RobotParams, gains, v0, saturate: bool = False) -> None:
+        self.nominal, self.gains, self.saturate = nominal, gains, saturate
+        self.v_cmd = np.array(v0, dtype=float)
+        self.state = np.zeros(self.v_cmd.shape + (2,))
+
+    def torques(self, inputs, meas, wheels, h):
+        """Wheel torques ``(..., 2)``; advances the loops' states by ``h``.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (..., 2)
+        meas : ndarray, shape (..., 5)
+            Unused (the loops act on the encoders).
+        wheels : ndarray, shape (..., 2)
+            Measured wheel rates, rad/s.
+        h : float
+            Control period, s.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+        """
+        nom = self.nominal
+        target = wheel_speeds(self.v_cmd, inputs[..., 1], nom)
+        if self.saturate:  # set points within the wheels' limit
+            target = np.clip(target, -nom.wheel_speed_max, nom.wheel_speed_max)
+        err = target - wheels
+        kp, kip = self.gains
+        tau = kp * err + kip * self.state
+        self.state = self.state + h * err
+        self.v_cmd = self.v_cmd + h * inputs[..., 0]
+        if self.saturate:
+            v_lim = nom.wheel_speed_max * nom.r
+            self.v_cmd = np.clip(self.v_cmd, -v_lim, v_lim)
+        return tau
+
+
+@register_plant("dynamic")
+class DynamicPlant:
+    """flatlab's torque-driven robot (eq. 16 with the d offset), per trial and robot.
+
+    True parameters may differ per trial, robot and (radius) wheel. Each step: wheel
+    friction by the implicit stick-slip update (:func:`flatlab.models.stick_slip_solve`),
+    RK4 of the frictionless dynamics under motor minus friction torque, and with wheel
+    saturation the wheel speeds capped at ``wheel_speed_max``.
+
+    Parameters
+    ----------
+    true : RobotParams
+        The real robots, fields broadcastable to ``(trials, robots)``.
+    r_wheels : ndarray, shape (trials, robots, 2)
+        Right and left wheel radii.
+    saturate_wheels : bool
+        Cap the wheel speeds (the motor drivers' limit).
+    """
+
+    def __init__(self, true: RobotParams, r_wheels: np.ndarray,
+                 saturate_wheels: bool = False) -> None:
+        self.true, self.r_wheels = true, r_wheels
+        self.equal_wheels = not np.any(r_wheels[..., 0] != r_wheels[..., 1])
+        # Friction acts through the implicit stick-slip update of step(), so the smooth
+        # right-hand side integrated by RK4 carries no friction of its own.
+        self.smooth = replace(true, viscous=np.zeros_like(true.viscous),
+                              coulomb=np.zeros_like(true.coulomb))
+        self.has_friction = bool(np.any(true.viscous > 0) or np.any(true.coulomb > 0))
+        self.w_limit = true.wheel_speed_max[..., None] if saturate_wheels else None
+        self._friction_terms = {}
+
+    @classmethod
+    def from_setup(cls, setup: RobustSetup, true: RobotParams, r_wheels: np.ndarray):
+        """The plant of a robustness setup with the trials' true parameters.
+
+        Parameters
+        ----------
+        setup : RobustSetup
+        true : RobotParams
+            Fields broadcastable to ``(trials, robots)``.
+        r_wheels : ndarray, shape (trials, robots, 2)
+
+        Returns
+        -------
+        DynamicPlant
+        """
+        return cls(true, r_wheels, setup.config.saturate_wheels)
+
+    def start(self, x0):
+        """The state is the array ``(trials, robots, 5)`` itself.
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (trials, robots, 5)
+
+        Returns
+        -------
+        ndarray
+        """
+        return np.array(x0, dtype=float)
+
+    def pose(self, state):
+        """``state`` (it is the true ``[x, y, theta, v, omega]``).
+
+        Parameters
+        ----------
+        state : ndarray, shape (trials, robots, 5)
+
+        Returns
+        -------
+        ndarray
+        """
+        return state
+
+    def wheel_rates(self, state):
+        """True wheel rates ``(trials, robots, 2)``, rad/s.
+
+        Parameters
+        ----------
+        state : ndarray, shape (trials, robots, 5)
+
+        Returns
+        -------
+        ndarray
+        """
+        return _wheel_rates(state, self.true, self.r_wheels)
+
+    @property
+    def torque_limit(self) -> np.ndarray:
+        """``torque_max`` of every robot, shape broadcastable to ``(trials, robots, 2)``."""
+        return self.true.torque_max[..., None]
+
+    def _rhs(self, tau):
+        def f(_j, s):
+            if self.equal_wheels:
+                return dynamic_rhs(s, tau, self.smooth)
+            return _dynamic_rhs_wheels(s, tau, self.smooth, self.r_wheels)
+
+        return f
+
+    def step(self, state, tau, h):
+        """One step: friction (implicit), RK4 of the rest, the speed limit.
+
+        Parameters
+        ----------
+        state : ndarray, shape (trials, robots, 5)
+        tau : ndarray, shape (trials, robots, 2)
+            Motor torques held over the step, N m.
+        h : float
+            Step, s.
+
+        Returns
+        -------
+        state : ndarray, shape (trials, robots, 5)
+        tau_f : ndarray, shape (trials, robots, 2)
+            Wheel friction torques that acted, N m.
+        """
+        true, r_wheels, x = self.true, self.r_wheels, state
+        tau_f = np.zeros_like(tau)
+        if self.has_friction:
+            # Wheel speeds the step would end with without friction (explicit predictor).
+            a = self._rhs(tau)(0, x)[..., 3:]
+            ahead = x.copy()
+            ahead[..., 3:] += h * a
+            if h not in self._friction_terms:  # constant over the run for a fixed step
+                self._friction_terms[h] = stick_slip_terms(x.shape[:-1] + (2,), h, true,
+                                                           r_wheels)
+            tau_f, _, stuck = stick_slip_solve(_wheel_rates(ahead, true, r_wheels),
+                                               self._friction_terms[h])
+        x = rk4_step(self._rhs(tau - tau_f), x, h)
+        if self.has_friction or self.w_limit is not None:
+            wheels = _wheel_rates(x, true, r_wheels)
+            if self.has_friction:
+                # A wheel held by static friction ends at rest, and friction cannot turn a
+                # wheel round: what the predictor missed of the nonlinear terms is removed.
+                stop = stuck | (tau_f * wheels < 0) & (np.abs(tau_f) > 0)
+                wheels = np.where(stop, 0.0, wheels)
+            if self.w_limit is not None:  # the motor drivers cap the wheel speed
+                wheels = np.clip(wheels, -self.w_limit, self.w_limit)
+            rolled = r_wheels * wheels  # ground speed of each wheel
+            x[..., 3] = 0.5 * (rolled[..., 0] + rolled[..., 1])
+            x[..., 4] = (rolled[..., 0] - rolled[..., 1]) / (2.0 * true.b)
+        return x, tau_f
 
 
 def _wheel_rates(x, true, r_wheels):
@@ -557,8 +792,18 @@ def _dynamic_rhs_wheels(s, tau, true, r_wheels):
     return np.stack([v * np.cos(theta), v * np.sin(theta), omega, vdot, wdot], axis=-1)
 
 
-class _Accumulator:
-    """Streaming metrics (and optional histories) of a robust run."""
+class SummaryRecorder:
+    """The engine's recorder: streamed metrics at every sample, and the histories if asked.
+
+    Parameters
+    ----------
+    n : int
+        Samples.
+    B, R : int
+        Trials and robots.
+    record : bool
+        Keep the full histories too.
+    """
 
     def __init__(self, n, B, R, record):
         self.n, self.record = n, record
@@ -579,6 +824,27 @@ class _Accumulator:
                          for key, shape in shapes.items()}
 
     def add(self, k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped, tau_f):
+        """Take sample ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        t : ndarray, shape (n,)
+        x : ndarray, shape (trials, robots, 5)
+            True states.
+        refs : ndarray, shape (trials, robots, 2, 3)
+        tau : ndarray, shape (trials, robots, 2)
+            Applied motor torques.
+        derr, berr : ndarray, shape (trials, robots)
+            Formation distance and bearing errors.
+        wheels : ndarray, shape (trials, robots, 2)
+        guarded, clipped : ndarray of bool, shape (trials, robots)
+        inputs : ndarray, shape (trials, robots, 2)
+            The law's ``[u_bar, omega_cmd]``.
+        tau_f : ndarray, shape (trials, robots, 2)
+            Friction torques from ``k`` to ``k + 1``.
+        """
         h = (t[k + 1] - t[k]) if k < self.n - 1 else 0.0
         values = {"tracking": np.linalg.norm(refs[..., 0] - x[..., :2], axis=-1),
                   "distance": np.abs(derr), "bearing": np.abs(berr)}
@@ -597,6 +863,21 @@ class _Accumulator:
                 self.hist[key][k] = val
 
     def result(self, names, idx, t, tolerance) -> RobustResult:
+        """The run's :class:`RobustResult`.
+
+        Parameters
+        ----------
+        names : sequence of str
+        idx : ndarray of int
+            Trial indices.
+        t : ndarray, shape (n,)
+        tolerance : (float, float)
+            Distance (m) and bearing (rad) tolerance of ``kept_formation``.
+
+        Returns
+        -------
+        RobustResult
+        """
         m = {}
         for key in ("tracking", "distance", "bearing"):
             m[f"final_{key}_error"] = self.final[key]

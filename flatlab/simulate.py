@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .engine import FlatnessLaw, TrackingLaw
 from .models import (
     body_velocity,
     dynamic_rhs,
@@ -279,7 +280,7 @@ def _clip_wheels(x: np.ndarray, p: RobotParams) -> np.ndarray:
 
 
 def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: ControllerConfig,
-                    direction: np.ndarray | None = None):
+                    direction: np.ndarray | None = None, law=None):
     """RHS ``f(j, x)`` for :func:`rk4`: reference flags ``refs[j]`` tracked by the flat law.
 
     ``refs`` has shape ``(2 n - 1, ..., 2, 3)`` on the half-step grid;
@@ -294,6 +295,8 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
     config : ControllerConfig
     direction : ndarray, optional
         The plan's driving sign on the half-step grid.
+    law : flatlab.engine.TrackingLaw, optional
+        Default the flatness law with ``rho0``, ``rho1`` (:class:`flatlab.engine.FlatnessLaw`).
 
     Returns
     -------
@@ -302,6 +305,12 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
     """
     model = plant.model
     sig = (lambda j: None) if direction is None else (lambda j: direction[j])  # noqa: E731
+    if law is not None and not isinstance(law, FlatnessLaw):
+
+        def f(j: int, x: np.ndarray) -> np.ndarray:
+            return plant.rhs(x, law(x, refs[j], None, sig(j))[0])
+
+        return f
     if plant.kind == "kinematic":  # eq. (19): dx/dt, dy/dt are the law's F' = v (cos, sin)
 
         def f(j: int, x: np.ndarray) -> np.ndarray:
@@ -384,6 +393,7 @@ def simulate_tracking(
     plant: Plant | str = "kinematic",
     config: ControllerConfig | None = None,
     direction: float = 1.0,
+    law: TrackingLaw | None = None,
 ) -> TrackingResult:
     """Simulate robots tracking flat trajectories with the flatness law.
 
@@ -405,6 +415,8 @@ def simulate_tracking(
         segment signs): the law's start-up guard keeps it
         (:func:`flatlab.tracking.direction_guard`; off with
         ``ControllerConfig(keep_direction=False)``).
+    law : flatlab.engine.TrackingLaw, optional
+        Default the flatness law with ``gains`` (and the fused kernel where it applies).
 
     Returns
     -------
@@ -431,7 +443,7 @@ def simulate_tracking(
     if single:
         rho0, rho1 = rho0[0], rho1[0]
     x0 = _initial_state(trajs, initial, plant.n_states, t0, single)
-    if _use_fused(plant, config):
+    if law is None and _use_fused(plant, config):
         R = len(trajs)
         table = _TableReferences(refs.reshape(len(refs), R, 2, -1)[..., :3],
                                  np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2)),
@@ -445,9 +457,9 @@ def simulate_tracking(
     else:
         if config.saturate_wheels:
             x0 = plant.speed_limit(x0)
-        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config, sigma), x0, t,
+        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config, sigma, law), x0, t,
                 plant.end_of_step(config.saturate_wheels))
-        recorded = None
+        recorded = None if law is None else law(X, refs[0::2], None, sigma[0::2])
     return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded, sigma[0::2])
 
 
@@ -523,7 +535,7 @@ class FormationResult(TrackingResult):
     bearing_error: np.ndarray | None = None
 
 
-def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1):
+def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1, law=None):
     """The closed-loop law of a formation as ``stage(planned, theta_dd, x, extra, direction)``.
 
     ``stage`` returns ``(refs, inputs, guarded, clipped)``.
@@ -539,6 +551,9 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     plant : Plant
     config : ControllerConfig
     rho0, rho1 : ndarray, shape (robots, 2)
+    law : flatlab.engine.TrackingLaw, optional
+        The law applied to every level; default the flatness law with ``rho0``,
+        ``rho1`` and ``config`` (:class:`flatlab.engine.FlatnessLaw`).
 
     Returns
     -------
@@ -548,6 +563,7 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     from .jets import jet_sin_cos
 
     model = plant.model
+    law = FlatnessLaw(rho0, rho1, config, model) if law is None else law
     par = formation.parent
     dist = np.nan_to_num(formation.distances)
     bear = np.nan_to_num(formation.bearings)
@@ -589,10 +605,8 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
                 refs[..., level, 0, :] = src[..., 0, :] - dist[level, None] * cs
                 refs[..., level, 1, :] = src[..., 1, :] - dist[level, None] * sn
             sig = None if direction is None else np.broadcast_to(direction, shape)[..., level]
-            u, g, cl = tracking_inputs(
-                x[..., level, :], refs[..., level, :, :], rho0[level], rho1[level], config, model,
-                None if extra is None else extra[..., level, :], sig,
-            )
+            u, g, cl = law(x[..., level, :], refs[..., level, :, :], level, sig,
+                           None if extra is None else extra[..., level, :])
             inputs[..., level, :], guarded[..., level], clipped[..., level] = u, g, cl
         return refs, inputs, guarded, clipped
 
@@ -607,6 +621,7 @@ def simulate_formation(
     initial=None,
     plant: Plant | str = "kinematic",
     config: ControllerConfig | None = None,
+    law: TrackingLaw | None = None,
 ) -> FormationResult:
     """Simulate a whole formation, optionally many trials at once.
 
@@ -626,6 +641,10 @@ def simulate_formation(
         runs independent trials in the same integration.
     plant : Plant or {"kinematic", "dynamic"}
     config : ControllerConfig, optional
+    law : flatlab.engine.TrackingLaw, optional
+        The tracking law of every robot (:func:`flatlab.engine.make_law`); default the
+        flatness law with the formation's gains (then the fused kernel is used where
+        it applies).
 
     Returns
     -------
@@ -638,15 +657,19 @@ def simulate_formation(
     if dt is None:
         dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
+    flat_law = law is None  # the formation's own flatness law: the fused kernel may run it
     if formation.bearing_frame == "follower" and formation.follower_frame_law == "complete":
+        if law is not None and not isinstance(law, FlatnessLaw):
+            raise ValueError("bearing_frame = 'follower' with the complete law runs the "
+                             "flatness law only; use follower_frame_law = 'frozen'")
         return _simulate_follower_frame(formation, t, initial, plant, config)
     x0 = formation_initial_state(formation, initial, plant.n_states)
     nb = x0.ndim - 2  # batch dims
     rho0 = formation.rho0
     rho1 = formation.rho1
-    stage = formation_stage(formation, plant, config, rho0, rho1)
+    stage = formation_stage(formation, plant, config, rho0, rho1, law)
     planned_frame = formation.reference == "planned" and formation.bearing_frame == "leader"
-    fused = planned_frame and _use_fused(plant, config)
+    fused = planned_frame and flat_law and _use_fused(plant, config)
     # The fused kernel builds its references itself: the jets are needed on the samples only.
     samples = t if fused else half_step_grid(t)
     jets = formation.planned_jets(samples, 3)
@@ -666,7 +689,7 @@ def simulate_formation(
         X, recorded = _fused_formation(formation, x0, t, config, sigma)
     else:
         if planned_frame:
-            f = closed_loop_rhs(plant, planned, rho0, rho1, config, sigma)
+            f = closed_loop_rhs(plant, planned, rho0, rho1, config, sigma, law)
         else:
 
             def f(j, x):

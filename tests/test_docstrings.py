@@ -95,8 +95,9 @@ def test_numpydoc_sections(name, obj):
     doc = inspect.getdoc(obj)
     assert doc, f"{name} has no docstring"
     params = _signature_params(obj)
-    if inspect.isclass(obj) and obj.__init__ is object.__init__:
-        params = []
+    if inspect.isclass(obj) and (obj.__init__ is object.__init__
+                                 or getattr(obj, "_is_protocol", False)):
+        params = []  # no constructor of its own (a Protocol is an interface)
     if params:
         section = _section(doc, "Parameters")
         if section is None and inspect.isclass(obj):  # a dataclass documents its fields
