@@ -306,20 +306,24 @@ class RobustSetup:
         return int(round(self.delay / self.dt))
 
 
-@dataclass(frozen=True)
-class RobustResult:
-    """A robustness run. Per-trial metrics ``(trials, robots)``; histories if recorded.
+@dataclass(frozen=True, kw_only=True)
+class RobustResult(FormationResult):
+    """A sampled-data run of many trials: a :class:`~flatlab.simulate.FormationResult`
+    with a trial axis, per-trial metrics and the friction history.
 
-    ``metrics`` keys: ``final/max/rms_tracking_error`` (m),
-    ``final/max/rms_distance_error`` (m), ``final/max/rms_bearing_error`` (rad),
-    ``peak_wheel_speed`` (rad/s), ``effort`` (integral of the squared torques,
-    N^2 m^2 s), ``guard_time`` (s), ``kept_formation`` (bool). Histories
-    (``record=True``): ``t (n,)``, ``state (n, trials, robots, 5)``,
-    ``reference (n, trials, robots, 2, 3)``, ``torques``, ``inputs`` (``u_bar``,
-    ``omega_cmd``), ``wheel_speeds`` ``(n, trials, robots, 2)``, ``distance_error``,
-    ``bearing_error``, ``guarded``, ``clipped`` ``(n, trials, robots)``, and
-    ``friction`` ``(n, trials, robots, 2)``: the wheel friction torque acting from
-    sample ``k`` to ``k + 1`` (it opposes the wheel speeds at ``k + 1``).
+    The engine's one result type: arrays ``(n, trials, robots, ...)``. ``metrics`` keys:
+    ``final/max/rms_tracking_error`` (m), ``final/max/rms_distance_error`` (m),
+    ``final/max/rms_bearing_error`` (rad), ``peak_wheel_speed`` (rad/s), ``effort``
+    (integral of the squared torques, N^2 m^2 s), ``input_effort`` (integral of
+    ``u_bar^2 + omega_cmd^2``), ``guard_time`` (s), ``kept_formation`` (bool); they are
+    accumulated at every sample (:class:`SummaryRecorder`), also when the histories are
+    not kept. Histories (``record=True``; otherwise ``None``): ``t (n,)``,
+    ``state (n, trials, robots, 5)``, ``reference (n, trials, robots, 2, 3)``, ``error``,
+    ``torques``, ``inputs`` (``u_bar``, ``omega_cmd``), ``wheel_speeds``
+    ``(n, trials, robots, 2)``, ``distance_error``, ``bearing_error``, ``guarded``,
+    ``clipped`` ``(n, trials, robots)``, and ``friction`` ``(n, trials, robots, 2)``: the
+    wheel friction torque acting from sample ``k`` to ``k + 1`` (it opposes the wheel
+    speeds at ``k + 1``).
 
     Attributes
     ----------
@@ -329,36 +333,22 @@ class RobustResult:
         Indices of the trials run (trial ``i`` is seeded with ``[seed, i]``).
     metrics : dict of str to ndarray
         The per-trial metrics above, each ``(trials, robots)``.
-    t, state, reference, torques, inputs, wheel_speeds : ndarray or None
-        Histories, with the shapes above (``torques``, ``inputs``:
+    t, state, reference, error, torques, inputs, wheel_speeds : ndarray or None
+        Histories, with the shapes above (``error``, ``torques``, ``inputs``:
         ``(n, trials, robots, 2)``); ``None`` unless recorded.
     distance_error, bearing_error, guarded, clipped : ndarray or None
         Histories ``(n, trials, robots)`` (m, rad, bool, bool); ``None``
         unless recorded.
+    parent : ndarray of int or None
+        Index of each robot's parent (-1 for the leader).
     friction : ndarray or None
         Wheel friction torques ``(n, trials, robots, 2)`` (N m) acting from sample
         ``k`` to ``k + 1``; ``None`` unless recorded.
     """
 
-    names: tuple[str, ...]
     trials: np.ndarray
-    metrics: dict[str, np.ndarray]
-    t: np.ndarray | None = None
-    state: np.ndarray | None = None
-    reference: np.ndarray | None = None
-    torques: np.ndarray | None = None
-    inputs: np.ndarray | None = None
-    wheel_speeds: np.ndarray | None = None
-    distance_error: np.ndarray | None = None
-    bearing_error: np.ndarray | None = None
-    guarded: np.ndarray | None = None
-    clipped: np.ndarray | None = None
+    metrics: dict[str, np.ndarray] = field(default_factory=dict)
     friction: np.ndarray | None = None
-
-    @property
-    def tracking_error(self) -> np.ndarray:
-        """``|F_d - F|`` history, m, shape (n, trials, robots)."""
-        return np.linalg.norm(self.reference[..., 0] - self.state[..., :2], axis=-1)
 
     def trial(self, j: int, parent: np.ndarray) -> FormationResult:
         """Histories of the ``j``-th trial of this run as a :class:`FormationResult`.
@@ -498,7 +488,7 @@ def simulate_robust(
         acc.add(k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped, tau_f)
     if not np.all(np.isfinite(body.pose(state))):
         raise FloatingPointError("robust simulation became non-finite; check gains and limits")
-    return acc.result(fm.names, idx, t, setup.tolerance)
+    return acc.result(fm.names, idx, t, setup.tolerance, fm.parent)
 
 
 class EncoderSensor:
@@ -813,6 +803,7 @@ class SummaryRecorder:
         self.final = {}
         self.peak_wheel = z.copy()
         self.effort = z.copy()
+        self.input_effort = z.copy()
         self.guard = z.copy()
         if record:
             shapes = {"state": (5,), "reference": (2, 3), "torques": (2,), "inputs": (2,),
@@ -854,6 +845,7 @@ class SummaryRecorder:
             self.final[key] = val
         np.maximum(self.peak_wheel, np.abs(wheels).max(axis=-1), out=self.peak_wheel)
         self.effort += h * (tau**2).sum(axis=-1)
+        self.input_effort += h * (inputs**2).sum(axis=-1)
         self.guard += h * guarded
         if self.record:
             for key, val in (("state", x), ("reference", refs), ("torques", tau),
@@ -862,7 +854,7 @@ class SummaryRecorder:
                              ("guarded", guarded), ("clipped", clipped), ("friction", tau_f)):
                 self.hist[key][k] = val
 
-    def result(self, names, idx, t, tolerance) -> RobustResult:
+    def result(self, names, idx, t, tolerance, parent=None) -> RobustResult:
         """The run's :class:`RobustResult`.
 
         Parameters
@@ -873,6 +865,8 @@ class SummaryRecorder:
         t : ndarray, shape (n,)
         tolerance : (float, float)
             Distance (m) and bearing (rad) tolerance of ``kept_formation``.
+        parent : ndarray of int, optional
+            Each robot's parent (:attr:`Formation.parent`).
 
         Returns
         -------
@@ -885,12 +879,19 @@ class SummaryRecorder:
             m[f"rms_{key}_error"] = np.sqrt(self.sum2[key] / self.n)
         m["peak_wheel_speed"] = self.peak_wheel
         m["effort"] = self.effort
+        m["input_effort"] = self.input_effort
         m["guard_time"] = self.guard
         m["kept_formation"] = ((m["final_distance_error"] <= tolerance[0])
                                & (m["final_bearing_error"] <= tolerance[1]))
-        hist = self.hist if self.record else {}
-        return RobustResult(names=tuple(names), trials=idx, metrics=m,
-                            t=t if self.record else None, **hist)
+        base = dict.fromkeys(("state", "inputs", "reference", "error", "wheel_speeds",
+                              "guarded", "clipped"))
+        if self.record:
+            hist = dict(self.hist)
+            hist["error"] = hist["reference"][..., 0] - hist["state"][..., :2]
+        else:
+            hist = {}
+        return RobustResult(names=tuple(names), trials=idx, metrics=m, parent=parent,
+                            t=t if self.record else None, **(base | hist))
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -46,6 +47,7 @@ __all__ = [
     "PLANTS",
     "FormationResult",
     "simulate_formation",
+    "summary_metrics",
     "simulate_open_loop",
     "formation_initial_state",
 ]
@@ -533,6 +535,52 @@ class FormationResult(TrackingResult):
     parent: np.ndarray | None = None
     distance_error: np.ndarray | None = None
     bearing_error: np.ndarray | None = None
+
+    @cached_property
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Per-robot summary of the run, each ``([batch,] robots)``.
+
+        ``final/max/rms_tracking_error`` (m), ``final/max/rms_distance_error`` (m),
+        ``final/max/rms_bearing_error`` (rad), ``peak_wheel_speed`` (rad/s),
+        ``guard_time`` (s, time at the near-rest guard), ``input_effort``
+        (integral of ``u_bar^2 + omega^2``), and ``effort`` (integral of the squared
+        torques) where torques exist: the same keys as a sampled run's
+        :class:`flatlab.robust.RobustResult` (rectangle rule, as it accumulates them).
+        """
+        return summary_metrics(self)
+
+
+def summary_metrics(result: FormationResult) -> dict[str, np.ndarray]:
+    """Final/max/rms errors, peak wheel speed, guard time and effort of a recorded run.
+
+    Parameters
+    ----------
+    result : FormationResult
+        With histories.
+
+    Returns
+    -------
+    dict of str to ndarray
+        See :attr:`FormationResult.metrics`.
+    """
+    t = result.t
+    n = len(t)
+    w = np.append(np.diff(t), 0.0).reshape((n,) + (1,) * (result.guarded.ndim - 1))
+    values = {"tracking": result.tracking_error}
+    if result.distance_error is not None:
+        values |= {"distance": np.abs(result.distance_error),
+                   "bearing": np.abs(result.bearing_error)}
+    m = {}
+    for key, val in values.items():
+        m[f"final_{key}_error"] = val[-1]
+        m[f"max_{key}_error"] = val.max(axis=0)
+        m[f"rms_{key}_error"] = np.sqrt(np.mean(val**2, axis=0))
+    m["peak_wheel_speed"] = np.abs(result.wheel_speeds).max(axis=(0, -1))
+    m["guard_time"] = (w * result.guarded).sum(axis=0)
+    m["input_effort"] = (w * (result.inputs**2).sum(axis=-1)).sum(axis=0)
+    if result.torques is not None:
+        m["effort"] = (w * (result.torques**2).sum(axis=-1)).sum(axis=0)
+    return m
 
 
 def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1, law=None):
