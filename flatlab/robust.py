@@ -708,7 +708,7 @@ class DynamicPlant:
     @property
     def torque_limit(self) -> np.ndarray:
         """``torque_max`` of every robot, shape broadcastable to ``(trials, robots, 2)``."""
-        return self.true.torque_max[..., None]
+        return np.asarray(self.true.torque_max, dtype=float)[..., None]
 
     def _rhs(self, tau):
         def f(_j, s):

@@ -1,0 +1,179 @@
+"""The engine's parts: the worked example of docs/architecture.md, the registries, and that
+swapping a part for an equal one changes nothing."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatlab import paper
+from flatlab.engine import (
+    LAWS,
+    SAMPLED_PLANTS,
+    ContinuousPlant,
+    FlatnessLaw,
+    LawContext,
+    SampledPlant,
+    TrackingLaw,
+    make_law,
+    register_law,
+    register_plant,
+)
+from flatlab.params import RobotParams
+from flatlab.robust import DynamicPlant, RobustResult, RobustSetup, simulate_robust
+from flatlab.simulate import (
+    FormationResult,
+    Plant,
+    simulate_formation,
+    simulate_tracking,
+    summary_metrics,
+)
+from flatlab.tracking import ControllerConfig
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
+
+
+def _blocks(kind: str) -> list[str]:
+    return re.findall(rf"^```{kind}\n(.*?)^```$", DOC.read_text(), re.S | re.M)
+
+
+@pytest.fixture
+def clean_registry():
+    laws, plants = dict(LAWS), dict(SAMPLED_PLANTS)
+    yield
+    LAWS.clear()
+    LAWS.update(laws)
+    SAMPLED_PLANTS.clear()
+    SAMPLED_PLANTS.update(plants)
+
+
+def test_worked_example_runs_and_prints_what_the_page_says(clean_registry):
+    (code,) = _blocks("python")
+    out = io.StringIO()
+    scope: dict = {"__name__": "worked_example"}
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, str(DOC), "exec"), scope)
+    printed = [b for b in _blocks("text") if "bounded_flatness:" in b]
+    assert printed, "the page shows the example's output"
+    assert out.getvalue().strip() == printed[0].strip()
+    # the new law is registered, runs, converges and respects its bound
+    assert "bounded_flatness" in LAWS
+    bounded = scope["bounded"]
+    assert np.all(bounded.final_error < 1e-3)
+    assert np.abs(bounded.inputs[..., 0]).max() <= 0.2 + 1e-12
+    assert np.abs(scope["paper_law"].inputs[..., 0]).max() > 1.0  # the bound was active
+
+
+def test_builtin_parts_satisfy_their_protocols():
+    fm = paper.formation()
+    assert isinstance(FlatnessLaw(fm.rho0, fm.rho1), TrackingLaw)
+    assert isinstance(Plant("kinematic"), ContinuousPlant)
+    assert isinstance(Plant("dynamic"), ContinuousPlant)
+    assert issubclass(RobustResult, FormationResult)
+    assert LAWS["flatness"] is FlatnessLaw
+    assert SAMPLED_PLANTS["dynamic"] is DynamicPlant
+
+
+def test_registry_rejects_bad_registrations(clean_registry):
+    with pytest.raises(ValueError, match="identifier"):
+        register_law("not a name")
+    with pytest.raises(TypeError, match="from_context"):
+        register_law("no_factory")(type("NoFactory", (), {}))
+    with pytest.raises(ValueError, match="already registered"):
+        register_law("flatness")(type("Other", (), {"from_context": classmethod(lambda c, x: c)}))
+    with pytest.raises(TypeError, match="from_setup"):
+        register_plant("no_factory")(type("NoFactory", (), {}))
+
+
+def test_make_law_names_the_choices():
+    fm = paper.formation()
+    with pytest.raises(ValueError, match=r"law must be one of \(.*'flatness'.*got 'nope'"):
+        make_law("nope", LawContext(fm.rho0, fm.rho1))
+    with pytest.raises(ValueError, match="takes no options"):
+        make_law("flatness", LawContext(fm.rho0, fm.rho1, options={"k": 1.0}))
+
+
+def test_flatness_law_as_a_part_equals_the_default_fused_run():
+    """Passing the default law explicitly selects the general path: same numbers."""
+    fm = paper.formation()
+    start = paper.table2_initial_poses()
+    fused = simulate_formation(fm, initial=start, duration=16.0)
+    cfg = ControllerConfig(v_floor=fm.v_floor)
+    general = simulate_formation(fm, initial=start, duration=16.0,
+                                 law=FlatnessLaw(fm.rho0, fm.rho1, cfg))
+    assert np.max(np.abs(fused.state - general.state)) < 1e-11
+    assert np.max(np.abs(fused.inputs - general.inputs)) < 1e-9
+
+
+def test_flatness_law_as_a_part_in_tracking_and_sampled_runs():
+    tr = paper.leader_trajectory()
+    g = paper.formation().leader_gains
+    start = [0.05, -0.05, 0.0]
+    a = simulate_tracking(tr, g, initial=start, duration=16.0)
+    b = simulate_tracking(tr, g, initial=start, duration=16.0,
+                          law=FlatnessLaw(g.rho0, g.rho1))
+    assert np.max(np.abs(a.state - b.state)) < 1e-11
+    setup = RobustSetup(paper.formation(), duration=6.0)
+    fm = setup.formation
+    c = simulate_robust(setup, 2, seed=3)
+    d = simulate_robust(setup, 2, seed=3, law=FlatnessLaw(fm.rho0, fm.rho1, setup.config,
+                                                           setup.nominal))
+    np.testing.assert_array_equal(c.state, d.state)
+
+
+def test_streamed_metrics_equal_metrics_of_the_histories():
+    """The sampled recorder accumulates what summary_metrics computes from histories."""
+    res = simulate_robust(RobustSetup(paper.formation(), duration=5.0), 2, seed=1,
+                          initial=paper.table2_initial_poses())
+    again = summary_metrics(res)
+    for key, value in again.items():
+        np.testing.assert_allclose(res.metrics[key], value, rtol=1e-12, atol=1e-15, err_msg=key)
+    cont = simulate_formation(paper.formation(), initial=paper.table2_initial_poses())
+    assert set(again) <= set(cont.metrics) | {"effort"}
+    assert cont.metrics["final_tracking_error"].shape == (3,)
+
+
+def test_a_new_sampled_plant_is_one_class_and_a_name(clean_registry):
+    @register_plant("weak_left_motor")
+    class WeakLeftMotor:
+        """flatlab's dynamic plant whose left motors deliver 70 % of the commanded torque."""
+
+        def __init__(self, inner: DynamicPlant):
+            self.inner = inner
+
+        @classmethod
+        def from_setup(cls, setup, true, r_wheels):
+            return cls(DynamicPlant.from_setup(setup, true, r_wheels))
+
+        def start(self, x0):
+            return self.inner.start(x0)
+
+        def pose(self, state):
+            return self.inner.pose(state)
+
+        def wheel_rates(self, state):
+            return self.inner.wheel_rates(state)
+
+        @property
+        def torque_limit(self):
+            return self.inner.torque_limit
+
+        def step(self, state, tau, h):
+            return self.inner.step(state, tau * np.array([1.0, 0.7]), h)
+
+    inner = DynamicPlant(RobotParams(), np.full((1, 3, 2), RobotParams().r))
+    assert isinstance(inner, SampledPlant)
+    assert isinstance(WeakLeftMotor(inner), SampledPlant)
+    setup = RobustSetup(paper.formation(), duration=8.0)
+    nominal = simulate_robust(setup, 1)
+    weak = simulate_robust(setup, 1, plant="weak_left_motor")
+    # the loop closes around the weak motors (errors stay small) but they are not the same
+    assert np.all(weak.metrics["max_tracking_error"] < 0.05)
+    assert np.all(weak.metrics["max_tracking_error"][0] > nominal.metrics["max_tracking_error"][0])
+    with pytest.raises(ValueError, match="plant must be one of"):
+        simulate_robust(setup, 1, plant="nope")
