@@ -707,9 +707,10 @@ def simulate_formation(
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
     flat_law = law is None  # the formation's own flatness law: the fused kernel may run it
     if formation.bearing_frame == "follower" and formation.follower_frame_law == "complete":
-        if law is not None and not isinstance(law, FlatnessLaw):
-            raise ValueError("bearing_frame = 'follower' with the complete law runs the "
-                             "flatness law only; use follower_frame_law = 'frozen'")
+        if law is not None:
+            raise ValueError("bearing_frame = 'follower' with the complete law runs its own "
+                             "flatness law (omega a controller state) with the formation's "
+                             "gains; to pass a law, use follower_frame_law = 'frozen'")
         return _simulate_follower_frame(formation, t, initial, plant, config)
     x0 = formation_initial_state(formation, initial, plant.n_states)
     nb = x0.ndim - 2  # batch dims
