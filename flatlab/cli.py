@@ -141,7 +141,7 @@ def _run_and_report(args, sc, stage) -> int:
             return _fail(f"--out {args.out}: cannot write: {exc.strerror or exc}")
     from .metrics import wheel_speed_warnings  # an infeasible plan must not run silently
 
-    limits = sc.true_robot if sc.plant.model == "dynamic" and sc.true_robot else sc.robot
+    limits = sc.true_robot if sc.plant.model != "kinematic" and sc.true_robot else sc.robot
     for line in wheel_speed_warnings(fm, result, limits, sc.controller.saturate_wheels):
         print(f"flatlab: warning: {line}", file=sys.stderr)
     if args.json:

@@ -79,8 +79,8 @@ DIVERGENCE_FACTOR = 10.0
 # kernel about 740 + 140 R per sample, general path about 1340 for 2 robots, dynamic plant
 # about 1900 + 25 R) and ru_maxrss of 7- and 1201-robot runs (210-400 per robot-sample),
 # rounded up; --out adds the figures' copies of the curves and a block of CSV rows.
-_PER_SAMPLE = {"kinematic": 1000, "dynamic": 2000}
-_PER_ROBOT_SAMPLE = {"kinematic": 420, "dynamic": 300}
+_PER_SAMPLE = {"kinematic": 1000, "dynamic": 2000, "mujoco": 2000}
+_PER_ROBOT_SAMPLE = {"kinematic": 420, "dynamic": 300, "mujoco": 300}
 _PER_ROBOT_SAMPLE_OUT = 120
 _FIXED = 2 << 20
 _PER_TRIAL_ROBOT_STEP_NOISE = 24  # pose noise drawn for a whole chunk: (n, chunk, robots, 3)

@@ -192,6 +192,10 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
         res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5))
         return fm, res.trial(0, fm.parent)
+    if sc.plant.model == "mujoco":
+        from .mujoco_plant import run_mujoco_scenario
+
+        return fm, run_mujoco_scenario(sc, fm, robust_setup(sc, fm), _initial(sc, fm, 5))
     res = simulate_formation(
         fm,
         duration=sc.duration + sc.settle,
@@ -235,6 +239,12 @@ def run_monte_carlo(sc, client=None):
     check_resources(sc)
     fm = scenario_formation(sc)
     mc = sc.monte_carlo
+    if sc.plant.model == "mujoco":
+        from .mujoco_plant import MujocoSetup, monte_carlo_mujoco
+
+        setup = MujocoSetup.from_setup(robust_setup(sc, fm), sc.plant.mujoco)
+        return monte_carlo_mujoco(setup, mc.trials, seed=mc.seed, chunk_size=mc.chunk_size,
+                                  initial=_initial(sc, fm, 5))
     return monte_carlo(robust_setup(sc, fm), mc.trials, seed=mc.seed, chunk_size=mc.chunk_size,
                        initial=_initial(sc, fm, 5), client=client)
 
@@ -273,6 +283,8 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
         "robots": robot_summaries(result),
         "diverged": False,
     }
+    if getattr(result, "collisions", None) is not None:  # the MuJoCo plant's bumper contacts
+        doc["collisions"] = result.collisions
     if mc is not None:
         doc["monte_carlo"] = mc.to_json()
     return doc
@@ -329,7 +341,7 @@ def _gains_key(sc, name: str) -> str:
 def _remedy(sc) -> str:
     """What to change when a run of ``sc`` diverged."""
     extra = ""
-    if sc.plant.model == "dynamic":
+    if sc.plant.model != "kinematic":
         extra = (", smaller plant.wheel_pi gains" if sc.plant.actuation == "wheel_pi"
                  else ", a lower plant.omega_bandwidth")
         extra += ", a shorter plant.delay" if sc.plant.delay else ""

@@ -80,7 +80,7 @@ _DEFAULT_DT = 0.01
 _FOLLOWER_FRAME_DT = 0.002
 #: Accepted values of ``[plant] model``, ``[plant] actuation``, ``[controller] variant``
 #: and ``[uncertainty] distribution``.
-PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
+PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic", "mujoco")
 ACTUATIONS: tuple[str, ...] = ("computed_torque", "wheel_pi")
 VARIANTS: tuple[str, ...] = ("pd", "pid")
 DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal")
@@ -546,6 +546,10 @@ class PlantSpec:
         in [0, inf) (``actuation = "wheel_pi"``).
     delay : float, default 0.0
         Actuation delay, s, in [0, inf); non-zero needs the dynamic plant.
+    mujoco : flatlab.mujoco_plant.MujocoOptions or None, default None
+        The ``[plant.mujoco]`` table of ``model = "mujoco"`` (the MuJoCo plant of
+        :mod:`flatlab.mujoco_plant`, driven like the dynamic plant); its defaults when
+        the table is left out.
 
     Raises
     ------
@@ -554,11 +558,12 @@ class PlantSpec:
         range.
     """
 
-    model: Literal["kinematic", "dynamic"] = "kinematic"
+    model: Literal["kinematic", "dynamic", "mujoco"] = "kinematic"
     actuation: Literal["computed_torque", "wheel_pi"] = "computed_torque"
     omega_bandwidth: float = 20.0
     wheel_pi: tuple[float, float] = (0.5, 5.0)
     delay: float = 0.0
+    mujoco: Any = None
 
     def __post_init__(self) -> None:
         _choice(self.model, "model", PLANT_MODELS)
@@ -572,6 +577,7 @@ class PlantSpec:
         object.__setattr__(self, "wheel_pi", pi)
         delay = _real(self.delay, "delay", lo=-1e-300, unit="s", interval="[0, inf)")
         object.__setattr__(self, "delay", max(delay, 0.0))
+        object.__setattr__(self, "mujoco", _mujoco_options(self.model, self.mujoco))
 
 
 @dataclass(frozen=True)
@@ -810,7 +816,7 @@ class Scenario:
             "monte_carlo": self.monte_carlo is not None,
             "controller.variant": self.controller.variant != "pd",
         }
-        if self.plant.model != "dynamic":
+        if self.plant.model == "kinematic":
             for key, used in dynamic_only.items():
                 if used:
                     _fail(key, 'needs the dynamic plant: set [plant] model = "dynamic" '
@@ -819,7 +825,9 @@ class Scenario:
         if 0 < self.plant.delay < dt / 2:
             _fail("plant.delay", f"must be 0 or at least dt/2 = {_fmt(dt / 2)} s "
                   "(delays are whole control periods of dt)")
-        if self.plant.model != "dynamic":
+        if self.plant.model == "mujoco":
+            _check_mujoco_step(self.plant.mujoco, dt)
+        if self.plant.model == "kinematic":
             defaults = PlantSpec()
             for key in ("actuation", "omega_bandwidth", "wheel_pi"):
                 if getattr(self.plant, key) != getattr(defaults, key):
@@ -907,7 +915,7 @@ class Scenario:
                       f"|s| = {fast:.3g} rad/s, |s| dt = {fast * dt:.3g}, growth factor "
                       f"{_growth(radius)} > 1 per step ({how}); accepted: dt < {bound:.3g} s for "
                       f"these gains, or slower gains")
-        if model == "dynamic" and self.plant.actuation == "computed_torque":
+        if model != "kinematic" and self.plant.actuation == "computed_torque":
             a = self.plant.omega_bandwidth * dt
             if first_order_radius(a, nd) > 1.0:
                 _fail("plant.omega_bandwidth",
@@ -1074,7 +1082,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         formation = _parse_simple(top.get("formation", {}), "formation", FormationSpec)
         controller = _parse_simple(top.get("controller", {}), "controller", ControllerSpec)
         robot = _parse_robot(top.get("robot", {}))
-        plant = _parse_simple(top.get("plant", {}), "plant", PlantSpec)
+        plant = _parse_plant(top.get("plant", {}))
         # The real robot is the nominal [robot] with what [true_robot] changes.
         true_robot = (_parse_robot(top["true_robot"], "true_robot", base=robot)
                       if "true_robot" in top else None)
@@ -1176,6 +1184,7 @@ _PLANT_KEYS: _Schema = {
     "omega_bandwidth": (False, "a number in (0, inf) rad/s"),
     "wheel_pi": (False, "[kp, ki], numbers in [0, inf)"),
     "delay": (False, "a number in [0, inf) s"),
+    "mujoco": (False, "the [plant.mujoco] table (model = 'mujoco' only)"),
 }
 _UNCERTAINTY_KEYS: _Schema = {
     **{k: (False, "a relative spread in [0, 1)") for k in ("r", "b", "d", "m", "I", "viscous",
@@ -1477,3 +1486,66 @@ def _check_acyclic(leader_name: str, followers: Sequence[FollowerSpec]) -> None:
                 f"must end at the leader robot {leader_name!r}",
             )
         done.update(chain)
+
+
+# --------------------------------------------------------------------------- [plant.mujoco]
+
+_MUJOCO_KEYS: _Schema = {
+    "timestep": (False, "MuJoCo's step, a number in (0, 0.01] s that divides dt"),
+    "friction": (False, "[sliding, torsional, rolling] wheel-ground friction"),
+    "caster": (False, "one of 'ball', 'slider'"),
+    "collisions": (False, "a boolean: robots push each other"),
+    "wheel_mass": (False, "mass of each wheel, a number in (0, inf) kg"),
+}
+
+
+def _parse_plant(data: Any) -> PlantSpec:
+    """The ``[plant]`` table, with its ``[plant.mujoco]`` sub-table."""
+    table = dict(_table(data, "plant", _PLANT_KEYS))
+    if "mujoco" in table:
+        if table.get("model") != "mujoco":
+            _fail("plant.mujoco", "applies only to the MuJoCo plant: set [plant] model = "
+                  "\"mujoco\" or remove the table")
+        table["mujoco"] = _parse_mujoco(table["mujoco"])
+    with _located(None, "plant"):
+        return PlantSpec(**table)
+
+
+def _parse_mujoco(data: Any):
+    """``[plant.mujoco]`` as :class:`flatlab.mujoco_plant.MujocoOptions` (errors name the key)."""
+    from .mujoco_plant import MujocoOptions
+
+    table = _table(data, "plant.mujoco", _MUJOCO_KEYS)
+    try:
+        return MujocoOptions(**table)
+    except ValueError as err:
+        key, _, message = str(err).partition(": ")
+        _fail(key, message)
+
+
+def _mujoco_options(model: str, options: Any):
+    """``PlantSpec.mujoco``: the options of the MuJoCo plant (defaults), ``None`` otherwise."""
+    if model != "mujoco":
+        if options is not None:
+            _fail("mujoco", 'applies only to the MuJoCo plant: set [plant] model = "mujoco"')
+        return None
+    from .mujoco_plant import MujocoOptions, MujocoUnavailable, require_mujoco
+
+    try:
+        require_mujoco()
+    except MujocoUnavailable as err:
+        _fail("model", f"'mujoco' {err}")
+    if options is None:
+        return MujocoOptions()
+    if not isinstance(options, MujocoOptions):
+        _fail("mujoco", f"must be a MujocoOptions, got {_describe(options)}")
+    return options
+
+
+def _check_mujoco_step(options, dt: float) -> None:
+    """MuJoCo's step must divide the control period ``dt``."""
+    n = dt / options.timestep
+    if options.timestep > dt or abs(n - round(n)) > 1e-6 * n:
+        _fail("plant.mujoco.timestep", f"must divide the control period dt = {_fmt(dt)} s into "
+              f"whole MuJoCo steps (accepted: dt / n for an integer n >= 1, e.g. "
+              f"{_fmt(dt / max(1, math.ceil(n)))} s), got {_fmt(options.timestep)}")
