@@ -180,6 +180,8 @@ MC_TRIALS = re.compile(r"^(trials\s*=\s*)\d+", re.MULTILINE)
 @pytest.mark.parametrize("path", ALL_EXAMPLES, ids=[p.stem for p in ALL_EXAMPLES])
 def test_every_example_runs(capsys, tmp_path, path):
     text = path.read_text()
+    if 'model = "mujoco"' in text:
+        pytest.importorskip("mujoco", reason="the MuJoCo example needs 'flatlab[mujoco]'")
     if MC_TRIALS.search(text):  # a Monte Carlo example: the same file with a few trials
         path = tmp_path / path.name
         path.write_text(MC_TRIALS.sub(r"\g<1>4", text))
