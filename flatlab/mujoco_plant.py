@@ -61,6 +61,7 @@ __all__ = [
     "robot_mjcf",
     "robot_inertia",
     "open_loop",
+    "wheel_slip",
     "MujocoFormationResult",
     "run_mujoco_scenario",
     "monte_carlo_mujoco",
@@ -667,8 +668,8 @@ class MujocoPlant:
         -------
         state : MujocoPlant
         tau_f : ndarray, shape (trials, robots, 2)
-            Mean hinge friction torque (damping plus dry friction) over the period,
-            opposing the wheel speeds, N m.
+            Hinge friction torque (damping plus dry friction) of the period's last MuJoCo
+            step, opposing the wheel speeds, N m.
         """
         mj, m, d = self.mujoco, self.model, self.data
         d.ctrl[:] = np.asarray(tau, dtype=float).reshape(-1)
@@ -679,14 +680,9 @@ class MujocoPlant:
             m.opt.timestep = h / n
         tau_f = np.zeros(self.shape + (2,))
         with self._quiet():
-            if self._friction:
-                acc = np.zeros(self._wheel_dofs.shape)
-                for _ in range(n):
-                    mj.mj_step(m, d)
-                    acc += self._hinge_friction()
-                tau_f = (acc / n).reshape(self.shape + (2,))
-            else:
-                mj.mj_step(m, d, nstep=n)
+            mj.mj_step(m, d, nstep=n)
+        if self._friction:  # read once per period: reading MuJoCo's constraints is not cheap
+            tau_f = self._hinge_friction().reshape(self.shape + (2,))
         if stretch:
             m.opt.timestep = ts
         self._check()
@@ -824,7 +820,8 @@ def open_loop(
     start=(0.0, 0.0, 0.0),
     options: MujocoOptions | None = None,
     plant: str = "mujoco",
-) -> np.ndarray:
+    wheels: bool = False,
+):
     """Drive one robot with a torque sequence, open loop, on MuJoCo or flatlab's model.
 
     Both plants get the same held torques, control period and start, so their
@@ -842,11 +839,15 @@ def open_loop(
     options : MujocoOptions, optional
     plant : {"mujoco", "dynamic"}
         The plant driven.
+    wheels : bool
+        Also return the wheel rates.
 
     Returns
     -------
-    ndarray, shape (n + 1, 5)
+    states : ndarray, shape (n + 1, 5)
         ``[x, y, theta, v, omega]`` at the start and after each period.
+    wheel_rates : ndarray, shape (n + 1, 2)
+        Right and left wheel rates, rad/s (only with ``wheels=True``).
     """
     from .engine import SAMPLED_PLANTS
 
@@ -861,10 +862,35 @@ def open_loop(
     x0[0, 0, :3] = start
     state = body.start(x0)
     out = [body.pose(state)[0, 0].copy()]
+    rates = [body.wheel_rates(state)[0, 0].copy()]
     for k in range(len(tau)):
         state, _ = body.step(state, tau[k].reshape(1, 1, 2), dt)
         out.append(body.pose(state)[0, 0].copy())
-    return np.array(out)
+        rates.append(body.wheel_rates(state)[0, 0].copy())
+    return (np.array(out), np.array(rates)) if wheels else np.array(out)
+
+
+def wheel_slip(states: np.ndarray, wheel_rates: np.ndarray, params: RobotParams) -> np.ndarray:
+    """Longitudinal slip of each wheel: rim speed minus ground speed of its hub, m/s.
+
+    ``r w - (v +- b omega)`` (right +, left -): zero for a wheel that rolls without
+    slipping (flatlab's model, by construction), positive for a wheel that spins.
+
+    Parameters
+    ----------
+    states : ndarray, shape (..., 5)
+        ``[x, y, theta, v, omega]``.
+    wheel_rates : ndarray, shape (..., 2)
+    params : RobotParams
+        The robot's true ``r`` and ``b``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    v, om = states[..., 3], states[..., 4]
+    hub = np.stack([v + params.b * om, v - params.b * om], -1)
+    return params.r * wheel_rates - hub
 
 
 # --- scenario runs --------------------------------------------------------------------------

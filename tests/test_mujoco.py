@@ -164,7 +164,7 @@ def test_hinge_friction_is_reported_as_the_torque_that_acted():
     np.testing.assert_allclose(w0, 0.2 / p.r, rtol=1e-6)
     state, tau_f = plant.step(state, np.zeros((1, 1, 2)), 0.01)
     w1 = plant.wheel_rates(state)
-    np.testing.assert_allclose(tau_f, 0.01 * 0.5 * (w0 + w1), rtol=0.01)
+    np.testing.assert_allclose(tau_f, 0.01 * w1, rtol=1e-3)  # at the end of the period
     assert np.all(w1 < w0)
 
 
