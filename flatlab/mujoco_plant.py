@@ -58,6 +58,7 @@ __all__ = [
     "MujocoUnavailable",
     "require_mujoco",
     "traction_torque",
+    "slip_torque",
     "robot_mjcf",
     "robot_inertia",
     "open_loop",
@@ -65,6 +66,7 @@ __all__ = [
     "MujocoFormationResult",
     "run_mujoco_scenario",
     "monte_carlo_mujoco",
+    "on_both_plants",
 ]
 
 #: Accepted values of ``MujocoOptions.caster``.
@@ -324,18 +326,23 @@ def _robot_xml(k: int, p: dict, radii, opt: MujocoOptions, pose, name: str) -> s
     return "\n".join(parts)
 
 
-def traction_torque(params, options: MujocoOptions | None = None) -> np.ndarray:
-    """Wheel torque at which a wheel of a robot standing still starts to slip, N m.
+def traction_torque(params, options: MujocoOptions | None = None, accel=0.0) -> np.ndarray:
+    """Wheel torque above which a wheel slips, N m: ``mu N r`` with the wheel's normal load.
 
-    ``mu * N * r`` with the sliding friction ``mu`` and the wheel's static normal load
-    ``N``: the wheels and the caster share the weight ``m g`` so that the centre of mass
-    (``d`` ahead of the axle) is balanced, the caster at ``x_c`` (see the module
-    docstring) carrying ``m g d / x_c``.
+    The wheels (at the axle) and the caster (at ``x_c = max(b, d + b/2)`` ahead of it)
+    share the weight so that the centre of mass, ``d`` ahead of the axle at axle height
+    ``h = r``, is balanced; accelerating at ``accel`` moves ``m accel h / x_c`` of load from
+    the caster onto the wheels::
+
+        N_wheels = m (g (x_c - d) + accel h) / x_c,   per wheel N_wheels / 2.
 
     Parameters
     ----------
     params : RobotParams or ParamArrays
     options : MujocoOptions, optional
+        The sliding friction ``mu`` is ``options.friction[0]``.
+    accel : float or ndarray
+        Forward acceleration, m/s^2 (0: standing still).
 
     Returns
     -------
@@ -345,7 +352,33 @@ def traction_torque(params, options: MujocoOptions | None = None) -> np.ndarray:
     opt = MujocoOptions() if options is None else options
     m, d, b, r = (np.asarray(getattr(params, k), dtype=float) for k in ("m", "d", "b", "r"))
     xc = np.maximum(b, d + 0.5 * b)
-    return opt.friction[0] * 9.81 * m * (1.0 - d / xc) / 2.0 * r
+    load = m * (9.81 * (xc - d) + np.asarray(accel, dtype=float) * r) / xc
+    return opt.friction[0] * load / 2.0 * r
+
+
+def slip_torque(params, options: MujocoOptions | None = None) -> np.ndarray:
+    """Equal torque on both wheels at which a robot starting from rest slips, N m.
+
+    The torque accelerates the robot at ``a = 2 tau / (r m)`` (massless wheels), which
+    loads the wheels (:func:`traction_torque`); solving ``tau = traction_torque(accel=a)``
+    gives ``tau* = traction_torque(accel=0) / (1 - mu h / x_c)`` with ``h = r`` (infinite:
+    the wheels never slip, when ``mu h >= x_c``).
+
+    Parameters
+    ----------
+    params : RobotParams or ParamArrays
+    options : MujocoOptions, optional
+
+    Returns
+    -------
+    ndarray
+    """
+    opt = MujocoOptions() if options is None else options
+    d, b, r = (np.asarray(getattr(params, k), dtype=float) for k in ("d", "b", "r"))
+    xc = np.maximum(b, d + 0.5 * b)
+    gain = 1.0 - opt.friction[0] * r / xc
+    with np.errstate(divide="ignore"):
+        return np.where(gain > 0, traction_torque(params, opt) / np.maximum(gain, 1e-300), np.inf)
 
 
 def _param_dict(true, index) -> dict:
@@ -977,3 +1010,51 @@ def monte_carlo_mujoco(
     ]
     metrics = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
     return MonteCarloResult(setup.formation.names, int(seed), metrics)
+
+
+def on_both_plants(
+    setup: RobustSetup,
+    options: MujocoOptions | None = None,
+    trials=1,
+    *,
+    seed: int = 0,
+    initial=None,
+    record: bool = True,
+    monte_carlo: bool = False,
+):
+    """The same setup (robots, errors, noise, controller) on flatlab's dynamic plant and MuJoCo.
+
+    Parameters
+    ----------
+    setup : RobustSetup
+    options : MujocoOptions, optional
+    trials : int or sequence of int
+        For :func:`~flatlab.robust.simulate_robust`, or the count of a sweep.
+    seed : int
+    initial : array_like, optional
+    record : bool
+        Keep the histories (single runs).
+    monte_carlo : bool
+        Run sweeps (:func:`flatlab.robust.monte_carlo`, :func:`monte_carlo_mujoco`)
+        of ``trials`` trials instead.
+
+    Returns
+    -------
+    dict
+        ``{"dynamic": result, "mujoco": result}`` (:class:`~flatlab.robust.RobustResult`
+        or :class:`~flatlab.robust.MonteCarloResult`).
+    """
+    from .robust import monte_carlo as mc_dynamic
+
+    ms = MujocoSetup.from_setup(setup, options)
+    if monte_carlo:
+        return {
+            "dynamic": mc_dynamic(setup, trials, seed=seed, initial=initial),
+            "mujoco": monte_carlo_mujoco(ms, trials, seed=seed, initial=initial),
+        }
+    return {
+        "dynamic": simulate_robust(setup, trials, seed=seed, initial=initial, record=record),
+        "mujoco": simulate_robust(
+            ms, trials, seed=seed, initial=initial, record=record, plant="mujoco"
+        ),
+    }

@@ -221,6 +221,19 @@ def test_torque_beyond_traction_is_an_instability_error_not_garbage():
         run_scenario(sc)
 
 
+def test_slip_starts_where_the_load_transfer_predicts():
+    """Equal torques from rest: the wheels grip below slip_torque and spin above it."""
+    needs_mujoco()
+    from flatlab.mujoco_plant import open_loop, slip_torque, wheel_slip
+
+    p = RobotParams()
+    limit = float(slip_torque(p))
+    assert limit == pytest.approx(traction_torque(p) / (1 - 0.05 / 0.15))
+    for factor, spins in ((0.9, False), (1.1, True)):
+        x, w = open_loop(p, np.full((20, 2), factor * limit), 0.01, wheels=True)
+        assert bool(np.abs(wheel_slip(x, w, p)).max() > 0.1) == spins, factor
+
+
 def test_traction_torque_of_the_default_robot():
     # wheels carry m g (1 - d / x_c) with the caster at x_c = max(b, d + b/2) = 0.15 m
     assert traction_torque(RobotParams()) == pytest.approx(1.0 * 9.81 * 10 * (2 / 3) / 2 * 0.05)
