@@ -634,6 +634,7 @@ class MujocoPlant:
             np.stack([flat[:, 3] + b * flat[:, 4], flat[:, 3] - b * flat[:, 4]], -1) / rw
         )
         self.data.time = 0.0
+        self._t = 0.0  # control time (MuJoCo resets its own clock when it finds a bad state)
         mj.mj_forward(m, self.data)
         self.theta = flat[:, 2].reshape(self.shape).copy()
         self._bumper = _layout_bumper(self)
@@ -718,6 +719,7 @@ class MujocoPlant:
             tau_f = self._hinge_friction().reshape(self.shape + (2,))
         if stretch:
             m.opt.timestep = ts
+        self._t += h
         self._check()
         x = self.pose(self)
         self.theta = x[..., 2]
@@ -748,11 +750,11 @@ class MujocoPlant:
         if any(w[int(k)].number for k in bad) or not np.all(np.isfinite(self.data.qpos)):
             grip = float(np.min(traction_torque(self.true, self.options)))
             raise FloatingPointError(
-                f"MuJoCo found the simulation unstable at t = {self.data.time:.4g} s (non-finite "
-                f"or huge accelerations): wheels driven beyond their grip spin and the encoders "
-                f"then misreport v and omega; limit robot.torque_max below the traction torque "
-                f"of about {grip:.3g} N m per wheel, or use a smaller plant.mujoco.timestep "
-                f"(now {self.options.timestep:g} s)"
+                f"MuJoCo found the simulation unstable by t = {getattr(self, '_t', 0.0):.4g} s "
+                "(non-finite or huge accelerations): wheels driven beyond their grip spin and "
+                "the encoders then misreport v and omega; limit robot.torque_max below the "
+                f"traction torque of about {grip:.3g} N m per wheel, or use a smaller "
+                f"plant.mujoco.timestep (now {self.options.timestep:g} s)"
             )
 
     def _hinge_friction(self) -> np.ndarray:
