@@ -16,15 +16,24 @@ The robot (body frame: origin at the axle midpoint at axle height, x forward, z 
   (:func:`robot_inertia` checks it on the compiled model); its geometry is a round
   bumper (a vertical cylinder around the wheels), which touches other robots only with
   ``collisions = True``;
-- **wheels**: cylinders of radius ``r`` (per wheel, radius errors included) at
-  ``y = -b`` (right) and ``y = +b`` (left) on hinges about the body's y axis
-  (positive = rolling forward), mass ``wheel_mass`` each; the hinges carry flatlab's
+- **wheels**: of radius ``r`` (per wheel, radius errors included) at ``y = -b`` (right)
+  and ``y = +b`` (left) on hinges about the body's y axis (positive = rolling forward),
+  mass ``wheel_mass`` each, with the inertia of a disc of width ``0.4 r``; the tyre's
+  contact geometry is a sphere of the wheel's radius (a rounded tread touching the ground
+  in one point; a flat cylinder would scrub across its width in every turn and resist
+  it), with the ``friction`` of the options; the hinges carry flatlab's
   wheel friction: ``viscous`` as joint damping, ``coulomb`` as MuJoCo's dry joint
   friction (``frictionloss``);
 - **caster**: ahead of the centre of mass (so the robot stands on three points), either
   a ``"ball"`` (a small sphere on a ball joint that rolls in every direction, with the
   ground's contact friction) or a ``"slider"`` (a frictionless sphere fixed to the chassis);
 - **motors**: one torque actuator per wheel, ``ctrlrange = +-torque_max``.
+
+MuJoCo runs with the implicit-fast integrator and elliptic friction cones (``impratio =
+10``, which keeps gripping tyres from creeping). A wheel pushed beyond its grip
+(:func:`traction_torque`, :func:`slip_torque`) spins; the encoders then report speeds the
+robot does not have, and a run that MuJoCo finds unstable raises ``FloatingPointError``
+(a diverged run for ``flatlab simulate``).
 
 Everything of flatlab's torque model is there except what contact adds: the wheels' own
 spin inertia (``m_w r^2 / 2`` each; flatlab's wheels are massless), the caster, and the
