@@ -1534,7 +1534,7 @@ def _mujoco_options(model: str, options: Any):
     try:
         require_mujoco()
     except MujocoUnavailable as err:
-        _fail("model", f"'mujoco' {err}")
+        _fail("model", f"'mujoco': {err}")
     if options is None:
         return MujocoOptions()
     if not isinstance(options, MujocoOptions):
