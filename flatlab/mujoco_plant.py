@@ -90,7 +90,15 @@ _EXTRA_HINT = (
 
 
 class MujocoUnavailable(ImportError):
-    """MuJoCo is not installed; the message names the extra that installs it."""
+    """MuJoCo is not installed; the message names the extra that installs it.
+
+    Parameters
+    ----------
+    *args
+        As for :class:`ImportError`; in flatlab one argument, the message.
+    **kwargs
+        As for :class:`ImportError` (none are used).
+    """
 
 
 def require_mujoco():
@@ -199,8 +207,12 @@ class MujocoSetup(RobustSetup):
 
     Parameters
     ----------
+    formation, nominal, true, uncertainty, pose_noise, delay, actuation
+        As in :class:`~flatlab.robust.RobustSetup`.
+    omega_bandwidth, wheel_pi, integral, config, dt, duration, tolerance
+        As in :class:`~flatlab.robust.RobustSetup`.
     mujoco : MujocoOptions
-        How the robots are modelled (the other fields as in ``RobustSetup``).
+        How the robots are modelled.
     on_plant : callable, optional
         Called with each :class:`MujocoPlant` built from this setup (to read its
         collision counts after a run).
@@ -946,6 +958,10 @@ class MujocoFormationResult(FormationResult):
 
     Attributes
     ----------
+    t, state, inputs, reference, error, wheel_speeds, guarded, clipped, torques
+        As in :class:`~flatlab.simulate.FormationResult`.
+    names, parent, distance_error, bearing_error
+        As in :class:`~flatlab.simulate.FormationResult`.
     collisions : dict or None
         :meth:`MujocoPlant.collision_summary` of the run (the JSON's ``"collisions"``).
     """
