@@ -349,3 +349,26 @@ def test_bad_option_from_the_cli_is_one_line_and_exit_2(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"{path}: plant.mujoco.timestep: " in lines[0]
     assert proc.stdout == ""
+
+
+def test_wheels_spinning_from_the_cli_is_one_line_naming_torque_max(tmp_path):
+    """The paper's example without its torque limit: a clean diverged run, MuJoCo kept quiet."""
+    needs_mujoco()
+    path = tmp_path / "spin.toml"
+    path.write_text(
+        "\n".join(
+            line for line in EXAMPLE.read_text().splitlines() if not line.startswith("torque_max")
+        )
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "flatlab.cli", "simulate", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr  # MuJoCo's own warning is not printed
+    assert "diverged" in lines[0] and "robot.torque_max" in lines[0]
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # nor logged to a file
