@@ -400,6 +400,7 @@ def simulate_robust(
     record: bool = True,
     law: TrackingLaw | None = None,
     plant: str = "dynamic",
+    follower_law=None,
 ) -> RobustResult:
     """Simulate ``trials`` perturbed copies of the formation under sampled-data control.
 
@@ -426,6 +427,8 @@ def simulate_robust(
         A registered sampled-data plant (:func:`flatlab.engine.plant_names`):
         ``"dynamic"`` (:class:`DynamicPlant`, the default) or one added with
         :func:`flatlab.engine.register_plant`.
+    follower_law : callable, optional
+        The followers' formation law (:func:`flatlab.simulate.formation_stage`).
 
     Returns
     -------
@@ -457,7 +460,8 @@ def simulate_robust(
     true = setup.true_params.perturbed({k: v.mean(-1) if k == "r" else v
                                         for k, v in rel.items()}, (B, R))
     r_wheels = setup.true_params.r * (1.0 + rel["r"])  # (B, R, 2)
-    stage = formation_stage(fm, Plant("dynamic", nominal), setup.config, fm.rho0, fm.rho1, law)
+    stage = formation_stage(fm, Plant("dynamic", nominal), setup.config, fm.rho0, fm.rho1, law,
+                            follower_law)
     x0 = np.broadcast_to(formation_initial_state(fm, initial, 5), (B, R, 5)).copy()
     body = SAMPLED_PLANTS[plant].from_setup(setup, true, r_wheels)
     state = body.start(x0)
@@ -943,8 +947,10 @@ class MonteCarloResult:
                 "fraction_kept_formation": self.fraction_kept(), "robots": robots}
 
 
-def _chunk_metrics(setup: RobustSetup, trials: np.ndarray, seed: int, initial=None):
-    return simulate_robust(setup, trials, seed=seed, initial=initial, record=False).metrics
+def _chunk_metrics(setup: RobustSetup, trials: np.ndarray, seed: int, initial=None, law=None,
+                   follower_law=None):
+    return simulate_robust(setup, trials, seed=seed, initial=initial, record=False, law=law,
+                           follower_law=follower_law).metrics
 
 
 def monte_carlo(
@@ -955,6 +961,8 @@ def monte_carlo(
     chunk_size: int = 500,
     initial=None,
     client=None,
+    law=None,
+    follower_law=None,
 ) -> MonteCarloResult:
     """Run ``trials`` perturbed trials in chunks, locally or on a Dask cluster.
 
@@ -972,6 +980,8 @@ def monte_carlo(
     client : dask.distributed.Client, optional
         Run the chunks on this cluster (``pip install flatlab[dask]``); the
         result is identical to the local run with the same seed.
+    law, follower_law : optional
+        As :func:`simulate_robust`.
 
     Returns
     -------
@@ -984,11 +994,11 @@ def monte_carlo(
     check_finite("seed", seed)
     chunks = [np.arange(s, min(s + chunk_size, trials)) for s in range(0, trials, chunk_size)]
     if client is None:
-        parts = [_chunk_metrics(setup, c, seed, initial) for c in chunks]
+        parts = [_chunk_metrics(setup, c, seed, initial, law, follower_law) for c in chunks]
     else:
         n = len(chunks)
         futures = client.map(_chunk_metrics, [setup] * n, chunks, [seed] * n, [initial] * n,
-                             pure=False)
+                             [law] * n, [follower_law] * n, pure=False)
         parts = client.gather(futures)
     metrics = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
     return MonteCarloResult(setup.formation.names, int(seed), metrics)

@@ -146,6 +146,24 @@ def _config(sc) -> ControllerConfig:
     )
 
 
+def _laws(sc, fm: Formation) -> dict:
+    """``law=`` / ``follower_law=`` keywords of the scenario's laws; none for the defaults.
+
+    The defaults (``law = "flatness"`` without gains, ``follower_law = "slot"``) pass
+    nothing, so the simulators run exactly as without these keys (fused kernel included).
+    """
+    from .laws import scenario_follower_law, scenario_law
+
+    kw = {}
+    law = scenario_law(sc, fm, _config(sc))
+    if law is not None:
+        kw["law"] = law
+    follower = scenario_follower_law(sc, fm, _config(sc))
+    if follower is not None:
+        kw["follower_law"] = follower
+    return kw
+
+
 def _initial(sc, fm: Formation, n_states: int = 4) -> np.ndarray:
     x0 = formation_initial_state(fm, None, n_states)
     given = {sc.leader.name: sc.leader.initial} | {f.name: f.initial for f in sc.followers}
@@ -190,7 +208,8 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         from .robust import simulate_robust
 
         seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
-        res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5))
+        res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5),
+                              **_laws(sc, fm))
         return fm, res.trial(0, fm.parent)
     res = simulate_formation(
         fm,
@@ -199,6 +218,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         initial=_initial(sc, fm),
         plant=Plant("kinematic", sc.robot),
         config=_config(sc),
+        **_laws(sc, fm),
     )
     return fm, res
 
@@ -236,7 +256,7 @@ def run_monte_carlo(sc, client=None):
     fm = scenario_formation(sc)
     mc = sc.monte_carlo
     return monte_carlo(robust_setup(sc, fm), mc.trials, seed=mc.seed, chunk_size=mc.chunk_size,
-                       initial=_initial(sc, fm, 5), client=client)
+                       initial=_initial(sc, fm, 5), client=client, **_laws(sc, fm))
 
 
 def summary(sc, result: FormationResult, mc=None) -> dict:

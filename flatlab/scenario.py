@@ -50,6 +50,8 @@ from typing import Any, Literal, NoReturn
 
 from flatlab.params import RobotParams
 
+from .laws import FOLLOWER_LAWS
+
 __all__ = [
     "ScenarioError",
     "GainSpec",
@@ -459,14 +461,20 @@ class FormationSpec:
     reference : {"planned", "measured"}, default "planned"
         Whether follower references are built from the planned flat trajectory
         of the robot they follow, or from its measured (simulated) state.
+    follower_law : {"slot", "desai"}, default "slot"
+        ``"slot"``: each follower tracks its slot reference with the tracking law;
+        ``"desai"``: Desai, Ostrowski and Kumar's l-psi controller on the measured
+        separation and bearing to the parent (:class:`flatlab.laws.DesaiLaw`).
     """
 
     bearing_frame: Literal["leader", "follower"] = "leader"
     reference: Literal["planned", "measured"] = "planned"
+    follower_law: str = "slot"
 
     def __post_init__(self) -> None:
         _choice(self.bearing_frame, "bearing_frame", BEARING_FRAMES)
         _choice(self.reference, "reference", REFERENCES)
+        _choice(self.follower_law, "follower_law", FOLLOWER_LAWS)
 
 
 @dataclass(frozen=True)
@@ -491,6 +499,13 @@ class ControllerSpec:
         Used only by ``variant = "pid"``.
     integral_limit : float, default 2.0
         Clamp of each integrator state, m s, in (0, inf]; ``"pid"`` only.
+    law : str, default "flatness"
+        The tracking law of every robot, a name of :func:`flatlab.engine.law_names`
+        (``"flatness"``, ``"kanayama"``, ``"linearized"``, ``"dfl_qp"``).
+    law_options : mapping, default {}
+        The law's gains (``[controller.NAME]``, :func:`flatlab.laws.law_options`).
+    desai_options : mapping, default {}
+        The gains of ``follower_law = "desai"`` (``[controller.desai]``).
 
     Raises
     ------
@@ -505,6 +520,9 @@ class ControllerSpec:
     variant: Literal["pd", "pid"] = "pd"
     integral: tuple[float, float] = (1.0, 1.0)
     integral_limit: float = 2.0
+    law: str = "flatness"
+    law_options: Mapping[str, float] = field(default_factory=dict)
+    desai_options: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "v_floor", _real(self.v_floor, "v_floor", lo=0.0, unit="m/s"))
@@ -519,6 +537,7 @@ class ControllerSpec:
         object.__setattr__(self, "integral", ki)
         lim = _real(self.integral_limit, "integral_limit", lo=0.0, hi_closed=True, unit="m s")
         object.__setattr__(self, "integral_limit", lim)
+        _check_law_options(self)
 
 
 @dataclass(frozen=True)
@@ -795,6 +814,7 @@ class Scenario:
         settle = _real(self.settle, "settle", lo=-1e-300, unit="s", interval="[0, inf)")
         object.__setattr__(self, "settle", max(settle, 0.0))
         self._validate_robustness()
+        _validate_laws(self)
         self._validate_limits()
         if self.name is not None and not isinstance(self.name, str):
             _fail("name", f"must be a string, got {_describe(self.name)}")
@@ -1072,7 +1092,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         leader = _parse_leader(top["leader"], top.get("duration"))
         followers = _parse_followers(top.get("followers", []), leader.name)
         formation = _parse_simple(top.get("formation", {}), "formation", FormationSpec)
-        controller = _parse_simple(top.get("controller", {}), "controller", ControllerSpec)
+        controller = _parse_controller(top.get("controller", {}))
         robot = _parse_robot(top.get("robot", {}))
         plant = _parse_simple(top.get("plant", {}), "plant", PlantSpec)
         # The real robot is the nominal [robot] with what [true_robot] changes.
@@ -1161,6 +1181,7 @@ _GAINS_KEYS: _Schema = {
 _FORMATION_KEYS: _Schema = {
     "bearing_frame": (False, f"one of {', '.join(map(repr, BEARING_FRAMES))}"),
     "reference": (False, f"one of {', '.join(map(repr, REFERENCES))}"),
+    "follower_law": (False, f"one of {', '.join(map(repr, FOLLOWER_LAWS))}"),
 }
 _CONTROLLER_KEYS: _Schema = {
     "v_floor": (False, "a number in (0, inf) m/s"),
@@ -1169,6 +1190,9 @@ _CONTROLLER_KEYS: _Schema = {
     "variant": (False, f"one of {', '.join(map(repr, VARIANTS))}"),
     "integral": (False, "[ki_x, ki_y], numbers in (0, inf) 1/s^3"),
     "integral_limit": (False, "a number in (0, inf] m s"),
+    "law": (False, "the tracking law, one of 'flatness', 'kanayama', 'linearized', 'dfl_qp'"),
+    **{name: (False, f"the [controller.{name}] table of that law's gains")
+       for name in ("kanayama", "linearized", "dfl_qp", "desai")},
 }
 _PLANT_KEYS: _Schema = {
     "model": (False, f"one of {', '.join(map(repr, PLANT_MODELS))}"),
@@ -1477,3 +1501,79 @@ def _check_acyclic(leader_name: str, followers: Sequence[FollowerSpec]) -> None:
                 f"must end at the leader robot {leader_name!r}",
             )
         done.update(chain)
+
+
+# --------------------------------------------------------------------------- tracking laws
+
+
+def _law_tables() -> tuple[str, ...]:
+    """Names a ``[controller.NAME]`` gains table may have: the registered laws and desai."""
+    from .engine import law_names
+
+    return (*law_names(), "desai")
+
+
+def _parse_controller(data: Any) -> ControllerSpec:
+    """``[controller]`` with the gains tables ``[controller.NAME]`` of its laws."""
+    if not isinstance(data, Mapping):
+        return _parse_simple(data, "controller", ControllerSpec)
+    names = _law_tables()
+    for key, value in data.items():
+        if key in names and not isinstance(value, Mapping):
+            _fail(f"controller.{key}", f"must be a table ([controller.{key}]) of the law's "
+                  f"gains, got {_describe(value)}")
+    tables = {k: v for k, v in data.items() if k in names}
+    rest = {k: v for k, v in data.items() if k not in tables}
+    spec = _parse_simple(rest, "controller", ControllerSpec)
+    for key in tables:
+        if key not in ("desai", spec.law):
+            _fail(f"controller.{key}", f"gains of law {key!r}, but controller.law is "
+                  f"{spec.law!r}: set law = {key!r} or remove the table")
+    with _located(None, "controller"):
+        return replace(spec, law_options=dict(tables.get(spec.law, {})),
+                       desai_options=dict(tables.get("desai", {})))
+
+
+def _check_law_options(spec: ControllerSpec) -> None:
+    """``controller.law`` is registered and takes the gains given (``controller.NAME.KEY``)."""
+    from .engine import LAWS, law_names
+    from .laws import DesaiLaw, LawOptionError, _read_options
+
+    _choice(spec.law, "law", law_names())
+    for label, opts, cls in ((spec.law, spec.law_options, LAWS[spec.law]),
+                             ("desai", spec.desai_options, DesaiLaw)):
+        if not isinstance(opts, Mapping):
+            _fail(label, f"must be a table of the law's gains, got {_describe(opts)}")
+        if not opts:
+            continue
+        accepted = getattr(cls, "OPTIONS", None)
+        if not accepted:
+            _fail(label, f"law {label!r} takes no gains table (remove [controller.{label}])")
+        try:
+            clean = _read_options(label, opts, accepted)
+        except LawOptionError as err:
+            _fail(f"{label}.{err.key}", err.message)
+        object.__setattr__(spec, "law_options" if label == spec.law else "desai_options",
+                           clean)
+
+
+#: Laws whose input is the flat-space ``delta``, to which ``variant = "pid"`` adds its term.
+_FLAT_SPACE_LAWS = ("flatness", "dfl_qp")
+
+
+def _validate_laws(sc: Scenario) -> None:
+    """The tracking and follower laws fit the rest of the scenario."""
+    c, f = sc.controller, sc.formation
+    if c.variant == "pid" and c.law in ("kanayama", "linearized"):
+        _fail("controller.variant", f"'pid' adds integral action to the flat-space input: "
+              f"it needs law = 'flatness' or 'dfl_qp', got law = {c.law!r}")
+    if f.bearing_frame == "follower" and sc.plant.model == "kinematic" and c.law != "flatness":
+        _fail("controller.law", "bearing_frame = 'follower' on the kinematic plant runs the "
+              "complete follower-frame flatness law only: use law = 'flatness', "
+              "bearing_frame = 'leader' or the dynamic plant")
+    if f.follower_law == "desai" and f.bearing_frame != "leader":
+        _fail("formation.follower_law", "'desai' measures the bearing in the parent's frame: "
+              "it needs bearing_frame = 'leader'")
+    if c.desai_options and f.follower_law != "desai":
+        _fail("controller.desai", "gains of follower_law 'desai', but formation.follower_law "
+              f"is {f.follower_law!r}: set it to 'desai' or remove the table")

@@ -535,7 +535,8 @@ class FormationResult(TrackingResult):
     bearing_error: np.ndarray | None = None
 
 
-def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1, law=None):
+def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1, law=None,
+                    follower_law=None):
     """The closed-loop law of a formation as ``stage(planned, theta_dd, x, extra, direction)``.
 
     ``stage`` returns ``(refs, inputs, guarded, clipped)``.
@@ -554,6 +555,11 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     law : flatlab.engine.TrackingLaw, optional
         The law applied to every level; default the flatness law with ``rho0``,
         ``rho1`` and ``config`` (:class:`flatlab.engine.FlatnessLaw`).
+    follower_law : callable, optional
+        A formation law for the followers, ``follower_law(x_i, x_parent, u_parent, level)
+        -> (inputs, guarded, clipped)`` on their own and their parents' measured states
+        and the parents' inputs (:class:`flatlab.laws.DesaiLaw`); the leader keeps
+        ``law``. Default: every follower tracks its slot reference with ``law``.
 
     Returns
     -------
@@ -605,8 +611,12 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
                 refs[..., level, 0, :] = src[..., 0, :] - dist[level, None] * cs
                 refs[..., level, 1, :] = src[..., 1, :] - dist[level, None] * sn
             sig = None if direction is None else np.broadcast_to(direction, shape)[..., level]
-            u, g, cl = law(x[..., level, :], refs[..., level, :, :], level, sig,
-                           None if extra is None else extra[..., level, :])
+            if k > 0 and follower_law is not None:
+                u, g, cl = follower_law(x[..., level, :], x[..., par[level], :],
+                                        inputs[..., par[level], :], level)
+            else:
+                u, g, cl = law(x[..., level, :], refs[..., level, :, :], level, sig,
+                               None if extra is None else extra[..., level, :])
             inputs[..., level, :], guarded[..., level], clipped[..., level] = u, g, cl
         return refs, inputs, guarded, clipped
 
@@ -622,6 +632,7 @@ def simulate_formation(
     plant: Plant | str = "kinematic",
     config: ControllerConfig | None = None,
     law: TrackingLaw | None = None,
+    follower_law=None,
 ) -> FormationResult:
     """Simulate a whole formation, optionally many trials at once.
 
@@ -645,6 +656,8 @@ def simulate_formation(
         The tracking law of every robot (:func:`flatlab.engine.make_law`); default the
         flatness law with the formation's gains (then the fused kernel is used where
         it applies).
+    follower_law : callable, optional
+        The followers' formation law (:func:`formation_stage`); default: slot tracking.
 
     Returns
     -------
@@ -657,9 +670,10 @@ def simulate_formation(
     if dt is None:
         dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
-    flat_law = law is None  # the formation's own flatness law: the fused kernel may run it
+    # the formation's own flatness law: the fused kernel may run it
+    flat_law = law is None and follower_law is None
     if formation.bearing_frame == "follower" and formation.follower_frame_law == "complete":
-        if law is not None and not isinstance(law, FlatnessLaw):
+        if (law is not None and not isinstance(law, FlatnessLaw)) or follower_law is not None:
             raise ValueError("bearing_frame = 'follower' with the complete law runs the "
                              "flatness law only; use follower_frame_law = 'frozen'")
         return _simulate_follower_frame(formation, t, initial, plant, config)
@@ -667,7 +681,7 @@ def simulate_formation(
     nb = x0.ndim - 2  # batch dims
     rho0 = formation.rho0
     rho1 = formation.rho1
-    stage = formation_stage(formation, plant, config, rho0, rho1, law)
+    stage = formation_stage(formation, plant, config, rho0, rho1, law, follower_law)
     planned_frame = formation.reference == "planned" and formation.bearing_frame == "leader"
     fused = planned_frame and flat_law and _use_fused(plant, config)
     # The fused kernel builds its references itself: the jets are needed on the samples only.
@@ -688,7 +702,7 @@ def simulate_formation(
     if fused:
         X, recorded = _fused_formation(formation, x0, t, config, sigma)
     else:
-        if planned_frame:
+        if planned_frame and follower_law is None:
             f = closed_loop_rhs(plant, planned, rho0, rho1, config, sigma, law)
         else:
 
