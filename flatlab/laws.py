@@ -147,10 +147,16 @@ def reference_posture(ref, theta, direction=None):
     tol = 1e-12 + 1e-10 * np.maximum(1.0, np.hypot(ref[..., 0, 0], ref[..., 1, 0]))
     moving = speed > tol
     accel = np.hypot(d2[..., 0], d2[..., 1]) > tol
-    alpha = np.where(moving, np.arctan2(d1[..., 1], d1[..., 0]),
-                     np.where(accel, np.arctan2(d2[..., 1], d2[..., 0]), theta))
-    sigma = np.zeros(np.shape(speed)) if direction is None else np.broadcast_to(
-        np.asarray(direction, dtype=float), np.shape(speed))
+    alpha = np.where(
+        moving,
+        np.arctan2(d1[..., 1], d1[..., 0]),
+        np.where(accel, np.arctan2(d2[..., 1], d2[..., 0]), theta),
+    )
+    sigma = (
+        np.zeros(np.shape(speed))
+        if direction is None
+        else np.broadcast_to(np.asarray(direction, dtype=float), np.shape(speed))
+    )
     sense = np.where(sigma != 0, np.sign(sigma), np.where(np.cos(alpha - theta) >= 0, 1.0, -1.0))
     theta_r = np.where(sense < 0, _wrap(alpha + np.pi), alpha)
     c, s = np.cos(theta_r), np.sin(theta_r)
@@ -221,11 +227,16 @@ def _read_options(law: str, options: dict, spec: dict) -> dict:
     out = {}
     for key, value in dict(options).items():
         if key not in spec:
-            raise LawOptionError(key, f"law {law!r} takes no option {key!r} "
-                                      f"(accepted: {', '.join(spec)})")
+            raise LawOptionError(
+                key, f"law {law!r} takes no option {key!r} (accepted: {', '.join(spec)})"
+            )
         desc, lo, lo_closed = spec[key]
-        ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-            value, bool) and math.isfinite(value) and (value >= lo if lo_closed else value > lo)
+        ok = (
+            isinstance(value, int | float | np.integer | np.floating)
+            and not isinstance(value, bool)
+            and math.isfinite(value)
+            and (value >= lo if lo_closed else value > lo)
+        )
         if not ok:
             rng = f"[{lo:g}, inf)" if lo_closed else f"({lo:g}, inf)"
             raise LawOptionError(key, f"must be a number in {rng} ({desc}), got {value!r}")
@@ -300,7 +311,8 @@ class _SpeedLaw:
         v = state[..., 3]
         u_bar = dv_ff + _per_robot(self.kv, robots) * (v_cmd - v)
         u_bar, omega, clipped = _limits(u_bar, omega, v, self.config, self.model)
-        guarded = np.abs(v_r) < self.config.v_floor
+        u_bar, omega, clipped = np.broadcast_arrays(u_bar, omega, clipped)
+        guarded = np.broadcast_to(np.abs(v_r) < self.config.v_floor, clipped.shape)
         return np.stack([u_bar, omega], -1), guarded, clipped
 
 
@@ -308,39 +320,44 @@ class _SpeedLaw:
 class KanayamaLaw(_SpeedLaw):
     """Kanayama's posture-error tracking law, with a speed loop onto ``u_bar``.
 
-    Kanayama, Kimura, Miyazaki and Noguchi, "A stable tracking control method for an
-    autonomous mobile robot", Proc. IEEE ICRA 1990, pp. 384-389: with the error posture
-    ``(e_x, e_y, e_theta)`` of :func:`posture_error` (the reference pose in the robot's
-    frame) and the reference pose and velocities of :func:`reference_posture`::
+        Kanayama, Kimura, Miyazaki and Noguchi, "A stable tracking control method for an
+        autonomous mobile robot", Proc. IEEE ICRA 1990, pp. 384-389: with the error posture
+        ``(e_x, e_y, e_theta)`` of :func:`posture_error` (the reference pose in the robot's
+        frame) and the reference pose and velocities of :func:`reference_posture`::
 
-        v_cmd = v_r cos(e_theta) + k_x e_x
-        omega = omega_r + v_r (k_y e_y + k_theta sin(e_theta))
+            v_cmd = v_r cos(e_theta) + k_x e_x
+            omega = omega_r + v_r k_y e_y + |v_r| k_theta sin(e_theta)
 
-    Along the unicycle the error obeys ``e_x' = omega e_y - v + v_r cos e_theta``,
-    ``e_y' = -omega e_x + v_r sin e_theta``, ``e_theta' = omega_r - omega`` (checked with
-    sympy in ``tests/test_laws.py``), so the speed loop's feedforward is exact::
+    (for ``v_r >= 0`` exactly Kanayama's ``omega_r + v_r (k_y e_y + k_theta sin e_theta)``;
+    the ``|v_r|`` keeps the heading term damping on reversed legs, where the original
+    form's linearisation ``e_y'' + v_r k_theta e_y' + v_r^2 k_y e_y = 0`` is unstable for
+    ``v_r < 0`` -- the same sign rule as the linearised law's ``k_2``)
 
-        dv_cmd/dt = u_r cos e_theta - v_r sin(e_theta) (omega_r - omega) + k_x e_x'
-        u_bar = dv_cmd/dt + k_v (v_cmd - v)
+        Along the unicycle the error obeys ``e_x' = omega e_y - v + v_r cos e_theta``,
+        ``e_y' = -omega e_x + v_r sin e_theta``, ``e_theta' = omega_r - omega`` (checked with
+        sympy in ``tests/test_laws.py``), so the speed loop's feedforward is exact::
 
-    Kanayama et al. prove asymptotic stability for ``k_x, k_y, k_theta > 0`` when
-    ``v_r > 0`` (a Lyapunov function); the lateral and heading corrections scale with
-    ``v_r`` and vanish at rest. ``guarded`` flags ``|v_r| < v_floor`` (the reference at
-    or near rest: no lateral correction); ``omega`` is clipped as in
-    :class:`~flatlab.tracking.ControllerConfig`.
+            dv_cmd/dt = u_r cos e_theta - v_r sin(e_theta) (omega_r - omega) + k_x e_x'
+            u_bar = dv_cmd/dt + k_v (v_cmd - v)
 
-    Options (``ctx.options``, ``[controller.kanayama]``; defaults matched to the
-    flatness gains at ``speed``, see the module docstring):
+        Kanayama et al. prove asymptotic stability for ``k_x, k_y, k_theta > 0`` when
+        ``v_r > 0`` (a Lyapunov function); the lateral and heading corrections scale with
+        ``v_r`` and vanish at rest. ``guarded`` flags ``|v_r| < v_floor`` (the reference at
+        or near rest: no lateral correction); ``omega`` is clipped as in
+        :class:`~flatlab.tracking.ControllerConfig`.
 
-    - ``kx`` (1/s): ``2 zeta omega_n``;
-    - ``ky`` (1/m^2): ``omega_n^2 / speed^2``;
-    - ``ktheta`` (1/m): ``2 zeta omega_n / speed``;
-    - ``kv`` (1/s): ``4 omega_n``;
-    - ``speed`` (m/s): the matching speed (:data:`DEFAULT_SPEED`).
+        Options (``ctx.options``, ``[controller.kanayama]``; defaults matched to the
+        flatness gains at ``speed``, see the module docstring):
 
-    Parameters
-    ----------
-    ctx : LawContext
+        - ``kx`` (1/s): ``2 zeta omega_n``;
+        - ``ky`` (1/m^2): ``omega_n^2 / speed^2``;
+        - ``ktheta`` (1/m): ``2 zeta omega_n / speed``;
+        - ``kv`` (1/s): ``4 omega_n``;
+        - ``speed`` (m/s): the matching speed (:data:`DEFAULT_SPEED`).
+
+        Parameters
+        ----------
+        ctx : LawContext
     """
 
     OPTIONS = {
@@ -360,15 +377,17 @@ class KanayamaLaw(_SpeedLaw):
 
     def __call__(self, state, ref, robots=None, direction=None, extra=None) -> LawOutput:
         if extra is not None:
-            raise ValueError("law 'kanayama' takes no flat-space term (integral action "
-                             "is for the flatness and dfl_qp laws)")
+            raise ValueError(
+                "law 'kanayama' takes no flat-space term (integral action "
+                "is for the flatness and dfl_qp laws)"
+            )
         state = np.asarray(state, dtype=float)
         ref = np.asarray(ref, dtype=float)
         theta_r, v_r, u_r, w_r, _ = reference_posture(ref, state[..., 2], direction)
         ex, ey, eth = posture_error(state, ref[..., 0], theta_r)
         kx, ky, kt = (_per_robot(k, robots) for k in (self.kx, self.ky, self.ktheta))
         v = state[..., 3]
-        omega = w_r + v_r * (ky * ey + kt * np.sin(eth))
+        omega = w_r + v_r * ky * ey + np.abs(v_r) * kt * np.sin(eth)
         v_cmd = v_r * np.cos(eth) + kx * ex
         dex = omega * ey - v + v_r * np.cos(eth)
         dv_ff = u_r * np.cos(eth) - v_r * np.sin(eth) * (w_r - omega) + kx * dex
@@ -448,8 +467,10 @@ class LinearizedLaw(_SpeedLaw):
 
     def __call__(self, state, ref, robots=None, direction=None, extra=None) -> LawOutput:
         if extra is not None:
-            raise ValueError("law 'linearized' takes no flat-space term (integral action "
-                             "is for the flatness and dfl_qp laws)")
+            raise ValueError(
+                "law 'linearized' takes no flat-space term (integral action "
+                "is for the flatness and dfl_qp laws)"
+            )
         state = np.asarray(state, dtype=float)
         ref = np.asarray(ref, dtype=float)
         theta_r, v_r, u_r, w_r, _ = reference_posture(ref, state[..., 2], direction)
@@ -534,8 +555,11 @@ class DflQpLaw:
     def __call__(self, state, ref, robots=None, direction=None, extra=None) -> LawOutput:
         state = np.asarray(state, dtype=float)
         ref = np.asarray(ref, dtype=float)
-        r0, r1 = (self.rho0, self.rho1) if robots is None or self.rho0.ndim == 1 else (
-            self.rho0[robots], self.rho1[robots])
+        r0, r1 = (
+            (self.rho0, self.rho1)
+            if robots is None or self.rho0.ndim == 1
+            else (self.rho0[robots], self.rho1[robots])
+        )
         th, v = state[..., 2], state[..., 3]
         c, s = np.cos(th), np.sin(th)
         vel = np.stack([v * c, v * s], -1)
@@ -663,8 +687,9 @@ class DesaiLaw:
         thp, vp = parent[..., 2], parent[..., 3]
         wp = parent[..., 4] if parent.shape[-1] > 4 else pin[..., 1]
         sep, psi = self.separation(follower, parent)
-        a1, a2, kv, l_d, psi_d = (_per_robot(k, robots) for k in
-                                  (self.a1, self.a2, self.kv, self.l_d, self.psi_d))
+        a1, a2, kv, l_d, psi_d = (
+            _per_robot(k, robots) for k in (self.a1, self.a2, self.kv, self.l_d, self.psi_d)
+        )
         ang = psi + thp
         ux, uy = np.cos(ang), np.sin(ang)
         radial = a1 * (l_d - sep)
@@ -682,8 +707,14 @@ class DesaiLaw:
 # --- building laws for a scenario or a formation --------------------------------------
 
 
-def _context(formation, config: ControllerConfig, model: RobotParams, options: dict,
-             speed: float | None, takes_speed: bool) -> LawContext:
+def _context(
+    formation,
+    config: ControllerConfig,
+    model: RobotParams,
+    options: dict,
+    speed: float | None,
+    takes_speed: bool,
+) -> LawContext:
     opts = dict(options)
     if takes_speed and "speed" not in opts and speed is not None:
         opts["speed"] = float(speed)
@@ -708,8 +739,13 @@ def peak_speed(formation, samples: int = 2001) -> float:
     return float(np.max(np.hypot(d1[..., 0], d1[..., 1])))
 
 
-def formation_law(name: str, formation, config: ControllerConfig | None = None,
-                  model: RobotParams | None = None, options: dict | None = None):
+def formation_law(
+    name: str,
+    formation,
+    config: ControllerConfig | None = None,
+    model: RobotParams | None = None,
+    options: dict | None = None,
+):
     """The law ``name`` for a formation's robots, matched at the leader's peak speed.
 
     Parameters
@@ -739,8 +775,13 @@ def formation_law(name: str, formation, config: ControllerConfig | None = None,
     return make_law(name, _context(formation, config, model, options, speed, takes))
 
 
-def formation_follower_law(name: str, formation, config: ControllerConfig | None = None,
-                           model: RobotParams | None = None, options: dict | None = None):
+def formation_follower_law(
+    name: str,
+    formation,
+    config: ControllerConfig | None = None,
+    model: RobotParams | None = None,
+    options: dict | None = None,
+):
     """The follower law ``name`` (``"slot"``: ``None``, ``"desai"``: :class:`DesaiLaw`).
 
     Parameters
@@ -763,12 +804,15 @@ def formation_follower_law(name: str, formation, config: ControllerConfig | None
             raise ValueError("follower_law 'slot' takes no options")
         return None
     if formation.bearing_frame != "leader":
-        raise ValueError("follower_law 'desai' measures the bearing in the parent's frame: "
-                         "it needs bearing_frame = 'leader'")
+        raise ValueError(
+            "follower_law 'desai' measures the bearing in the parent's frame: "
+            "it needs bearing_frame = 'leader'"
+        )
     config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
     model = RobotParams() if model is None else model
-    ctx = LawContext(formation.rho0, formation.rho1, config, model, dict(options or {}),
-                     formation.names)
+    ctx = LawContext(
+        formation.rho0, formation.rho1, config, model, dict(options or {}), formation.names
+    )
     return DesaiLaw(ctx, formation.distances, formation.bearings)
 
 
@@ -802,8 +846,9 @@ def scenario_follower_law(sc, formation, config: ControllerConfig):
     -------
     DesaiLaw or None
     """
-    return formation_follower_law(sc.formation.follower_law, formation, config, sc.robot,
-                                  dict(sc.controller.desai_options))
+    return formation_follower_law(
+        sc.formation.follower_law, formation, config, sc.robot, dict(sc.controller.desai_options)
+    )
 
 
 def with_options(ctx: LawContext, **options) -> LawContext:

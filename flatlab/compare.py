@@ -1,0 +1,440 @@
+"""Controller comparison: every tracking/formation law on the same paths, robots and disturbances.
+
+A :class:`Case` is a formation (leader plan, slots, gains), its start poses and its run
+time; :func:`cases` gives the five used by the comparison notebook (the paper's
+formation, an off-trajectory start, a circle, a figure-eight and a stop-and-reverse
+route). :func:`run_case` runs one law on one case, on the kinematic plant
+(:func:`flatlab.simulate.simulate_formation`) or on the dynamic plant with friction,
+parameter errors and pose noise (:func:`flatlab.robust.simulate_robust`, the setup of
+:func:`disturbed_setup`); :func:`case_metrics` reduces a run to the numbers of one table
+row and :func:`comparison_table` formats a table. :func:`plot_comparison` draws the
+paths and the error histories.
+
+Metrics (maxima over the robots unless said): tracking error ``|F_d - F|`` max / rms /
+final (m); final heading error against each robot's planned heading at the end of the
+plan (rad, :func:`planned_headings`); formation distance and bearing errors of the
+followers, rms over the run and final (m, rad); control effort
+``sum over robots of int (u_bar^2 + omega^2) dt`` of the law's commands; peak wheel
+speed (rad/s); the longest time a robot spends with the law's near-rest guard active
+(``guarded``: what it flags is law-specific, see :mod:`flatlab.laws`) and with a limit
+cutting its command (``clipped``), s; and the wall time per step (varies run to run).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .formation import Follower, Formation
+from .laws import formation_follower_law, formation_law
+from .params import RobotParams
+from .tracking import ControllerConfig
+
+__all__ = [
+    "Case",
+    "LAW_SETS",
+    "cases",
+    "disturbed_setup",
+    "run_case",
+    "planned_headings",
+    "case_metrics",
+    "compare_case",
+    "comparison_table",
+    "plot_comparison",
+]
+
+#: The law combinations compared: ``(label, tracking law, follower law)``.
+LAW_SETS: tuple[tuple[str, str, str], ...] = (
+    ("flatness", "flatness", "slot"),
+    ("kanayama", "kanayama", "slot"),
+    ("linearized", "linearized", "slot"),
+    ("dfl_qp", "dfl_qp", "slot"),
+    ("flatness+desai", "flatness", "desai"),
+)
+
+#: Columns of :func:`case_metrics` (without the timing) and their headings.
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("max_err", "max err [m]"),
+    ("rms_err", "rms err [m]"),
+    ("final_err", "final err [m]"),
+    ("final_heading", "final hdg [rad]"),
+    ("rms_dist", "rms dist [m]"),
+    ("final_dist", "final dist [m]"),
+    ("final_bear", "final bear [rad]"),
+    ("effort", "effort"),
+    ("peak_wheel", "peak wheel [rad/s]"),
+    ("guard_time", "guard [s]"),
+    ("sat_time", "sat [s]"),
+)
+
+
+#: Time each comparison case runs past the end of its plan, s.
+SETTLE = 3.0
+
+
+@dataclass(frozen=True)
+class Case:
+    """One comparison scenario.
+
+    Attributes
+    ----------
+    name : str
+    formation : Formation
+    initial : ndarray, shape (robots, 3)
+        Start poses (the robots start at rest).
+    duration : float
+        Run time, s (the plan plus settling).
+    """
+
+    name: str
+    formation: Formation
+    initial: np.ndarray
+    duration: float
+
+
+def _formation(path, slots) -> Formation:
+    from . import paper
+
+    followers = [
+        Follower(name, dist, bear, paper.gains(gname)) for name, dist, bear, gname in slots
+    ]
+    return Formation(path, paper.gains("leader"), followers)
+
+
+def _start(fm: Formation, theta=None) -> np.ndarray:
+    """Every robot on its planned start position at rest, heading along its plan."""
+    from .simulate import formation_initial_state
+
+    x0 = formation_initial_state(fm, None, 4)[:, :3].copy()
+    if theta is not None:
+        x0[:, 2] = theta
+    return x0
+
+
+def cases() -> dict[str, Case]:
+    """The five scenarios of the comparison notebook, by name.
+
+    - ``"paper"``: the paper's formation from Table 2's start (``theta = 0``), 15 s;
+    - ``"off_start"``: the same plan, the leader 10 cm to the right of its start facing
+      0.8 rad away from the path, the followers 5 cm off their slots;
+    - ``"circle"``: one 1 m circle in 20 s, followers 0.4 m behind-left and behind-right;
+    - ``"figure_eight"``: a lemniscate of half-width 1 m in 30 s, one follower behind;
+    - ``"stop_and_reverse"``: forwards 1.5 m, stop, back up along a curve (20 s), one
+      follower 0.4 m behind.
+
+    Each runs :data:`SETTLE` s past the end of its plan.
+
+    Returns
+    -------
+    dict of str to Case
+    """
+    from . import paper, paths
+
+    out = {}
+    fm = paper.formation()
+    out["paper"] = Case("paper", fm, paper.table2_initial_poses(), 15.0 + SETTLE)
+    x0 = _start(fm)
+    x0[0] += (0.07, -0.07, 0.8)
+    x0[1:, :2] += 0.05
+    out["off_start"] = Case("off_start", fm, x0, 15.0 + SETTLE)
+    circ = paths.circle((0.0, 1.0), 1.0, 20.0)
+    fc = _formation(circ, [("left", 0.4, -0.6, "follower1"), ("right", 0.4, 0.6, "follower2")])
+    out["circle"] = Case("circle", fc, _start(fc), 20.0 + SETTLE)
+    eight = paths.lemniscate((0.0, 0.0), 1.0, 30.0)
+    fe = _formation(eight, [("follower", 0.35, 0.0, "follower1")])
+    out["figure_eight"] = Case("figure_eight", fe, _start(fe), 30.0 + SETTLE)
+    route = paths.waypoints([[0.0, 0.0], [1.5, 0.0], [0.9, 0.3], [0.6, 0.5]], 20.0, stop_at=[1])
+    fr = _formation(route, [("follower", 0.4, 0.0, "follower1")])
+    out["stop_and_reverse"] = Case("stop_and_reverse", fr, _start(fr), 20.0 + SETTLE)
+    return out
+
+
+def disturbed_setup(case: Case, dt: float = 0.02):
+    """The dynamic plant with friction, parameter errors and pose noise for ``case``.
+
+    Nominal robot :class:`~flatlab.params.RobotParams`; true robots with viscous
+    (0.005 N m s/rad) and Coulomb (0.01 N m) wheel friction, wheel radii 2 % and mass
+    10 % off (uniform, per robot); pose noise (1 mm, 1 mm, 2 mrad); computed torque.
+
+    Parameters
+    ----------
+    case : Case
+    dt : float
+        Control period, s.
+
+    Returns
+    -------
+    flatlab.robust.RobustSetup
+    """
+    from .robust import RobustSetup, Uncertainty
+
+    nominal = RobotParams()
+    return RobustSetup(
+        case.formation,
+        nominal=nominal,
+        true=nominal.with_(viscous=0.005, coulomb=0.01),
+        uncertainty=Uncertainty(r=0.02, m=0.1),
+        pose_noise=(0.001, 0.001, 0.002),
+        config=ControllerConfig(v_floor=case.formation.v_floor),
+        dt=dt,
+        duration=case.duration,
+    )
+
+
+def run_case(
+    case: Case,
+    law: str = "flatness",
+    follower_law: str = "slot",
+    *,
+    plant: str = "kinematic",
+    dt: float = 0.02,
+    options: dict | None = None,
+    seed: int = 7,
+):
+    """Run one law on one case.
+
+    Parameters
+    ----------
+    case : Case
+    law : str
+        A registered tracking law (:func:`flatlab.engine.law_names`).
+    follower_law : {"slot", "desai"}
+    plant : {"kinematic", "dynamic"}
+        ``"dynamic"``: :func:`disturbed_setup`, trial 0 of ``seed``.
+    dt : float
+        Step / control period, s.
+    options : dict, optional
+        The tracking law's options.
+    seed : int
+        Seed of the disturbed run.
+
+    Returns
+    -------
+    result : flatlab.simulate.FormationResult
+    seconds : float
+        Wall time of the simulation.
+    """
+    from .simulate import Plant, simulate_formation
+
+    fm = case.formation
+    config = ControllerConfig(v_floor=fm.v_floor)
+    tl = formation_law(law, fm, config, RobotParams(), options)
+    fl = formation_follower_law(follower_law, fm, config, RobotParams())
+    start = time.perf_counter()
+    if plant == "kinematic":
+        res = simulate_formation(
+            fm,
+            duration=case.duration,
+            dt=dt,
+            initial=case.initial,
+            plant=Plant("kinematic"),
+            config=config,
+            law=tl,
+            follower_law=fl,
+        )
+    elif plant == "dynamic":
+        from .robust import simulate_robust
+
+        x0 = np.zeros((fm.n_robots, 5))
+        x0[:, :3] = case.initial
+        rr = simulate_robust(
+            disturbed_setup(case, dt), [0], seed=seed, initial=x0, law=tl, follower_law=fl
+        )
+        res = rr.trial(0, fm.parent)
+    else:
+        raise ValueError(f"plant must be 'kinematic' or 'dynamic', got {plant!r}")
+    return res, time.perf_counter() - start
+
+
+def planned_headings(formation: Formation, t: float) -> np.ndarray:
+    """Each robot's planned heading at time ``t`` (rad), at rest the limit of its motion.
+
+    The direction of the planned motion (:func:`flatlab.jets.heading_jet`, the limit
+    of the direction of travel where the plan comes to rest), turned by pi where the
+    leader's plan is driven backwards.
+
+    Parameters
+    ----------
+    formation : Formation
+    t : float
+
+    Returns
+    -------
+    ndarray, shape (robots,)
+    """
+    from .jets import heading_jet
+    from .paths import path_direction
+
+    tr = formation.trajectory
+    ts = np.array([min(max(t, tr.t0), tr.tf)])
+    jets = formation.planned_jets(ts, 4)
+    h = heading_jet(
+        jets[..., 0, :], jets[..., 1, :], rest_tol=1e-9, stopping=np.array([[ts[0] >= tr.tf]])
+    )[0, :, 0]
+    if path_direction(tr, ts - 1e-6 if ts[0] >= tr.tf else ts)[0] < 0:
+        h = h + np.pi
+    return (h + np.pi) % (2 * np.pi) - np.pi
+
+
+def case_metrics(case: Case, res, seconds: float | None = None) -> dict[str, float]:
+    """The table row of one run (see the module docstring).
+
+    Parameters
+    ----------
+    case : Case
+    res : flatlab.simulate.FormationResult
+    seconds : float, optional
+        Wall time of the run: adds ``us_per_step``.
+
+    Returns
+    -------
+    dict of str to float
+    """
+    err = np.linalg.norm(res.error, axis=-1)
+    t = res.t
+    h = np.diff(t)
+    fol = slice(1, None)
+    head = planned_headings(case.formation, case.formation.trajectory.tf)
+    dth = np.abs((res.state[-1, :, 2] - head + np.pi) % (2 * np.pi) - np.pi)
+    u = res.inputs
+    omega = u[..., 1] if res.torques is None else res.state[..., 4]
+    power = u[..., 0] ** 2 + omega**2
+    effort = float(np.sum(0.5 * (power[1:] + power[:-1]) * h[:, None]))
+    guarded, clipped = res.guarded[:-1], res.clipped[:-1]
+    derr, berr = np.abs(res.distance_error[:, fol]), np.abs(res.bearing_error[:, fol])
+    row = {
+        "max_err": float(err.max()),
+        "rms_err": float(np.sqrt(np.mean(err**2, axis=0)).max()),
+        "final_err": float(err[-1].max()),
+        "final_heading": float(dth.max()),
+        "rms_dist": float(np.sqrt(np.mean(derr**2, axis=0)).max()) if derr.size else 0.0,
+        "final_dist": float(derr[-1].max()) if derr.size else 0.0,
+        "final_bear": float(berr[-1].max()) if berr.size else 0.0,
+        "effort": effort,
+        "peak_wheel": float(np.abs(res.wheel_speeds).max()),
+        "guard_time": float(np.max(np.sum(guarded * h[:, None], axis=0))),
+        "sat_time": float(np.max(np.sum(clipped * h[:, None], axis=0))),
+    }
+    if seconds is not None:
+        row["us_per_step"] = 1e6 * seconds / (len(t) - 1)
+    return row
+
+
+def compare_case(case: Case, *, plant: str = "kinematic", dt: float = 0.02, law_sets=LAW_SETS):
+    """Every law combination of ``law_sets`` on ``case``.
+
+    Parameters
+    ----------
+    case : Case
+    plant : {"kinematic", "dynamic"}
+    dt : float
+    law_sets : sequence of (label, law, follower_law)
+
+    Returns
+    -------
+    rows : dict of str to dict
+        :func:`case_metrics` (with ``us_per_step``) by label.
+    results : dict of str to FormationResult
+    """
+    rows, results = {}, {}
+    for label, law, follower in law_sets:
+        res, sec = run_case(case, law, follower, plant=plant, dt=dt)
+        rows[label] = case_metrics(case, res, sec)
+        results[label] = res
+    return rows, results
+
+
+def comparison_table(rows: dict, columns=COLUMNS, timing: bool = False) -> str:
+    """A fixed-width text table of :func:`compare_case` rows.
+
+    Parameters
+    ----------
+    rows : dict of str to dict
+    columns : sequence of (key, heading)
+    timing : bool
+        Only the wall time per step (us), instead of ``columns``.
+
+    Returns
+    -------
+    str
+    """
+    cols = (("us_per_step", "us/step"),) if timing else tuple(columns)
+    width = max(len(k) for k in rows) + 2
+    head = "law".ljust(width) + " ".join(h.rjust(max(len(h), 9)) for _, h in cols)
+    lines = [head]
+    for label, row in rows.items():
+        cells = []
+        for key, h in cols:
+            w = max(len(h), 9)
+            cells.append(f"{row[key]:{w}.1f}" if timing else f"{row[key]:{w}.3g}")
+        lines.append(label.ljust(width) + " ".join(cells))
+    return "\n".join(lines)
+
+
+def best_by(rows: dict, key: str) -> str:
+    """The label of the row with the smallest ``key``.
+
+    Parameters
+    ----------
+    rows : dict of str to dict
+    key : str
+
+    Returns
+    -------
+    str
+    """
+    return min(rows, key=lambda k: rows[k][key])
+
+
+def plot_comparison(case: Case, results: dict, title: str = ""):
+    """Paths (left) and the worst robot's tracking error over time (right), per law.
+
+    Parameters
+    ----------
+    case : Case
+    results : dict of str to FormationResult
+    title : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
+    first = next(iter(results.values()))
+    ref = first.reference[..., 0]
+    for i in range(ref.shape[1]):
+        ax.plot(
+            ref[:, i, 0],
+            ref[:, i, 1],
+            color="0.6",
+            lw=3,
+            alpha=0.5,
+            label="plan" if i == 0 else None,
+        )
+    for k, (label, res) in enumerate(results.items()):
+        color = f"C{k}"
+        for i in range(res.state.shape[1]):
+            ax.plot(
+                res.state[:, i, 0],
+                res.state[:, i, 1],
+                color=color,
+                lw=1,
+                label=label if i == 0 else None,
+            )
+        err = np.linalg.norm(res.error, axis=-1).max(axis=-1)
+        bx.semilogy(res.t, np.maximum(err, 1e-6), color=color, lw=1, label=label)
+    ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title=f"{title or case.name}: paths")
+    bx.set(
+        xlabel="t [s]",
+        ylabel="max tracking error [m]",
+        ylim=(1e-6, None),
+        title="tracking error (worst robot)",
+    )
+    ax.legend(fontsize=7)
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
