@@ -320,44 +320,44 @@ class _SpeedLaw:
 class KanayamaLaw(_SpeedLaw):
     """Kanayama's posture-error tracking law, with a speed loop onto ``u_bar``.
 
-        Kanayama, Kimura, Miyazaki and Noguchi, "A stable tracking control method for an
-        autonomous mobile robot", Proc. IEEE ICRA 1990, pp. 384-389: with the error posture
-        ``(e_x, e_y, e_theta)`` of :func:`posture_error` (the reference pose in the robot's
-        frame) and the reference pose and velocities of :func:`reference_posture`::
+    Kanayama, Kimura, Miyazaki and Noguchi, "A stable tracking control method for an
+    autonomous mobile robot", Proc. IEEE ICRA 1990, pp. 384-389: with the error posture
+    ``(e_x, e_y, e_theta)`` of :func:`posture_error` (the reference pose in the robot's
+    frame) and the reference pose and velocities of :func:`reference_posture`::
 
-            v_cmd = v_r cos(e_theta) + k_x e_x
-            omega = omega_r + v_r k_y e_y + |v_r| k_theta sin(e_theta)
+        v_cmd = v_r cos(e_theta) + k_x e_x
+        omega = omega_r + v_r k_y e_y + |v_r| k_theta sin(e_theta)
 
     (for ``v_r >= 0`` exactly Kanayama's ``omega_r + v_r (k_y e_y + k_theta sin e_theta)``;
     the ``|v_r|`` keeps the heading term damping on reversed legs, where the original
     form's linearisation ``e_y'' + v_r k_theta e_y' + v_r^2 k_y e_y = 0`` is unstable for
     ``v_r < 0`` -- the same sign rule as the linearised law's ``k_2``)
 
-        Along the unicycle the error obeys ``e_x' = omega e_y - v + v_r cos e_theta``,
-        ``e_y' = -omega e_x + v_r sin e_theta``, ``e_theta' = omega_r - omega`` (checked with
-        sympy in ``tests/test_laws.py``), so the speed loop's feedforward is exact::
+    Along the unicycle the error obeys ``e_x' = omega e_y - v + v_r cos e_theta``,
+    ``e_y' = -omega e_x + v_r sin e_theta``, ``e_theta' = omega_r - omega`` (checked with
+    sympy in ``tests/test_laws.py``), so the speed loop's feedforward is exact::
 
-            dv_cmd/dt = u_r cos e_theta - v_r sin(e_theta) (omega_r - omega) + k_x e_x'
-            u_bar = dv_cmd/dt + k_v (v_cmd - v)
+        dv_cmd/dt = u_r cos e_theta - v_r sin(e_theta) (omega_r - omega) + k_x e_x'
+        u_bar = dv_cmd/dt + k_v (v_cmd - v)
 
-        Kanayama et al. prove asymptotic stability for ``k_x, k_y, k_theta > 0`` when
-        ``v_r > 0`` (a Lyapunov function); the lateral and heading corrections scale with
-        ``v_r`` and vanish at rest. ``guarded`` flags ``|v_r| < v_floor`` (the reference at
-        or near rest: no lateral correction); ``omega`` is clipped as in
-        :class:`~flatlab.tracking.ControllerConfig`.
+    Kanayama et al. prove asymptotic stability for ``k_x, k_y, k_theta > 0`` when
+    ``v_r > 0`` (a Lyapunov function); the lateral and heading corrections scale with
+    ``v_r`` and vanish at rest. ``guarded`` flags ``|v_r| < v_floor`` (the reference at
+    or near rest: no lateral correction); ``omega`` is clipped as in
+    :class:`~flatlab.tracking.ControllerConfig`.
 
-        Options (``ctx.options``, ``[controller.kanayama]``; defaults matched to the
-        flatness gains at ``speed``, see the module docstring):
+    Options (``ctx.options``, ``[controller.kanayama]``; defaults matched to the
+    flatness gains at ``speed``, see the module docstring):
 
-        - ``kx`` (1/s): ``2 zeta omega_n``;
-        - ``ky`` (1/m^2): ``omega_n^2 / speed^2``;
-        - ``ktheta`` (1/m): ``2 zeta omega_n / speed``;
-        - ``kv`` (1/s): ``4 omega_n``;
-        - ``speed`` (m/s): the matching speed (:data:`DEFAULT_SPEED`).
+    - ``kx`` (1/s): ``2 zeta omega_n``;
+    - ``ky`` (1/m^2): ``omega_n^2 / speed^2``;
+    - ``ktheta`` (1/m): ``2 zeta omega_n / speed``;
+    - ``kv`` (1/s): ``4 omega_n``;
+    - ``speed`` (m/s): the matching speed (:data:`DEFAULT_SPEED`).
 
-        Parameters
-        ----------
-        ctx : LawContext
+    Parameters
+    ----------
+    ctx : LawContext
     """
 
     OPTIONS = {
