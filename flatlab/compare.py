@@ -11,8 +11,8 @@ row and :func:`comparison_table` formats a table. :func:`plot_comparison` draws 
 paths and the error histories.
 
 Metrics (maxima over the robots unless said): tracking error ``|F_d - F|`` max / rms /
-final (m); final heading error against each robot's planned heading at the end of the
-plan (rad, :func:`planned_headings`); formation distance and bearing errors of the
+final (m); final heading error against the heading each robot's plan comes to rest with (rad,
+:func:`planned_headings`); formation distance and bearing errors of the
 followers, rms over the run and final (m, rad); control effort
 ``sum over robots of int (u_bar^2 + omega^2) dt`` of the law's commands; peak wheel
 speed (rad/s); the longest time a robot spends with the law's near-rest guard active
@@ -42,6 +42,8 @@ __all__ = [
     "case_metrics",
     "compare_case",
     "comparison_table",
+    "best_by",
+    "winners",
     "plot_comparison",
 ]
 
@@ -248,33 +250,39 @@ def run_case(
     return res, time.perf_counter() - start
 
 
-def planned_headings(formation: Formation, t: float) -> np.ndarray:
-    """Each robot's planned heading at time ``t`` (rad), at rest the limit of its motion.
+def planned_headings(formation: Formation, t: float, samples: int = 4001) -> np.ndarray:
+    """Each robot's planned heading as it comes to rest at time ``t`` (rad).
 
-    The direction of the planned motion (:func:`flatlab.jets.heading_jet`, the limit
-    of the direction of travel where the plan comes to rest), turned by pi where the
-    leader's plan is driven backwards.
+    The direction of each robot's planned motion at the last instant up to ``t`` where its
+    planned speed is at least the formation's ``v_floor`` (turned by pi where the leader's
+    plan is driven backwards there). Below that speed no law here turns a robot to follow
+    its reference's direction any more (the flatness law's turn fades with ``v``), and
+    the planned slots stop rotating with the leader's heading near rest
+    (:meth:`flatlab.formation.Formation.planned_jets`), so this is the heading a robot
+    that tracks its plan parks with.
 
     Parameters
     ----------
     formation : Formation
     t : float
+    samples : int
+        Times sampled on ``[t0, t]``.
 
     Returns
     -------
     ndarray, shape (robots,)
     """
-    from .jets import heading_jet
     from .paths import path_direction
 
     tr = formation.trajectory
-    ts = np.array([min(max(t, tr.t0), tr.tf)])
-    jets = formation.planned_jets(ts, 4)
-    h = heading_jet(
-        jets[..., 0, :], jets[..., 1, :], rest_tol=1e-9, stopping=np.array([[ts[0] >= tr.tf]])
-    )[0, :, 0]
-    if path_direction(tr, ts - 1e-6 if ts[0] >= tr.tf else ts)[0] < 0:
-        h = h + np.pi
+    ts = np.linspace(tr.t0, min(max(t, tr.t0), tr.tf), samples)
+    d1 = formation.planned_jets(ts, 1)[..., 1]  # (n, robots, 2)
+    speed = np.hypot(d1[..., 0], d1[..., 1])
+    fast = speed >= formation.v_floor
+    last = np.where(fast.any(0), len(ts) - 1 - np.argmax(fast[::-1], axis=0), 0)
+    robots = np.arange(d1.shape[1])
+    v = d1[last, robots]
+    h = np.arctan2(v[:, 1], v[:, 0]) + np.pi * (path_direction(tr, ts[last]) < 0)
     return (h + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -388,14 +396,18 @@ def best_by(rows: dict, key: str) -> str:
     return min(rows, key=lambda k: rows[k][key])
 
 
-def plot_comparison(case: Case, results: dict, title: str = ""):
-    """Paths (left) and the worst robot's tracking error over time (right), per law.
+def plot_comparison(case: Case, results: dict, disturbed: dict | None = None, title: str = ""):
+    """Paths, and the worst robot's tracking error over time per law (nominal, disturbed).
 
     Parameters
     ----------
     case : Case
     results : dict of str to FormationResult
+        Kinematic-plant runs by label.
+    disturbed : dict of str to FormationResult, optional
+        Dynamic-plant runs by label: a third panel.
     title : str
+        Default the case's name.
 
     Returns
     -------
@@ -403,7 +415,9 @@ def plot_comparison(case: Case, results: dict, title: str = ""):
     """
     import matplotlib.pyplot as plt
 
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
+    panels = 2 if disturbed is None else 3
+    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels, 4))
+    ax = axes[0]
     first = next(iter(results.values()))
     ref = first.reference[..., 0]
     for i in range(ref.shape[1]):
@@ -411,30 +425,82 @@ def plot_comparison(case: Case, results: dict, title: str = ""):
             ref[:, i, 0],
             ref[:, i, 1],
             color="0.6",
-            lw=3,
+            lw=4,
             alpha=0.5,
             label="plan" if i == 0 else None,
         )
     for k, (label, res) in enumerate(results.items()):
-        color = f"C{k}"
         for i in range(res.state.shape[1]):
             ax.plot(
                 res.state[:, i, 0],
                 res.state[:, i, 1],
-                color=color,
+                color=f"C{k}",
                 lw=1,
                 label=label if i == 0 else None,
             )
-        err = np.linalg.norm(res.error, axis=-1).max(axis=-1)
-        bx.semilogy(res.t, np.maximum(err, 1e-6), color=color, lw=1, label=label)
-    ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title=f"{title or case.name}: paths")
-    bx.set(
-        xlabel="t [s]",
-        ylabel="max tracking error [m]",
-        ylim=(1e-6, None),
-        title="tracking error (worst robot)",
+    ax.set(
+        xlabel="x [m]",
+        ylabel="y [m]",
+        aspect="equal",
+        title=f"{title or case.name}: paths (kinematic)",
     )
     ax.legend(fontsize=7)
-    bx.legend(fontsize=7)
+    for bx, runs, name in (
+        (axes[1], results, "kinematic"),
+        (axes[-1] if disturbed else None, disturbed, "dynamic, disturbed"),
+    ):
+        if bx is None:
+            continue
+        for k, (label, res) in enumerate(runs.items()):
+            err = np.linalg.norm(res.error, axis=-1).max(axis=-1)
+            bx.semilogy(res.t, np.maximum(err, 1e-6), color=f"C{k}", lw=1, label=label)
+        bx.set(
+            xlabel="t [s]",
+            ylabel="max tracking error [m]",
+            ylim=(1e-6, 2.0),
+            title=f"tracking error, worst robot ({name})",
+        )
+        bx.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def winners(
+    tables: dict,
+    keys=(
+        "max_err",
+        "rms_err",
+        "final_err",
+        "final_heading",
+        "rms_dist",
+        "final_dist",
+        "effort",
+        "peak_wheel",
+    ),
+) -> str:
+    """Which law is best (smallest) for each metric of each table.
+
+    Parameters
+    ----------
+    tables : dict of str to dict
+        ``{table name: rows}`` with rows as :func:`compare_case` returns them.
+    keys : sequence of str
+        Metrics compared (smaller is better).
+
+    Returns
+    -------
+    str
+        One line per table: the best label per metric.
+    """
+    heads = dict(COLUMNS)
+    width = max(len(k) for k in tables) + 2
+    cols = [max(len(heads[k]), 14) for k in keys]
+    lines = [
+        "case".ljust(width) + " ".join(heads[k].rjust(w) for k, w in zip(keys, cols, strict=True))
+    ]
+    for name, rows in tables.items():
+        lines.append(
+            name.ljust(width)
+            + " ".join(best_by(rows, k).rjust(w) for k, w in zip(keys, cols, strict=True))
+        )
+    return "\n".join(lines)
