@@ -152,11 +152,8 @@ def reference_posture(ref, theta, direction=None):
         np.arctan2(d1[..., 1], d1[..., 0]),
         np.where(accel, np.arctan2(d2[..., 1], d2[..., 0]), theta),
     )
-    sigma = (
-        np.zeros(np.shape(speed))
-        if direction is None
-        else np.broadcast_to(np.asarray(direction, dtype=float), np.shape(speed))
-    )
+    # ref may be shared by trials (broadcastable to the state's shape, not equal to it)
+    sigma = np.zeros(()) if direction is None else np.asarray(direction, dtype=float)
     sense = np.where(sigma != 0, np.sign(sigma), np.where(np.cos(alpha - theta) >= 0, 1.0, -1.0))
     theta_r = np.where(sense < 0, _wrap(alpha + np.pi), alpha)
     c, s = np.cos(theta_r), np.sin(theta_r)

@@ -492,3 +492,76 @@ def test_case_metrics_and_table():
     text = compare.comparison_table(rows)
     assert text.splitlines()[0].startswith("law") and len(text.splitlines()) == 3
     assert compare.best_by(rows, "effort") in rows
+
+
+# --- limits and generated scenarios --------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", NEW)
+def test_wheel_saturation_holds_the_speed_and_limits_the_turn(name):
+    from flatlab.params import RobotParams
+
+    model = RobotParams()
+    v_max = model.wheel_speed_max * model.r
+    cfg = ControllerConfig(saturate_wheels=True)
+    law = make_law(name, LawContext(np.array([2.0, 9.0]), np.array([1.0, 6.0]), cfg, model))
+    # far ahead and to the side of a fast reference: the law wants to speed up and turn
+    ref = np.array([[2.0, 1.5, 0.5], [1.0, 0.0, 0.5]])
+    (u, w), _, clipped = law(np.array([0.0, 0.0, 0.0, v_max]), ref)
+    assert u <= 0.0 and w == 0.0 and clipped  # no room left for either
+    (u, w), _, _ = law(np.array([0.0, 0.0, 0.0, 0.5 * v_max]), ref)
+    assert abs(w) <= (v_max - 0.5 * v_max) / model.b + 1e-12
+
+
+hypothesis = pytest.importorskip("hypothesis")
+st = hypothesis.strategies
+
+
+@hypothesis.settings(max_examples=12, deadline=None, derandomize=True)
+@hypothesis.given(
+    law=st.sampled_from(("flatness",) + NEW),
+    follower=st.sampled_from(("slot", "desai")),
+    key=st.sampled_from(("kx", "ky", "ktheta", "kv", "speed", "zeta", "g", "v_eps", "a1", "d")),
+    value=st.one_of(st.floats(-1.0, 5.0), st.just(float("inf")), st.text(max_size=2)),
+    dynamic=st.booleans(),
+)
+def test_generated_law_scenarios_run_or_name_the_key(law, follower, key, value, dynamic):
+    table = "desai" if key in ("a1", "d") else law
+    text = BASE.replace("duration = 15.0", "duration = 4.0").replace("dt = 0.02", "dt = 0.05")
+    text += f'[controller]\nlaw = "{law}"\n[controller.{table}]\n{key} = {value!r}\n'
+    text += f'[formation]\nfollower_law = "{follower}"\n'
+    if dynamic:
+        text += '[plant]\nmodel = "dynamic"\n'
+    try:
+        sc = loads_scenario(text.replace("'", '"'), "g.toml")
+    except ScenarioError as err:
+        assert str(err).startswith("g.toml: controller.")
+        return
+    assert isinstance(value, float) and 0 < value < np.inf
+    assert key in laws.law_options(table)
+    assert table != "desai" or follower == "desai"
+    _, res = run_scenario(sc)
+    assert np.isfinite(res.state).all()
+
+
+@pytest.mark.parametrize(
+    ("law", "follower"), [("kanayama", "slot"), ("linearized", "desai"), ("dfl_qp", "slot")]
+)
+def test_monte_carlo_runs_the_scenarios_law(law, follower):
+    from flatlab.run import run_monte_carlo
+
+    text = BASE.replace("duration = 15.0", "duration = 6.0").replace("dt = 0.02", "dt = 0.05")
+    mc_text = (
+        '[plant]\nmodel = "dynamic"\n[uncertainty]\nm = 0.1\n[monte_carlo]\ntrials = 3\nseed = 4\n'
+    )
+    flat = run_monte_carlo(loads_scenario(text + mc_text, "m.toml"))
+    kan = run_monte_carlo(
+        loads_scenario(
+            text + mc_text + f'[controller]\nlaw = "{law}"\n'
+            f'[formation]\nfollower_law = "{follower}"\n',
+            "m.toml",
+        )
+    )
+    assert flat.trials == kan.trials == 3
+    assert np.isfinite(kan.metrics["max_tracking_error"]).all()
+    assert not np.allclose(flat.metrics["rms_tracking_error"], kan.metrics["rms_tracking_error"])
