@@ -60,7 +60,6 @@ at ``-omega_n``; every speed loop ``k_v = 4 omega_n``.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 
@@ -80,6 +79,9 @@ __all__ = [
     "FOLLOWER_LAWS",
     "DEFAULT_SPEED",
     "law_options",
+    "peak_speed",
+    "formation_law",
+    "formation_follower_law",
     "scenario_law",
     "scenario_follower_law",
 ]
@@ -585,8 +587,9 @@ class DesaiLaw:
     axle, where the unicycle is feedback linearisable with ``(v, omega)``) to its
     parent, measured in flatlab's slot convention
     ``q = p_parent - l (cos(psi + theta_parent), sin(psi + theta_parent))``, to
-    first-order dynamics ``l' = a_1 (l_d - l)``, ``psi' = a_2 (psi_d - psi)``. In vector
-    form (equivalent to the paper's scalar equations; checked in ``tests/test_laws.py``)
+    first-order dynamics ``l' = a_1 (l_d - l)``, ``psi' = a_2 (psi_d - psi)``. Solved in
+    vector form (instead of the paper's scalar equations; that the commands give exactly these
+    ``l'`` and ``psi'`` is checked by finite differences in ``tests/test_laws.py``)
     with ``r = p_parent - q = l u``, ``u = (cos, sin)(psi + theta_parent)``::
 
         r'_d = a_1 (l_d - l) u + l (a_2 wrap(psi_d - psi) + omega_parent) u_perp
@@ -846,18 +849,3 @@ def scenario_follower_law(sc, formation, config: ControllerConfig):
     return formation_follower_law(
         sc.formation.follower_law, formation, config, sc.robot, dict(sc.controller.desai_options)
     )
-
-
-def with_options(ctx: LawContext, **options) -> LawContext:
-    """``ctx`` with ``options`` added to its law options.
-
-    Parameters
-    ----------
-    ctx : LawContext
-    **options : float
-
-    Returns
-    -------
-    LawContext
-    """
-    return replace(ctx, options={**ctx.options, **options})
