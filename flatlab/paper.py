@@ -588,8 +588,7 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
         One row per reported quantity, with the keys above.
     """
     from .errata import error_dynamics_residual, settling_time
-    from .plotting.formation import open_loop_formation
-    from .simulate import simulate_formation
+    from .simulate import open_loop_formation, simulate_formation
 
     rows = []
     traj = leader_trajectory()

@@ -1009,6 +1009,146 @@ def simulate_open_loop(
     return t, rk4(f, x0, t)
 
 
+# --- open loop of a whole formation (the data of the paper's Figs. 6-8) ----------------
+
+
+@dataclass(frozen=True)
+class OpenLoopFormation:
+    """A formation driven open loop: every robot replays its plan's wheel speeds.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+    names : tuple of str
+        Robot names, leader first (:attr:`flatlab.formation.Formation.names`).
+    parent : ndarray, shape (robots,)
+        Index of the robot each one follows (-1 for the leader).
+    state : ndarray, shape (n, robots, 3)
+        Actual poses ``[x, y, theta]``.
+    reference : ndarray, shape (n, robots, 2, 3)
+        Planned flat flags ``(F, F', F'')`` (the desired trajectories).
+    distance_error, bearing_error : ndarray, shape (n, robots)
+        ``l - l_ref`` (m) and ``wrap(phi - phi_ref)`` (rad) to the actual
+        parent, 0 for the leader.
+    initial_heading : ndarray, shape (robots,)
+        Start headings used, rad.
+    """
+
+    t: np.ndarray
+    names: tuple
+    parent: np.ndarray
+    state: np.ndarray
+    reference: np.ndarray
+    distance_error: np.ndarray
+    bearing_error: np.ndarray
+    initial_heading: np.ndarray
+
+    @property
+    def error(self) -> np.ndarray:
+        """``F_d - F``, shape (n, robots, 2), m."""
+        return self.reference[..., 0] - self.state[..., :2]
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """``|F_d - F|``, shape (n, robots), m."""
+        e = self.error
+        return np.hypot(e[..., 0], e[..., 1])
+
+
+def slot_trajectories(formation, *, samples: int = 301, tol: float = 1e-9) -> list:
+    """Planned references of all robots as polynomial trajectories (leader first).
+
+    When the leader's plan is a straight line (as the rest-to-rest quintic of
+    eq. (24)) and bearings are measured from the leader's heading, every slot is
+    a constant translation of the leader's plan, so a follower's planned
+    reference is the leader's polynomial with a shifted constant term, exactly.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+    samples : int
+        Times at which the offsets are checked to be constant.
+    tol : float
+        Largest accepted variation of an offset, m.
+
+    Returns
+    -------
+    list of PolynomialTrajectory
+        In :attr:`Formation.names` order.
+
+    Raises
+    ------
+    ValueError
+        If some slot moves relative to the leader (a turning leader path).
+    """
+    tr = formation.trajectory
+    t = np.linspace(tr.t0, tr.tf, samples)
+    pos = formation.planned_references(t)[..., 0]  # (n, robots, 2)
+    offset = pos - pos[:, :1]
+    spread = float(np.ptp(offset, axis=0).max())
+    if spread > tol:
+        raise ValueError(
+            f"the slots move relative to the leader along its plan (offsets vary by "
+            f"{spread:.3g} m): their references are not translated copies of the plan"
+        )
+    out = []
+    for off in offset[0]:
+        c = np.array(tr.coefficients)
+        c[:, 0] += off
+        out.append(PolynomialTrajectory(c, tr.t0, tr.tf))
+    return out
+
+
+def open_loop_formation(formation, *, initial_xy=None, heading_error: float = 0.0,
+                        wheel_scale=(1.0, 1.0), dt: float = 0.01) -> OpenLoopFormation:
+    """Drive every robot of a formation with its planned wheel speeds only.
+
+    Each robot starts at ``initial_xy`` with its own path heading plus
+    ``heading_error`` and has its wheel radii scaled by ``wheel_scale`` (the
+    same perturbation for every robot: the robots are identical). Distance and
+    bearing errors are measured to the *actual* parent.
+
+    Parameters
+    ----------
+    formation : flatlab.formation.Formation
+        Leader-frame formation on a straight plan (see :func:`slot_trajectories`).
+    initial_xy : array_like, shape (robots, 2), optional
+        Start positions; default the planned ones.
+    heading_error : float
+        Start heading minus the path heading, rad.
+    wheel_scale : (float, float)
+        True/nominal radius of the right and left wheels.
+    dt : float
+        RK4 step, s.
+
+    Returns
+    -------
+    OpenLoopFormation
+    """
+    from .trajectory import heading_at_rest
+
+    trajs = slot_trajectories(formation)
+    headings = np.array([heading_at_rest(tr)[0] + heading_error for tr in trajs])
+    start = np.array([tr(np.array(tr.t0)) for tr in trajs])
+    xy = start if initial_xy is None else np.asarray(initial_xy, dtype=float)
+    if xy.shape != start.shape:
+        raise ValueError(f"initial_xy must have shape {start.shape}, got {xy.shape}")
+    poses0 = np.column_stack([xy, headings])
+    scale = np.broadcast_to(np.asarray(wheel_scale, dtype=float), (len(trajs), 2))
+    t, poses = simulate_open_loop(trajs, dt=dt, initial=poses0, wheel_scale=scale)
+    derr, berr = formation.formation_errors(poses)
+    return OpenLoopFormation(
+        t=t,
+        names=formation.names,
+        parent=formation.parent,
+        state=poses,
+        reference=formation.planned_references(t),
+        distance_error=derr,
+        bearing_error=berr,
+        initial_heading=headings,
+    )
+
+
 # --- fused kernel -------------------------------------------------------------------------
 #
 # The common case -- kinematic plant, references known in advance, no wheel saturation --

@@ -1,4 +1,4 @@
-"""Formation figures and the open-loop formation data (flatlab.plotting.formation)."""
+"""Formation figures (flatlab.plotting.formation) and the open-loop formation data behind them."""
 
 from __future__ import annotations
 
@@ -12,18 +12,21 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from flatlab import paper, simulate_formation  # noqa: E402
+from flatlab.plotting import formation as plotting_formation  # noqa: E402
 from flatlab.plotting.formation import (  # noqa: E402
-    OpenLoopFormation,
-    open_loop_formation,
     plot_flat_tracking,
     plot_formation_overview,
     plot_paths_compare,
     plot_reference_trajectories,
     plot_separation_errors,
     plot_table2_check,
+)
+from flatlab.simulate import (  # noqa: E402
+    OpenLoopFormation,
+    open_loop_formation,
+    simulate_open_loop,
     slot_trajectories,
 )
-from flatlab.simulate import simulate_open_loop  # noqa: E402
 from flatlab.trajectory import PolynomialTrajectory, heading_at_rest  # noqa: E402
 
 
@@ -51,6 +54,12 @@ def open_loop(formation):
 
 
 # --- data helpers ---------------------------------------------------------------------------
+
+
+def test_open_loop_helpers_keep_their_old_names_in_plotting():
+    assert plotting_formation.open_loop_formation is open_loop_formation
+    assert plotting_formation.slot_trajectories is slot_trajectories
+    assert plotting_formation.OpenLoopFormation is OpenLoopFormation
 
 
 def test_slot_trajectories_are_the_planned_references(formation):
