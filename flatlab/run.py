@@ -114,17 +114,16 @@ def robust_setup(sc, fm: Formation | None = None):
         :data:`~flatlab.simulate.DEFAULT_DT`), ``duration + settle`` and the
         Monte Carlo tolerance (default ``(0.01, 0.02)``).
     """
-    from .robust import Integral, RobustSetup, Uncertainty
+    from .robust import Integral, RobustSetup
 
     fm = scenario_formation(sc) if fm is None else fm
-    u = sc.uncertainty
     c = sc.controller
     mc = sc.monte_carlo
     return RobustSetup(
         fm,
         nominal=sc.robot,
         true=sc.true_robot,
-        uncertainty=Uncertainty(u.r, u.b, u.d, u.m, u.I, u.viscous, u.coulomb, u.distribution),
+        uncertainty=sc.uncertainty,
         pose_noise=sc.noise.pose,
         delay=sc.plant.delay,
         actuation=sc.plant.actuation,

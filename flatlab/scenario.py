@@ -48,7 +48,8 @@ from dataclasses import KW_ONLY, dataclass, field, fields, replace
 from os import PathLike
 from typing import Any, Literal, NoReturn
 
-from flatlab.params import RobotParams
+from flatlab.params import PERTURBABLE, RobotParams
+from flatlab.robust import DISTRIBUTIONS, Uncertainty
 
 __all__ = [
     "ScenarioError",
@@ -78,12 +79,11 @@ REFERENCES: tuple[str, ...] = ("planned", "measured")
 _DEFAULT_DT = 0.01
 #: Its default for ``bearing_frame = "follower"`` on the kinematic plant (FOLLOWER_FRAME_DT).
 _FOLLOWER_FRAME_DT = 0.002
-#: Accepted values of ``[plant] model``, ``[plant] actuation``, ``[controller] variant``
-#: and ``[uncertainty] distribution``.
+#: Accepted values of ``[plant] model``, ``[plant] actuation`` and ``[controller] variant``
+#: (``[uncertainty] distribution`` takes :data:`flatlab.robust.DISTRIBUTIONS`).
 PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
 ACTUATIONS: tuple[str, ...] = ("computed_torque", "wheel_pi")
 VARIANTS: tuple[str, ...] = ("pd", "pid")
-DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal")
 
 _PYTHON = "<python>"  # source of errors raised by dataclasses built in Python
 _LEADER_ALIAS = "leader"  # a follower's ``leader`` key may always name the leader this way
@@ -575,8 +575,13 @@ class PlantSpec:
 
 
 @dataclass(frozen=True)
-class UncertaintySpec:
+class UncertaintySpec(Uncertainty):
     """Relative errors of the true robot parameters (``[uncertainty]``), each in [0, 1).
+
+    The scenario form of :class:`flatlab.robust.Uncertainty`: the same fields,
+    defaults, ``active`` and ``sample``, so the scenario holds the object the
+    robust simulation draws from; only the validation speaks the scenario's
+    language (a :class:`ScenarioError` naming the key).
 
     ``distribution = "uniform"``: error uniform in ``[-spread, spread]``;
     ``"normal"``: standard deviation ``spread``. Drawn per robot and trial.
@@ -598,29 +603,15 @@ class UncertaintySpec:
         range.
     """
 
-    r: float = 0.0
-    b: float = 0.0
-    d: float = 0.0
-    m: float = 0.0
-    I: float = 0.0  # noqa: E741
-    viscous: float = 0.0
-    coulomb: float = 0.0
-    distribution: Literal["uniform", "normal"] = "uniform"
-
     def __post_init__(self) -> None:
         _choice(self.distribution, "distribution", DISTRIBUTIONS)
         # Normal draws are clipped at 3 sigma: a spread below 1/3 keeps every parameter > 0.
         hi, shown = (1.0, "[0, 1)") if self.distribution == "uniform" else (1 / 3, "[0, 1/3)")
-        for f in fields(self):
-            if f.name == "distribution":
-                continue
-            x = _real(getattr(self, f.name), f.name, lo=-1e-300, hi=hi, unit="(relative)",
+        for name in PERTURBABLE:
+            x = _real(getattr(self, name), name, lo=-1e-300, hi=hi, unit="(relative)",
                       interval=f"{shown} for the {self.distribution} distribution")
-            object.__setattr__(self, f.name, max(x, 0.0))
-
-    @property
-    def active(self) -> bool:
-        return any(getattr(self, f.name) > 0 for f in fields(self) if f.name != "distribution")
+            object.__setattr__(self, name, max(x, 0.0))
+        super().__post_init__()
 
 
 @dataclass(frozen=True)
@@ -1178,8 +1169,7 @@ _PLANT_KEYS: _Schema = {
     "delay": (False, "a number in [0, inf) s"),
 }
 _UNCERTAINTY_KEYS: _Schema = {
-    **{k: (False, "a relative spread in [0, 1)") for k in ("r", "b", "d", "m", "I", "viscous",
-                                                           "coulomb")},
+    **{k: (False, "a relative spread in [0, 1)") for k in PERTURBABLE},
     "distribution": (False, f"one of {', '.join(map(repr, DISTRIBUTIONS))}"),
 }
 _NOISE_KEYS: _Schema = {"pose": (False, "[sx, sy, stheta] standard deviations in m, m, rad")}

@@ -520,6 +520,21 @@ tolerance = [0.02, 0.04]
     assert pd.integral is None and pd.actuation == "computed_torque" and pd.true is None
 
 
+def test_scenario_holds_the_robust_uncertainty_it_draws_from():
+    from flatlab.run import robust_setup
+
+    sc = loads_scenario(BASE + DYNAMIC + "[uncertainty]\nr = 0.01\nm = 0.2\n")
+    assert isinstance(sc.uncertainty, Uncertainty)
+    assert robust_setup(sc).uncertainty is sc.uncertainty
+    same = Uncertainty(r=0.01, m=0.2)
+    a = sc.uncertainty.sample(np.random.default_rng([4, 1]), 3)
+    b = same.sample(np.random.default_rng([4, 1]), 3)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert sc.uncertainty.active and not loads_scenario(BASE + DYNAMIC).uncertainty.active
+
+
 # --- the command line --------------------------------------------------------------------------
 
 
