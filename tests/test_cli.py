@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenarios import ONE_FOLLOWER
+from scenarios import FOLLOWER_KEYS, ONE_FOLLOWER, ROBOT_KEYS, follower, leader
 
 import flatlab.paper
 from flatlab.cli import main
@@ -22,15 +22,6 @@ EXAMPLES = ROOT / "examples"
 PAPER = EXAMPLES / "paper.toml"
 ALL_EXAMPLES = sorted(EXAMPLES.glob("*.toml"))
 CONVERGING = {"paper", "chain", "off_slot", "large_formation"}
-ROBOT_KEYS = {
-    "name",
-    "role",
-    "final_pose",
-    "final_tracking_error",
-    "max_tracking_error",
-    "rms_tracking_error",
-}
-FOLLOWER_KEYS = ROBOT_KEYS | {"final_distance_error", "final_bearing_error"}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -69,7 +60,7 @@ def test_simulate_json_prints_one_document_with_the_contract_keys(capsys):
     assert [r["role"] for r in robots] == ["leader", "follower", "follower"]
     assert ROBOT_KEYS <= set(robots[0])
     for r in robots[1:]:
-        assert FOLLOWER_KEYS <= set(r)
+        assert ROBOT_KEYS | FOLLOWER_KEYS <= set(r)
         assert r["leader"] == "leader"
     for r in robots:
         assert len(r["final_pose"]) == 3 and all(np.isfinite(r["final_pose"]))
@@ -261,14 +252,7 @@ def test_paper_json_is_valid_json_with_rows(capsys, cached_table):
 
 # --- errors -----------------------------------------------------------------------------------
 
-BASE = ONE_FOLLOWER + """
-[[followers]]
-name = "f2"
-leader = "f1"
-distance = 0.5
-bearing = 0.0
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-"""
+BASE = ONE_FOLLOWER + follower("f2", "f1", distance=0.5, bearing=0.0)
 
 
 def _edit(old, new, count=1):
@@ -360,22 +344,24 @@ def test_bad_scenario_exits_2_with_one_message(capsys, tmp_path, kind):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
 
 
-def test_malformed_toml_names_the_line(capsys, tmp_path):
-    path = tmp_path / "bad.toml"
-    path.write_text(_edit("start = [0.0, 0.0]", "start = [0.0, 0.0] oops"))  # line 3
+@pytest.mark.parametrize(
+    ("text", "must"),
+    [
+        # malformed TOML names the line
+        (_edit("start = [0.0, 0.0]", "start = [0.0, 0.0] oops"), ["malformed TOML", "line 3"]),
+        # a missing file
+        (None, ["cannot read scenario file", "no such file"]),
+    ],
+    ids=["malformed", "missing"],
+)
+def test_unreadable_scenario_is_one_clear_error(capsys, tmp_path, text, must):
+    path = tmp_path / ("nope.toml" if text is None else "bad.toml")
+    if text is not None:
+        path.write_text(text)
     out_dir = tmp_path / "out"
     rc, out, err = run(capsys, "simulate", path, "--out", out_dir)
     assert rc == 2 and out == ""
-    _assert_one_clear_error(err, path, ["malformed TOML", "line 3"])
-    assert not out_dir.exists()
-
-
-def test_missing_file(capsys, tmp_path):
-    path = tmp_path / "nope.toml"
-    out_dir = tmp_path / "out"
-    rc, out, err = run(capsys, "simulate", path, "--out", out_dir)
-    assert rc == 2 and out == ""
-    _assert_one_clear_error(err, path, ["cannot read scenario file", "no such file"])
+    _assert_one_clear_error(err, path, must)
     assert not out_dir.exists()
 
 
@@ -404,15 +390,11 @@ def test_unwritable_out_is_a_clean_error(capsys, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt", "small.toml"]
 
 
-DIVERGING = """\
-duration = 15.0
-dt = 0.5
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [1e6, 1e3], y = [1e6, 1e3] }
-initial = [0.1, 0.0, 0.0]
-"""
+DIVERGING = (
+    "dt = 0.5\n"
+    + leader(x=(1e6, 1e3), y=(1e6, 1e3))
+    + "initial = [0.1, 0.0, 0.0]\n"
+)
 
 
 def test_diverging_simulation_is_a_clean_error(capsys, tmp_path):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenarios import ONE_FOLLOWER
+from scenarios import DYNAMIC, ONE_FOLLOWER, follower, leader
 
 import flatlab.run
 from flatlab.cli import main
@@ -40,7 +40,6 @@ EXE = Path(sys.executable).with_name("flatlab")
 
 BASE = ONE_FOLLOWER
 SMALL = BASE.replace("duration = 15.0", "duration = 2.0\ndt = 0.05")
-DYNAMIC = '\n[plant]\nmodel = "dynamic"\n'
 MONTE_CARLO = DYNAMIC + "[monte_carlo]\ntrials = {trials}\nseed = 1\n"
 
 
@@ -597,20 +596,12 @@ def test_report_out_errors_are_clean(capsys, tmp_path):
 
 # --- signals and pipes (the console script) ---------------------------------------------------
 
-LONG = """\
-duration = 900.0
-dt = 0.01
-[leader]
-start = [0.0, 0.0]
-goal = [4.0, 2.0]
-gains = { x = [4.0, 4.0], y = [4.0, 4.0] }
-[[followers]]
-name = "a"
-distance = 0.6
-bearing = 0.5
-gains = { x = [4.0, 4.0], y = [4.0, 4.0] }
-initial = [-0.6, 0.3, 0.0]
-"""
+LONG = (
+    "dt = 0.01\n"
+    + leader(900.0, goal=(4.0, 2.0), x=(4.0, 4.0), y=(4.0, 4.0))
+    + follower("a", distance=0.6, bearing=0.5, x=(4.0, 4.0), y=(4.0, 4.0))
+    + "initial = [-0.6, 0.3, 0.0]\n"
+)
 
 
 @pytest.mark.parametrize(

@@ -6,20 +6,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from scenarios import FOLLOWER_KEYS, ROBOT_KEYS
 
 from flatlab import paper
 from flatlab.metrics import final_max_rms, robot_summaries
 from flatlab.simulate import simulate_formation
 
-CONTRACT = {
-    "name",
-    "role",
-    "final_pose",
-    "final_tracking_error",
-    "max_tracking_error",
-    "rms_tracking_error",
-}
-FOLLOWER = {"final_distance_error", "final_bearing_error", "leader"}
+FOLLOWER = FOLLOWER_KEYS | {"leader"}
 
 
 def test_final_max_rms_of_known_values():
@@ -78,7 +71,7 @@ def test_robot_summaries_roles_leaders_and_keys():
     assert "leader" not in rows[0] and "final_distance_error" not in rows[0]
     assert rows[1]["leader"] == "leader" and rows[2]["leader"] == "a"
     for r in rows:
-        assert CONTRACT <= set(r) and "guard_time" in r
+        assert ROBOT_KEYS <= set(r) and "guard_time" in r
     for r in rows[1:]:
         assert FOLLOWER <= set(r)
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenarios import DYNAMIC, ONE_FOLLOWER
 
 import flatlab.paper as paper
 from flatlab.cli import main
@@ -421,21 +422,7 @@ def test_invalid_trial_list(short):
 
 # --- scenario sections ------------------------------------------------------------------------
 
-BASE = """\
-duration = 15.0
-
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
-
-[[followers]]
-name = "f1"
-distance = 0.52
-bearing = 0.2276
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-"""
-DYNAMIC = '\n[plant]\nmodel = "dynamic"\n'
+BASE = ONE_FOLLOWER
 
 
 def scenario_error(text: str) -> ScenarioError:

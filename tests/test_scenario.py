@@ -7,6 +7,7 @@ import pickle
 from pathlib import Path
 
 import pytest
+import scenarios
 
 from flatlab.params import RobotParams
 from flatlab.scenario import (
@@ -24,33 +25,11 @@ from flatlab.scenario import (
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
-BASE = """\
-duration = 15.0
-
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
-
-[[followers]]
-name = "a"
-distance = 0.52
-bearing = 0.2276
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-"""
-
-FOLLOWER = """
-[[followers]]
-name = "{name}"
-leader = "{leader}"
-distance = 0.5
-bearing = 0.0
-gains = {{ x = [4.0, 4.0], y = [4.0, 4.0] }}
-"""
+BASE = scenarios.leader() + scenarios.follower("a")
 
 
 def follower(name: str, leader: str = "leader") -> str:
-    return FOLLOWER.format(name=name, leader=leader)
+    return scenarios.follower(name, leader, distance=0.5, bearing=0.0, x=(4.0, 4.0), y=(4.0, 4.0))
 
 
 def edit(old: str, new: str, text: str = BASE) -> str:
@@ -264,8 +243,8 @@ def test_non_utf8_file(tmp_path):
     ("old", "new", "line"),
     [
         ("duration = 15.0", "duration = 15.0 s", 1),
-        ("goal = [1.5, 0.5]", "goal = [1.5, 0.5", 6),  # tomllib notices at the next line
-        ("distance = 0.52", "distance 0.52", 10),
+        ("goal = [1.5, 0.5]", "goal = [1.5, 0.5", 5),  # tomllib notices at the next line
+        ("distance = 0.52", "distance 0.52", 9),
     ],
 )
 def test_malformed_toml_reports_the_line(tmp_path, old, new, line):
