@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+import pytest
+from matplotlib.colors import to_hex
+from PIL import Image
 
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.colors import to_hex  # noqa: E402
-from PIL import Image  # noqa: E402
-
-from flatlab import paper  # noqa: E402
-from flatlab.plotting import plot_formation_errors, plot_paths, plot_tracking_errors  # noqa: E402
-from flatlab.plotting.animation import (  # noqa: E402
+from flatlab import paper
+from flatlab.plotting import plot_formation_errors, plot_paths, plot_tracking_errors
+from flatlab.plotting.animation import (
     animate_formation,
     animation_html,
     robot_colors,
     save_gif,
 )
-from flatlab.simulate import simulate_formation  # noqa: E402
+from flatlab.simulate import simulate_formation
 
 
 @pytest.fixture(scope="module")

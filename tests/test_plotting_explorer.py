@@ -4,19 +4,15 @@ from __future__ import annotations
 
 import math
 
-import matplotlib
+import numpy as np
+import pytest
 
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from flatlab.plotting.explorer import (  # noqa: E402
+from flatlab.plotting.explorer import (
     explore,
     plot_exploration,
     plot_explorer_grid,
 )
-from flatlab.tracking import Gains  # noqa: E402
+from flatlab.tracking import Gains
 
 
 @pytest.mark.parametrize("zeta, wn", [(0.3, 1.0), (0.7, 2.0), (1.0, 3.0), (2.0, 0.8)])

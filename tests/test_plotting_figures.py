@@ -3,18 +3,14 @@ visible, legends outside flat panels, one outline where paths share a pose."""
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+from matplotlib.patches import Polygon
 
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
-
-from flatlab import paper  # noqa: E402
-from flatlab.plotting.formation import plot_separation_errors  # noqa: E402
-from flatlab.plotting.robot import plot_robot_paths  # noqa: E402
-from flatlab.plotting.tracking import plot_error_poles, plot_pd_root_locus  # noqa: E402
-from flatlab.simulate import simulate_formation  # noqa: E402
+from flatlab import paper
+from flatlab.plotting.formation import plot_separation_errors
+from flatlab.plotting.robot import plot_robot_paths
+from flatlab.plotting.tracking import plot_error_poles, plot_pd_root_locus
+from flatlab.simulate import simulate_formation
 
 
 def test_root_locus_reaches_the_zero():

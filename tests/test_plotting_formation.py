@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from flatlab import paper, simulate_formation  # noqa: E402
-from flatlab.plotting import formation as plotting_formation  # noqa: E402
-from flatlab.plotting.formation import (  # noqa: E402
+from flatlab import paper, simulate_formation
+from flatlab.plotting import formation as plotting_formation
+from flatlab.plotting.formation import (
     plot_flat_tracking,
     plot_formation_overview,
     plot_paths_compare,
@@ -21,19 +16,13 @@ from flatlab.plotting.formation import (  # noqa: E402
     plot_separation_errors,
     plot_table2_check,
 )
-from flatlab.simulate import (  # noqa: E402
+from flatlab.simulate import (
     OpenLoopFormation,
     open_loop_formation,
     simulate_open_loop,
     slot_trajectories,
 )
-from flatlab.trajectory import PolynomialTrajectory, heading_at_rest  # noqa: E402
-
-
-@pytest.fixture(autouse=True)
-def _close_figures():
-    yield
-    plt.close("all")
+from flatlab.trajectory import PolynomialTrajectory, heading_at_rest
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +31,8 @@ def formation():
 
 
 @pytest.fixture(scope="module")
-def closed_loop(formation):
-    return simulate_formation(formation, initial=paper.table2_initial_poses(), dt=0.05)
+def closed_loop(paper_formation_run):
+    return paper_formation_run
 
 
 @pytest.fixture(scope="module")

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from flatlab.plotting.montecarlo import PANELS, log_bins, plot_monte_carlo  # noqa: E402
+from flatlab.plotting.montecarlo import PANELS, log_bins, plot_monte_carlo
 
 
 def test_log_bins_cover_the_finite_values():

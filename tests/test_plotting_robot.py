@@ -5,16 +5,13 @@ from __future__ import annotations
 import math
 
 import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.patches import Polygon
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
-
-from flatlab.params import RobotParams  # noqa: E402
-from flatlab.plotting.robot import (  # noqa: E402
+from flatlab.params import RobotParams
+from flatlab.plotting.robot import (
     draw_robot,
     plot_angles,
     plot_friction,
@@ -27,12 +24,6 @@ from flatlab.plotting.robot import (  # noqa: E402
 
 PARAMS = RobotParams(r=0.07, b=0.2, d=0.08)
 POSES = [(0.0, 0.0, 0.0), (1.0, -2.0, 0.7), (-0.3, 0.5, -2.5), (2.0, 1.0, math.pi)]
-
-
-@pytest.fixture(autouse=True)
-def _close_figures():
-    yield
-    plt.close("all")
 
 
 def _centroid(poly: Polygon) -> np.ndarray:

@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-import flatlab.paper as paper  # noqa: E402
-from flatlab.params import RobotParams  # noqa: E402
-from flatlab.plotting.robust import (  # noqa: E402
+import flatlab.paper as paper
+from flatlab.params import RobotParams
+from flatlab.plotting.robust import (
     QUANTITIES,
     errors_at,
     percentile_bands,
@@ -26,7 +21,7 @@ from flatlab.plotting.robust import (  # noqa: E402
     time_bands,
     worst_case,
 )
-from flatlab.robust import (  # noqa: E402
+from flatlab.robust import (
     Integral,
     MonteCarloResult,
     RobustSetup,
@@ -35,12 +30,6 @@ from flatlab.robust import (  # noqa: E402
 )
 
 FRICTION = RobotParams(viscous=0.005, coulomb=0.01)
-
-
-@pytest.fixture(autouse=True)
-def _close_figures():
-    yield
-    plt.close("all")
 
 
 @pytest.fixture(scope="module")

@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from flatlab import paper, sweeps  # noqa: E402
-from flatlab.plotting.tracking import (  # noqa: E402
+from flatlab import paper, sweeps
+from flatlab.plotting.tracking import (
     plot_closed_loop,
     plot_controllability,
     plot_error_decay,
@@ -25,14 +20,8 @@ from flatlab.plotting.tracking import (  # noqa: E402
     plot_turn_rate_vs_speed,
     plot_v_floor_transients,
 )
-from flatlab.simulate import simulate_tracking  # noqa: E402
-from flatlab.tracking import ControllerConfig, FlatGains  # noqa: E402
-
-
-@pytest.fixture(autouse=True)
-def _close():
-    yield
-    plt.close("all")
+from flatlab.simulate import simulate_tracking
+from flatlab.tracking import ControllerConfig, FlatGains
 
 
 @pytest.fixture(scope="module")

@@ -4,18 +4,14 @@ from __future__ import annotations
 
 import math
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-import flatlab.paper as paper  # noqa: E402
-from flatlab.params import RobotParams  # noqa: E402
-from flatlab.plotting.trajectory import (  # noqa: E402
+import flatlab.paper as paper
+from flatlab.params import RobotParams
+from flatlab.plotting.trajectory import (
     draw_robot,
     plot_flat_trajectory,
     plot_formation_snapshots,
@@ -23,14 +19,8 @@ from flatlab.plotting.trajectory import (  # noqa: E402
     plot_speed_profiles,
     plot_wheel_speeds,
 )
-from flatlab.simulate import simulate_formation  # noqa: E402
-from flatlab.trajectory import rest_to_rest  # noqa: E402
-
-
-@pytest.fixture(autouse=True)
-def _close_figures():
-    yield
-    plt.close("all")
+from flatlab.simulate import simulate_formation
+from flatlab.trajectory import rest_to_rest
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +32,8 @@ def plans():
 
 
 @pytest.fixture(scope="module")
-def formation_result():
-    return simulate_formation(paper.formation(), initial=paper.table2_initial_poses(), dt=0.05)
+def formation_result(paper_formation_run):
+    return paper_formation_run
 
 
 def test_draw_robot_points_along_heading():
