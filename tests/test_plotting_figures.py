@@ -64,3 +64,21 @@ def test_shared_start_drawn_once():
     at_origin = np.sum(np.hypot(*centres.T) < 0.1)
     # filled patches: a body and two wheels per robot; 3 + 3 poses with the common start once
     assert at_origin == 1 and len(bodies) == 3 * 5
+
+
+def test_finish_figure_labels_the_given_panels_only():
+    import matplotlib.pyplot as plt
+
+    from flatlab.plotting.core import finish_figure
+
+    fig, axes = plt.subplots(2, 2)
+    for ax in axes.flat:
+        ax.plot([0, 1], [0, 1], label="line")
+    assert finish_figure(fig, "T", xlabel="t (s)", axes=axes[1], legend=axes[0, 1]) is fig
+    assert fig.get_suptitle() == "T"
+    assert [ax.get_xlabel() for ax in axes.flat] == ["", "", "t (s)", "t (s)"]
+    assert [ax.get_legend() is not None for ax in axes.flat] == [False, True, False, False]
+    assert axes[0, 1].get_legend().get_texts()[0].get_fontsize() == 8
+    fig2, ax = plt.subplots()
+    finish_figure(fig2, rect=(0, 0.1, 1, 1))
+    assert fig2.get_suptitle() == "" and ax.get_position().y0 > 0.1

@@ -10,6 +10,7 @@ import numpy as np
 
 __all__ = [
     "style",
+    "finish_figure",
     "plot_paths",
     "plot_flat_outputs",
     "plot_tracking_errors",
@@ -43,6 +44,40 @@ def _names(result, n: int) -> Sequence[str]:
 def _robots(arr: np.ndarray, trial: int | None) -> np.ndarray:
     """Collapse to (time, robots, ...): pick a trial when a batch axis is present."""
     return arr if trial is None else arr[:, trial]
+
+
+def finish_figure(fig, title: str | None = None, *, xlabel: str | None = None, axes=(),
+                  legend=(), rect=None):
+    """The end every figure helper shares: axis labels, legends, title and layout.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure to finish.
+    title : str, optional
+        Figure title (``suptitle``); none when omitted.
+    xlabel : str, optional
+        Set as the x label of every axes in ``axes``.
+    axes : Axes or array of Axes
+        The panels that get ``xlabel`` (e.g. a bottom row).
+    legend : Axes or array of Axes
+        The panels that get a legend (font size 8) of their labelled artists.
+    rect : (float, float, float, float), optional
+        Area of the figure the panels are laid out in (room for a figure legend).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        ``fig``.
+    """
+    for ax in np.ravel(axes):
+        ax.set_xlabel(xlabel)
+    for ax in np.ravel(legend):
+        ax.legend(fontsize=8)
+    if title is not None:
+        fig.suptitle(title)
+    fig.tight_layout(rect=rect)
+    return fig
 
 
 def plot_paths(result, *, trial: int | None = None, ax=None, title: str = "Paths",
@@ -135,11 +170,7 @@ def plot_flat_outputs(t, flag, *, labels=("$F_1 = x$", "$F_2 = y$"), orders=(0, 
                 ax.plot(t, actual[:, c], "--", label="actual")
                 ax.legend(fontsize=8)
             ax.set_ylabel(f"{labels[c]} {names[k]} ({units[k]})" if k else f"{labels[c]} (m)")
-    for c in range(2):
-        axes[-1, c].set_xlabel("t (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes[-1])
 
 
 def plot_tracking_errors(result, *, trial: int | None = None, log: bool = False,
@@ -171,15 +202,11 @@ def plot_tracking_errors(result, *, trial: int | None = None, log: bool = False,
             y = np.abs(E[:, i, c]) if log else E[:, i, c]
             ax.plot(result.t, y, color=f"C{i % 10}", label=name)
     for c, ax in enumerate(axes):
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(("$|e_1|$" if c == 0 else "$|e_2|$") if log else
                       ("$e_1 = x^d - x$ (m)" if c == 0 else "$e_2 = y^d - y$ (m)"))
         if log:
             ax.set_yscale("log")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes[0])
 
 
 def plot_formation_errors(result, *, trial: int | None = None,
@@ -210,12 +237,7 @@ def plot_formation_errors(result, *, trial: int | None = None,
         axes[1].plot(result.t, B[:, i], color=f"C{i % 10}", label=names[i])
     axes[0].set_ylabel(r"distance error $l - l^{ref}$ (m)")
     axes[1].set_ylabel(r"bearing error $\phi - \phi^{ref}$ (rad)")
-    for ax in axes:
-        ax.set_xlabel("t (s)")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes[0])
 
 
 def save_figure(fig, path: str | Path) -> Path:

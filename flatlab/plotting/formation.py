@@ -20,7 +20,7 @@ import numpy as np
 from matplotlib.lines import Line2D
 
 from ..simulate import OpenLoopFormation, open_loop_formation, slot_trajectories
-from .core import plot_paths
+from .core import finish_figure, plot_paths
 
 __all__ = [
     "OpenLoopFormation",
@@ -87,12 +87,8 @@ def plot_reference_trajectories(t, references, names: Sequence[str], *,
     if printed:
         axes[0].plot([], [], "o", mfc="none", color="0.3", label="Table 1/2 as printed")
     for c, ax in enumerate(axes):
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(_FLAT[c])
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes[0])
 
 
 def plot_flat_tracking(result, *, robots: Sequence[str] | None = None,
@@ -129,12 +125,8 @@ def plot_flat_tracking(result, *, robots: Sequence[str] | None = None,
                     label=f"{result.names[i]} desired")
             ax.plot(result.t, result.state[:, i, c], color=col, label=f"{result.names[i]} actual")
     for c, ax in enumerate(axes):
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(_FLAT[c])
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes[0])
 
 
 def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
@@ -176,16 +168,13 @@ def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
         axes[1].plot(result.t, result.bearing_error[:, i], color=col, label=result.names[i])
     for ax in axes:
         ax.axhline(0.0, color="0.5", lw=0.8)
-        ax.set_xlabel("t (s)")
     axes[0].set_ylabel(r"distance error $l - l^{ref}$ (m)")
     axes[1].set_ylabel(r"bearing error $\phi - \phi^{ref}$ (rad)")
     axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.03, 1.0), borderaxespad=0)
     if note:
         axes[1].text(1.03, 0.72, textwrap.fill(note, 34), transform=axes[1].transAxes,
                      va="top", ha="left", fontsize=8, color="0.25")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes)
 
 
 def _path_legend(fig, names: Sequence[str], *, ncol: int | None = None) -> None:
@@ -222,9 +211,7 @@ def plot_paths_compare(results: Mapping[str, object], *, title: str = "Paths"):
         plot_paths(res, ax=ax, title=label, trial=trial)
         ax.get_legend().remove()
     _path_legend(fig, items[0][1][0].names)
-    fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
-    return fig
+    return finish_figure(fig, title, rect=(0, 0.07, 1, 1))
 
 
 def plot_formation_overview(result, *, title: str = "Formation", floor: float = 1e-9):
@@ -253,13 +240,10 @@ def plot_formation_overview(result, *, title: str = "Formation", floor: float = 
     for i, name in enumerate(result.names):
         ax1.semilogy(result.t, err[:, i], label=name)
     ax1.set_ylim(floor / 2, None)
-    ax1.set_xlabel("t (s)")
     ax1.set_ylabel(r"tracking error $|F^d - F|$ (m)")
     ax1.set_title(f"tracking errors (floor {floor:g} m)")
     ax1.legend(fontsize=8, ncol=2)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=ax1)
 
 
 def plot_table2_check(rows: Sequence[Mapping], leader: Mapping[str, Sequence[float]], *,
@@ -318,6 +302,4 @@ def plot_table2_check(rows: Sequence[Mapping], leader: Mapping[str, Sequence[flo
                               ls="none", label=f"slot, {label}"))
         labels.append(f"slot, {label}")
     fig.legend(handles, labels, loc="lower center", ncol=len(handles), fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
-    return fig
+    return finish_figure(fig, title, rect=(0, 0.08, 1, 1))

@@ -20,6 +20,7 @@ from matplotlib.patches import Arc, FancyArrowPatch, Polygon
 
 from ..models import friction_torque
 from ..params import RobotParams
+from .core import finish_figure
 
 __all__ = [
     "robot_geometry",
@@ -381,12 +382,9 @@ def plot_friction(params: RobotParams, smoothings: Sequence[float] = (0.01, 0.05
     ideal = params.viscous * w + params.coulomb * np.sign(w)
     ideal[np.abs(w) < 1e-12] = np.nan
     ax.plot(w, ideal, "k--", lw=1, label="viscous + sign (not smoothed)")
-    ax.set_xlabel("wheel speed (rad/s)")
     ax.set_ylabel("friction torque (N m)")
     ax.set_title(title)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, xlabel="wheel speed (rad/s)", axes=ax, legend=ax)
 
 
 def plot_signals(t, signals: Mapping[str, np.ndarray], *, ylabel: str, title: str = "",

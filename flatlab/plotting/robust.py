@@ -20,6 +20,8 @@ import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
+from .core import finish_figure
+
 __all__ = [
     "QUANTITIES",
     "worst_case",
@@ -207,12 +209,9 @@ def plot_cruise_errors(results: Mapping[str, object], expected: float | None = N
         ax.axhline(1e3 * expected, color="k", ls="--", lw=1,
                    label=rf"$w/\rho_0$ = {1e3 * expected:.1f} mm")
     ax.axhline(0.0, color="0.5", lw=0.6)
-    ax.set_xlabel("t (s)")
     ax.set_ylabel(r"along-track error $e_1 = x^d - x$ (mm)")
-    ax.legend(fontsize=8)
     ax.set_title(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, xlabel="t (s)", axes=ax, legend=ax)
 
 
 def plot_friction_runs(results: Mapping[str, object], *, planned_heading: float | None = None,
@@ -259,16 +258,11 @@ def plot_friction_runs(results: Mapping[str, object], *, planned_heading: float 
     axes[1, 1].set_ylabel(r"bearing error $\phi - \phi^{ref}$ (rad)")
     for ax in axes.flat:
         _arrival(ax, t_arrival, label="arrival" if ax is axes[0, 1] else None)
-    for ax in axes[1]:
-        ax.set_xlabel("t (s)")
-    axes[0, 1].legend(fontsize=8)
     names = next(iter(results.values())).names[1:]
     styles = [Line2D([], [], color="0.3", ls=ls, label=name)
               for name, ls in zip(names, ("-", "--", ":", "-."), strict=False)]
     axes[1, 1].legend(handles=styles, fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes[1], legend=axes[0, 1])
 
 
 def plot_sensitivity(results: Mapping[str, Mapping[float, Mapping[str, np.ndarray]]], *,
@@ -314,11 +308,9 @@ def plot_sensitivity(results: Mapping[str, Mapping[float, Mapping[str, np.ndarra
             ax.set_title(f"{kind} {qty} error", fontsize=10)
             ax.set_ylabel(f"worst robot ({unit})")
             ax.set_xticks(np.arange(len(params)), params)
-    for ax in axes[1]:
-        ax.set_xlabel("parameter with a relative error")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0, 0.9, 1))
+    finish_figure(fig, title, xlabel="parameter with a relative error", axes=axes[1],
+                  rect=(0, 0, 0.9, 1))
     fig.legend(handles, labels, loc="center right", fontsize=9, title="relative error",
                title_fontsize=9)
     return fig
@@ -369,12 +361,9 @@ def plot_percentile_bands(bands: Mapping[str, Mapping[str, np.ndarray]], *,
         floor = {"mm": 1e-3, "rad": 1e-4}[unit]
         ax.set_ylim(bottom=floor)
         _arrival(ax, t_arrival)
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(f"{name} ({unit})")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title + " — line: median, band: 5-95 %")
-    fig.tight_layout()
-    return fig
+    title += " — line: median, band: 5-95 %"
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes[0])
 
 
 def plot_error_histograms(sweeps: Mapping[str, object], *,
@@ -415,10 +404,7 @@ def plot_error_histograms(sweeps: Mapping[str, object], *,
         ax.set_xscale("log")
         ax.set_xlabel(f"{key.replace('_', ' ')} ({unit})")
         ax.set_ylabel("trials")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, legend=axes[0])
 
 
 def plot_robustness_cost(sweeps: Mapping[str, object], *, wheel_speed_max: float | None = None,
@@ -458,6 +444,4 @@ def plot_robustness_cost(sweeps: Mapping[str, object], *, wheel_speed_max: float
         axes[0].axhline(wheel_speed_max, color="C3", ls="--", lw=1, label="wheel-speed limit")
         axes[0].set_ylim(0, 1.1 * wheel_speed_max)
         axes[0].legend(fontsize=8, loc="center left")
-    fig.suptitle(title + " — box: quartiles, whiskers: 5-95 %, dots: beyond")
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title + " — box: quartiles, whiskers: 5-95 %, dots: beyond")

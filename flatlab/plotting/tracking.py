@@ -12,6 +12,8 @@ import control as ct
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .core import finish_figure
+
 __all__ = [
     "plot_turn_rate_vs_speed",
     "plot_guarded_start",
@@ -84,9 +86,7 @@ def plot_turn_rate_vs_speed(
     ax.set_xlabel("speed $v$ (m/s)")
     ax.set_ylabel(r"$|\omega|$ (rad/s)")
     ax.set_title(title)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, legend=ax)
 
 
 def plot_guarded_start(
@@ -147,12 +147,7 @@ def plot_guarded_start(
     ax.set_ylabel("tracking error (mm)")
     for ax in axes.flat:
         _shade(ax, t[k], result.guarded[k], label="guard active")
-        ax.legend(fontsize=8)
-    for ax in axes[1]:
-        ax.set_xlabel("t (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes[1], legend=axes)
 
 
 def plot_v_floor_transients(
@@ -191,13 +186,7 @@ def plot_v_floor_transients(
     axes[0, 1].set_ylabel(r"turn rate $\omega$ (rad/s)")
     axes[1, 0].set_ylabel(r"heading $\theta$ (rad)")
     axes[1, 1].set_ylabel("tracking error (mm)")
-    for ax in axes[1]:
-        ax.set_xlabel("t (s)")
-    for ax in axes.flat:
-        ax.legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes[1], legend=axes)
 
 
 def plot_controllability(lin, *, title: str = "Jacobian linearisation along the leader's plan"):
@@ -233,12 +222,7 @@ def plot_controllability(lin, *, title: str = "Jacobian linearisation along the 
     )
     ax.set_ylabel("smallest singular value of ctrb(A, B)")
     ax.set_title("frozen-time controllability")
-    for ax in axes:
-        ax.set_xlabel("t (s)")
-        ax.legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes)
 
 
 def plot_open_loop(
@@ -264,12 +248,8 @@ def plot_open_loop(
         ax.plot(run.t, run.pose[:, c], "--", label="actual (open loop)")
         if paper_end is not None:
             ax.plot(run.t[-1], paper_end[c], "ks", ms=6, mfc="none", label="paper's end point")
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(f"{_FLAT[c]} (m)")
-        ax.legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes)
 
 
 def plot_closed_loop(
@@ -294,15 +274,11 @@ def plot_closed_loop(
         ax.plot(result.t, result.reference[:, c, 0], label="desired")
         ax.plot(result.t, result.state[:, c], "--", label="actual")
         ax.set_ylabel(f"{_FLAT[c]} (m)")
-        ax.legend(fontsize=8)
         ax = axes[1, c]
         ax.plot(result.t, result.error[:, c], color="C2")
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_ylabel(f"error $e_{c + 1} = F_{c + 1}^d - F_{c + 1}$ (m)")
-        ax.set_xlabel("t (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes[1], legend=axes[0])
 
 
 def plot_error_decay(
@@ -345,12 +321,8 @@ def plot_error_decay(
             label=rf"$\propto e^{{-{pred.decay_rate[c]:.3g} t}}$",
         )
         ax.set_ylim(bottom=floor)
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(f"$|e_{c + 1}|$ (m)")
-        ax.legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes)
 
 
 def plot_error_poles(
@@ -378,8 +350,7 @@ def plot_error_poles(
     ax.set_ylabel(r"Im $s$ (1/s)")
     ax.set_title(title)
     ax.legend(fontsize=8, loc="upper left", ncol=2)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig)
 
 
 def _mark_coincident(ax, systems: Mapping[str, object], decimals: int = 6) -> None:
@@ -470,9 +441,7 @@ def plot_pd_root_locus(
         ax.legend(handles=[mark], fontsize=8, loc="upper left")
     for ax in axes.flat[n:]:
         ax.set_visible(False)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title)
 
 
 def plot_pole_sweep(
@@ -503,13 +472,10 @@ def plot_pole_sweep(
         for p, x, y in zip(sweep.poles, xs, sweep.convergence_time, strict=True):
             ax.annotate(f"{p:g}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8)
         ax.set_xscale("log")
-        ax.legend(fontsize=8)
     axes[0].set_xlabel("peak wheel speed (rad/s)")
     axes[1].set_xlabel(r"feedback effort $\int |\delta - \ddot F^d|^2 dt$ (m$^2$/s$^3$)")
     axes[0].set_ylabel(f"convergence time to {1e3 * sweep.tol:g} mm (s)")
-    fig.suptitle(title + " (labels: double pole, 1/s)")
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title + " (labels: double pole, 1/s)", legend=axes)
 
 
 def plot_saturation(
@@ -554,9 +520,5 @@ def plot_saturation(
     axes[1].axhline(free.tol, color="C3", lw=0.8, ls=":", label=f"{1e3 * free.tol:g} mm")
     axes[0].set_ylabel("wheel speed (rad/s)")
     axes[1].set_ylabel(r"tracking error $|F^d - F|$ (m)")
-    for ax in axes:
-        ax.set_xlabel("t (s)")
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{title} (double pole at {free.poles[index]:g} 1/s)")
-    fig.tight_layout()
-    return fig
+    title = f"{title} (double pole at {free.poles[index]:g} 1/s)"
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes)

@@ -17,6 +17,7 @@ from matplotlib.patches import Polygon
 from ..models import wheel_speeds
 from ..params import RobotParams
 from ..trajectory import PolynomialTrajectory
+from .core import finish_figure
 
 __all__ = [
     "draw_robot",
@@ -239,12 +240,8 @@ def plot_speed_profiles(trajectories: Mapping[str, PolynomialTrajectory], *,
         axes[2].plot(t, inputs[:, 0], label=label)
     for ax, ylabel in zip(axes, (r"$v$ (m/s)", r"$\omega$ (rad/s)", r"$\bar u$ (m/s$^2$)"),
                           strict=True):
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(ylabel)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes[0])
 
 
 def plot_wheel_speeds(trajectories: Mapping[str, PolynomialTrajectory],
@@ -279,9 +276,6 @@ def plot_wheel_speeds(trajectories: Mapping[str, PolynomialTrajectory],
         for sign in (1, -1):
             ax.axhline(sign * p.wheel_speed_max, color="k", ls="--", lw=1,
                        label="limit" if sign > 0 else None)
-    ax.set_xlabel("t (s)")
     ax.set_ylabel("wheel speed (rad/s)")
     ax.set_title(title)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    return finish_figure(fig, xlabel="t (s)", axes=ax, legend=ax)
