@@ -65,6 +65,11 @@ __all__ = [
 ]
 
 
+def _alias(name: str) -> property:
+    """A read-only attribute that is another name for attribute ``name``."""
+    return property(lambda self: getattr(self, name), doc=f"Same as :attr:`{name}`.")
+
+
 @dataclass(frozen=True)
 class Erratum:
     """Something the paper prints wrong or leaves out, with a check that can fail.
@@ -119,25 +124,10 @@ class Erratum:
         return bool(not self.holds(self.paper_form) and self.holds(self.correct_form))
 
     # names of the earlier record layout, kept for existing code
-    @property
-    def equation(self) -> str:
-        """Same as :attr:`where`."""
-        return self.where
-
-    @property
-    def printed(self) -> str:
-        """Same as :attr:`paper`."""
-        return self.paper
-
-    @property
-    def verification(self) -> str:
-        """Same as :attr:`evidence`."""
-        return self.evidence
-
-    @property
-    def verified(self) -> bool:
-        """Same as :attr:`passed`."""
-        return self.passed
+    equation = _alias("where")
+    printed = _alias("paper")
+    verification = _alias("evidence")
+    verified = _alias("passed")
 
     def to_json(self) -> dict:
         """``where, paper, correct, check, passed, evidence, level, equations`` (JSON types)."""

@@ -26,6 +26,16 @@ __all__ = [
 PERTURBABLE = ("r", "b", "d", "m", "I", "viscous", "coulomb")
 
 
+def _real(name: str, value, accepted: str) -> float:
+    """``value`` as float; ``ValueError`` naming ``accepted`` for bools, strings and non-numbers."""
+    if isinstance(value, str | bytes | bool | np.bool_):
+        raise ValueError(f"{name} must be {accepted}, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {accepted}, got {value!r}") from None
+
+
 def check_finite(name: str, value: float) -> float:
     """Return ``value`` as float, or raise ``ValueError`` if it is not a finite real.
 
@@ -40,12 +50,7 @@ def check_finite(name: str, value: float) -> float:
     -------
     float
     """
-    if isinstance(value, str | bytes | bool | np.bool_):
-        raise ValueError(f"{name} must be a finite real number, got {value!r}")
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite real number, got {value!r}") from None
+    x = _real(name, value, "a finite real number")
     if not math.isfinite(x):
         raise ValueError(f"{name} must be a finite real number, got {value!r}")
     return x
@@ -68,12 +73,7 @@ def check_positive(name: str, value: float, *, allow_inf: bool = False) -> float
     float
     """
     if allow_inf:
-        if isinstance(value, str | bytes | bool | np.bool_):
-            raise ValueError(f"{name} must be a real number in (0, inf], got {value!r}")
-        try:
-            x = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a real number in (0, inf], got {value!r}") from None
+        x = _real(name, value, "a real number in (0, inf]")
         if math.isnan(x) or x <= 0:
             raise ValueError(f"{name} must be in (0, inf], got {value!r}")
         return x

@@ -728,6 +728,12 @@ def waypoints(
 # --- dispatch for plans that may be plain polynomials --------------------------------------
 
 
+def _dispatch(path, method: str, t, polynomial):
+    """``path.<method>(t)`` where the plan has that method, else ``polynomial(t)`` (as floats)."""
+    own = getattr(path, method, None)
+    return own(t) if callable(own) else polynomial(np.asarray(t, dtype=float))
+
+
 def path_direction(path, t) -> np.ndarray:
     """Driving sign of ``path`` at ``t`` (+1 for a :class:`PolynomialTrajectory`).
 
@@ -743,9 +749,7 @@ def path_direction(path, t) -> np.ndarray:
     ndarray, shape of ``t``
         +1.0 (forward) or -1.0 (reversed).
     """
-    if hasattr(path, "direction") and callable(path.direction):
-        return path.direction(t)
-    return np.ones(np.shape(t))
+    return _dispatch(path, "direction", t, lambda t: np.ones(np.shape(t)))
 
 
 def path_stopping(path, t) -> np.ndarray:
@@ -763,9 +767,7 @@ def path_stopping(path, t) -> np.ndarray:
     -------
     ndarray of bool, shape of ``t``
     """
-    if hasattr(path, "stopping") and callable(path.stopping):
-        return path.stopping(t)
-    return np.asarray(t, dtype=float) >= path.tf
+    return _dispatch(path, "stopping", t, lambda t: t >= path.tf)
 
 
 def guard_direction(path, t) -> np.ndarray:
@@ -786,11 +788,10 @@ def guard_direction(path, t) -> np.ndarray:
     ndarray, shape of ``t``
         +1.0, -1.0 (the direction kept) or 0.0 (no guard).
     """
-    if hasattr(path, "guard_direction") and callable(path.guard_direction):
-        return path.guard_direction(t)
-    t = np.asarray(t, dtype=float)
-    mid = 0.5 * (path.t0 + path.tf)
-    return np.where((t >= path.t0) & (t < mid), 1.0, 0.0)
+    def first_half(t):
+        return np.where((t >= path.t0) & (t < 0.5 * (path.t0 + path.tf)), 1.0, 0.0)
+
+    return _dispatch(path, "guard_direction", t, first_half)
 
 
 def path_feasibility(path, params: RobotParams | None = None, **kwargs):

@@ -26,6 +26,12 @@ from flatlab.trajectory import rest_to_rest
 H = math.atan2(0.5, 1.5)  # the straight line's heading
 
 
+def paper_line(sys, basis, **kwargs):
+    """``point_to_point`` on the paper's 15 s rest-to-rest line from (0, 0) to (1.5, 0.5)."""
+    return fs.point_to_point(sys, 15.0, [0, 0, H, 0], [0, 0], [1.5, 0.5, H, 0], [0, 0],
+                             basis=basis, **kwargs)
+
+
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
@@ -162,30 +168,13 @@ def test_rest_test_is_relative():
 )
 def test_point_to_point_prescribed_heading_is_continuous(basis):
     sys = UnicycleFlatSystem()
-    traj = fs.point_to_point(
-        sys,
-        15.0,
-        [0, 0, H, 0],
-        [0, 0],
-        [1.5, 0.5, H, 0],
-        [0, 0],
-        basis=basis,
-        params={"heading_at_rest": H},
-    )
+    traj = paper_line(sys, basis, params={"heading_at_rest": H})
     t = np.linspace(0.0, 15.0, 301)
     x, u = traj.eval(t)
     np.testing.assert_allclose(x[2], H, atol=1e-6)  # ends included: no jump to 0
     np.testing.assert_allclose(x[:, [0, -1]].T, [[0, 0, H, 0], [1.5, 0.5, H, 0]], atol=1e-9)
     # the system's own default serves the same purpose
-    traj2 = fs.point_to_point(
-        UnicycleFlatSystem(heading_at_rest=H),
-        15.0,
-        [0, 0, H, 0],
-        [0, 0],
-        [1.5, 0.5, H, 0],
-        [0, 0],
-        basis=basis,
-    )
+    traj2 = paper_line(UnicycleFlatSystem(heading_at_rest=H), basis)
     np.testing.assert_allclose(traj2.eval(t)[0][2], H, atol=1e-6)
 
 
@@ -209,15 +198,7 @@ def test_point_to_point_turning_from_rest_is_continuous():
 
 
 def test_system_trajectory_response():
-    traj = fs.point_to_point(
-        UnicycleFlatSystem(),
-        15.0,
-        [0, 0, H, 0],
-        [0, 0],
-        [1.5, 0.5, H, 0],
-        [0, 0],
-        basis=fs.PolyFamily(6),
-    )
+    traj = paper_line(UnicycleFlatSystem(), fs.PolyFamily(6))
     T = np.linspace(0.0, 15.0, 31)
     resp = traj.response(T)
     assert resp.outputs.shape == (4, 31) and resp.output_labels == ["x", "y", "theta", "v"]
@@ -247,15 +228,7 @@ def test_solve_flat_ocp_runs_on_the_flat_system():
 
 def test_polynomial_trajectory_eval_matches_system_trajectory():
     mine = rest_to_rest([0, 0], [1.5, 0.5], 15.0)
-    theirs = fs.point_to_point(
-        UnicycleFlatSystem(heading_at_rest=H),
-        15.0,
-        [0, 0, H, 0],
-        [0, 0],
-        [1.5, 0.5, H, 0],
-        [0, 0],
-        basis=fs.PolyFamily(6),
-    )
+    theirs = paper_line(UnicycleFlatSystem(heading_at_rest=H), fs.PolyFamily(6))
     t = np.linspace(0.0, 15.0, 61)
     (x1, u1), (x2, u2) = mine.eval(t), theirs.eval(t)
     assert x1.shape == (4, 61) and u1.shape == (2, 61)
