@@ -135,7 +135,6 @@ def flat_to_state(
     atol = check_nonnegative("rest_tol", rest_tol)
     rtol = check_nonnegative("rest_rtol", rest_rtol)
     d1 = flag[..., :, 1]
-    d2 = flag[..., :, 2]
     speed = np.hypot(d1[..., 0], d1[..., 1])
     tol = atol + rtol * np.maximum(1.0, np.hypot(flag[..., 0, 0], flag[..., 1, 0]))
     moving = speed > tol
@@ -161,8 +160,35 @@ def flat_to_state(
         flip = (order >= 2) & (order % 2 == 0) & (np.abs(_wrap(theta - hint)) > np.pi / 2)
         theta = np.where(flip, _wrap(theta + np.pi), theta)
         theta = np.where(defined, theta, hint)
+    return heading_state(flag, theta, np.where(moving, direction * speed, 0.0), moving)
+
+
+def heading_state(flag, theta, v, moving) -> tuple[np.ndarray, np.ndarray]:
+    """State and inputs of a flat flag once its heading and signed speed are known.
+
+    The last step of :func:`flat_to_state`, shared with paths that choose the
+    heading themselves (:meth:`flatlab.paths.FlatPath.state`): ``u_bar`` is the
+    acceleration ``F''`` along the heading, ``omega`` its normal part over ``v``
+    (0 where not ``moving``).
+
+    Parameters
+    ----------
+    flag : ndarray, shape (..., 2, K), K >= 3
+        ``(F, F', F'')`` of the two flat outputs.
+    theta : ndarray, shape (...)
+        Heading, rad.
+    v : ndarray, shape (...)
+        Signed speed, m/s (0 where not moving).
+    moving : ndarray of bool, shape (...)
+        Where the robot moves.
+
+    Returns
+    -------
+    state : ndarray, shape (..., 4)
+    inputs : ndarray, shape (..., 2)
+    """
+    d2 = flag[..., :, 2]
     c, s = np.cos(theta), np.sin(theta)
-    v = np.where(moving, direction * speed, 0.0)
     u_bar = d2[..., 0] * c + d2[..., 1] * s
     cross = d2[..., 1] * c - d2[..., 0] * s
     omega = np.where(moving, cross / np.where(moving, v, 1.0), 0.0)

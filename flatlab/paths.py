@@ -51,6 +51,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .flatness import heading_state
 from .jets import heading_jet, jet_sin_cos
 from .params import RobotParams, check_finite, check_positive
 
@@ -230,16 +231,9 @@ class SegmentedPath:
                 flag[..., 0, :], flag[..., 1, :], rest_tol=tol, stopping=self.stopping(t)
             )[..., 0]
         theta = np.where(sign < 0, np.pi - np.mod(np.pi - (theta + np.pi), 2 * np.pi), theta)
-        d1, d2 = flag[..., :, 1], flag[..., :, 2]
-        speed = np.hypot(d1[..., 0], d1[..., 1])
+        speed = np.hypot(flag[..., 0, 1], flag[..., 1, 1])
         moving = speed > tol
-        c, s = np.cos(theta), np.sin(theta)
-        v = np.where(moving, sign * speed, 0.0)
-        u_bar = d2[..., 0] * c + d2[..., 1] * s
-        cross = d2[..., 1] * c - d2[..., 0] * s
-        omega = np.where(moving, cross / np.where(moving, v, 1.0), 0.0)
-        state = np.stack([flag[..., 0, 0], flag[..., 1, 0], theta, v], axis=-1)
-        return state, np.stack([u_bar, omega], axis=-1)
+        return heading_state(flag, theta, np.where(moving, sign * speed, 0.0), moving)
 
     def feasibility(self, params: RobotParams | None = None, **kwargs):
         """:func:`flatlab.trajectory.feasibility` of this path (peak wheel speeds)."""
