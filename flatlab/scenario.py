@@ -565,10 +565,7 @@ class PlantSpec:
         _choice(self.actuation, "actuation", ACTUATIONS)
         bw = _real(self.omega_bandwidth, "omega_bandwidth", lo=0.0, unit="rad/s")
         object.__setattr__(self, "omega_bandwidth", bw)
-        pi = _vector(self.wheel_pi, "wheel_pi", ("kp", "ki"), ("N m s/rad", "N m/rad"))
-        for i, k in enumerate(pi):
-            if k < 0:
-                _fail(f"wheel_pi[{i}]", f"must be a number in [0, inf), got {_fmt(k)}")
+        pi = _vector_in(self.wheel_pi, "wheel_pi", ("kp", "ki"), ("N m s/rad", "N m/rad"))
         object.__setattr__(self, "wheel_pi", pi)
         delay = _real(self.delay, "delay", lo=-1e-300, unit="s", interval="[0, inf)")
         object.__setattr__(self, "delay", max(delay, 0.0))
@@ -634,10 +631,8 @@ class NoiseSpec:
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        pose = _vector(self.pose, "pose", ("x", "y", "theta"), ("m", "m", "rad"))
-        for i, v in enumerate(pose):
-            if v < 0:
-                _fail(f"pose[{i}]", f"must be a standard deviation in [0, inf), got {_fmt(v)}")
+        pose = _vector_in(self.pose, "pose", ("x", "y", "theta"), ("m", "m", "rad"),
+                          what="a standard deviation")
         object.__setattr__(self, "pose", pose)
 
 
@@ -679,10 +674,8 @@ class MonteCarloSpec:
                 _fail(key, f"must be an integer >= {lo}, got {_describe(value)}")
             if value < lo:
                 _fail(key, f"must be an integer >= {lo}, got {value}")
-        tol = _vector(self.tolerance, "tolerance", ("distance", "bearing"), ("m", "rad"))
-        for i, v in enumerate(tol):
-            if v <= 0:
-                _fail(f"tolerance[{i}]", f"must be a number in (0, inf), got {_fmt(v)}")
+        tol = _vector_in(self.tolerance, "tolerance", ("distance", "bearing"), ("m", "rad"),
+                         positive=True)
         object.__setattr__(self, "tolerance", tol)
 
 
@@ -1010,7 +1003,7 @@ def loads_scenario(text: str, source: str = "<string>") -> Scenario:
     text : str
         TOML document.
     source : str, default "<string>"
-        Name used in error messages and stored as :attr:`Scenario.source`.
+        As in :func:`parse_scenario`.
 
     Returns
     -------
@@ -1378,6 +1371,17 @@ def _vector(value: Any, key: str, labels: Sequence[str], units: Sequence[str]) -
     return tuple(
         _real(v, f"{key}[{i}]", unit=f"{units[i]} ({labels[i]})") for i, v in enumerate(items)
     )
+
+
+def _vector_in(value: Any, key: str, labels: Sequence[str], units: Sequence[str], *,
+               positive: bool = False, what: str = "a number") -> tuple[float, ...]:
+    """:func:`_vector` with every entry in [0, inf), or (0, inf) when ``positive``."""
+    vec = _vector(value, key, labels, units)
+    for i, v in enumerate(vec):
+        if v < 0 or (positive and v == 0):
+            _fail(f"{key}[{i}]", f"must be {what} in {'(0' if positive else '[0'}, inf), "
+                                 f"got {_fmt(v)}")
+    return vec
 
 
 def _pose(value: Any, key: str) -> tuple[float, float, float] | None:
