@@ -27,12 +27,14 @@ def leader(duration=15.0, goal=(1.5, 0.5), x=(2.0, 1.0), y=(9.0, 6.0)) -> str:
     return _LEADER.format(duration=duration, goal=list(goal), x=list(x), y=list(y))
 
 
-def follower(name="f1", leader=None, distance=0.52, bearing=0.2276, x=(3.0, 2.0),
-             y=(8.0, 5.0)) -> str:
+def follower(
+    name="f1", leader=None, distance=0.52, bearing=0.2276, x=(3.0, 2.0), y=(8.0, 5.0)
+) -> str:
     """One ``[[followers]]`` table (a ``leader`` line only when ``leader`` is given)."""
     parent = "" if leader is None else f'leader = "{leader}"\n'
-    return _FOLLOWER.format(name=name, leader=parent, distance=distance, bearing=bearing,
-                            x=list(x), y=list(y))
+    return _FOLLOWER.format(
+        name=name, leader=parent, distance=distance, bearing=bearing, x=list(x), y=list(y)
+    )
 
 
 #: The leader on the paper's straight line and one follower at Table 2's follower-1 slot.
@@ -41,13 +43,15 @@ ONE_FOLLOWER = leader() + follower()
 DYNAMIC = '\n[plant]\nmodel = "dynamic"\n'
 
 #: Keys of every robot's summary in ``flatlab simulate --json`` (the documented contract).
-ROBOT_KEYS = frozenset({
-    "name",
-    "role",
-    "final_pose",
-    "final_tracking_error",
-    "max_tracking_error",
-    "rms_tracking_error",
-})
+ROBOT_KEYS = frozenset(
+    {
+        "name",
+        "role",
+        "final_pose",
+        "final_tracking_error",
+        "max_tracking_error",
+        "rms_tracking_error",
+    }
+)
 #: Keys a follower's summary adds.
 FOLLOWER_KEYS = frozenset({"final_distance_error", "final_bearing_error"})
