@@ -170,10 +170,8 @@ def formation_reference(formation, *, name: str | None = "reference", **kwargs):
     ----------
     formation : flatlab.formation.Formation
         With planned references in the leader frame (the paper's setting).
-    name : str, optional
-        System name.
-    **kwargs
-        Other keyword arguments of ``control.nlsys``.
+    name, **kwargs
+        As in :func:`trajectory_reference`.
 
     Returns
     -------

@@ -179,11 +179,8 @@ def plot_tracking_errors(result, *, trial: int | None = None, log: bool = False,
 
     Parameters
     ----------
-    result : FormationResult or TrackingResult
-        A run: ``t``, ``state`` ``(n, robots, 4 or 5)``, ``reference``, ``error``
-        and ``names`` (batched runs carry a trial axis after time).
-    trial : int, optional
-        The trial to show when the arrays have a trial axis.
+    result, trial
+        The run and the trial shown, as in :func:`plot_paths`.
     log : bool
         Plot ``|e|`` on a log scale.
     title : str

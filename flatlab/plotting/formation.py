@@ -139,10 +139,8 @@ def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
 
     Parameters
     ----------
-    result : FormationResult
-        A formation run.
-    robots : sequence of str, optional
-        Names of the robots to show (default: every follower).
+    result, robots
+        The run and the robots shown, as in :func:`plot_flat_tracking`.
     title : str
         Figure title.
     note : str, optional
@@ -155,7 +153,7 @@ def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
     Raises
     ------
     ValueError
-        If a name in ``robots`` is not a robot of the run.
+        As :func:`plot_flat_tracking` (a name in ``robots`` that is not a robot of the run).
     """
     import textwrap
 
