@@ -51,6 +51,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .flatness import heading_state
 from .jets import heading_jet, jet_sin_cos
 from .params import RobotParams, check_finite, check_positive
 
@@ -230,16 +231,9 @@ class SegmentedPath:
                 flag[..., 0, :], flag[..., 1, :], rest_tol=tol, stopping=self.stopping(t)
             )[..., 0]
         theta = np.where(sign < 0, np.pi - np.mod(np.pi - (theta + np.pi), 2 * np.pi), theta)
-        d1, d2 = flag[..., :, 1], flag[..., :, 2]
-        speed = np.hypot(d1[..., 0], d1[..., 1])
+        speed = np.hypot(flag[..., 0, 1], flag[..., 1, 1])
         moving = speed > tol
-        c, s = np.cos(theta), np.sin(theta)
-        v = np.where(moving, sign * speed, 0.0)
-        u_bar = d2[..., 0] * c + d2[..., 1] * s
-        cross = d2[..., 1] * c - d2[..., 0] * s
-        omega = np.where(moving, cross / np.where(moving, v, 1.0), 0.0)
-        state = np.stack([flag[..., 0, 0], flag[..., 1, 0], theta, v], axis=-1)
-        return state, np.stack([u_bar, omega], axis=-1)
+        return heading_state(flag, theta, np.where(moving, sign * speed, 0.0), moving)
 
     def feasibility(self, params: RobotParams | None = None, **kwargs):
         """:func:`flatlab.trajectory.feasibility` of this path (peak wheel speeds)."""
@@ -728,6 +722,12 @@ def waypoints(
 # --- dispatch for plans that may be plain polynomials --------------------------------------
 
 
+def _dispatch(path, method: str, t, polynomial):
+    """``path.<method>(t)`` where the plan has that method, else ``polynomial(t)`` (as floats)."""
+    own = getattr(path, method, None)
+    return own(t) if callable(own) else polynomial(np.asarray(t, dtype=float))
+
+
 def path_direction(path, t) -> np.ndarray:
     """Driving sign of ``path`` at ``t`` (+1 for a :class:`PolynomialTrajectory`).
 
@@ -743,9 +743,7 @@ def path_direction(path, t) -> np.ndarray:
     ndarray, shape of ``t``
         +1.0 (forward) or -1.0 (reversed).
     """
-    if hasattr(path, "direction") and callable(path.direction):
-        return path.direction(t)
-    return np.ones(np.shape(t))
+    return _dispatch(path, "direction", t, lambda t: np.ones(np.shape(t)))
 
 
 def path_stopping(path, t) -> np.ndarray:
@@ -763,9 +761,7 @@ def path_stopping(path, t) -> np.ndarray:
     -------
     ndarray of bool, shape of ``t``
     """
-    if hasattr(path, "stopping") and callable(path.stopping):
-        return path.stopping(t)
-    return np.asarray(t, dtype=float) >= path.tf
+    return _dispatch(path, "stopping", t, lambda t: t >= path.tf)
 
 
 def guard_direction(path, t) -> np.ndarray:
@@ -786,11 +782,10 @@ def guard_direction(path, t) -> np.ndarray:
     ndarray, shape of ``t``
         +1.0, -1.0 (the direction kept) or 0.0 (no guard).
     """
-    if hasattr(path, "guard_direction") and callable(path.guard_direction):
-        return path.guard_direction(t)
-    t = np.asarray(t, dtype=float)
-    mid = 0.5 * (path.t0 + path.tf)
-    return np.where((t >= path.t0) & (t < mid), 1.0, 0.0)
+    def first_half(t):
+        return np.where((t >= path.t0) & (t < 0.5 * (path.t0 + path.tf)), 1.0, 0.0)
+
+    return _dispatch(path, "guard_direction", t, first_half)
 
 
 def path_feasibility(path, params: RobotParams | None = None, **kwargs):

@@ -48,7 +48,8 @@ from dataclasses import KW_ONLY, dataclass, field, fields, replace
 from os import PathLike
 from typing import Any, Literal, NoReturn
 
-from flatlab.params import RobotParams
+from flatlab.params import PERTURBABLE, RobotParams
+from flatlab.robust import DISTRIBUTIONS, Uncertainty
 
 from .laws import FOLLOWER_LAWS
 
@@ -80,12 +81,11 @@ REFERENCES: tuple[str, ...] = ("planned", "measured")
 _DEFAULT_DT = 0.01
 #: Its default for ``bearing_frame = "follower"`` on the kinematic plant (FOLLOWER_FRAME_DT).
 _FOLLOWER_FRAME_DT = 0.002
-#: Accepted values of ``[plant] model``, ``[plant] actuation``, ``[controller] variant``
-#: and ``[uncertainty] distribution``.
+#: Accepted values of ``[plant] model``, ``[plant] actuation`` and ``[controller] variant``
+#: (``[uncertainty] distribution`` takes :data:`flatlab.robust.DISTRIBUTIONS`).
 PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic", "mujoco")
 ACTUATIONS: tuple[str, ...] = ("computed_torque", "wheel_pi")
 VARIANTS: tuple[str, ...] = ("pd", "pid")
-DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal")
 
 _PYTHON = "<python>"  # source of errors raised by dataclasses built in Python
 _LEADER_ALIAS = "leader"  # a follower's ``leader`` key may always name the leader this way
@@ -589,10 +589,7 @@ class PlantSpec:
         _choice(self.actuation, "actuation", ACTUATIONS)
         bw = _real(self.omega_bandwidth, "omega_bandwidth", lo=0.0, unit="rad/s")
         object.__setattr__(self, "omega_bandwidth", bw)
-        pi = _vector(self.wheel_pi, "wheel_pi", ("kp", "ki"), ("N m s/rad", "N m/rad"))
-        for i, k in enumerate(pi):
-            if k < 0:
-                _fail(f"wheel_pi[{i}]", f"must be a number in [0, inf), got {_fmt(k)}")
+        pi = _vector_in(self.wheel_pi, "wheel_pi", ("kp", "ki"), ("N m s/rad", "N m/rad"))
         object.__setattr__(self, "wheel_pi", pi)
         delay = _real(self.delay, "delay", lo=-1e-300, unit="s", interval="[0, inf)")
         object.__setattr__(self, "delay", max(delay, 0.0))
@@ -600,8 +597,13 @@ class PlantSpec:
 
 
 @dataclass(frozen=True)
-class UncertaintySpec:
+class UncertaintySpec(Uncertainty):
     """Relative errors of the true robot parameters (``[uncertainty]``), each in [0, 1).
+
+    The scenario form of :class:`flatlab.robust.Uncertainty`: the same fields,
+    defaults, ``active`` and ``sample``, so the scenario holds the object the
+    robust simulation draws from; only the validation speaks the scenario's
+    language (a :class:`ScenarioError` naming the key).
 
     ``distribution = "uniform"``: error uniform in ``[-spread, spread]``;
     ``"normal"``: standard deviation ``spread``. Drawn per robot and trial.
@@ -623,29 +625,15 @@ class UncertaintySpec:
         range.
     """
 
-    r: float = 0.0
-    b: float = 0.0
-    d: float = 0.0
-    m: float = 0.0
-    I: float = 0.0  # noqa: E741
-    viscous: float = 0.0
-    coulomb: float = 0.0
-    distribution: Literal["uniform", "normal"] = "uniform"
-
     def __post_init__(self) -> None:
         _choice(self.distribution, "distribution", DISTRIBUTIONS)
         # Normal draws are clipped at 3 sigma: a spread below 1/3 keeps every parameter > 0.
         hi, shown = (1.0, "[0, 1)") if self.distribution == "uniform" else (1 / 3, "[0, 1/3)")
-        for f in fields(self):
-            if f.name == "distribution":
-                continue
-            x = _real(getattr(self, f.name), f.name, lo=-1e-300, hi=hi, unit="(relative)",
+        for name in PERTURBABLE:
+            x = _real(getattr(self, name), name, lo=-1e-300, hi=hi, unit="(relative)",
                       interval=f"{shown} for the {self.distribution} distribution")
-            object.__setattr__(self, f.name, max(x, 0.0))
-
-    @property
-    def active(self) -> bool:
-        return any(getattr(self, f.name) > 0 for f in fields(self) if f.name != "distribution")
+            object.__setattr__(self, name, max(x, 0.0))
+        super().__post_init__()
 
 
 @dataclass(frozen=True)
@@ -668,10 +656,8 @@ class NoiseSpec:
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        pose = _vector(self.pose, "pose", ("x", "y", "theta"), ("m", "m", "rad"))
-        for i, v in enumerate(pose):
-            if v < 0:
-                _fail(f"pose[{i}]", f"must be a standard deviation in [0, inf), got {_fmt(v)}")
+        pose = _vector_in(self.pose, "pose", ("x", "y", "theta"), ("m", "m", "rad"),
+                          what="a standard deviation")
         object.__setattr__(self, "pose", pose)
 
 
@@ -713,10 +699,8 @@ class MonteCarloSpec:
                 _fail(key, f"must be an integer >= {lo}, got {_describe(value)}")
             if value < lo:
                 _fail(key, f"must be an integer >= {lo}, got {value}")
-        tol = _vector(self.tolerance, "tolerance", ("distance", "bearing"), ("m", "rad"))
-        for i, v in enumerate(tol):
-            if v <= 0:
-                _fail(f"tolerance[{i}]", f"must be a number in (0, inf), got {_fmt(v)}")
+        tol = _vector_in(self.tolerance, "tolerance", ("distance", "bearing"), ("m", "rad"),
+                         positive=True)
         object.__setattr__(self, "tolerance", tol)
 
 
@@ -1047,7 +1031,7 @@ def loads_scenario(text: str, source: str = "<string>") -> Scenario:
     text : str
         TOML document.
     source : str, default "<string>"
-        Name used in error messages and stored as :attr:`Scenario.source`.
+        As in :func:`parse_scenario`.
 
     Returns
     -------
@@ -1211,8 +1195,7 @@ _PLANT_KEYS: _Schema = {
     "mujoco": (False, "the [plant.mujoco] table (model = 'mujoco' only)"),
 }
 _UNCERTAINTY_KEYS: _Schema = {
-    **{k: (False, "a relative spread in [0, 1)") for k in ("r", "b", "d", "m", "I", "viscous",
-                                                           "coulomb")},
+    **{k: (False, "a relative spread in [0, 1)") for k in PERTURBABLE},
     "distribution": (False, f"one of {', '.join(map(repr, DISTRIBUTIONS))}"),
 }
 _NOISE_KEYS: _Schema = {"pose": (False, "[sx, sy, stheta] standard deviations in m, m, rad")}
@@ -1421,6 +1404,17 @@ def _vector(value: Any, key: str, labels: Sequence[str], units: Sequence[str]) -
     return tuple(
         _real(v, f"{key}[{i}]", unit=f"{units[i]} ({labels[i]})") for i, v in enumerate(items)
     )
+
+
+def _vector_in(value: Any, key: str, labels: Sequence[str], units: Sequence[str], *,
+               positive: bool = False, what: str = "a number") -> tuple[float, ...]:
+    """:func:`_vector` with every entry in [0, inf), or (0, inf) when ``positive``."""
+    vec = _vector(value, key, labels, units)
+    for i, v in enumerate(vec):
+        if v < 0 or (positive and v == 0):
+            _fail(f"{key}[{i}]", f"must be {what} in {'(0' if positive else '[0'}, inf), "
+                                 f"got {_fmt(v)}")
+    return vec
 
 
 def _pose(value: Any, key: str) -> tuple[float, float, float] | None:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenarios import DYNAMIC, ONE_FOLLOWER
 
 import flatlab.paper as paper
 from flatlab.cli import main
@@ -421,21 +422,7 @@ def test_invalid_trial_list(short):
 
 # --- scenario sections ------------------------------------------------------------------------
 
-BASE = """\
-duration = 15.0
-
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
-
-[[followers]]
-name = "f1"
-distance = 0.52
-bearing = 0.2276
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-"""
-DYNAMIC = '\n[plant]\nmodel = "dynamic"\n'
+BASE = ONE_FOLLOWER
 
 
 def scenario_error(text: str) -> ScenarioError:
@@ -518,6 +505,21 @@ tolerance = [0.02, 0.04]
     assert s.dt == 0.01  # flatlab's default step
     pd = robust_setup(loads_scenario(BASE + DYNAMIC))
     assert pd.integral is None and pd.actuation == "computed_torque" and pd.true is None
+
+
+def test_scenario_holds_the_robust_uncertainty_it_draws_from():
+    from flatlab.run import robust_setup
+
+    sc = loads_scenario(BASE + DYNAMIC + "[uncertainty]\nr = 0.01\nm = 0.2\n")
+    assert isinstance(sc.uncertainty, Uncertainty)
+    assert robust_setup(sc).uncertainty is sc.uncertainty
+    same = Uncertainty(r=0.01, m=0.2)
+    a = sc.uncertainty.sample(np.random.default_rng([4, 1]), 3)
+    b = same.sample(np.random.default_rng([4, 1]), 3)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert sc.uncertainty.active and not loads_scenario(BASE + DYNAMIC).uncertainty.active
 
 
 # --- the command line --------------------------------------------------------------------------
