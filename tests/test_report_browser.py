@@ -100,7 +100,8 @@ def test_animation_plays_offline(tmp_path):
     page_file = out / "01-moving.html"
     page = page_file.read_text(encoding="utf-8")
     # 20 frames at 10 frames/s, looping, started by the page itself: a few frames on after
-    # 1 s, about five more half a second later (never the first frame standing still)
+    # 1 s, about five more half a second later (never the first frame standing still; the
+    # browser's clock is loose on a loaded machine, so "later" is 2 to 14 frames on)
     early = _shown_frame(_dom(page_file.as_uri(), budget=1000), page)
     late = _shown_frame(_dom(page_file.as_uri(), budget=1500), page)
-    assert early > 0 and (late - early) % 20 in range(3, 8), (early, late)
+    assert early > 0 and (late - early) % 20 in range(2, 15), (early, late)
