@@ -211,8 +211,10 @@ class Formation:
             )
         check_positive("v_floor", self.v_floor)
         if self.follower_frame_law not in FOLLOWER_FRAME_LAWS:
-            raise ValueError(f"follower_frame_law must be one of {FOLLOWER_FRAME_LAWS}, got "
-                             f"{self.follower_frame_law!r}")
+            raise ValueError(
+                f"follower_frame_law must be one of {FOLLOWER_FRAME_LAWS}, got "
+                f"{self.follower_frame_law!r}"
+            )
         if self.bearing_frame == "follower" and self.follower_frame_law == "complete":
             from .tracking import FOLLOWER_FRAME_MIN_COS
 
@@ -358,7 +360,10 @@ class Formation:
             up, inv = np.unique(par[level], return_inverse=True)
             src = np.stack([full[q] for q in up], axis=-3)
             theta = heading_jet(
-                src[..., 0, :], src[..., 1, :], v_floor=self.v_floor, stopping=stopping[..., None],
+                src[..., 0, :],
+                src[..., 1, :],
+                v_floor=self.v_floor,
+                stopping=stopping[..., None],
                 rest_tol=self._rest_tol,
                 rest_limits=self._chained,
             )
@@ -381,8 +386,16 @@ class Formation:
                 full.update({r: jets[..., i, :, :] for i, r in enumerate(robots)})
                 out[:, robots, :, :] = jets[..., : order + 1]
             if not followed.all():  # the others: only the orders returned
-                _leaf_slots(out, level[~followed], inv[~followed], len(up) == 1, theta, src,
-                            self.distances, self.bearings)
+                _leaf_slots(
+                    out,
+                    level[~followed],
+                    inv[~followed],
+                    len(up) == 1,
+                    theta,
+                    src,
+                    self.distances,
+                    self.bearings,
+                )
         out, tc = out[:n], tc[:n]
         _extend_outside(out, t, tc)
         return out.reshape(shape + out.shape[1:]), headings
@@ -482,9 +495,14 @@ class Formation:
         t = np.asarray(t, dtype=float).reshape(-1)
         n = t.size
         tc, stopping, lead = self._leader_flag(t, order, with_rests=True)
-        theta = heading_jet(lead[..., 0, :], lead[..., 1, :], v_floor=self.v_floor,
-                            stopping=stopping, rest_tol=self._rest_tol,
-                            rest_limits=self._chained)
+        theta = heading_jet(
+            lead[..., 0, :],
+            lead[..., 1, :],
+            v_floor=self.v_floor,
+            stopping=stopping,
+            rest_tol=self._rest_tol,
+            rest_limits=self._chained,
+        )
         if self._chained:
             _near_rest_headings(theta, lead, tc, n, self.v_floor)
         theta, lead, tc = theta[:n], lead[:n], tc[:n]
@@ -546,9 +564,7 @@ class Formation:
         parent = self.parent
         par = np.where(parent < 0, 0, parent)
         frame = par if self.bearing_frame == "leader" else np.arange(self.n_robots)
-        return par, frame, parent >= 0, np.nan_to_num(self.distances), np.nan_to_num(
-            self.bearings
-        )
+        return par, frame, parent >= 0, np.nan_to_num(self.distances), np.nan_to_num(self.bearings)
 
 
 def _formation_errors(state: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]:
@@ -614,8 +630,10 @@ def _near_rest_headings(theta, pos, tc, n, v_floor, rest_tol: float = 1e-12) -> 
 
 
 #: Below this share of ``v_floor`` (and near a rest instant) planned headings are the
-#: Taylor polynomial of their rest limit (:func:`_near_rest_headings`).
-_TAYLOR_SPEED = 0.01
+#: Taylor polynomial of their rest limit (:func:`_near_rest_headings`). At 0.01 the exact
+#: rates of a third-level parent's heading, just above it, amplified the rounding of its
+#: planned velocity (about 1e-4 m/s there) into spurious turn rates of tens of rad/s.
+_TAYLOR_SPEED = 0.1
 
 
 #: Samples x robots per block of the followers' slot arithmetic: its temporaries stay

@@ -19,22 +19,31 @@ Construction
   trigonometric curves are evaluated with :func:`flatlab.jets.jet_sin_cos`
   (chain rule in truncated Taylor arithmetic). On a straight segment the same
   construction is exactly the paper's quintic.
-- :func:`waypoints` fits, on each leg between rest points (the ends and the
-  ``stop_at`` indices), an interpolating spline in time
-  (``scipy.interpolate.make_interp_spline``). A first quintic fit (``k = 5``,
-  zero velocity and acceleration at both ends) gives the direction the leg
-  naturally leaves and arrives in; the leg is then fitted with ``k = 11`` and, at
-  both rest ends, a jerk along the end direction (the path's ``start_heading`` /
-  ``goal_heading`` where given) and zero 4th and 5th derivatives. Near a rest end
-  the velocity is then ``J d (t - t_end)^2 / 2`` plus terms of order 5: the heading has settled
-  to ``d`` before the speed drops below the tracking law's guard speed, below
-  which the law no longer turns the robot.
+- :func:`waypoints` is built the same way: the waypoints between two cusps lie
+  on one geometric curve ``G(u)``, an interpolating spline of degree 7 in a
+  length-like parameter (``scipy.interpolate.make_interp_spline``), and each leg
+  between rest points (the ends and the ``stop_at`` indices) drives its piece of
+  the curve with the quintic timing law, ``u`` going from the leg's first to its
+  last point. At a forward stop only the speed vanishes: the heading, the
+  curvature and its derivatives are continuous through it. At the ends and at
+  cusps the curve has zero curvature and zero curvature rate (and the
+  ``start_heading`` / ``goal_heading`` direction where given). Every time rate of
+  the geometry then vanishes with the speed, which is what a chain of followers
+  needs: a follower's slot (eq. 10) is itself such a curve with the same timing,
+  so no slot (nor the slot of a follower of a follower) is asked to turn or to
+  move sideways at rest. (A spline fitted in time instead, as earlier versions
+  did, leaves the curvature changing at a finite rate in time as the speed
+  vanishes: the first-level slots then turn at rest and the second-level slots
+  jump there.) A quintic fit in time of each leg (zero velocity and acceleration
+  at both ends) still gives the directions the leg naturally leaves and arrives
+  in, which decide the cusps.
 
 Driving direction
 -----------------
 At a ``stop_at`` point the robot is at rest, and the flat law cannot turn a
-robot at rest: every leg leaving a stop does so along the line of arrival (its
-jerk condition), so the heading is kept through the stop. If the leg
+robot at rest: every leg leaving a stop does so along the line of arrival (the
+route's curve goes on through the stop, or a cusp leaves back along its
+arrival tangent), so the heading is kept through the stop. If the leg
 would leave against the arrival direction of travel (negative dot product of its
 unconstrained departure and the arrival velocity directions), it is driven in
 the opposite sense from the previous leg: the robot backs up with its heading
@@ -452,11 +461,11 @@ def lemniscate(
 
 @dataclass(frozen=True, eq=False)
 class WaypointPath(SegmentedPath):
-    """Piecewise-spline route through waypoints; rest at the ends and at ``stop_at``.
+    """Spline route through waypoints; rest at the ends and at ``stop_at``.
 
-    Build with :func:`waypoints`. ``legs`` holds one
-    :class:`scipy.interpolate.BSpline` per leg (2-D values, time as argument),
-    ``_bounds`` the rest instants and ``_signs`` each leg's driving sign.
+    Build with :func:`waypoints`. ``legs`` holds one timed piece of the route's
+    curve per leg, ``_bounds`` the rest instants and ``_signs`` each leg's
+    driving sign.
 
     Parameters
     ----------
@@ -466,8 +475,9 @@ class WaypointPath(SegmentedPath):
         Absolute arrival times at the waypoints, s, increasing.
     stop_at : tuple of int
         Interior waypoint indices where the robot rests, sorted.
-    legs : tuple of scipy.interpolate.BSpline
-        One spline per leg between consecutive rest points.
+    legs : tuple of _TimedLeg
+        One per leg between consecutive rest points: a piece of the route's
+        curve driven with the quintic timing law (see :func:`_route_legs`).
     _bounds : ndarray, shape (legs + 1,)
         Rest instants, s: ``t0``, the stops, ``tf``.
     _signs : ndarray, shape (legs,)
@@ -494,23 +504,21 @@ class WaypointPath(SegmentedPath):
 
     @property
     def degree(self) -> int:
-        return max(spl.k for spl in self.legs)
+        """Orders that carry the heading at rest (the timing law's degree, as for curves)."""
+        return 5
 
     def flag(self, t, order: int = 2) -> np.ndarray:
-        """Values and derivatives at ``t``, shape ``t.shape + (2, order + 1)``."""
+        """Values and derivatives at ``t``, shape ``t.shape + (2, order + 1)`` (exact jets)."""
         if order < 0:
             raise ValueError(f"order must be >= 0, got {order}")
         t = np.asarray(t, dtype=float)
         tc = np.clip(t, self.t0, self.tf)
         seg = self._segment(tc)
         out = np.zeros(t.shape + (2, order + 1))
-        for i, spl in enumerate(self.legs):
+        for i, leg in enumerate(self.legs):
             m = seg == i
-            if not np.any(m):
-                continue
-            ti = tc[m]
-            for k in range(min(order, spl.k) + 1):
-                out[m, :, k] = spl(ti, nu=k)
+            if np.any(m):
+                out[m] = leg.jet(tc[m], order)
         return out
 
     def stretched(self, factor: float) -> WaypointPath:
@@ -535,23 +543,16 @@ def _inverse_smooth_step(frac: np.ndarray) -> np.ndarray:
     return np.interp(frac, smooth_step(tau, 0)[..., 0], tau)
 
 
-def _leg_spline(tk, pk, start_jerk=None, end_jerk=None):
-    """Interpolating spline of one rest-to-rest leg.
+def _leg_spline(tk, pk):
+    """Quintic interpolating spline in time of one leg, at rest at both ends (``k = 5``).
 
-    Without jerks: ``k = 5`` with zero velocity and acceleration at both ends.
-    With them: ``k = 11``, also the given jerk and zero 4th and 5th derivatives at both ends.
+    Only its end directions are used: where the leg naturally leaves and arrives.
     """
     from scipy.interpolate import make_interp_spline
 
     zero = np.zeros(2)
-    left = [(1, zero), (2, zero)]
-    right = [(1, zero), (2, zero)]
-    k = 5
-    if start_jerk is not None or end_jerk is not None:
-        k = 11
-        left += [(3, zero if start_jerk is None else start_jerk), (4, zero), (5, zero)]
-        right += [(3, zero if end_jerk is None else end_jerk), (4, zero), (5, zero)]
-    return make_interp_spline(tk, pk, k=k, bc_type=(left, right))
+    ends = [(1, zero), (2, zero)]
+    return make_interp_spline(tk, pk, k=5, bc_type=(ends, ends))
 
 
 def _end_direction(spl, t, end: bool) -> np.ndarray:
@@ -594,7 +595,8 @@ def waypoints(
         leaves a stop against the arrival direction is driven backwards with
         the heading kept (a cusp).
     start_heading, goal_heading : float, optional
-        Heading (rad) at the start and at the goal, at rest.
+        Heading (rad) at the start and at the goal, at rest (on a reversed
+        last leg the robot arrives backing up with this heading).
     t0 : float
         Start time, s; ``times`` are shifted by it.
     _headings : tuple, optional
@@ -604,8 +606,8 @@ def waypoints(
     Returns
     -------
     WaypointPath
-        Degree-11 spline legs (rest ends with a jerk along the leg's end
-        directions, so the heading is defined at rest).
+        Legs on a degree-7 curve through the points, each driven rest to rest
+        with the quintic timing law (the heading is defined at rest).
 
     Raises
     ------
@@ -674,45 +676,28 @@ def waypoints(
     if _headings is not None:
         start_heading, goal_heading = _headings
 
-    def jerk_along(h, a, b):
-        L = float(np.sum(chords[a:b]))
-        j = 60.0 * L / (tk[b] - tk[a]) ** 3
-        return j * np.array([math.cos(h), math.sin(h)])
-
     def unit(h):
         return np.array([math.cos(h), math.sin(h)])
 
-    legs = []
     signs = []
     prev_dir = None
-    for i, (a, b) in enumerate(zip(rests[:-1], rests[1:], strict=True)):
-        tl, pl = tk[a : b + 1], P[a : b + 1]
-        base = _leg_spline(tl, pl)  # unconstrained quintic: where the leg wants to go
+    for a, b in zip(rests[:-1], rests[1:], strict=True):
+        base = _leg_spline(tk[a : b + 1], P[a : b + 1])  # unconstrained: where the leg wants to go
         sign = 1.0
         if prev_dir is not None:
             # Leaving a stop the heading is kept (the flat law cannot turn a robot at rest).
             # Against the arrival direction the leg is a cusp: driven in the other sense,
-            # leaving backwards along the line of arrival; otherwise forwards along it.
-            cusp = float(_end_direction(base, tl[0], end=False) @ prev_dir) < 0
+            # leaving backwards along the line of arrival; otherwise on along the route.
+            cusp = float(_end_direction(base, tk[a], end=False) @ prev_dir) < 0
             sign = -signs[-1] if cusp else signs[-1]
-            d0 = -prev_dir if cusp else prev_dir
-        elif start_heading is not None:
-            d0 = unit(check_finite("start_heading (rad)", start_heading))
-        else:
-            d0 = _end_direction(base, tl[0], end=False)
-        if i == len(rests) - 2 and goal_heading is not None:
-            d1 = unit(check_finite("goal_heading (rad)", goal_heading))
-        else:
-            d1 = _end_direction(base, tl[-1], end=True)
-        # Rest ends along d: velocity ~ J d (t - t_end)^2 / 2 + O(|t - t_end|^5), so the heading
-        # has settled to d while the speed is still above the law's guard speed.
-        # Jerk magnitudes: the unconstrained fit's own (the quintic's 60 L / T^3 if nil).
-        J = 60.0 * float(np.sum(chords[a:b])) / (tl[-1] - tl[0]) ** 3
-        j0, j1 = (float(np.hypot(*base(tq, nu=3))) or J for tq in (tl[0], tl[-1]))
-        spl = _leg_spline(tl, pl, j0 * d0, j1 * d1)
-        legs.append(spl)
         signs.append(sign)
-        prev_dir = _end_direction(spl, tl[-1], end=True)
+        prev_dir = _end_direction(base, tk[b], end=True)
+    start_dir = goal_dir = None
+    if start_heading is not None:
+        start_dir = unit(check_finite("start_heading (rad)", start_heading))
+    if goal_heading is not None:  # the heading: the direction of motion turned on a reversed leg
+        goal_dir = signs[-1] * unit(check_finite("goal_heading (rad)", goal_heading))
+    legs = _route_legs(P, tk, rests, signs, start_dir, goal_dir)
     bounds = tk[rests]
     return WaypointPath(
         P.copy(),
@@ -815,3 +800,164 @@ def path_feasibility(path, params: RobotParams | None = None, **kwargs):
     from .trajectory import feasibility
 
     return feasibility(path, params, **kwargs)
+
+
+# --- waypoint legs: a curve driven with the quintic timing law ------------------------------
+
+
+def _compose(curve: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Time jet of ``G(u(t))`` from the curve's derivatives ``G^(m)(u)`` and the jet of ``u``.
+
+    Taylor composition (Faa di Bruno's formula in jet form): with
+    ``du = u(t + h) - u(t)``, ``G(u + du) = sum_m G^(m)(u) du^m / m!``, and the
+    jet of ``du^m`` is a product of jets (:func:`flatlab.jets.jet_mul`).
+
+    Parameters
+    ----------
+    curve : ndarray, shape (n, 2, M + 1)
+        ``curve[..., m]`` is the m-th derivative of ``G`` with respect to ``u``.
+    u : ndarray, shape (n, K + 1)
+        Jet of the parameter in time.
+
+    Returns
+    -------
+    ndarray, shape (n, 2, K + 1)
+    """
+    from .jets import jet_mul
+
+    K = u.shape[-1]
+    du = u.copy()
+    du[..., 0] = 0.0
+    power = np.zeros_like(u)
+    power[..., 0] = 1.0
+    out = np.zeros(curve.shape[:-1] + (K,))
+    for m in range(min(curve.shape[-1], K)):
+        if m:
+            power = jet_mul(power, du)
+        out += (curve[..., m] / math.factorial(m))[..., None] * power[..., None, :]
+    return out
+
+
+class _TimedLeg:
+    """One rest-to-rest waypoint leg: ``p(t) = G(u_a + (u_b - u_a) s((t - t_a) / (t_b - t_a)))``.
+
+    ``G`` is the geometric curve the leg lies on (a spline in a length-like
+    parameter ``u``, see :func:`_route_legs`), ``s`` the quintic smooth step of
+    eq. (23). As for :class:`CurvePath`, the geometry is a function of ``u`` alone
+    and the timing law brings it to rest: the heading and the curvature are those
+    of ``G``, and their time rates vanish with the speed.
+
+    Parameters
+    ----------
+    curve : scipy.interpolate.BSpline
+        ``G(u)``, 2-D values.
+    ua, ub : float
+        Parameter at the leg's start and end.
+    ta, tb : float
+        Times of the leg's rest ends, s.
+    """
+
+    __slots__ = ("curve", "ua", "ub", "ta", "tb")
+
+    def __init__(self, curve, ua: float, ub: float, ta: float, tb: float) -> None:
+        self.curve, self.ua, self.ub, self.ta, self.tb = curve, ua, ub, ta, tb
+
+    @property
+    def k(self) -> int:
+        """Degree of ``G`` in ``u``."""
+        return int(self.curve.k)
+
+    def jet(self, t, order: int) -> np.ndarray:
+        """Time derivatives 0 .. ``order`` at ``t`` in [ta, tb], shape ``t.shape + (2, order + 1)``.
+
+        The jet of ``u(t)`` composed with the curve's derivatives (:func:`_compose`).
+        """
+        t = np.asarray(t, dtype=float)
+        T = self.tb - self.ta
+        u = smooth_step((t.reshape(-1) - self.ta) / T, order) * (
+            (self.ub - self.ua) / T ** np.arange(order + 1)
+        )
+        u[:, 0] += self.ua
+        curve = np.stack([self.curve(u[:, 0], nu=m) for m in range(min(order, self.k) + 1)], -1)
+        return _compose(curve, u).reshape(t.shape + (2, order + 1))
+
+    def __call__(self, t, nu: int = 0) -> np.ndarray:
+        """The ``nu``-th time derivative at ``t``, shape ``t.shape + (2,)``."""
+        return self.jet(t, nu)[..., nu]
+
+
+#: Degree of a waypoint route's curve in its parameter: C^6 at the waypoints, so the
+#: references of a chain of depth up to 4 have continuous accelerations there.
+_CURVE_DEGREE = 7
+
+
+def _route_legs(points, times, rests, signs, start_dir=None, goal_dir=None) -> tuple:
+    """The legs of a waypoint route: one geometric curve per driving sense, timed per leg.
+
+    The waypoints between two cusps lie on **one** interpolating spline ``G(u)``
+    of degree :data:`_CURVE_DEGREE` (``u`` the cumulative chord length at the
+    rest points, and at the points inside a leg ``u_a + (u_b - u_a) s(tau_k)``, so
+    that each is reached at its time); every leg drives a piece of it from rest
+    to rest with the quintic timing law. At a forward stop the route is therefore
+    as smooth as anywhere else (heading, curvature and its derivatives continuous):
+    only the speed goes to zero. A follower's slot (eq. 10) is then a smooth curve
+    timed the same way, and so is the slot of a follower of a follower; none of
+    them is asked to turn, or to move sideways, while at rest. (A spline fitted in
+    time instead has a curvature that still changes at a finite rate as the speed
+    vanishes, i.e. an unbounded rate per unit length: the first-level slots then
+    turn at rest and the second-level slots jump.)
+
+    At a cusp the next curve leaves backwards along the arrival tangent. A curve
+    end with a prescribed direction ``d`` (``start_heading``, ``goal_heading``,
+    the departure of a cusp) has ``G' = d`` and zero 2nd and 3rd derivatives, one
+    without has zero 2nd, 3rd and 4th derivatives: either way zero curvature and
+    curvature rate, so there every slot of a chain up to depth 2 faces the
+    leader's heading.
+
+    Parameters
+    ----------
+    points, times : ndarray, shape (n, 2), (n,)
+        Waypoints (m) and their absolute times (s).
+    rests : list of int
+        Indices of the rest points (the ends and the stops), increasing.
+    signs : sequence of float
+        Driving sign of each leg; a change of sign is a cusp.
+    start_dir, goal_dir : ndarray, shape (2,), optional
+        Unit directions of motion at the start and at the goal.
+
+    Returns
+    -------
+    tuple of _TimedLeg
+    """
+    from scipy.interpolate import make_interp_spline
+
+    P, tk = np.asarray(points, float), np.asarray(times, float)
+    zero = np.zeros(2)
+    half = (_CURVE_DEGREE - 1) // 2
+    flat = [(m, zero) for m in range(2, half + 1)]
+
+    def ends(d):
+        return [(1, d)] + flat if d is not None else flat + [(half + 1, zero)]
+
+    legs: list[_TimedLeg] = []
+    lo, start = 0, start_dir
+    cusps = [j for j in range(1, len(signs)) if signs[j] != signs[j - 1]] + [len(signs)]
+    for hi in cusps:  # legs lo .. hi - 1 share one curve
+        first = rests[lo]
+        idx = np.arange(first, rests[hi] + 1)
+        u = np.zeros(idx.size)
+        for a, b in zip(rests[lo:hi], rests[lo + 1 : hi + 1], strict=True):
+            ua = u[a - first]
+            ub = ua + float(np.sum(np.hypot(*np.diff(P[a : b + 1], axis=0).T)))
+            frac = smooth_step((tk[a : b + 1] - tk[a]) / (tk[b] - tk[a]), 0)[..., 0]
+            u[a - first : b - first + 1] = ua + (ub - ua) * frac
+            u[b - first] = ub
+        goal = goal_dir if hi == len(signs) else None
+        curve = make_interp_spline(u, P[idx], k=_CURVE_DEGREE, bc_type=(ends(start), ends(goal)))
+        for a, b in zip(rests[lo:hi], rests[lo + 1 : hi + 1], strict=True):
+            legs.append(_TimedLeg(curve, u[a - first], u[b - first], tk[a], tk[b]))
+        if hi < len(signs):  # a cusp: back along the arrival tangent
+            arrive = np.asarray(curve(u[-1], nu=1), dtype=float)
+            start = -arrive / float(np.hypot(*arrive))
+        lo = hi
+    return tuple(legs)

@@ -69,23 +69,7 @@ def wrong_way(fm, res) -> int:
     return int(((res.state[..., 3] * sense < -1e-3) & late).sum())
 
 
-TURNING_AT_REST = pytest.mark.xfail(
-    strict=True,
-    reason="a waypoint leg is a spline in time: the first-level slots' direction of motion "
-    "still turns as they stop, which the flat law cannot steer at low speed, so the parent "
-    "robot ends 0.1-0.25 rad off the heading its child's slot is built from",
-)
-
-
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(n, marks=TURNING_AT_REST)
-        if n in ("waypoints_stops", "stop_and_reverse")
-        else n
-        for n in PATHS
-    ],
-)
+@pytest.mark.parametrize("name", list(PATHS))
 def test_chain_reaches_its_slots_with_planned_references(name):
     fm, res, slot, goal = outcome(chain_scenario(PATHS[name], "leader", "planned"))
     assert np.all(np.isfinite(res.state))
@@ -169,3 +153,84 @@ def test_circle_example_with_a_second_level_follower():
     for ref in ("planned", "measured"):
         fm, res, slot, goal = outcome(text.replace('reference = "planned"', f'reference = "{ref}"'))
         assert slot.max() < 0.005 and goal < 0.002, (ref, slot)
+
+
+# --- made-up routes with stops and cusps, a chain three links deep ---------------------------
+
+ROUTES = {
+    "three_stops_timed": 'path = "waypoints"\npoints = [[0, 0], [1, 0.3], [2, 0.1], [3, 0.5], '
+    "[3.8, 0.4]]\nstop_at = [1, 2, 3]\ntimes = [0, 12, 22, 35, 45]",
+    "two_cusps": 'path = "waypoints"\npoints = [[0, 0], [1.4, 0.2], [0.8, 0.6], [1.8, 1.0]]\n'
+    "stop_at = [1, 2]",
+    "back_into_goal": 'path = "waypoints"\npoints = [[0, 0], [1.2, 0.0], [0.3, 0.3]]\n'
+    "stop_at = [1]\nstart_heading = 0.1\ngoal_heading = -0.2",
+}
+#: depth 3, bearings on both sides and one slot ahead of the leader (bearing near pi)
+DEEP = [
+    ("f1", "leader", 0.3, 0.5),
+    ("f2", "f1", 0.25, -0.6),
+    ("f3", "f2", 0.25, 0.4),
+    ("g", "leader", 0.3, -2.6),
+]
+
+
+def deep_scenario(path: str, reference: str) -> str:
+    text = (
+        "duration = 45.0\nsettle = 4.0\n[leader]\ngains = { x = [2.0, 1.0], y = [9.0, 6.0] }\n"
+        f'{path}\n[formation]\nreference = "{reference}"\n'
+    )
+    for name, parent, dist, bearing in DEEP:
+        text += (
+            f'[[followers]]\nname = "{name}"\nleader = "{parent}"\ndistance = {dist}\n'
+            f"bearing = {bearing}\n{GAINS}"
+        )
+    return text
+
+
+def planned_wheel_peak(fm) -> np.ndarray:
+    """Peak planned wheel speed per robot, rad/s (default robot: r = 0.05 m, b = 0.15 m)."""
+    tr = fm.trajectory
+    J = fm.planned_jets(np.linspace(tr.t0, tr.tf, 6001), 2)
+    v, a = J[..., 1], J[..., 2]
+    v2 = v[..., 0] ** 2 + v[..., 1] ** 2
+    omega = (v[..., 0] * a[..., 1] - v[..., 1] * a[..., 0]) / np.maximum(v2, 1e-10)
+    return ((np.sqrt(v2) + 0.15 * np.abs(np.where(v2 > 1e-10, omega, 0.0))) / 0.05).max(0)
+
+
+@pytest.mark.parametrize(
+    "name, reference",
+    [(n, "planned") for n in ROUTES] + [("three_stops_timed", "measured")],
+)
+def test_deep_chain_on_routes_with_stops_and_cusps(name, reference):
+    text = deep_scenario(ROUTES[name], reference)
+    fm = scenario_formation(loads_scenario(text))
+    assert int(fm.depth.max()) == 3
+    # every robot's plan is drivable (within the wheels' 20 rad/s): a fair test of the law
+    assert planned_wheel_peak(fm).max() < 20.0
+    fm, res, slot, goal = outcome(text)
+    assert slot.max() < 0.01, (name, slot)
+    assert goal < 0.002
+    if reference == "planned":
+        # (measured references pass each parent's transients down the chain: the third
+        # link chases its parent's actual heading near the stops, a few cm/s backwards)
+        assert wrong_way(fm, res) == 0
+
+
+@pytest.mark.parametrize("name", ["waypoints_stops", "stop_and_reverse"])
+def test_planned_slots_and_parent_headings_are_continuous_through_every_stop(name):
+    """No robot of a chain is asked to jump or to turn in place at a stop.
+
+    The former spline-in-time legs turned the first-level slot's heading by
+    1.4 rad at the first stop of ``waypoints_stops``, and moved the slot of its
+    follower 38 cm in an instant.
+    """
+    fm = scenario_formation(loads_scenario(chain_scenario(PATHS[name], "leader", "planned")))
+    tr = fm.trajectory
+    for t_r in tr.rest_times[1:-1]:
+        t = np.array([t_r - 1e-6, t_r, t_r + 1e-6])
+        J = fm.planned_jets(t, 1)
+        np.testing.assert_allclose(J[0, ..., 0], J[2, ..., 0], atol=1e-9)
+        np.testing.assert_allclose(J[..., 1], 0.0, atol=1e-9)  # all at rest
+        for robot in sorted(set(fm.parent[fm.parent >= 0].tolist())):
+            th = fm.planned_heading_jets(t, robot, 1)[:, 0]
+            assert abs(np.angle(np.exp(1j * (th[2] - th[0])))) < 1e-3, (t_r, robot, th)
