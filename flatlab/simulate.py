@@ -785,13 +785,17 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
 
     ``x`` is ``(..., robots, 5)`` = ``[x, y, theta, v, omega]`` (``omega`` the
     followers' controller state), ``lead`` the leader's planned flag ``(..., 2, 3)``.
-    Returns ``(refs, u_bar, omega, omega_dot, guarded, clipped)``. With
+    Returns ``(refs, u_bar, omega, omega_dot, guarded, clipped)``. ``sigma`` (the
+    plan's driving sign, broadcastable to ``x.shape[:-1]``) enables the start-up
+    guards: :func:`flatlab.tracking.direction_guard` for the leader and
+    :func:`flatlab.tracking.follower_frame_guard` for the followers (``guarded``
+    marks where the latter acted). With
     ``config.saturate_wheels`` a follower's ``omega`` stops growing at
     ``(v_max - |v|) / b`` and its ``u_bar`` is held where the wheels are at their
     limit (``v_max = wheel_speed_max r`` of ``limits``, default ``model``), as the
     slot law's :func:`flatlab.tracking.endogenous_inputs` does.
     """
-    from .tracking import follower_frame_inputs
+    from .tracking import follower_frame_guard, follower_frame_inputs
 
     par = formation.parent
     dist = np.nan_to_num(formation.distances)
@@ -824,6 +828,11 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
             om = x[..., level, 4]
             uu, raw, ref = follower_frame_inputs(src, x[..., level, :4], om, dist[level],
                                                  bear[level], rho0[level], rho1[level])
+            if sigma is not None and config.keep_direction:  # the start-up guard
+                sig = np.broadcast_to(sigma, shape)[..., level]
+                uu, raw, guarded[..., level] = follower_frame_guard(
+                    uu, raw, x[..., level, :4], om, dist[level], bear[level], sig, src[..., 1],
+                    config)
             wdc = np.clip(raw, -wdmax, wdmax)
             hold = np.zeros(uu.shape, dtype=bool)
             if config.saturate_wheels:  # |v| + b |omega| <= v_max: both wheels within limits

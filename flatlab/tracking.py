@@ -43,7 +43,9 @@ __all__ = [
     "tracking_inputs",
     "direction_guard",
     "follower_frame_inputs",
+    "follower_frame_guard",
     "FOLLOWER_FRAME_MIN_COS",
+    "FOLLOWER_GUARD_TURN_RATE",
 ]
 
 
@@ -95,8 +97,16 @@ class Gains:
         constant disturbance.
         """
         A = [[0.0, 1.0], [-self.rho0, -self.rho1]]
-        return ct.ss(A, [[0.0], [-1.0]], [[1.0, 0.0]], [[0.0]], inputs="w", outputs="e",
-                     states=["e", "e_dot"], name=name)
+        return ct.ss(
+            A,
+            [[0.0], [-1.0]],
+            [[1.0, 0.0]],
+            [[0.0]],
+            inputs="w",
+            outputs="e",
+            states=["e", "e_dot"],
+            name=name,
+        )
 
     def closed_loop_tf(self, name: str = "flat_closed_loop") -> ct.TransferFunction:
         """Reference-to-output transfer function of a double integrator under this PD law.
@@ -522,6 +532,18 @@ def follower_frame_inputs(parent, state, omega, distance, bearing, rho0, rho1):
     straight abeam of the parent in the follower's frame), which
     :class:`flatlab.formation.Formation` rejects below :data:`FOLLOWER_FRAME_MIN_COS`.
 
+    The law imposes eq. (29) on two outputs of a five-state loop
+    ``[x, y, theta, v, omega]``: what is left is a one-dimensional internal (zero)
+    dynamics, the follower's heading. On the zero-error manifold ``v e_theta =
+    p_r'``, whose ``e_perp`` component gives ``theta' = (p_j' . e_perp) /
+    (l cos(phi))``: a trailer. With ``cos(phi) > 0`` (slot behind the parent) the
+    heading turns toward the parent's direction of motion, the forward formation
+    is the stable one; with ``cos(phi) < 0`` (slot ahead) the heading turns away
+    from it and the follower ends up driving backwards, turned by pi, with every
+    error of eq. (29) still converging. Near rest the start-up guard
+    :func:`follower_frame_guard` makes the follower drive off in the plan's
+    direction; it cannot change that internal dynamics once the parent moves.
+
     Parameters
     ----------
     parent : ndarray, shape (..., 2, >=3)
@@ -552,11 +574,109 @@ def follower_frame_inputs(parent, state, omega, distance, bearing, rho0, rho1):
     ref1 = parent[..., 1] + (l_ref * omega)[..., None] * side
     e = ref0 - state[..., :2]
     de = ref1 - v[..., None] * np.stack([c, s], -1)
-    delta = (parent[..., 2] + (l_ref * omega**2)[..., None] * off
-             - (v * omega)[..., None] * np.stack([-s, c], -1) + rho1 * de + rho0 * e)
+    delta = (
+        parent[..., 2]
+        + (l_ref * omega**2)[..., None] * off
+        - (v * omega)[..., None] * np.stack([-s, c], -1)
+        + rho1 * de
+        + rho0 * e
+    )
     det = l_ref * np.cos(np.asarray(bearing))
     u_bar = l_ref * (ca * delta[..., 0] + sa * delta[..., 1]) / det
     omega_dot = (c * delta[..., 1] - s * delta[..., 0]) / det
-    ref2 = (parent[..., 2] + (l_ref * omega_dot)[..., None] * side
-            + (l_ref * omega**2)[..., None] * off)
+    ref2 = (
+        parent[..., 2] + (l_ref * omega_dot)[..., None] * side + (l_ref * omega**2)[..., None] * off
+    )
     return u_bar, omega_dot, np.stack([ref0, ref1, ref2], -1)
+
+
+#: Rate (1/s) at which the complete follower-frame law's turn rate (a controller state)
+#: is brought to the start-up guard's turn-in-place rate where the guard acts.
+FOLLOWER_GUARD_TURN_RATE = 10.0
+
+
+def follower_frame_guard(
+    u_bar,
+    omega_dot,
+    state,
+    omega,
+    distance,
+    bearing,
+    direction,
+    parent_velocity,
+    config: ControllerConfig,
+):
+    """The start-up guard of :func:`direction_guard` for the complete follower-frame law.
+
+    :func:`follower_frame_inputs` solves ``M [u_bar, omega'] = delta`` with
+    ``M = [e_theta, l n_a]`` (``n_a = (-sin a, cos a)``, ``a = phi + theta``): the
+    robot meets the wanted acceleration ``delta`` by driving (``u_bar e_theta``) and
+    by swinging its slot (``l omega' n_a``). ``delta`` is recovered exactly as
+    ``M [u_bar, omega']``. With ``sigma`` the plan's driving sign, ``w = sigma v`` and
+    the same ``lim(w) = -k_v w v_f / (v_f - w)`` as the slot law, it acts near rest:
+    where ``w < v_f`` **and** the robot it follows moves slower than ``v_f`` (a
+    start from rest). A follower dragged by a moving parent is left to the law: in this
+    frame the follower's heading is the law's internal (zero) dynamics, on the
+    zero-error manifold ``theta' = (p_j' . e_perp) / (l cos(phi))``, and on tight
+    turns it may have to slow down and back up briefly; blocking that mid-run
+    only builds up error. There:
+
+    - **speed**: where ``sigma u_bar < lim(w)`` (and ``|delta| > 1e-9``), ``u_bar``
+      becomes ``sigma lim(w)``: the speed along the plan's sense cannot cross zero,
+      and a robot moving against it is brought back to rest;
+    - **heading**: there the turn rate, a state of this law, is steered to the
+      slot law's turn-in-place rate ``omega_g = k_h angle(e_theta, sigma delta)``:
+      ``omega' <- omega' + beta (k_w (omega_g - omega) - omega')`` with
+      ``k_w = FOLLOWER_GUARD_TURN_RATE`` and ``beta = 1 - w / v_f`` clipped to [0, 1].
+
+    Where ``sigma = 0``, ``w >= v_f``, ``|p_j'| >= v_f`` or the limit does not bind the inputs are
+    returned unchanged (the same arrays' values): the law is exactly the complete
+    one and its error obeys eq. (29).
+
+    Parameters
+    ----------
+    u_bar, omega_dot : ndarray, shape (...)
+        The complete law's inputs.
+    state : ndarray, shape (..., >=4)
+        ``[x, y, theta, v]``.
+    omega : ndarray, shape (...)
+        The turn rate (controller state).
+    distance, bearing : array_like, broadcastable to (...)
+        ``l_ref`` (m), ``phi_ref`` (rad).
+    direction : ndarray or float, broadcastable to (...)
+        The plan's driving sign (+1, -1, 0: free).
+    parent_velocity : ndarray, shape (..., 2)
+        ``p_j'`` of the robot followed (planned or measured), m/s.
+    config : ControllerConfig
+
+    Returns
+    -------
+    u_bar, omega_dot : ndarray, shape (...)
+    binds : ndarray of bool, shape (...)
+        Where the guard changed the inputs.
+    """
+    state = np.asarray(state, dtype=float)
+    th, v = state[..., 2], state[..., 3]
+    sigma = np.broadcast_to(np.asarray(direction, dtype=float), np.shape(v))
+    vf, kv = config.v_floor, config.startup_rate
+    w = sigma * v
+    pv = np.asarray(parent_velocity, dtype=float)
+    near = (sigma != 0) & (w < vf) & (np.hypot(pv[..., 0], pv[..., 1]) < vf)
+    if not np.any(near):
+        return u_bar, omega_dot, np.zeros(np.shape(v), dtype=bool)
+    c, s = np.cos(th), np.sin(th)
+    a = np.asarray(bearing) + th
+    lw = np.asarray(distance, dtype=float) * omega_dot
+    # delta = M [u_bar, omega'], in the robot's frame (along e_theta, along e_perp)
+    d_par = u_bar + lw * (-np.sin(a) * c + np.cos(a) * s)
+    d_perp = lw * (np.sin(a) * s + np.cos(a) * c)
+    gap = np.where(near, vf - w, 1.0)
+    lim = np.where(near, -kv * w * vf / gap, -np.inf)
+    binds = near & (sigma * u_bar < lim) & (np.hypot(d_par, d_perp) > _DELTA_TOL)
+    if not np.any(binds):
+        return u_bar, omega_dot, binds
+    beta = np.where(binds, np.clip(1.0 - w / vf, 0.0, 1.0), 0.0)
+    target = config.turn_gain * np.arctan2(sigma * d_perp, sigma * d_par)
+    steer = FOLLOWER_GUARD_TURN_RATE * (target - omega)
+    u_new = np.where(binds, sigma * np.where(binds, lim, 0.0), u_bar)
+    return u_new, np.where(binds, omega_dot + beta * (steer - omega_dot), omega_dot), binds
