@@ -29,6 +29,7 @@ import numpy as np
 
 from .models import kinematic_nlsys
 from .params import RobotParams, check_finite
+from .paths import guard_direction
 from .tracking import ControllerConfig, FlatGains, tracking_inputs
 
 __all__ = [
@@ -65,6 +66,7 @@ def flat_tracking_controller(
     config: ControllerConfig | None = None,
     robot: RobotParams | None = None,
     name: str | None = "flat_ctrl",
+    plan=None,
     **kwargs,
 ) -> ct.NonlinearIOSystem:
     """The flatness tracking law (eqs. 25-29) as a ``control.nlsys`` controller.
@@ -81,6 +83,12 @@ def flat_tracking_controller(
         The controller's robot model (wheel saturation only). Default ``RobotParams()``.
     name : str, optional
         System name.
+    plan : FlatPath, optional
+        The plan the references come from: its driving sign at time ``t``
+        (:func:`flatlab.paths.guard_direction`) enables the start-up guard
+        :func:`flatlab.tracking.direction_guard`, as in flatlab's simulators
+        (with ``config.keep_direction``). Default None: the law of eqs. (27)-(28)
+        without it.
     **kwargs
         Other keyword arguments of ``control.nlsys`` (e.g. ``dt``).
 
@@ -111,14 +119,16 @@ def flat_tracking_controller(
             raise ValueError(f"{key} of the tracking controller are fixed, got {key}=...")
     rho0, rho1 = gains.rho0, gains.rho1
 
-    def law(x, u):
+    def law(t, x, u):
         u = np.asarray(u, dtype=float)
         state = np.array([u[6], u[7], u[8], x[0]])
-        return tracking_inputs(state, _flag_from_signals(u[:6]), rho0, rho1, config, robot)[0]
+        sigma = None if plan is None else float(guard_direction(plan, np.array(float(t))))
+        ref = _flag_from_signals(u[:6])
+        return tracking_inputs(state, ref, rho0, rho1, config, robot, None, sigma)[0]
 
     return ct.nlsys(
-        lambda t, x, u, p: law(x, u)[:1],
-        lambda t, x, u, p: np.array([x[0], law(x, u)[1]]),
+        lambda t, x, u, p: law(t, x, u)[:1],
+        lambda t, x, u, p: np.array([x[0], law(t, x, u)[1]]),
         inputs=list(REFERENCE_SIGNALS + POSE_SIGNALS),
         states=["v"],
         outputs=["v", "omega"],
@@ -228,6 +238,7 @@ def formation_closed_loop(
     config: ControllerConfig | None = None,
     robot: RobotParams | None = None,
     name: str | None = "formation_loop",
+    keep_direction: bool = False,
 ) -> ct.InterconnectedSystem:
     """The leader-follower closed loop as a ``control.interconnect`` of python-control systems.
 
@@ -252,6 +263,10 @@ def formation_closed_loop(
         Controller model for wheel saturation.
     name : str, optional
         System name.
+    keep_direction : bool
+        Give every controller the formation's plan, so that the start-up guard
+        acts as in flatlab's simulators (also needs ``config.keep_direction``).
+        Default False: the smooth law of eqs. (27)-(28).
 
     Returns
     -------
@@ -282,7 +297,8 @@ def formation_closed_loop(
         ctrl = f"{n}_ctrl"
         systems += [
             kinematic_nlsys(name=n),
-            flat_tracking_controller(gains, config=config, robot=robot, name=ctrl),
+            flat_tracking_controller(gains, config=config, robot=robot, name=ctrl,
+                                     plan=formation.trajectory if keep_direction else None),
         ]
         connections += [[f"{n}.v", f"{ctrl}.v"], [f"{n}.omega", f"{ctrl}.omega"]]
         connections += [[f"{ctrl}.{s}", f"{n}.{s}"] for s in POSE_SIGNALS]
