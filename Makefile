@@ -17,7 +17,7 @@ NBVAL := --nbval --nbval-current-env --nbval-sanitize-with .nbval_sanitize.cfg
 .PHONY: help venv test lint format report clean browser
 
 help:
-	@echo "make venv     create .venv and install flatlab with the test and notebook extras"
+	@echo "make venv     create .venv and install flatlab with the test, notebook, fast and netcdf extras"
 	@echo "make test     ruff, the unit tests and nbval on notebooks/*.ipynb (what .ci/run runs)"
 	@echo "make report   execute every notebook and render HTML into reports/ (works offline)"
 	@echo "make lint     ruff check and ruff format --check"
@@ -29,7 +29,7 @@ $(PY):
 
 $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e '.[test,notebooks]'
+	$(PY) -m pip install -e '.[test,notebooks,fast,netcdf]'
 	touch $@
 
 venv: $(STAMP)

@@ -43,7 +43,6 @@ from .models import extended_nlsys, extended_rhs
 from .simulate import (
     _CHUNK,
     _fused_rk4,
-    _shared_empty,
     _SlotReferences,
     closed_loop_rhs,
     formation_initial_state,
@@ -814,7 +813,7 @@ def _kernel_seconds(fm: Formation, x0: np.ndarray, t: np.ndarray, workers: int, 
     refs = _SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
                            np.nan_to_num(fm.bearings), fm.rho0, fm.rho1, robot)
     config = ControllerConfig(v_floor=fm.v_floor)
-    buf = _shared_empty((len(t), len(agents), 4))
+    buf = np.empty((len(t), len(agents), 4))
     buf[...] = 0.0  # touched once: no page faults while timed
     r0, r1 = fm.rho0[robot], fm.rho1[robot]
     secs, _ = _timed(lambda: _fused_rk4(agents, t, refs, r0, r1, config, workers=workers,

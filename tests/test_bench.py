@@ -211,7 +211,10 @@ def test_fused_tracking_equals_general_path(monkeypatch):
     np.testing.assert_allclose(fused.inputs, general.inputs, rtol=0, atol=1e-12)
 
 
-def test_fused_kernel_is_independent_of_chunks_and_processes():
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_fused_kernel_is_independent_of_chunks_and_threads(backend):
+    if backend == "numba":
+        pytest.importorskip("numba")
     fm, init = bench.formation_of(9)
     x0 = formation_initial_state(fm, init)
     t = time_grid(2.0, 0.01)
@@ -219,39 +222,15 @@ def test_fused_kernel_is_independent_of_chunks_and_processes():
     refs = sim._SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
                                np.nan_to_num(fm.bearings), fm.rho0, fm.rho1, np.arange(9))
     cfg = ControllerConfig(v_floor=fm.v_floor)
-    one = sim._fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=1)
+    one = sim._fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=1, backend=backend)
     for workers, chunk in ((1, 2), (2, 8192), (3, 2)):
-        other = sim._fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=workers, chunk=chunk)
+        other = sim._fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=workers, chunk=chunk,
+                               backend=backend)
         np.testing.assert_array_equal(other, one)
     # and it is the general path's integration
     planned = fm.planned_jets(half_step_grid(t), 3)[..., :3]
     general = rk4(closed_loop_rhs(Plant(), planned, fm.rho0, fm.rho1, cfg), x0, t)
     np.testing.assert_allclose(one, general, rtol=0, atol=1e-12)
-
-
-def test_forked_workers_write_shared_memory_and_report_failures(capfd):
-    out = sim._shared_empty((4,))
-
-    def work(lo, hi):
-        out[lo:hi] = np.arange(lo, hi)
-
-    sim._in_forked_workers(work, [(0, 1), (1, 3), (3, 4)])
-    np.testing.assert_array_equal(out, [0, 1, 2, 3])
-
-    def fails_in_a_child(lo, hi):
-        if lo == 1:
-            raise ValueError("child failure")
-
-    with pytest.raises(RuntimeError, match="worker process"):
-        sim._in_forked_workers(fails_in_a_child, [(0, 1), (1, 2)])
-    assert "child failure" in capfd.readouterr().err
-
-    def fails_here(lo, hi):
-        if lo == 0:
-            raise KeyError("parent failure")
-
-    with pytest.raises(KeyError):
-        sim._in_forked_workers(fails_here, [(0, 1), (1, 2)])
 
 
 def test_fused_kernel_leaves_its_input_alone():
