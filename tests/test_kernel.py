@@ -25,19 +25,33 @@ def _both(fn):
 
 def _slot_refs(fm, t, robot):
     P, CS = fm._slot_basis(half_step_grid(t), 3)
-    return kernel._SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
-                                  np.nan_to_num(fm.bearings), fm.rho0, fm.rho1, robot)
+    return kernel._SlotReferences(
+        P[..., :3],
+        CS[..., :3],
+        np.nan_to_num(fm.distances),
+        np.nan_to_num(fm.bearings),
+        fm.rho0,
+        fm.rho1,
+        robot,
+    )
 
 
 def _table_refs(fm, t, robot):
-    return kernel._TableReferences(fm.planned_jets(half_step_grid(t), 3)[..., :3], fm.rho0,
-                                   fm.rho1, robot)
+    return kernel._TableReferences(
+        fm.planned_jets(half_step_grid(t), 3)[..., :3], fm.rho0, fm.rho1, robot
+    )
 
 
 def test_sincos_is_within_an_ulp_of_numpy():
     rng = np.random.default_rng(3)
-    a = np.concatenate([rng.uniform(-7, 7, 20000), rng.uniform(-1e5, 1e5, 20000),
-                        np.arange(-8, 9) * np.pi / 4, [0.0, -0.0, 1e-300]])
+    a = np.concatenate(
+        [
+            rng.uniform(-7, 7, 20000),
+            rng.uniform(-1e5, 1e5, 20000),
+            np.arange(-8, 9) * np.pi / 4,
+            [0.0, -0.0, 1e-300],
+        ]
+    )
     f = numba.njit(kernel._py_sincos)
     s, c = np.array([f(x) for x in a]).T
     np.testing.assert_allclose(s, np.sin(a), rtol=0, atol=4.5e-16)
@@ -59,8 +73,12 @@ def test_backends_agree_with_guard_and_clip(refs, omega_max):
     ref = (_slot_refs if refs == "slot" else _table_refs)(fm, t, robot)
     cfg = ControllerConfig(v_floor=fm.v_floor, omega_max=omega_max)
     sigma = np.ones((2 * len(t) - 1, 1))
-    got = {b: kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, record_inputs=True,
-                                direction=sigma, backend=b) for b in kernel.BACKENDS}
+    got = {
+        b: kernel._fused_rk4(
+            x0, t, ref, fm.rho0, fm.rho1, cfg, record_inputs=True, direction=sigma, backend=b
+        )
+        for b in kernel.BACKENDS
+    }
     (Xa, ua, ra), (Xb, ub, rb) = got["numba"], got["numpy"]
     np.testing.assert_allclose(Xa, Xb, rtol=0, atol=1e-10)
     np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-8)
@@ -82,8 +100,11 @@ def test_guard_off_and_reverse_legs_agree():
     ref = _slot_refs(fm, t, robot)
     m = 2 * len(t) - 1
     per_agent = np.tile([1.0, -1.0, 0.0, 1.0, -1.0], (m, 1))  # one sign per agent
-    for cfg, sig in ((ControllerConfig(keep_direction=False), np.ones((m, 1))),
-                     (ControllerConfig(), per_agent), (ControllerConfig(), None)):
+    for cfg, sig in (
+        (ControllerConfig(keep_direction=False), np.ones((m, 1))),
+        (ControllerConfig(), per_agent),
+        (ControllerConfig(), None),
+    ):
         a = kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, direction=sig, backend="numba")
         b = kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, direction=sig, backend="numpy")
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
@@ -92,20 +113,33 @@ def test_guard_off_and_reverse_legs_agree():
 def test_simulate_formation_and_tracking_agree_across_backends():
     fm = paper.formation(heading0=0.0, headingf=0.0)
     g = fm.gains
-    chain = Formation(fm.trajectory, g[0], [Follower("a", 0.5, 0.3, g[1]),
-                                            Follower("b", 0.4, -0.3, g[2], leader="a")])
+    chain = Formation(
+        fm.trajectory,
+        g[0],
+        [Follower("a", 0.5, 0.3, g[1]), Follower("b", 0.4, -0.3, g[2], leader="a")],
+    )
     rng = np.random.default_rng(0)
     batch = paper.table2_initial_poses() + rng.normal(scale=[0.05, 0.05, 0.5], size=(4, 3, 3))
-    for run in (lambda: sim.simulate_formation(paper.formation(), initial=batch, duration=5.0),
-                lambda: sim.simulate_formation(chain, duration=5.0)):
+    for run in (
+        lambda: sim.simulate_formation(paper.formation(), initial=batch, duration=5.0),
+        lambda: sim.simulate_formation(chain, duration=5.0),
+    ):
         res = _both(run)
         for name in ("state", "inputs", "distance_error", "bearing_error", "wheel_speeds"):
-            np.testing.assert_allclose(getattr(res["numba"], name), getattr(res["numpy"], name),
-                                       rtol=0, atol=1e-9, err_msg=name)
+            np.testing.assert_allclose(
+                getattr(res["numba"], name),
+                getattr(res["numpy"], name),
+                rtol=0,
+                atol=1e-9,
+                err_msg=name,
+            )
         np.testing.assert_array_equal(res["numba"].guarded, res["numpy"].guarded)
     trajs = [rest_to_rest([0, 0], [1.5, 0.5], 8), rest_to_rest([0, 1], [1, 0], 8)]
-    res = _both(lambda: sim.simulate_tracking(trajs, FlatGains.from_pairs([2, 1], [9, 6]),
-                                              initial=[[0.1, -0.05, 3.0], [0, 1, 1]]))
+    res = _both(
+        lambda: sim.simulate_tracking(
+            trajs, FlatGains.from_pairs([2, 1], [9, 6]), initial=[[0.1, -0.05, 3.0], [0, 1, 1]]
+        )
+    )
     np.testing.assert_allclose(res["numba"].state, res["numpy"].state, rtol=0, atol=1e-10)
     np.testing.assert_allclose(res["numba"].inputs, res["numpy"].inputs, rtol=0, atol=1e-8)
 
@@ -129,8 +163,7 @@ def test_a_blow_up_names_the_step_in_both_backends():
     for backend in kernel.BACKENDS:
         with pytest.raises(FloatingPointError, match="non-finite at step"):
             with np.errstate(all="ignore"):
-                kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, ControllerConfig(),
-                                  backend=backend)
+                kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, ControllerConfig(), backend=backend)
 
 
 def test_backend_choice_and_messages(monkeypatch):
