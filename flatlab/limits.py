@@ -31,6 +31,7 @@ True
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -375,6 +376,7 @@ def _delay_margin_ratio(rho0: float, rho1: float, tau: float) -> float:
     return wc * tau / math.atan2(rho1 * wc, rho0)
 
 
+@functools.lru_cache(maxsize=4096)  # a scenario checks the same few gain sets many times
 def error_loop_radius(
     rho0: float, rho1: float, dt: float, plant: str = "kinematic", delay_steps: int = 0
 ) -> float:

@@ -1071,7 +1071,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         top = _table(data, "", _TOP_KEYS)
         leader = _parse_leader(top["leader"], top.get("duration"))
         followers = _parse_followers(top.get("followers", []), leader.name)
-        formation = _parse_simple(top.get("formation", {}), "formation", FormationSpec)
+        followers, formation = _with_shape(top, leader, followers)  # [formation.shape]
+        formation = _parse_simple(formation, "formation", FormationSpec)
         controller = _parse_simple(top.get("controller", {}), "controller", ControllerSpec)
         robot = _parse_robot(top.get("robot", {}))
         plant = _parse_simple(top.get("plant", {}), "plant", PlantSpec)
@@ -1160,6 +1161,7 @@ _GAINS_KEYS: _Schema = {
 }
 _FORMATION_KEYS: _Schema = {
     "bearing_frame": (False, f"one of {', '.join(map(repr, BEARING_FRAMES))}"),
+    "shape": (False, "the [formation.shape] table (generated followers)"),
     "reference": (False, f"one of {', '.join(map(repr, REFERENCES))}"),
 }
 _CONTROLLER_KEYS: _Schema = {
@@ -1477,3 +1479,106 @@ def _check_acyclic(leader_name: str, followers: Sequence[FollowerSpec]) -> None:
                 f"must end at the leader robot {leader_name!r}",
             )
         done.update(chain)
+
+
+# --------------------------------------------------------------------------- formation shapes
+
+#: Most followers one ``[formation.shape]`` may generate.
+MAX_SHAPE_COUNT = 100_000
+_SHAPE_KEYS: _Schema = {
+    "kind": (True, "one of 'line', 'column', 'wedge', 'circle', 'grid'"),
+    "count": (True, f"the number of followers generated, an integer in 1 .. {MAX_SHAPE_COUNT}"),
+    "spacing": (True, "the distance between neighbouring slots, a number in (0, inf) m"),
+    "gains": (True, _GAIN_TEXT),
+    "leader": (False, "the name of the robot the shape is built around (default the leader)"),
+}
+
+
+def _with_shape(top: Mapping[str, Any], leader: LeaderSpec,
+                followers: tuple[FollowerSpec, ...]) -> tuple[tuple[FollowerSpec, ...], Any]:
+    """The followers with those ``[formation.shape]`` generates, and ``[formation]`` without it.
+
+    The generated followers ``f1 .. fN`` (:func:`flatlab.shapes.shape_slots`) come after
+    the listed ones; they share one validated gain set and are built without per-follower
+    validation (every value is checked once, vectorised), so that a 10,000-follower shape
+    parses in milliseconds.
+    """
+    import numpy as np
+
+    from .limits import MAX_COORDINATE
+    from .shapes import SHAPES, shape_slots
+
+    formation = top.get("formation", {})
+    if not isinstance(formation, Mapping) or "shape" not in formation:
+        return followers, formation
+    rest = {k: v for k, v in formation.items() if k != "shape"}
+    path = "formation.shape"
+    table = _table(formation["shape"], path, _SHAPE_KEYS)
+    kind = _choice(table["kind"], f"{path}.kind", SHAPES)
+    count = table["count"]
+    if not isinstance(count, numbers.Integral) or isinstance(count, bool) or not (
+            1 <= count <= MAX_SHAPE_COUNT):
+        _fail(f"{path}.count", f"must be an integer in 1 .. {MAX_SHAPE_COUNT}, got "
+              f"{_describe(count)}")
+    count = int(count)
+    spacing = _real(table["spacing"], f"{path}.spacing", lo=0.0, unit="m")
+    gains = _parse_gains(table["gains"], f"{path}.gains")
+    parent = table.get("leader", _LEADER_ALIAS)
+    parent = _name(parent, f"{path}.leader")
+    names = [leader.name, _LEADER_ALIAS] + [f.name for f in followers]
+    if parent not in names:
+        _fail(f"{path}.leader", f"unknown robot {parent!r}{_did_you_mean(parent, names)} "
+              f"(accepted: the leader or a listed follower: {', '.join(map(repr, names[:12]))}"
+              f"{', ...' if len(names) > 12 else ''})")
+    parent = leader.name if parent == _LEADER_ALIAS else parent
+    generated = [f"f{i}" for i in range(1, count + 1)]
+    taken = set(generated)
+    if leader.name in taken:
+        _fail("leader.name", f"{leader.name!r} is a name [formation.shape] generates (f1 .. "
+              f"f{count}); choose another leader name")
+    for i, f in enumerate(followers):
+        if f.name in taken:
+            _fail(f"followers[{i}].name", f"{f.name!r} is a name [formation.shape] generates "
+                  f"(f1 .. f{count}); choose another name, or a smaller formation.shape.count")
+    _check_shape_gains(top, formation, gains, f"{path}.gains")
+    distance, bearing = shape_slots(kind, count, spacing)
+    if not np.all(np.isfinite(distance)) or distance.max() > MAX_COORDINATE:
+        _fail(f"{path}.spacing", f"puts slots up to {_fmt(float(distance.max()))} m away, more "
+              f"than {MAX_COORDINATE:g} m; use a smaller spacing or count")
+    out = []
+    for name, d, b in zip(generated, distance.tolist(), bearing.tolist(), strict=True):
+        spec = object.__new__(FollowerSpec)  # values validated above, once for all
+        spec.__dict__.update(name=name, leader=parent, distance=d, bearing=b, gains=gains,
+                             initial=None)
+        out.append(spec)
+    return followers + tuple(out), rest
+
+
+def _check_shape_gains(top: Mapping[str, Any], formation: Mapping[str, Any], gains: GainSpec,
+                       path: str) -> None:
+    """The shape's gains against the stability of the discrete loop at ``dt``.
+
+    The same test as :meth:`Scenario._validate_limits` makes for every follower, made
+    here once so that the message names ``formation.shape.gains``; values that are
+    themselves invalid (a bad ``dt`` or plant) are left to the later checks.
+    """
+    from .limits import error_loop_radius, max_stable_dt
+
+    plant = top.get("plant", {})
+    plant = plant if isinstance(plant, Mapping) else {}
+    model = plant.get("model", "kinematic")
+    delay = plant.get("delay", 0.0)
+    dt = top.get("dt")
+    if dt is None:
+        own = formation.get("bearing_frame") == "follower" and model == "kinematic"
+        dt = _FOLLOWER_FRAME_DT if own else _DEFAULT_DT
+    if model not in PLANT_MODELS or not (_is_real(dt) and _is_real(delay)) or not (
+            0 < dt < math.inf and 0 <= delay < math.inf):
+        return
+    nd = round(delay / dt) if delay else 0
+    for axis, (rho0, rho1) in (("x", gains.x), ("y", gains.y)):
+        if error_loop_radius(rho0, rho1, float(dt), model, nd) > 1.0:
+            bound = max_stable_dt(rho0, rho1, model, float(delay))
+            _fail(f"{path}.{axis}", f"[rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}] with dt = "
+                  f"{_fmt(float(dt))} s is numerically unstable on the {model} plant; "
+                  f"accepted: dt < {bound:.3g} s for these gains, or slower gains")
