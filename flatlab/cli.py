@@ -66,7 +66,9 @@ def _print_json(doc: dict) -> None:
     doc, bad = strict_json(doc)
     if bad:
         doc["non_finite"] = bad
-    print(json.dumps(doc, indent=2, allow_nan=False))
+    # indented up to 100 robots; larger documents on one line (json's C encoder, 10x faster)
+    indent = 2 if len(doc.get("robots", ())) <= 100 else None
+    print(json.dumps(doc, indent=indent, allow_nan=False))
 
 
 def _simulate(args) -> int:

@@ -28,12 +28,22 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
 from .tracking import _DELTA_TOL, ControllerConfig, direction_guard
 
-__all__ = ["BACKENDS", "kernel_backend", "numba_available"]
+__all__ = [
+    "BACKENDS",
+    "RunStats",
+    "kernel_backend",
+    "numba_available",
+    "recorded_indices",
+    "simulate_formation_streamed",
+    "stats_from_result",
+    "thin_result",
+]
 
 #: The kernel implementations, see :func:`kernel_backend`.
 BACKENDS = ("numba", "numpy")
@@ -108,10 +118,18 @@ def _gain_weights(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
 class _TableReferences:
     """``K`` tabulated per robot on the half-step grid, shape ``(2 n - 1, 2, robots)``."""
 
-    def __init__(self, refs: np.ndarray, r0: np.ndarray, r1: np.ndarray, robot: np.ndarray):
+    def __init__(
+        self,
+        refs: np.ndarray,
+        r0: np.ndarray,
+        r1: np.ndarray,
+        robot: np.ndarray,
+        keep_positions: bool = False,
+    ):
         # refs (m, robots, 2, 3); r0, r1 (robots, 2); robot: robot index of every agent
         self.K = np.ascontiguousarray(np.einsum("mrok,rok->mor", refs, _gain_weights(r0, r1)))
         self.robot = robot
+        self.positions = refs[..., 0] if keep_positions else None  # (m, robots, 2)
 
     def chunk(self, lo: int, hi: int):
         idx = self.robot[lo:hi]
@@ -126,6 +144,12 @@ class _TableReferences:
         """``(mode, Q, W, table)`` for the numba kernel: the table robot-major, (robots, m, 2)."""
         table = np.ascontiguousarray(self.K.transpose(2, 0, 1))
         return 0, np.zeros((1, 1)), np.zeros((1, 1, 2)), table
+
+    def compiled_positions(self):
+        """``(Wp, ptable)``: the planned positions, robot-major (robots, m, 2)."""
+        if self.positions is None:
+            raise ValueError("these references were built without their positions")
+        return np.zeros((1, 1, 2)), np.ascontiguousarray(self.positions.transpose(1, 0, 2))
 
 
 class _SlotReferences:
@@ -146,6 +170,11 @@ class _SlotReferences:
         wy = np.concatenate([z, gy, -b[:, None] * gy, -a[:, None] * gy], -1)
         self.W = np.stack([wx, wy], axis=1).transpose(2, 1, 0)  # (12, 2, robots)
         self.robot = robot
+        # the positions F_d: the same basis with the weights of order 0 only
+        one, zero = np.ones_like(a), np.zeros_like(a)
+        px = np.stack([one, zero, zero, zero, zero, zero, -a, zero, zero, b, zero, zero], -1)
+        py = np.stack([zero, zero, zero, one, zero, zero, -b, zero, zero, -a, zero, zero], -1)
+        self.Wp = np.ascontiguousarray(np.stack([px, py], -1))  # (robots, 12, 2)
 
     def chunk(self, lo: int, hi: int):
         W = np.ascontiguousarray(self.W[:, :, self.robot[lo:hi]]).reshape(12, -1)
@@ -160,6 +189,10 @@ class _SlotReferences:
         """``(mode, Q, W, table)`` for the numba kernel: ``W`` robot-major, (robots, 12, 2)."""
         W = np.ascontiguousarray(self.W.transpose(2, 0, 1))
         return 1, self.Q, W, np.zeros((1, 1, 2))
+
+    def compiled_positions(self):
+        """``(Wp, ptable)``: weights of the planned positions in ``Q``, (robots, 12, 2)."""
+        return self.Wp, np.zeros((1, 1, 2))
 
 
 def _fused_rk4(
@@ -493,12 +526,12 @@ def _py_stage(B, S, D, cc, kx, ky, R, sgrow, guard, vf, wmax, kv, kh, out, raw):
         out[2, b] = -wmax if om < -wmax else om
 
 
-def _py_references(mode, Q, Wb, table, robot, lo, B, j, kx, ky):
+def _py_references(mode, Q, Wb, table, robot, idx, lo, B, j, kx, ky):
     """``K`` of the block's agents at half-step ``j`` into ``kx``, ``ky``."""
     if mode == 0:
         for b in range(B):
-            kx[b] = table[robot[lo + b], j, 0]
-            ky[b] = table[robot[lo + b], j, 1]
+            kx[b] = table[robot[idx[lo + b]], j, 0]
+            ky[b] = table[robot[idx[lo + b]], j, 1]
         return
     for b in range(B):
         kx[b] = 0.0
@@ -508,6 +541,127 @@ def _py_references(mode, Q, Wb, table, robot, lo, B, j, kx, ky):
         for b in range(B):
             kx[b] += q * Wb[p, 0, b]
             ky[b] += q * Wb[p, 1, b]
+
+
+def _py_sample(
+    k,
+    B,
+    lo,
+    idx,
+    robot,
+    S,
+    D1,
+    mode,
+    Q,
+    Wpb,
+    ptable,
+    t,
+    vf,
+    wr,
+    wb,
+    stream,
+    pslot,
+    PX,
+    PO,
+    IS,
+    LR,
+    CPH,
+    SPH,
+    ST,
+    RX,
+    RY,
+    n,
+):
+    """Streaming summaries at sample ``k`` (state ``S``, the law's inputs in ``D1``).
+
+    Block-local accumulators ``ST`` (9, B): 0 final tracking error, 1 its max, 2 its sum
+    of squares, 3 guard time, 4 peak wheel speed, 5 final distance error, 6 max
+    ``|distance error|``, 7 final bearing error, 8 max ``|bearing error|`` as the
+    pseudo-angle of :func:`_bearing_from_pseudo`. The main loop has no calls or branches
+    (SIMD); the robot each agent follows (its row ``PO`` of ``PX``, ``IS`` 1 for a
+    follower) is read from ``PX``.
+    """
+    if pslot.shape[0] > 1:  # robots followed by others: their pose at every sample
+        for b in range(B):
+            ps = pslot[idx[lo + b]]
+            if ps >= 0:
+                PX[k, ps, 0] = S[0, b]
+                PX[k, ps, 1] = S[1, b]
+                PX[k, ps, 2] = S[2, b]
+    if not stream:
+        return
+    j = 2 * k
+    if mode == 0:
+        for b in range(B):
+            RX[b] = ptable[robot[idx[lo + b]], j, 0]
+            RY[b] = ptable[robot[idx[lo + b]], j, 1]
+    else:
+        for b in range(B):
+            RX[b] = 0.0
+            RY[b] = 0.0
+        for p in range(Q.shape[1]):
+            q = Q[j, p]
+            for b in range(B):
+                RX[b] += q * Wpb[p, 0, b]
+                RY[b] += q * Wpb[p, 1, b]
+    dtk = t[k] - t[k - 1] if k > 0 else 0.0
+    vf2 = vf * vf
+    for b in range(B):
+        x, y, v = S[0, b], S[1, b], S[3, b]
+        ex = RX[b] - x
+        ey = RY[b] - y
+        e = math.sqrt(ex * ex + ey * ey)
+        m = ST[1, b]
+        ST[1, b] = e if (e > m or e != e) else m
+        ST[2, b] += e * e
+        ST[3, b] += dtk if v * v < vf2 else 0.0
+        om = D1[2, b]
+        w1 = abs((v + wb * om) / wr)
+        w2 = abs((v - wb * om) / wr)
+        w = w1 if w1 > w2 else w2
+        m = ST[4, b]
+        ST[4, b] = w if (w > m or w != w) else m
+        # formation errors against the robot followed (zero for the leader)
+        ps = PO[b]
+        dx = PX[k, ps, 0] - x
+        dy = PX[k, ps, 1] - y
+        dist = math.sqrt(dx * dx + dy * dy)
+        derr = IS[b] * (dist - LR[b])
+        ad = abs(derr)
+        m = ST[6, b]
+        ST[6, b] = ad if (ad > m or ad != ad) else m
+        dist = dist if dist > 0.0 else 1.0  # (on top of the robot followed: no bearing)
+        sp, cp = _sincos(PX[k, ps, 2])
+        ux = cp * CPH[b] - sp * SPH[b]  # the slot's direction: parent heading + phi_ref
+        uy = sp * CPH[b] + cp * SPH[b]
+        sn = (ux * dy - uy * dx) / dist  # sin, cos of the bearing error
+        cs = (ux * dx + uy * dy) / dist
+        asn = abs(sn)
+        pseudo = asn if asn <= cs else (1.5 - cs if asn > abs(cs) else 3.0 - asn)
+        pseudo = IS[b] * pseudo
+        m = ST[8, b]
+        ST[8, b] = pseudo if (pseudo > m or pseudo != pseudo) else m
+        ST[0, b] = e  # the last sample's values remain
+        ST[5, b] = derr
+        ST[7, b] = IS[b] * math.atan2(sn, cs) if k == n - 1 else 0.0
+
+
+def _bearing_from_pseudo(p: np.ndarray) -> np.ndarray:
+    """``|bearing error|`` from the monotone pseudo-angle of :func:`_py_sample`.
+
+    ``p = |sin|`` up to 45 degrees, ``1.5 - cos`` up to 135, ``3 - |sin|`` beyond: each
+    range inverted where it is well conditioned (asin, acos, asin).
+    """
+    with np.errstate(invalid="ignore"):
+        return np.where(
+            p <= 0.75,
+            np.arcsin(np.clip(p, 0, 1)),
+            np.where(
+                p <= 2.25,
+                np.arccos(np.clip(1.5 - p, -1, 1)),
+                np.pi - np.arcsin(np.clip(3.0 - p, 0, 1)),
+            ),
+        )
 
 
 def _py_kernel(
@@ -531,10 +685,30 @@ def _py_kernel(
     raw,
     record,
     bad,
+    idx,
+    every,
+    stream,
+    Wp,
+    ptable,
+    pslot,
+    PX,
+    pofs,
+    isf,
+    lref,
+    cphi,
+    sphi,
+    wr,
+    wb,
+    stats,
 ):
-    """Integrate every agent over ``t``; see :func:`_numba_rk4`."""
+    """Integrate the agents ``idx`` over ``t``; see :func:`_numba_run`.
+
+    ``out`` (rows, agents, 4) receives the state at every ``every``-th sample and at the
+    last, ``inputs`` / ``raw`` (with ``record``) the law's inputs there.
+    """
     n = t.shape[0]
-    N = x0.shape[0]
+    N = idx.shape[0]
+    last = out.shape[0] - 1
     shared = sig.shape[0] == 1  # one row of signs for all agents, or one each
     blocks = (N + _BLOCK - 1) // _BLOCK
     for ib in _prange(blocks):
@@ -552,8 +726,23 @@ def _py_kernel(
         SG = np.zeros((3, B))
         Wb = np.empty((W.shape[1], 2, B))
         first_bad = np.full(B, -1)
+        Wpb = np.empty((Wp.shape[1], 2, B))
+        ST = np.zeros((9, B))
+        RX = np.empty(B)
+        RY = np.empty(B)
+        PO = np.zeros(B, dtype=np.int64)
+        IS = np.zeros(B)
+        LR = np.zeros(B)
+        CPH = np.zeros(B)
+        SPH = np.zeros(B)
         for b in range(B):
-            a = lo + b
+            a = idx[lo + b]
+            if stream:
+                PO[b], IS[b], LR[b], CPH[b], SPH[b] = pofs[a], isf[a], lref[a], cphi[a], sphi[a]
+                if mode == 1:
+                    for p in range(Wp.shape[1]):
+                        Wpb[p, 0, b] = Wp[robot[a], p, 0]
+                        Wpb[p, 1, b] = Wp[robot[a], p, 1]
             for q in range(4):
                 S[q, b] = x0[a, q]
                 out[0, a, q] = x0[a, q]
@@ -562,24 +751,55 @@ def _py_kernel(
                 for p in range(W.shape[1]):
                     Wb[p, 0, b] = W[robot[a], p, 0]
                     Wb[p, 1, b] = W[robot[a], p, 1]
-        _references(mode, Q, Wb, table, robot, lo, B, 0, K[0], K[1])
+        _references(mode, Q, Wb, table, robot, idx, lo, B, 0, K[0], K[1])
         for k in range(n - 1):
             h = t[k + 1] - t[k]
             hh = 0.5 * h
             h6 = h / 6.0
-            _references(mode, Q, Wb, table, robot, lo, B, 2 * k + 1, K[2], K[3])
-            _references(mode, Q, Wb, table, robot, lo, B, 2 * k + 2, K[4], K[5])
+            _references(mode, Q, Wb, table, robot, idx, lo, B, 2 * k + 1, K[2], K[3])
+            _references(mode, Q, Wb, table, robot, idx, lo, B, 2 * k + 2, K[4], K[5])
             for b in range(B):
-                a = 0 if shared else lo + b
+                a = 0 if shared else idx[lo + b]
                 SG[0, b] = sig[a, 2 * k]
                 SG[1, b] = sig[a, 2 * k + 1]
                 SG[2, b] = sig[a, 2 * k + 2]
             _stage(B, S, Z, 0.0, K[0], K[1], R, SG[0], guard, vf, wmax, kv, kh, D1, RAW)
-            if record:
+            _sample(
+                k,
+                B,
+                lo,
+                idx,
+                robot,
+                S,
+                D1,
+                mode,
+                Q,
+                Wpb,
+                ptable,
+                t,
+                vf,
+                wr,
+                wb,
+                stream,
+                pslot,
+                PX,
+                PO,
+                IS,
+                LR,
+                CPH,
+                SPH,
+                ST,
+                RX,
+                RY,
+                n,
+            )
+            if record and k % every == 0:
+                row = k // every
                 for b in range(B):
-                    inputs[k, lo + b, 0] = D1[3, b]
-                    inputs[k, lo + b, 1] = D1[2, b]
-                    raw[k, lo + b] = RAW[b]
+                    a = idx[lo + b]
+                    inputs[row, a, 0] = D1[3, b]
+                    inputs[row, a, 1] = D1[2, b]
+                    raw[row, a] = RAW[b]
             _stage(B, S, D1, hh, K[2], K[3], R, SG[1], guard, vf, wmax, kv, kh, D2, RAW)
             _stage(B, S, D2, hh, K[2], K[3], R, SG[1], guard, vf, wmax, kv, kh, D3, RAW)
             _stage(B, S, D3, h, K[4], K[5], R, SG[2], guard, vf, wmax, kv, kh, D4, RAW)
@@ -591,25 +811,61 @@ def _py_kernel(
                     )
                 K[0, b] = K[4, b]
                 K[1, b] = K[5, b]
-            for b in range(B):
-                a = lo + b
-                out[k + 1, a, 0] = S[0, b]
-                out[k + 1, a, 1] = S[1, b]
-                out[k + 1, a, 2] = S[2, b]
-                out[k + 1, a, 3] = S[3, b]
+            if (k + 1) % every == 0 or k + 1 == n - 1:
+                row = last if k + 1 == n - 1 else (k + 1) // every
+                for b in range(B):
+                    a = idx[lo + b]
+                    out[row, a, 0] = S[0, b]
+                    out[row, a, 1] = S[1, b]
+                    out[row, a, 2] = S[2, b]
+                    out[row, a, 3] = S[3, b]
             for b in range(B):
                 if first_bad[b] < 0 and not math.isfinite(S[0, b] + S[1, b] + S[2, b] + S[3, b]):
                     first_bad[b] = k + 1
         for b in range(B):
-            bad[lo + b] = first_bad[b]
+            bad[idx[lo + b]] = first_bad[b]
+        for b in range(B):
+            SG[0, b] = sig[0 if shared else idx[lo + b], 2 * (n - 1)]
+        _stage(B, S, Z, 0.0, K[0], K[1], R, SG[0], guard, vf, wmax, kv, kh, D1, RAW)
+        _sample(
+            n - 1,
+            B,
+            lo,
+            idx,
+            robot,
+            S,
+            D1,
+            mode,
+            Q,
+            Wpb,
+            ptable,
+            t,
+            vf,
+            wr,
+            wb,
+            stream,
+            pslot,
+            PX,
+            PO,
+            IS,
+            LR,
+            CPH,
+            SPH,
+            ST,
+            RX,
+            RY,
+            n,
+        )
+        if stream:
+            for b in range(B):
+                for c in range(9):
+                    stats[idx[lo + b], c] = ST[c, b]
         if record:
             for b in range(B):
-                SG[0, b] = sig[0 if shared else lo + b, 2 * (n - 1)]
-            _stage(B, S, Z, 0.0, K[0], K[1], R, SG[0], guard, vf, wmax, kv, kh, D1, RAW)
-            for b in range(B):
-                inputs[n - 1, lo + b, 0] = D1[3, b]
-                inputs[n - 1, lo + b, 1] = D1[2, b]
-                raw[n - 1, lo + b] = RAW[b]
+                a = idx[lo + b]
+                inputs[last, a, 0] = D1[3, b]
+                inputs[last, a, 1] = D1[2, b]
+                raw[last, a] = RAW[b]
 
 
 #: Agents per block of the numba kernel (a block's ~40 rows of work stay in L1 cache).
@@ -620,13 +876,14 @@ _COMPILED = None
 
 def _compiled():
     """The numba kernel, compiled (or loaded from numba's cache) on first use."""
-    global _COMPILED, _sincos, _stage, _references, _prange
+    global _COMPILED, _sincos, _stage, _references, _prange, _sample
     if _COMPILED is None:
         import numba
 
         _sincos = numba.njit(cache=True, inline="always", error_model="numpy")(_py_sincos)
         _stage = numba.njit(cache=True, error_model="numpy")(_py_stage)
         _references = numba.njit(cache=True, inline="always", error_model="numpy")(_py_references)
+        _sample = numba.njit(cache=True, error_model="numpy")(_py_sample)
         _prange = numba.prange
         _COMPILED = numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")(
             _py_kernel
@@ -637,13 +894,65 @@ def _compiled():
 _sincos = _py_sincos
 _stage = _py_stage
 _references = _py_references
+_sample = _py_sample
 _prange = range
+
+
+def _threads(workers, work: int) -> int:
+    import numba
+
+    most = numba.config.NUMBA_NUM_THREADS
+    if workers is None:
+        return most if work >= _PARALLEL_FROM else 1
+    return max(1, min(int(workers), most))
 
 
 def _numba_rk4(
     x0, t, references, r0, r1, config: ControllerConfig, out, inputs, raw, direction, workers
 ) -> None:
     """The numba kernel: states into ``out`` (n, agents, 4), inputs and raw omega if given."""
+    N = x0.shape[0]
+    _numba_run(
+        x0,
+        t,
+        references,
+        r0,
+        r1,
+        config,
+        out,
+        inputs,
+        raw,
+        direction,
+        _threads(workers, N * (len(t) - 1)),
+        [np.arange(N)],
+        1,
+        None,
+    )
+
+
+def _numba_run(
+    x0,
+    t,
+    references,
+    r0,
+    r1,
+    config,
+    out,
+    inputs,
+    raw,
+    direction,
+    threads,
+    levels,
+    every,
+    formation,
+):
+    """Run the compiled kernel level by level (each level's agents in parallel).
+
+    ``formation``: None, or ``(parent, pslot, PX, lref, phiref, wheel_r, wheel_b, stats)``
+    (``parent`` and ``pslot`` per agent: the agent followed, -1 for none; its row in ``PX``)
+    for the streaming summaries (see :func:`_py_sample`); ``levels``: agent indices, each
+    array after the agents its agents follow. Returns the first non-finite step per agent.
+    """
     import numba
 
     kernel = _compiled()
@@ -657,34 +966,323 @@ def _numba_rk4(
     record = inputs is not None
     if not record:
         inputs, raw = np.empty((1, 1, 2)), np.empty((1, 1))
-    threads = numba.config.NUMBA_NUM_THREADS if workers is None else int(workers)
-    if workers is None and N * (len(t) - 1) < _PARALLEL_FROM:
-        threads = 1
-    threads = max(1, min(threads, numba.config.NUMBA_NUM_THREADS, max(N, 1)))
+    if formation is None:
+        stream = False
+        pslot = pofs = np.full(1, -1, dtype=np.int64)
+        PX, lref, wr, wb = np.empty((1, 1, 3)), np.empty(1), 1.0, 1.0
+        isf = cphi = sphi = np.empty(1)
+        stats, Wp, ptable = np.empty((1, 9)), np.empty((1, 1, 2)), np.empty((1, 1, 2))
+    else:
+        stream = True
+        parent, pslot, PX, lref, phiref, wr, wb, stats = formation
+        follower = parent >= 0
+        pofs = np.where(follower, pslot[np.where(follower, parent, 0)], 0).astype(np.int64)
+        if pslot.shape[0] <= 1:
+            pofs[:] = 0
+        isf = follower.astype(float)
+        cphi, sphi = np.cos(phiref), np.sin(phiref)
+        Wp, ptable = references.compiled_positions()
+    bad = np.full(N, -1, dtype=np.int64)
     before = numba.get_num_threads()
-    numba.set_num_threads(threads)
+    numba.set_num_threads(max(1, min(threads, N)))
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    t = np.ascontiguousarray(t, dtype=float)
+    robot = np.ascontiguousarray(references.robot, dtype=np.int64)
+    r0 = np.ascontiguousarray(r0, dtype=float)
+    r1 = np.ascontiguousarray(r1, dtype=float)
     try:
-        kernel(
-            np.ascontiguousarray(x0),
-            np.asarray(t, dtype=float),
-            mode,
-            Q,
-            W,
-            table,
-            np.ascontiguousarray(references.robot, dtype=np.int64),
-            np.ascontiguousarray(r0, dtype=float),
-            np.ascontiguousarray(r1, dtype=float),
-            sig,
-            guard,
-            float(config.v_floor),
-            float(config.omega_max),
-            float(config.startup_rate),
-            float(config.turn_gain),
-            out,
-            inputs,
-            raw,
-            record,
-            np.empty(N, dtype=np.int64),
-        )
+        for idx in levels:
+            kernel(
+                x0,
+                t,
+                mode,
+                Q,
+                W,
+                table,
+                robot,
+                r0,
+                r1,
+                sig,
+                guard,
+                float(config.v_floor),
+                float(config.omega_max),
+                float(config.startup_rate),
+                float(config.turn_gain),
+                out,
+                inputs,
+                raw,
+                record,
+                bad,
+                np.ascontiguousarray(idx, dtype=np.int64),
+                int(every),
+                stream,
+                Wp,
+                ptable,
+                pslot,
+                PX,
+                pofs,
+                isf,
+                lref,
+                cphi,
+                sphi,
+                float(wr),
+                float(wb),
+                stats,
+            )
     finally:
         numba.set_num_threads(before)
+    return bad
+
+
+# --- streaming runs ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunStats:
+    """Per-robot summaries of a run, accumulated over every step (shape (robots,) each).
+
+    Attributes
+    ----------
+    final_error, max_error, rms_error : ndarray
+        ``|F_d - F|`` at the end, its maximum and RMS over every sample, m.
+    guard_time : ndarray
+        Time with ``v^2 < v_floor^2`` (the ``1/v`` guard active), s: the sum of
+        ``t[k] - t[k - 1]`` over those samples.
+    max_wheel_speed : ndarray
+        Largest ``|wheel speed|`` of either wheel, rad/s.
+    final_distance_error, final_bearing_error : ndarray
+        ``l - l_ref`` (m) and ``wrap(phi - phi_ref)`` (rad) at the end (0 for the leader).
+    max_distance_error, max_bearing_error : ndarray
+        Their largest absolute values over the run.
+    final_state : ndarray, shape (robots, 4)
+    samples : int
+        Number of samples summarised (every step plus the start).
+    """
+
+    final_error: np.ndarray
+    max_error: np.ndarray
+    rms_error: np.ndarray
+    guard_time: np.ndarray
+    max_wheel_speed: np.ndarray
+    final_distance_error: np.ndarray
+    max_distance_error: np.ndarray
+    final_bearing_error: np.ndarray
+    max_bearing_error: np.ndarray
+    final_state: np.ndarray
+    samples: int
+
+
+def stats_from_result(result) -> RunStats:
+    """:class:`RunStats` of a fully recorded single run (``FormationResult``), with numpy.
+
+    Parameters
+    ----------
+    result : flatlab.simulate.FormationResult
+        Every step recorded, no batch axis.
+
+    Returns
+    -------
+    RunStats
+    """
+    err = result.tracking_error
+    dt = np.diff(result.t, prepend=result.t[0])
+    derr, berr = result.distance_error, result.bearing_error
+    return RunStats(
+        final_error=err[-1],
+        max_error=err.max(axis=0),
+        rms_error=np.sqrt(np.mean(err**2, axis=0)),
+        guard_time=np.sum(dt[:, None] * result.guarded, axis=0),
+        max_wheel_speed=np.abs(result.wheel_speeds).max(axis=(0, -1)),
+        final_distance_error=derr[-1],
+        max_distance_error=np.abs(derr).max(axis=0),
+        final_bearing_error=berr[-1],
+        max_bearing_error=np.abs(berr).max(axis=0),
+        final_state=result.state[-1, :, :4],
+        samples=len(result.t),
+    )
+
+
+def recorded_indices(n: int, every: int) -> np.ndarray:
+    """Sample indices kept when recording every ``every``-th of ``n`` samples (and the last)."""
+    idx = np.arange(0, n, max(1, int(every)))
+    return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
+
+
+def thin_result(result, every: int):
+    """``result`` (a FormationResult) at :func:`recorded_indices` only."""
+    import dataclasses
+
+    if every <= 1:
+        return result
+    keep = recorded_indices(len(result.t), every)
+    n = len(result.t)
+    changes = {}
+    for f in dataclasses.fields(result):
+        value = getattr(result, f.name)
+        if (
+            isinstance(value, np.ndarray)
+            and value.ndim >= 1
+            and value.shape[0] == n
+            and (f.name != "parent")
+        ):
+            changes[f.name] = np.ascontiguousarray(value[keep])
+    return dataclasses.replace(result, **changes)
+
+
+def simulate_formation_streamed(
+    formation,
+    *,
+    duration=None,
+    dt=None,
+    initial=None,
+    plant="kinematic",
+    config: ControllerConfig | None = None,
+    every: int = 1,
+):
+    """A formation run recorded every ``every`` steps, with summaries over every step.
+
+    On the compiled kernel (numba installed; kinematic plant, planned references in the
+    leader's frame, no wheel saturation) only the recorded samples are ever stored: the
+    tracking, formation and wheel-speed summaries and the guard time are accumulated in
+    the integration. Otherwise the run is :func:`flatlab.simulate.simulate_formation`,
+    summarised with :func:`stats_from_result` and thinned with :func:`thin_result`.
+    Both give the same numbers to rounding.
+
+    Parameters
+    ----------
+    formation, duration, dt, initial, plant, config
+        As :func:`flatlab.simulate.simulate_formation` (one trial: ``initial`` of shape
+        (robots, 3|4)).
+    every : int
+        Steps between recorded samples (the last sample is always recorded).
+
+    Returns
+    -------
+    result : flatlab.simulate.FormationResult
+        At the recorded samples.
+    stats : RunStats
+    """
+    from . import simulate as sim
+    from .paths import guard_direction
+
+    plant = sim.Plant(plant) if isinstance(plant, str) else plant
+    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
+    every = max(1, int(every))
+    fusable = (
+        formation.reference == "planned"
+        and formation.bearing_frame == "leader"
+        and sim._use_fused(plant, config)
+    )
+    x0 = sim.formation_initial_state(formation, initial, plant.n_states)
+    if not fusable or x0.ndim != 2 or kernel_backend() != "numba":
+        res = sim.simulate_formation(
+            formation, duration=duration, dt=dt, initial=initial, plant=plant, config=config
+        )
+        if res.state.ndim != 3:
+            raise ValueError("simulate_formation_streamed runs one trial: initial (robots, 3|4)")
+        return thin_result(res, every), stats_from_result(res)
+    tr = formation.trajectory
+    t = sim.time_grid(
+        tr.duration if duration is None else duration, sim.DEFAULT_DT if dt is None else dt, tr.t0
+    )
+    n, R = len(t), formation.n_robots
+    th = sim.half_step_grid(t)
+    robot = np.arange(R)
+    if formation.depth.max() <= 1:
+        P, CS = formation._slot_basis(th, 3)
+        refs = _SlotReferences(
+            P[..., :3],
+            CS[..., :3],
+            np.nan_to_num(formation.distances),
+            np.nan_to_num(formation.bearings),
+            formation.rho0,
+            formation.rho1,
+            robot,
+        )
+    else:
+        refs = _TableReferences(
+            formation.planned_jets(th, 3)[..., :3],
+            formation.rho0,
+            formation.rho1,
+            robot,
+            keep_positions=True,
+        )
+    keep = recorded_indices(n, every)
+    X = np.empty((len(keep), R, 4))
+    inputs = np.empty((len(keep), R, 2))
+    raw = np.empty((len(keep), R))
+    parent = np.asarray(formation.parent, dtype=np.int64)
+    followed = np.unique(parent[parent >= 0])
+    pslot = np.full(R, -1, dtype=np.int64)
+    pslot[followed] = np.arange(len(followed))
+    PX = np.zeros((n, max(len(followed), 1), 3))
+    stats = np.zeros((R, 9))
+    depth = np.asarray(formation.depth)
+    levels = [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
+    sigma = guard_direction(tr, th).reshape(len(th), 1)
+    guard = config.keep_direction and bool(np.any(sigma))
+    bad = _numba_run(
+        x0.reshape(R, 4),
+        t,
+        refs,
+        formation.rho0,
+        formation.rho1,
+        config,
+        X,
+        inputs,
+        raw,
+        sigma if guard else None,
+        _threads(None, R * (n - 1)),
+        levels,
+        every,
+        (
+            parent,
+            pslot if len(followed) else np.full(1, -1, dtype=np.int64),
+            PX,
+            np.nan_to_num(formation.distances),
+            np.nan_to_num(formation.bearings),
+            plant.params.r,
+            plant.params.b,
+            stats,
+        ),
+    )
+    if np.any(bad >= 0):
+        step = int(bad[bad >= 0].min())
+        raise FloatingPointError(
+            f"simulation state became non-finite at step {step}, t = {t[step]}"
+        )
+    tk = t[keep]
+    recorded = _recorded_law(X, inputs, raw, config)
+    planned = formation.planned_jets(tk, 3)[..., :3]
+    refs_, inputs, guarded, clipped, derr, berr, wheels = sim._record_formation(
+        formation, None, planned, None, X, plant, recorded, None
+    )
+    result = sim.FormationResult(
+        t=tk,
+        state=X,
+        inputs=inputs,
+        reference=refs_,
+        error=refs_[..., 0] - X[..., :2],
+        wheel_speeds=wheels,
+        guarded=guarded,
+        clipped=clipped,
+        torques=None,
+        names=formation.names,
+        parent=formation.parent,
+        distance_error=derr,
+        bearing_error=berr,
+    )
+    run = RunStats(
+        final_error=stats[:, 0],
+        max_error=stats[:, 1],
+        rms_error=np.sqrt(stats[:, 2] / n),
+        guard_time=stats[:, 3],
+        max_wheel_speed=stats[:, 4],
+        final_distance_error=stats[:, 5],
+        max_distance_error=stats[:, 6],
+        final_bearing_error=stats[:, 7],
+        max_bearing_error=_bearing_from_pseudo(stats[:, 8]),
+        final_state=X[-1].copy(),
+        samples=n,
+    )
+    return result, run

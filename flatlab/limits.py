@@ -223,6 +223,59 @@ def _dt(sc) -> float:
     return DEFAULT_DT
 
 
+#: Without ``output_dt``, runs of more than this many robots record at most about
+#: :data:`DEFAULT_RECORDED` robot-samples (smaller runs record every step, as always).
+FULL_RECORD_MAX_ROBOTS = 100
+DEFAULT_RECORDED = 1_000_000
+
+
+def output_every(sc) -> int:
+    """Steps between recorded samples of scenario ``sc`` (1: every step).
+
+    ``output_dt / dt`` when the scenario sets ``output_dt``; otherwise 1 for up to
+    :data:`FULL_RECORD_MAX_ROBOTS` robots, and for larger runs the smallest number of
+    steps that records at most :data:`DEFAULT_RECORDED` robot-samples. The summaries are
+    accumulated over every step whatever this is.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+
+    Returns
+    -------
+    int
+    """
+    dt = _dt(sc)
+    if sc.output_dt is not None:
+        return max(1, round(sc.output_dt / dt))
+    robots = 1 + len(sc.followers)
+    if robots <= FULL_RECORD_MAX_ROBOTS:
+        return 1
+    with np.errstate(over="ignore"):
+        steps = (sc.duration + sc.settle) / dt
+    if not np.isfinite(steps) or steps > 1e15:
+        return 1
+    return max(1, math.ceil(robots * round(steps) / DEFAULT_RECORDED))
+
+
+def streams(sc) -> bool:
+    """Whether the run of ``sc`` records only every :func:`output_every`-th sample.
+
+    True when the compiled kernel runs it (kinematic plant, planned references in the
+    leader's frame, no wheel saturation, numba installed) and ``output_every(sc) > 1``;
+    otherwise every step is recorded (and the outputs thinned afterwards).
+    """
+    from .kernel import kernel_backend
+
+    try:
+        numba = kernel_backend() == "numba"
+    except ValueError:
+        numba = False
+    return (numba and output_every(sc) > 1 and sc.plant.model == "kinematic"
+            and sc.formation.reference == "planned" and sc.formation.bearing_frame == "leader"
+            and not sc.controller.saturate_wheels)
+
+
 def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
     """Estimate the peak memory of ``flatlab simulate`` on scenario ``sc``.
 
@@ -241,6 +294,8 @@ def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
     dt = _dt(sc)
     with np.errstate(over="ignore"):
         steps = (sc.duration + sc.settle) / dt + 1.0
+        if streams(sc):  # only the recorded samples are held (summaries are streamed)
+            steps = np.floor((steps - 1.0) / output_every(sc)) + 2.0
     robots = 1 + len(sc.followers)
     per = _PER_ROBOT_SAMPLE[sc.plant.model] + (_PER_ROBOT_SAMPLE_OUT if out else 0)
     size_keys = "duration, dt" + (", settle" if sc.settle else "")

@@ -111,6 +111,8 @@ def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:
 
     tr = formation.trajectory
     t = np.linspace(tr.t0, tr.tf, int(samples))
+    if formation.n_robots > 64 and np.max(formation.depth) <= 1:
+        return _planned_wheel_speeds_of_slots(formation, params, t)
     jets = formation.planned_jets(t, 2)  # (n, robots, 2, 3)
     d1, d2 = jets[..., 1], jets[..., 2]
     v2 = d1[..., 0] ** 2 + d1[..., 1] ** 2
@@ -148,8 +150,11 @@ def wheel_speed_warnings(formation, result, params, saturate_wheels: bool) -> li
     if saturate_wheels or not np.isfinite(limit):
         return []
     plan = planned_wheel_speeds(formation, params)
+    stats = getattr(result, "stats", None)  # summaries over every step of a thinned run
     run = None if result is None else np.abs(result.wheel_speeds).max(
         axis=tuple(range(result.wheel_speeds.ndim - 2)) + (-1,))
+    if stats is not None:
+        run = stats.max_wheel_speed
     lines = []
     for i, name in enumerate(formation.names):
         ran = None if run is None else float(run[i])
@@ -164,3 +169,33 @@ def wheel_speed_warnings(formation, result, params, saturate_wheels: bool) -> li
         lines.append(f"{name}: {' and '.join(what)} at the wheels, above wheel_speed_max = "
                      f"{limit:g} rad/s ({fix})")
     return lines
+
+
+def _planned_wheel_speeds_of_slots(formation, params, t, block: int = 256) -> np.ndarray:
+    """:func:`planned_wheel_speeds` of slots on the leader (depth 1), from its basis.
+
+    Every such slot's flag is affine in the leader's flag and the cos/sin jets of its
+    heading (:meth:`flatlab.formation.Formation._slot_basis`), so one pass per block of
+    robots replaces a jet per robot (equal to rounding). The larger wheel speed is
+    ``(|v| + b |omega|) / r`` (eq. 2).
+    """
+    P, CS = formation._slot_basis(t, 2)  # (n, 2, 3) each
+    dist = np.nan_to_num(formation.distances)
+    bear = np.nan_to_num(formation.bearings)
+    a, b = dist * np.cos(bear), dist * np.sin(bear)
+    c1, c2 = CS[:, 0, 1, None], CS[:, 0, 2, None]  # (n, 1)
+    s1, s2 = CS[:, 1, 1, None], CS[:, 1, 2, None]
+    px1, px2, py1, py2 = P[:, 0, 1, None], P[:, 0, 2, None], P[:, 1, 1, None], P[:, 1, 2, None]
+    vf2 = formation.v_floor**2
+    peak = np.empty(formation.n_robots)
+    for lo in range(0, formation.n_robots, block):
+        ra, rb = a[None, lo:lo + block], b[None, lo:lo + block]
+        x1 = px1 - ra * c1 + rb * s1
+        y1 = py1 - rb * c1 - ra * s1
+        x2 = px2 - ra * c2 + rb * s2
+        y2 = py2 - rb * c2 - ra * s2
+        v2 = x1 * x1 + y1 * y1
+        omega = np.abs(x1 * y2 - y1 * x2) / np.maximum(v2, vf2)
+        wheel = (np.sqrt(v2) + params.b * omega) / params.r
+        peak[lo:lo + block] = np.nan_to_num(wheel, nan=np.inf).max(axis=0)
+    return peak

@@ -12,11 +12,13 @@ import json
 import os
 import shutil
 import tempfile
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from .formation import Follower, Formation
+from .kernel import RunStats, simulate_formation_streamed, stats_from_result, thin_result
 from .metrics import robot_summaries
 from .simulate import (
     DEFAULT_DT,
@@ -33,6 +35,8 @@ __all__ = [
     "CSV_MAX_ROBOTS",
     "OutputError",
     "OutputStage",
+    "ScenarioResult",
+    "stats_summaries",
     "scenario_formation",
     "robust_setup",
     "run_scenario",
@@ -53,6 +57,29 @@ OUTPUT_NAMES = frozenset({
 })
 #: Runs of up to this many robots write ``trajectories.csv``; larger ones ``trajectories.npz``.
 CSV_MAX_ROBOTS = 100
+
+
+@dataclass(frozen=True)
+class ScenarioResult(FormationResult):
+    """A scenario's run at its recorded samples, with summaries over every step.
+
+    Attributes
+    ----------
+    stats : flatlab.kernel.RunStats or None
+        The per-robot summaries accumulated over every step when only every
+        ``output_dt / dt``-th sample is recorded; ``None`` when every step is (the
+        summaries then come from the arrays, :func:`flatlab.metrics.robot_summaries`).
+    dt : float or None
+        The integration step, s.
+    """
+
+    stats: RunStats | None = None
+    dt: float | None = None
+
+
+def _with_stats(result: FormationResult, stats: RunStats | None, dt: float) -> ScenarioResult:
+    values = {f.name: getattr(result, f.name) for f in fields(FormationResult)}
+    return ScenarioResult(**values, stats=stats, dt=dt)
 
 
 def _gains(spec) -> FlatGains:
@@ -182,16 +209,25 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         If the run would exceed the memory limit
         (:func:`flatlab.limits.check_resources`).
     """
-    from .limits import check_resources
+    from .limits import _dt, check_resources, output_every
 
     check_resources(sc)
     fm = scenario_formation(sc)
+    every = output_every(sc)
     if sc.plant.model == "dynamic":
         from .robust import simulate_robust
 
         seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
         res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5))
-        return fm, res.trial(0, fm.parent)
+        res = res.trial(0, fm.parent)
+        if every == 1:
+            return fm, res
+        return fm, _with_stats(thin_result(res, every), stats_from_result(res), _dt(sc))
+    if every > 1:  # summaries streamed over every step, every `every`-th sample recorded
+        res, stats = simulate_formation_streamed(
+            fm, duration=sc.duration + sc.settle, dt=sc.dt, initial=_initial(sc, fm),
+            plant=Plant("kinematic", sc.robot), config=_config(sc), every=every)
+        return fm, _with_stats(res, stats, _dt(sc))
     res = simulate_formation(
         fm,
         duration=sc.duration + sc.settle,
@@ -263,19 +299,63 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
         (:func:`flatlab.metrics.robot_summaries`), ``"diverged": False`` and,
         with ``mc``, ``"monte_carlo"``.
     """
+    stats = getattr(result, "stats", None)
+    dt = float(result.t[1] - result.t[0]) if stats is None else float(result.dt)
     doc = {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
                      "settle": sc.settle,
-                     "dt": float(result.t[1] - result.t[0]), "robots": len(result.names),
+                     "dt": dt, "output_dt": _output_dt(sc, dt), "robots": len(result.names),
                      "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,
                      "reference": sc.formation.reference},
-        "robots": robot_summaries(result),
+        "robots": robot_summaries(result) if stats is None else stats_summaries(result, stats),
         "diverged": False,
     }
     if mc is not None:
         doc["monte_carlo"] = mc.to_json()
     return doc
+
+
+def _output_dt(sc, dt: float) -> float:
+    from .limits import output_every
+
+    return dt * output_every(sc)
+
+
+def stats_summaries(result: FormationResult, stats: RunStats) -> list[dict]:
+    """:func:`flatlab.metrics.robot_summaries` from summaries streamed over every step.
+
+    Parameters
+    ----------
+    result : FormationResult
+        The run (its names and parents).
+    stats : flatlab.kernel.RunStats
+        Its summaries.
+
+    Returns
+    -------
+    list of dict
+        The same keys as :func:`~flatlab.metrics.robot_summaries`, in the same order.
+    """
+    cols = {k: getattr(stats, k).tolist() for k in (
+        "final_error", "max_error", "rms_error", "guard_time", "max_wheel_speed",
+        "final_distance_error", "final_bearing_error", "max_distance_error",
+        "max_bearing_error")}
+    pose = stats.final_state[:, :3].tolist()
+    out = []
+    for i, name in enumerate(result.names):
+        row = {"name": name, "role": "leader" if result.parent[i] < 0 else "follower",
+               "final_pose": pose[i], "final_tracking_error": cols["final_error"][i],
+               "max_tracking_error": cols["max_error"][i],
+               "rms_tracking_error": cols["rms_error"][i], "guard_time": cols["guard_time"][i],
+               "max_wheel_speed": cols["max_wheel_speed"][i]}
+        if result.parent[i] >= 0:
+            row["leader"] = result.names[result.parent[i]]
+            for k in ("final_distance_error", "final_bearing_error", "max_distance_error",
+                      "max_bearing_error"):
+                row[k] = cols[k][i]
+        out.append(row)
+    return out
 
 
 def diverged_summary(sc, reason: str) -> dict:
@@ -309,7 +389,8 @@ def diverged_summary(sc, reason: str) -> dict:
         robots.append(row)
     return {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
-                     "settle": sc.settle, "dt": _dt(sc), "robots": len(robots),
+                     "settle": sc.settle, "dt": _dt(sc), "output_dt": _output_dt(sc, _dt(sc)),
+                     "robots": len(robots),
                      "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,
                      "reference": sc.formation.reference},

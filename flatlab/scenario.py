@@ -764,11 +764,13 @@ class Scenario:
     source: str = _PYTHON
     name: str | None = None
     description: str = ""
+    output_dt: float | None = None
 
     def __post_init__(self) -> None:
         with _located(self.source, ""):
             self._validate_fields()
             self._validate_graph()
+            _check_output_dt(self)
 
     def _validate_fields(self) -> None:
         duration = _real(self.duration, "duration", lo=0.0, unit="s")
@@ -1100,6 +1102,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         source=source,
         name=top.get("name"),
         description=top.get("description", ""),
+        output_dt=top.get("output_dt"),
     )
 
 
@@ -1112,6 +1115,7 @@ _Schema = Mapping[str, tuple[bool, str]]
 _TOP_KEYS: _Schema = {
     "duration": (True, "simulated time, a number in (0, inf) s"),
     "dt": (False, "integration step, a number in (0, duration] s"),
+    "output_dt": (False, "time between recorded samples, a whole multiple of dt in s"),
     "settle": (False, "time simulated after the leader arrives, a number in [0, inf) s"),
     "name": (False, "a string"),
     "description": (False, "a string"),
@@ -1582,3 +1586,19 @@ def _check_shape_gains(top: Mapping[str, Any], formation: Mapping[str, Any], gai
             _fail(f"{path}.{axis}", f"[rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}] with dt = "
                   f"{_fmt(float(dt))} s is numerically unstable on the {model} plant; "
                   f"accepted: dt < {bound:.3g} s for these gains, or slower gains")
+
+
+def _check_output_dt(sc: Scenario) -> None:
+    """``output_dt``: a whole multiple of the run's ``dt``, at most the run's length."""
+    if sc.output_dt is None:
+        return
+    from .limits import _dt
+
+    dt = _dt(sc)
+    run = sc.duration + sc.settle
+    value = _real(sc.output_dt, "output_dt", lo=0.0, unit="s")
+    k = round(value / dt)
+    if k < 1 or abs(value - k * dt) > 1e-9 * value or value > run * (1 + 1e-12):
+        _fail("output_dt", f"must be a whole multiple of dt = {_fmt(dt)} s between dt and the "
+              f"run (duration + settle = {_fmt(run)} s), got {_fmt(value)}")
+    object.__setattr__(sc, "output_dt", value)
