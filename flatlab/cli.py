@@ -135,8 +135,11 @@ def _run_and_report(args, sc, stage) -> int:
         return _fail(f"{source}: {keys}: {message}; nothing written")
     if stage is not None:
         try:
-            write_files(sc, result, stage.tmp, mc, doc, animate=args.animate)
+            written = write_files(sc, result, stage.tmp, mc, doc, animate=args.animate)
             doc["files"] = [str(f) for f in stage.commit()]
+            if "trajectories.npz" in written:
+                print("flatlab: note: wrote trajectories.npz; install h5netcdf (pip install "
+                      "'flatlab[netcdf]') for trajectories.nc (netCDF-4)", file=sys.stderr)
         except OutputError as exc:
             return _fail(str(exc))
         except OSError as exc:

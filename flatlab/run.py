@@ -36,6 +36,7 @@ __all__ = [
     "OutputError",
     "OutputStage",
     "ScenarioResult",
+    "netcdf_available",
     "stats_summaries",
     "scenario_formation",
     "robust_setup",
@@ -52,8 +53,9 @@ __all__ = [
 
 #: Files ``--out`` may write; a new run into the same folder removes the previous run's ones.
 OUTPUT_NAMES = frozenset({
-    "trajectories.csv", "trajectories.npz", "summary.json", "paths.png", "tracking_errors.png",
-    "formation_errors.png", "monte_carlo.png", "formation.gif", "formation.mp4",
+    "trajectories.csv", "trajectories.npz", "trajectories.nc", "summary.json", "paths.png",
+    "tracking_errors.png", "formation_errors.png", "monte_carlo.png", "formation.gif",
+    "formation.mp4",
 })
 #: Runs of up to this many robots write ``trajectories.csv``; larger ones ``trajectories.npz``.
 CSV_MAX_ROBOTS = 100
@@ -564,12 +566,58 @@ def _write_npz(result: FormationResult, path: Path) -> None:
     np.savez(path, t=result.t, names=np.array(result.names), units=units, **arrays)
 
 
+def netcdf_available() -> bool:
+    """Whether ``trajectories.nc`` can be written (h5netcdf installed: ``flatlab[netcdf]``)."""
+    try:
+        import h5netcdf  # noqa: F401
+        import h5py  # noqa: F401  (h5netcdf's backend)
+    except ImportError:
+        return False
+    return True
+
+
+def _write_netcdf(result: FormationResult, path: Path) -> None:
+    """The trajectory table as one netCDF-4 array ``trajectories(time, robot, field)``.
+
+    Coordinates: ``time`` (s), ``robot`` (names), ``field`` (the CSV's column names) with
+    their ``unit``; written through h5netcdf, read by xarray, netCDF4 or h5py. Written a
+    block of samples at a time (bounded memory).
+    """
+    import h5netcdf
+    import h5py
+
+    text = h5py.string_dtype("utf-8")
+    n, R = len(result.t), len(result.names)
+    with h5netcdf.File(path, "w") as f:
+        f.dimensions = {"time": n, "robot": R, "field": len(_COLUMNS)}
+        f.attrs["title"] = "flatlab trajectories"
+        f.attrs["source"] = "flatlab simulate"
+        t = f.create_variable("time", ("time",), float, data=result.t)
+        t.attrs["units"] = "s"
+        f.create_variable("robot", ("robot",), text, data=np.array(result.names, dtype=object))
+        f.create_variable("field", ("field",), text,
+                          data=np.array([c for c, _ in _COLUMNS], dtype=object))
+        f.create_variable("unit", ("field",), text,
+                          data=np.array([u for _, u in _COLUMNS], dtype=object))
+        parent = f.create_variable("parent", ("robot",), np.int64, data=result.parent)
+        parent.attrs["description"] = "index of the robot followed, -1 for the leader"
+        var = f.create_variable("trajectories", ("time", "robot", "field"), float,
+                                chunks=(max(1, min(n, (1 << 17) // max(R, 1))), R,
+                                        len(_COLUMNS)))
+        var.attrs["description"] = "every field of every robot at the recorded samples"
+        block = max(1, (1 << 22) // max(1, R * len(_COLUMNS)))
+        for lo in range(0, n, block):
+            sl = slice(lo, lo + block)
+            var[sl] = np.stack(_columns(result, sl), axis=-1)
+
+
 def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
                 doc: dict | None = None, *, animate: bool = False) -> list[str]:
     """Write the output set of a run into ``folder``; returns the file names.
 
-    ``trajectories.csv`` (runs of up to :data:`CSV_MAX_ROBOTS` robots) or
-    ``trajectories.npz`` (larger runs), ``summary.json`` (``doc``, default
+    ``trajectories.csv`` (runs of up to :data:`CSV_MAX_ROBOTS` robots) or, for larger
+    runs, ``trajectories.nc`` (netCDF-4, :func:`netcdf_available`) or, without h5netcdf,
+    ``trajectories.npz``, ``summary.json`` (``doc``, default
     :func:`summary`, with the list of files), ``paths.png``,
     ``tracking_errors.png``, ``formation_errors.png`` (with followers) and, for
     a Monte Carlo scenario, ``monte_carlo.png`` (histograms over the trials).
@@ -613,7 +661,10 @@ def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
     if len(result.names) <= CSV_MAX_ROBOTS:
         _write_csv(result, folder / "trajectories.csv")
         names.append("trajectories.csv")
-    else:
+    elif netcdf_available():
+        _write_netcdf(result, folder / "trajectories.nc")
+        names.append("trajectories.nc")
+    else:  # without the netcdf extra: numpy's own format (the CLI says how to get netCDF)
         _write_npz(result, folder / "trajectories.npz")
         names.append("trajectories.npz")
     style()
