@@ -606,44 +606,61 @@ def _py_sample(
                 RY[b] += q * Wpb[p, 1, b]
     dtk = t[k] - t[k - 1] if k > 0 else 0.0
     vf2 = vf * vf
+    PXb = np.empty((3, B))  # the followed robots' poses, gathered first
+    for b in range(B):
+        ps = PO[b]
+        PXb[0, b] = PX[k, ps, 0]
+        PXb[1, b] = PX[k, ps, 1]
+        PXb[2, b] = PX[k, ps, 2]
+    T = np.empty((7, B))  # this sample's values, then folded into the accumulators
     for b in range(B):
         x, y, v = S[0, b], S[1, b], S[3, b]
         ex = RX[b] - x
         ey = RY[b] - y
-        e = math.sqrt(ex * ex + ey * ey)
-        m = ST[1, b]
-        ST[1, b] = e if (e > m or e != e) else m
-        ST[2, b] += e * e
-        ST[3, b] += dtk if v * v < vf2 else 0.0
+        T[0, b] = math.sqrt(ex * ex + ey * ey)
+        T[1, b] = dtk if v * v < vf2 else 0.0
         om = D1[2, b]
         w1 = abs((v + wb * om) / wr)
         w2 = abs((v - wb * om) / wr)
-        w = w1 if w1 > w2 else w2
-        m = ST[4, b]
-        ST[4, b] = w if (w > m or w != w) else m
+        T[2, b] = w1 if w1 > w2 else w2
         # formation errors against the robot followed (zero for the leader)
-        ps = PO[b]
-        dx = PX[k, ps, 0] - x
-        dy = PX[k, ps, 1] - y
+        dx = PXb[0, b] - x
+        dy = PXb[1, b] - y
         dist = math.sqrt(dx * dx + dy * dy)
-        derr = IS[b] * (dist - LR[b])
-        ad = abs(derr)
-        m = ST[6, b]
-        ST[6, b] = ad if (ad > m or ad != ad) else m
+        T[3, b] = IS[b] * (dist - LR[b])
         dist = dist if dist > 0.0 else 1.0  # (on top of the robot followed: no bearing)
-        sp, cp = _sincos(PX[k, ps, 2])
+        sp, cp = _sincos(PXb[2, b])
         ux = cp * CPH[b] - sp * SPH[b]  # the slot's direction: parent heading + phi_ref
         uy = sp * CPH[b] + cp * SPH[b]
         sn = (ux * dy - uy * dx) / dist  # sin, cos of the bearing error
         cs = (ux * dx + uy * dy) / dist
         asn = abs(sn)
         pseudo = asn if asn <= cs else (1.5 - cs if asn > abs(cs) else 3.0 - asn)
-        pseudo = IS[b] * pseudo
+        T[4, b] = IS[b] * pseudo
+        T[5, b] = sn
+        T[6, b] = cs
+    for b in range(B):
+        e = T[0, b]
+        m = ST[1, b]
+        ST[1, b] = e if ((e > m) | (e != e)) else m
+        ST[2, b] += e * e
+        ST[3, b] += T[1, b]
+        w = T[2, b]
+        m = ST[4, b]
+        ST[4, b] = w if ((w > m) | (w != w)) else m
+        ad = abs(T[3, b])
+        m = ST[6, b]
+        ST[6, b] = ad if ((ad > m) | (ad != ad)) else m
+        pseudo = T[4, b]
         m = ST[8, b]
-        ST[8, b] = pseudo if (pseudo > m or pseudo != pseudo) else m
+        ST[8, b] = pseudo if ((pseudo > m) | (pseudo != pseudo)) else m
         ST[0, b] = e  # the last sample's values remain
-        ST[5, b] = derr
-        ST[7, b] = IS[b] * math.atan2(sn, cs) if k == n - 1 else 0.0
+        ST[5, b] = T[3, b]
+        ST[7, b] = T[5, b]  # the signed bearing error of the last sample: below
+        RX[b] = T[6, b]
+    if k == n - 1:
+        for b in range(B):
+            ST[7, b] = IS[b] * math.atan2(ST[7, b], RX[b])
 
 
 def _bearing_from_pseudo(p: np.ndarray) -> np.ndarray:
