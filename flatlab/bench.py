@@ -895,8 +895,204 @@ def scaling_case(robots=(1, 10, 100, 1000, 10000), *, batches=((1, 10000), (100,
         secs = _kernel_seconds(fm, x0, t, cores, repeat)
         batch_rows.append({"trials": B, "robots": R,
                            "kernel_all_cores": secs / (B * R * steps) * 1e9})
+    from .kernel import kernel_backend
+
     return {"case": "scaling", "steps": steps, "dt": dt, "cores": cores, "rows": rows,
-            "batches": batch_rows}
+            "batches": batch_rows, "backend": kernel_backend()}
+
+
+# --- end to end -----------------------------------------------------------------------------
+
+_GAIN_TOML = "{{ x = [{0[0]!r}, {1[0]!r}], y = [{0[1]!r}, {1[1]!r}] }}"
+
+
+def _scenario_text(fm: Formation, initial, *, shape: int = 0, duration: float = DURATION,
+                   dt: float = 0.01) -> str:
+    """TOML of ``fm`` (a :func:`formation_of` formation) with its ``initial`` poses, or of
+    the paper's leader with a generated ``[formation.shape]`` grid of ``shape`` followers."""
+    tr = fm.trajectory
+    p0, p1 = tr.state(np.array([tr.t0, tr.tf]))[0][:, :2].tolist()
+
+    def gains(i):
+        return _GAIN_TOML.format(fm.rho0[i].tolist(), fm.rho1[i].tolist())
+
+    lines = [f"duration = {duration!r}", f"dt = {dt!r}", "[leader]",
+             f"start = [{p0[0]!r}, {p0[1]!r}]", f"goal = [{p1[0]!r}, {p1[1]!r}]",
+             f"gains = {gains(0)}"]
+    if shape:
+        return "\n".join(lines + ["[formation.shape]", 'kind = "grid"', f"count = {shape}",
+                                   "spacing = 0.3", f"gains = {gains(1)}"]) + "\n"
+    if initial is not None:
+        lines.append(f"initial = [{', '.join(repr(float(v)) for v in initial[0])}]")
+    for i, f in enumerate(fm.followers, start=1):
+        lines += ["[[followers]]", f'name = "{f.name}"', f"distance = {float(f.distance)!r}",
+                  f"bearing = {float(f.bearing)!r}", f"gains = {gains(i)}"]
+        if initial is not None:
+            lines.append(f"initial = [{', '.join(repr(float(v)) for v in initial[i])}]")
+    return "\n".join(lines) + "\n"
+
+
+_CHILD = (
+    "import resource, sys, time\n"
+    "t0 = time.perf_counter()\n"
+    "from flatlab.cli import main\n"
+    "try:\n"
+    "    rc = main(sys.argv[1:])\n"
+    "except SystemExit as e:\n"
+    "    rc = e.code\n"
+    "print('BENCH', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+    "sys.exit(rc)\n"
+)
+
+
+def _cli(args, repeat: int = 1) -> dict:
+    """Wall time (best of ``repeat``) and peak RSS of ``flatlab ARGS`` in a fresh interpreter."""
+    import subprocess
+
+    best, rss = math.inf, 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", _CHILD, *args], capture_output=True,
+                              text=True)
+        wall = time.perf_counter() - t0
+        if proc.returncode not in (0, None):
+            raise RuntimeError(f"flatlab {' '.join(args)} failed: {proc.stderr[-500:]}")
+        best = min(best, wall)
+        rss = max(rss, int(proc.stderr.rsplit("BENCH", 1)[1].split()[0]) * 1024)
+    return {"seconds": best, "peak_rss": rss}
+
+
+def end_to_end_case(robots: int = 100, large: int = 10000, *, steps: int = 1500,
+                    dt: float = 0.01, python_control: bool = True, repeat: int = 1) -> dict:
+    """What a user waits for: the command and the library call, against python-control.
+
+    ``flatlab simulate FILE --json`` in a fresh interpreter for: the ``robots``-robot
+    formation of :func:`formation_of` written out in full (with its start poses, the
+    formation python-control integrates), ``large`` robots as a generated
+    ``[formation.shape]`` grid and the same followers listed one by one, and the shape
+    with ``--out``; start-up (``flatlab --help``: interpreter and imports) is measured
+    and subtracted. The library: ``simulate_formation`` (every step recorded) and
+    ``flatlab.kernel.simulate_formation_streamed`` (summaries streamed, every 16th
+    step recorded) of the same formations, with tracemalloc's peak. python-control:
+    ``input_output_response`` of :func:`python_control_formation` at its default
+    tolerances on the ``robots``-robot formation (its build not timed).
+
+    Parameters
+    ----------
+    robots, large : int
+        Sizes of the small and the large formation (robots, leader included).
+    steps : int
+        RK4 steps (``duration = steps * dt``).
+    dt : float
+        Step, s.
+    python_control : bool
+        Run the python-control baseline.
+    repeat : int
+        Runs of each command (best kept).
+
+    Returns
+    -------
+    dict
+        ``startup`` (s), ``cli`` (name -> ``seconds``, ``peak_rss`` bytes, ``net``
+        seconds, ``ns_per_robot_step``, ``robots``), ``library`` (name -> seconds,
+        ns per robot-step, ``bytes_per_robot_step``), ``python_control`` (seconds) and
+        ``ratio`` (python-control over the command's net time).
+    """
+    import tempfile
+    import tracemalloc
+    from pathlib import Path
+
+    import control as ct
+
+    from .kernel import simulate_formation_streamed
+
+    duration = steps * dt
+    out = {"case": "end to end", "steps": steps, "dt": dt, "robots": robots, "large": large}
+    fm, initial = formation_of(robots)
+    big, big_init = formation_of(large)
+    with tempfile.TemporaryDirectory(prefix="flatlab-bench-") as tmp:
+        tmp = Path(tmp)
+        files = {
+            f"{robots} robots, listed": (_scenario_text(fm, initial, duration=duration, dt=dt),
+                                         robots),
+            f"{large} robots, [formation.shape]": (_scenario_text(big, None, shape=large - 1,
+                                                                 duration=duration, dt=dt),
+                                                  large),
+            f"{large} robots, listed": (_scenario_text(big, None, duration=duration, dt=dt),
+                                        large),
+        }
+        startup = _cli(["--help"], max(repeat, 2))
+        out["startup"] = startup["seconds"]
+        cli = {}
+        for k, (name, (text, n)) in enumerate(files.items()):
+            path = tmp / f"s{k}.toml"
+            path.write_text(text)
+            cli[name] = _cli(["simulate", str(path), "--json"], repeat) | {"robots": n}
+            if k == 1:
+                cli[f"{name}, --out"] = _cli(["simulate", str(path), "--json", "--out",
+                                              str(tmp / "out")], repeat) | {"robots": n}
+        for row in cli.values():
+            row["net"] = max(row["seconds"] - out["startup"], 1e-9)
+            row["ns_per_robot_step"] = row["net"] / (row["robots"] * steps) * 1e9
+            row["bytes_per_robot_step"] = row["peak_rss"] / (row["robots"] * steps)
+        out["cli"] = cli
+    lib = {}
+    for name, f, init, every in ((f"simulate_formation, {robots} robots", fm, initial, 1),
+                                 (f"simulate_formation, {large} robots", big, big_init, 1),
+                                 (f"simulate_formation_streamed, {large} robots", big,
+                                  big_init, 16)):
+        def call(f=f, init=init, every=every):
+            if every == 1:
+                return simulate_formation(f, dt=dt, duration=duration, initial=init)
+            return simulate_formation_streamed(f, dt=dt, duration=duration, initial=init,
+                                               every=every)
+        secs, _ = _timed(call, repeat)
+        tracemalloc.start()
+        call()
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        n = f.n_robots
+        lib[name] = {"seconds": secs, "robots": n,
+                     "ns_per_robot_step": secs / (n * steps) * 1e9,
+                     "bytes_per_robot_step": peak / (n * steps)}
+    out["library"] = lib
+    if python_control:
+        config = ControllerConfig(v_floor=fm.v_floor, keep_direction=False)
+        t = time_grid(duration, dt)
+        sys_ = python_control_formation(fm, config)
+        U = fm.planned_references(t).reshape(len(t), -1).T
+        x0 = formation_initial_state(fm, initial)
+        t0 = time.perf_counter()
+        ct.input_output_response(sys_, t, U, x0.ravel())
+        out["python_control"] = time.perf_counter() - t0
+        small = cli[f"{robots} robots, listed"]
+        out["ratio"] = out["python_control"] / small["net"]
+        out["ratio_library"] = out["python_control"] / lib[
+            f"simulate_formation, {robots} robots"]["seconds"]
+    return out
+
+
+def end_to_end_table(e2e: dict) -> str:
+    """:func:`end_to_end_case` as text."""
+    lines = [f"End to end ({e2e['steps']} RK4 steps of {e2e['dt']:g} s; the command in a fresh "
+             f"interpreter, start-up {e2e['startup']:.2f} s subtracted)",
+             f"  {'what':<58}{'wall':>9}{'net':>9}{'ns/robot-step':>15}{'B/robot-step':>14}"]
+    for name, r in e2e["cli"].items():
+        lines.append(f"  {'flatlab simulate --json: ' + name:<58}{r['seconds']:>8.2f}s"
+                     f"{r['net']:>8.2f}s{r['ns_per_robot_step']:>15.1f}"
+                     f"{r['bytes_per_robot_step']:>14.1f}")
+    for name, r in e2e["library"].items():
+        lines.append(f"  {name:<58}{r['seconds']:>8.2f}s{'':>9}{r['ns_per_robot_step']:>15.1f}"
+                     f"{r['bytes_per_robot_step']:>14.1f}")
+    if "python_control" in e2e:
+        label = f"python-control input_output_response, {e2e['robots']} robots"
+        lines.append(f"  {label:<58}{e2e['python_control']:>8.2f}s{'':>9}"
+                     f"{e2e['python_control'] / (e2e['robots'] * e2e['steps']) * 1e9:>15.1f}")
+        lines.append(f"  python-control / flatlab: {e2e['ratio']:.0f}x the command (net), "
+                     f"{e2e['ratio_library']:.0f}x simulate_formation")
+    lines.append("  (B/robot-step: the command's peak RSS, the library's tracemalloc peak, "
+                 "per robot and step)")
+    return "\n".join(lines)
 
 
 def _cores() -> int:
@@ -965,6 +1161,8 @@ def run(quick: bool = False, *, progress: Callable[[str], None] | None = None) -
     say = progress or (lambda msg: None)
     t_start = time.perf_counter()
     out = {"machine": machine_info(), "quick": quick}
+    say("end to end")
+    out["end_to_end"] = end_to_end_case(20 if quick else 100, 1000 if quick else 10000)
     say("planning")
     sizes = (1, 100, 1000)
     out["planning"] = [
@@ -1049,12 +1247,32 @@ def targets(results: dict) -> list[dict]:
     if results.get("scaling"):
         row = max(results["scaling"]["rows"], key=lambda r: r["robots"])
         ns = min(row["kernel_all_cores"], row["kernel_1_process"])
-        out.append({"target": f"<= 100 ns per robot-step at {row['robots']} robots (RK4, "
-                              "kinematic plant)",
-                    "measured": f"{row['kernel_all_cores']:.0f} ns on "
-                                f"{results['scaling']['cores']} cores, "
-                                f"{row['kernel_1_process']:.0f} ns on one",
-                    "met": ns <= 100})
+        cores = results["scaling"]["cores"]
+        out.append({"target": f"kernel only <= 15 ns per robot-step at {row['robots']} robots "
+                              f"on {cores} cores (RK4, kinematic plant)",
+                    "measured": f"{row['kernel_all_cores']:.1f} ns on {cores} cores, "
+                                f"{row['kernel_1_process']:.1f} ns on one "
+                                f"({results['scaling'].get('backend', 'numpy')})",
+                    "met": (ns <= 15) if row["robots"] >= 10000 else None})
+    e2e = results.get("end_to_end")
+    if e2e:
+        full = e2e["robots"] >= 100 and e2e["large"] >= 10000
+        if "ratio" in e2e:
+            net = e2e["cli"][f"{e2e['robots']} robots, listed"]["net"]
+            out.append({"target": f"end to end (flatlab simulate --json, start-up subtracted) "
+                                  f">= 100x python-control at {e2e['robots']} robots",
+                        "measured": f"{e2e['ratio']:.0f}x ({e2e['python_control']:.2f} s "
+                                    f"against {net:.2f} s)",
+                        "met": (e2e["ratio"] >= 100) if full else None})
+        for name, bound in ((f"{e2e['large']} robots, [formation.shape]", 50),
+                            (f"{e2e['large']} robots, listed", 250)):
+            ns = e2e["cli"][name]["ns_per_robot_step"]
+            out.append({"target": f"end to end <= {bound} ns per robot-step, {name}",
+                        "measured": f"{ns:.0f} ns", "met": (ns <= bound) if full else None})
+        name = f"{e2e['large']} robots, [formation.shape], --out"
+        secs = e2e["cli"][name]["seconds"]
+        out.append({"target": f"--out at {e2e['large']} robots within 30 s",
+                    "measured": f"{secs:.1f} s", "met": (secs <= 30) if full else None})
     return out
 
 
@@ -1128,9 +1346,10 @@ def scaling_table(sc: dict) -> str:
     -------
     str
     """
-    many = f"kernel {sc['cores']} processes"
-    lines = [f"Scaling, ns per robot-step ({sc['steps']} RK4 steps, kinematic plant)",
-             f"  {'robots':>7}{'kernel 1 process':>18}{many:>21}"
+    many = f"kernel {sc['cores']} threads"
+    lines = [f"Scaling, ns per robot-step ({sc['steps']} RK4 steps, kinematic plant; kernel "
+             f"only: {sc.get('backend', 'numpy')}, references prepared, output buffer reused)",
+             f"  {'robots':>7}{'kernel 1 thread':>18}{many:>21}"
              f"{'simulate_formation':>20}{'general path':>14}"]
     for r in sc["rows"]:
         lines.append(f"  {r['robots']:>7}{r['kernel_1_process']:>18.1f}"
@@ -1184,6 +1403,7 @@ def format_report(results: dict) -> str:
     parts = [f"flatlab bench{' --quick' if results.get('quick') else ''}: {m['cpu']}, "
              f"{m['cores']} cores, load {m['load_average']}; Python {m['python']}, numpy "
              f"{m['numpy']}, scipy {m['scipy']}, control {m['control']}",
+             *([end_to_end_table(results["end_to_end"])] if "end_to_end" in results else []),
              planning_table(results["planning"]),
              closed_loop_table(results["closed_loop"])
              + ("\n  (--quick: the larger formation has 20 robots, the full run 100)"
@@ -1234,8 +1454,8 @@ def plot_scaling(results: dict, ax=None):
     for key, label, style in (
         ("general_path", "general path (rk4 + closed_loop_rhs)", "s-"),
         ("simulate_formation", "simulate_formation (whole run)", "o-"),
-        ("kernel_1_process", "fused kernel, 1 process", "^-"),
-        ("kernel_all_cores", f"fused kernel, {sc.get('cores', 'all')} processes", "v-"),
+        ("kernel_1_process", "kernel only, 1 thread", "^-"),
+        ("kernel_all_cores", f"kernel only, {sc.get('cores', 'all')} threads", "v-"),
     ):
         pts = [(r["robots"], r[key]) for r in rows if key in r]
         if pts:

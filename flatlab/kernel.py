@@ -55,30 +55,36 @@ _CHUNK = 8192
 #: Agent-steps from which the numba kernel runs on all cores (threads cost ~10-50 us).
 _PARALLEL_FROM = 200_000
 
-_NUMBA = None  # the imported module, False when missing, None before the first try
+_NUMBA = None  # whether numba is installed; None before the first look
+
+
+#: Agent-steps from which the compiled kernel is chosen by default: below, importing numba
+#: and loading its cached kernel (0.3-1 s) costs more than it saves, and the numpy kernel
+#: runs (the numbers are the same to rounding).
+NUMBA_FROM = 2_000_000
 
 
 def numba_available() -> bool:
-    """Whether the compiled kernel can run (numba importable)."""
+    """Whether the compiled kernel can run (numba installed; not imported here)."""
     global _NUMBA
     if _NUMBA is None:
-        try:
-            import numba
+        import importlib.util
 
-            _NUMBA = numba
-        except ImportError:
-            _NUMBA = False
+        _NUMBA = importlib.util.find_spec("numba") is not None
     return _NUMBA is not False
 
 
-def kernel_backend(requested: str | None = None) -> str:
+def kernel_backend(requested: str | None = None, work: float | None = None) -> str:
     """The implementation the fused kernel uses: ``"numba"`` or ``"numpy"``.
 
     Parameters
     ----------
     requested : {"numba", "numpy"}, optional
         Default: the environment variable ``FLATLAB_KERNEL`` if set, else numba when it
-        is installed and numpy otherwise.
+        is installed and the run has at least :data:`NUMBA_FROM` agent-steps (``work``;
+        ``None``: large), numpy otherwise.
+    work : float, optional
+        Agents (robots x trials) times steps of the run.
 
     Returns
     -------
@@ -95,14 +101,13 @@ def kernel_backend(requested: str | None = None) -> str:
         requested = os.environ.get("FLATLAB_KERNEL", "").strip().lower() or None
         source = "FLATLAB_KERNEL"
     if requested is None:
-        return "numba" if numba_available() else "numpy"
+        large = work is None or work >= NUMBA_FROM
+        return "numba" if large and numba_available() else "numpy"
     if requested not in BACKENDS:
         raise ValueError(f"{source}: must be one of 'numba', 'numpy', got {requested!r}")
     if requested == "numba" and not numba_available():
-        raise ValueError(
-            f"{source}: 'numba' needs the numba package, which is not installed; "
-            "pip install 'flatlab[fast]' (or use 'numpy')"
-        )
+        raise ValueError(f"{source}: 'numba' needs the numba package, which is not installed; "
+                         "pip install 'flatlab[fast]' (or use 'numpy')")
     return requested
 
 
@@ -254,7 +259,7 @@ def _fused_rk4(
     inputs = np.empty((len(t), N, 2)) if record_inputs else None
     raw = np.empty((len(t), N)) if record_inputs else None
     guard = direction is not None and config.keep_direction and bool(np.any(direction))
-    if kernel_backend(backend) == "numba":
+    if kernel_backend(backend, N * (len(t) - 1)) == "numba":
         _numba_rk4(
             x0,
             t,
@@ -1191,7 +1196,11 @@ def simulate_formation_streamed(
         and sim._use_fused(plant, config)
     )
     x0 = sim.formation_initial_state(formation, initial, plant.n_states)
-    if not fusable or x0.ndim != 2 or kernel_backend() != "numba":
+    tr = formation.trajectory
+    steps = round((tr.duration if duration is None else duration) /
+                  (sim.DEFAULT_DT if dt is None else dt))
+    numba = kernel_backend(None, formation.n_robots * steps) == "numba"
+    if not fusable or x0.ndim != 2 or not numba:
         res = sim.simulate_formation(
             formation, duration=duration, dt=dt, initial=initial, plant=plant, config=config
         )

@@ -262,13 +262,16 @@ def streams(sc) -> bool:
     """Whether the run of ``sc`` records only every :func:`output_every`-th sample.
 
     True when the compiled kernel runs it (kinematic plant, planned references in the
-    leader's frame, no wheel saturation, numba installed) and ``output_every(sc) > 1``;
+    leader's frame, no wheel saturation, numba installed and chosen,
+    :func:`flatlab.kernel.kernel_backend`) and ``output_every(sc) > 1``;
     otherwise every step is recorded (and the outputs thinned afterwards).
     """
     from .kernel import kernel_backend
 
+    with np.errstate(over="ignore"):
+        work = (1 + len(sc.followers)) * (sc.duration + sc.settle) / _dt(sc)
     try:
-        numba = kernel_backend() == "numba"
+        numba = kernel_backend(None, work) == "numba"
     except ValueError:
         numba = False
     return (numba and output_every(sc) > 1 and sc.plant.model == "kinematic"

@@ -169,6 +169,8 @@ def test_a_blow_up_names_the_step_in_both_backends():
 def test_backend_choice_and_messages(monkeypatch):
     monkeypatch.delenv("FLATLAB_KERNEL", raising=False)
     assert kernel.kernel_backend() == "numba"
+    assert kernel.kernel_backend(None, kernel.NUMBA_FROM) == "numba"  # a large run
+    assert kernel.kernel_backend(None, 3 * 1500) == "numpy"  # small: numba's load costs more
     assert kernel.kernel_backend("numpy") == "numpy"
     monkeypatch.setenv("FLATLAB_KERNEL", "numpy")
     assert kernel.kernel_backend() == "numpy"

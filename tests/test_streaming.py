@@ -70,8 +70,9 @@ def _close(a: kernel.RunStats, b: kernel.RunStats, atol=1e-12):
 
 @pytest.mark.parametrize("case", ["paper", "chain", "far-off"])
 @pytest.mark.parametrize("every", [1, 7])
-def test_streamed_summaries_equal_the_full_run(case, every):
+def test_streamed_summaries_equal_the_full_run(case, every, monkeypatch):
     pytest.importorskip("numba")
+    monkeypatch.setenv("FLATLAB_KERNEL", "numba")  # small runs default to the numpy kernel
     fm, init = paper.formation(), paper.table2_initial_poses()
     if case == "chain":
         fm, init = _chain(), None
@@ -97,6 +98,7 @@ def test_streamed_summaries_equal_the_full_run(case, every):
 def test_the_numpy_fallback_gives_the_same_summaries(monkeypatch):
     pytest.importorskip("numba")
     fm, init = _chain(), None
+    monkeypatch.setenv("FLATLAB_KERNEL", "numba")
     a = kernel.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
     monkeypatch.setenv("FLATLAB_KERNEL", "numpy")
     b = kernel.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
@@ -104,7 +106,11 @@ def test_the_numpy_fallback_gives_the_same_summaries(monkeypatch):
     np.testing.assert_allclose(a[0].state, b[0].state, rtol=0, atol=1e-10)
 
 
-def test_output_dt_changes_the_recording_not_the_summary():
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_output_dt_changes_the_recording_not_the_summary(backend, monkeypatch):
+    if backend == "numba":
+        pytest.importorskip("numba")
+    monkeypatch.setenv("FLATLAB_KERNEL", backend)
     coarse = loads_scenario(TEXT.format(extra="output_dt = 0.25"))
     fine = loads_scenario(TEXT.format(extra=""))
     assert output_every(coarse) == 25 and output_every(fine) == 1
