@@ -816,8 +816,11 @@ def _kernel_seconds(fm: Formation, x0: np.ndarray, t: np.ndarray, workers: int, 
     buf = np.empty((len(t), len(agents), 4))
     buf[...] = 0.0  # touched once: no page faults while timed
     r0, r1 = fm.rho0[robot], fm.rho1[robot]
+    from .kernel import kernel_backend
+
+    backend = kernel_backend()  # numba when installed, whatever the size (kernel only)
     secs, _ = _timed(lambda: _fused_rk4(agents, t, refs, r0, r1, config, workers=workers,
-                                        out=buf), repeat)
+                                        out=buf, backend=backend), repeat)
     return secs
 
 
