@@ -65,7 +65,12 @@ NUMBA_FROM = 2_000_000
 
 
 def numba_available() -> bool:
-    """Whether the compiled kernel can run (numba installed; not imported here)."""
+    """Whether the compiled kernel can run (numba installed; not imported here).
+
+    Returns
+    -------
+    bool
+    """
     global _NUMBA
     if _NUMBA is None:
         import importlib.util
@@ -1125,13 +1130,36 @@ def stats_from_result(result) -> RunStats:
 
 
 def recorded_indices(n: int, every: int) -> np.ndarray:
-    """Sample indices kept when recording every ``every``-th of ``n`` samples (and the last)."""
+    """Sample indices kept when recording every ``every``-th of ``n`` samples (and the last).
+
+    Parameters
+    ----------
+    n : int
+        Samples of the run.
+    every : int
+        Steps between recorded samples.
+
+    Returns
+    -------
+    ndarray of int
+    """
     idx = np.arange(0, n, max(1, int(every)))
     return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
 
 
 def thin_result(result, every: int):
-    """``result`` (a FormationResult) at :func:`recorded_indices` only."""
+    """``result`` (a FormationResult) at :func:`recorded_indices` only.
+
+    Parameters
+    ----------
+    result : flatlab.simulate.FormationResult
+    every : int
+        Steps between recorded samples (1: ``result`` itself).
+
+    Returns
+    -------
+    flatlab.simulate.FormationResult
+    """
     import dataclasses
 
     if every <= 1:

@@ -67,6 +67,10 @@ class ScenarioResult(FormationResult):
 
     Attributes
     ----------
+    t, state, inputs, reference, error, wheel_speeds, guarded, clipped, torques
+        As :class:`~flatlab.simulate.FormationResult`, at the recorded samples.
+    names, parent, distance_error, bearing_error
+        As :class:`~flatlab.simulate.FormationResult`.
     stats : flatlab.kernel.RunStats or None
         The per-robot summaries accumulated over every step when only every
         ``output_dt / dt``-th sample is recorded; ``None`` when every step is (the
@@ -567,7 +571,12 @@ def _write_npz(result: FormationResult, path: Path) -> None:
 
 
 def netcdf_available() -> bool:
-    """Whether ``trajectories.nc`` can be written (h5netcdf installed: ``flatlab[netcdf]``)."""
+    """Whether ``trajectories.nc`` can be written (h5netcdf installed: ``flatlab[netcdf]``).
+
+    Returns
+    -------
+    bool
+    """
     try:
         import h5netcdf  # noqa: F401
         import h5py  # noqa: F401  (h5netcdf's backend)

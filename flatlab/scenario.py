@@ -737,6 +737,9 @@ class Scenario:
         Optional short title.
     description : str, default ""
         Optional free text.
+    output_dt : float or None, default None
+        Time between recorded samples, s, a whole multiple of ``dt``; ``None``:
+        :func:`flatlab.limits.output_every`'s default.
 
     Examples
     --------
