@@ -300,13 +300,12 @@ class Terminated(BaseException):
 
 @contextmanager
 def _signals() -> Iterator[None]:
-    """SIGINT and SIGTERM raise in this process; forked workers leave quietly.
+    """SIGINT and SIGTERM raise in this process; a forked child leaves quietly.
 
-    The simulator may fork worker processes, which inherit these handlers: in a
-    worker the handler exits at once (status 128 + signal, no traceback), and
-    the main process, which gets the signal too or kills its workers on the
-    way out, unwinds through its ``finally`` clauses (temporary folders are
-    removed) before :func:`main` prints one line.
+    flatlab itself forks no processes (the compiled kernel uses threads); a child
+    forked by other code inherits these handlers and exits at once (status 128 +
+    signal, no traceback), while the main process unwinds through its ``finally``
+    clauses (temporary folders are removed) before :func:`main` prints one line.
     """
     main_pid = os.getpid()
 

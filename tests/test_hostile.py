@@ -552,7 +552,8 @@ def test_a_failed_write_leaves_nothing(capsys, tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]
 
 
-def test_large_runs_write_arrays_and_spread_figures(capsys, tmp_path):
+def test_large_runs_write_arrays_and_spread_figures(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(flatlab.run, "netcdf_available", lambda: False)  # the npz fallback
     rows = [SMALL.split("[[followers]]")[0]]
     for i in range(flatlab.run.CSV_MAX_ROBOTS + 1):
         rows.append(
