@@ -111,8 +111,10 @@ def kernel_backend(requested: str | None = None, work: float | None = None) -> s
     if requested not in BACKENDS:
         raise ValueError(f"{source}: must be one of 'numba', 'numpy', got {requested!r}")
     if requested == "numba" and not numba_available():
-        raise ValueError(f"{source}: 'numba' needs the numba package, which is not installed; "
-                         "pip install 'flatlab[fast]' (or use 'numpy')")
+        raise ValueError(
+            f"{source}: 'numba' needs the numba package, which is not installed; "
+            "pip install 'flatlab[fast]' (or use 'numpy')"
+        )
     return requested
 
 
@@ -1225,8 +1227,9 @@ def simulate_formation_streamed(
     )
     x0 = sim.formation_initial_state(formation, initial, plant.n_states)
     tr = formation.trajectory
-    steps = round((tr.duration if duration is None else duration) /
-                  (sim.DEFAULT_DT if dt is None else dt))
+    steps = round(
+        (tr.duration if duration is None else duration) / (sim.DEFAULT_DT if dt is None else dt)
+    )
     numba = kernel_backend(None, formation.n_robots * steps) == "numba"
     if not fusable or x0.ndim != 2 or not numba:
         res = sim.simulate_formation(
