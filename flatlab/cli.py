@@ -66,7 +66,9 @@ def _print_json(doc: dict) -> None:
     doc, bad = strict_json(doc)
     if bad:
         doc["non_finite"] = bad
-    print(json.dumps(doc, indent=2, allow_nan=False))
+    # indented up to 100 robots; larger documents on one line (json's C encoder, 10x faster)
+    indent = 2 if len(doc.get("robots", ())) <= 100 else None
+    print(json.dumps(doc, indent=indent, allow_nan=False))
 
 
 def _simulate(args) -> int:
@@ -133,8 +135,11 @@ def _run_and_report(args, sc, stage) -> int:
         return _fail(f"{source}: {keys}: {message}; nothing written")
     if stage is not None:
         try:
-            write_files(sc, result, stage.tmp, mc, doc, animate=args.animate)
+            written = write_files(sc, result, stage.tmp, mc, doc, animate=args.animate)
             doc["files"] = [str(f) for f in stage.commit()]
+            if "trajectories.npz" in written:
+                print("flatlab: note: wrote trajectories.npz; install h5netcdf (pip install "
+                      "'flatlab[netcdf]') for trajectories.nc (netCDF-4)", file=sys.stderr)
         except OutputError as exc:
             return _fail(str(exc))
         except OSError as exc:
@@ -295,13 +300,12 @@ class Terminated(BaseException):
 
 @contextmanager
 def _signals() -> Iterator[None]:
-    """SIGINT and SIGTERM raise in this process; forked workers leave quietly.
+    """SIGINT and SIGTERM raise in this process; a forked child leaves quietly.
 
-    The simulator may fork worker processes, which inherit these handlers: in a
-    worker the handler exits at once (status 128 + signal, no traceback), and
-    the main process, which gets the signal too or kills its workers on the
-    way out, unwinds through its ``finally`` clauses (temporary folders are
-    removed) before :func:`main` prints one line.
+    flatlab itself forks no processes (the compiled kernel uses threads); a child
+    forked by other code inherits these handlers and exits at once (status 128 +
+    signal, no traceback), while the main process unwinds through its ``finally``
+    clauses (temporary folders are removed) before :func:`main` prints one line.
     """
     main_pid = os.getpid()
 

@@ -969,7 +969,7 @@ class MujocoFormationResult(FormationResult):
     collisions: dict | None = None
 
 
-def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial) -> MujocoFormationResult:
+def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial, **laws) -> MujocoFormationResult:
     """Trial 0 of a ``[plant] model = "mujoco"`` scenario (for :func:`flatlab.run.run_scenario`).
 
     Parameters
@@ -980,6 +980,9 @@ def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial) -> MujocoFormationR
         :func:`flatlab.run.robust_setup` of the scenario.
     initial : ndarray, shape (robots, 5)
         Start states.
+    **laws
+        ``law=`` / ``follower_law=`` of the scenario, passed to
+        :func:`flatlab.robust.simulate_robust`.
 
     Returns
     -------
@@ -988,7 +991,7 @@ def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial) -> MujocoFormationR
     plants = []
     ms = MujocoSetup.from_setup(setup, sc.plant.mujoco, on_plant=plants.append)
     seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
-    res = simulate_robust(ms, [0], seed=seed, initial=initial, plant="mujoco")
+    res = simulate_robust(ms, [0], seed=seed, initial=initial, plant="mujoco", **laws)
     base = res.trial(0, fm.parent)
     return MujocoFormationResult(
         **{f.name: getattr(base, f.name) for f in fields(base)},

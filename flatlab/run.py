@@ -12,11 +12,13 @@ import json
 import os
 import shutil
 import tempfile
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from .formation import Follower, Formation
+from .kernel import RunStats, simulate_formation_streamed, stats_from_result, thin_result
 from .metrics import robot_summaries
 from .simulate import (
     DEFAULT_DT,
@@ -33,6 +35,9 @@ __all__ = [
     "CSV_MAX_ROBOTS",
     "OutputError",
     "OutputStage",
+    "ScenarioResult",
+    "netcdf_available",
+    "stats_summaries",
     "scenario_formation",
     "robust_setup",
     "run_scenario",
@@ -48,11 +53,39 @@ __all__ = [
 
 #: Files ``--out`` may write; a new run into the same folder removes the previous run's ones.
 OUTPUT_NAMES = frozenset({
-    "trajectories.csv", "trajectories.npz", "summary.json", "paths.png", "tracking_errors.png",
-    "formation_errors.png", "monte_carlo.png", "formation.gif", "formation.mp4",
+    "trajectories.csv", "trajectories.npz", "trajectories.nc", "summary.json", "paths.png",
+    "tracking_errors.png", "formation_errors.png", "monte_carlo.png", "formation.gif",
+    "formation.mp4",
 })
 #: Runs of up to this many robots write ``trajectories.csv``; larger ones ``trajectories.npz``.
 CSV_MAX_ROBOTS = 100
+
+
+@dataclass(frozen=True)
+class ScenarioResult(FormationResult):
+    """A scenario's run at its recorded samples, with summaries over every step.
+
+    Attributes
+    ----------
+    t, state, inputs, reference, error, wheel_speeds, guarded, clipped, torques
+        As :class:`~flatlab.simulate.FormationResult`, at the recorded samples.
+    names, parent, distance_error, bearing_error
+        As :class:`~flatlab.simulate.FormationResult`.
+    stats : flatlab.kernel.RunStats or None
+        The per-robot summaries accumulated over every step when only every
+        ``output_dt / dt``-th sample is recorded; ``None`` when every step is (the
+        summaries then come from the arrays, :func:`flatlab.metrics.robot_summaries`).
+    dt : float or None
+        The integration step, s.
+    """
+
+    stats: RunStats | None = None
+    dt: float | None = None
+
+
+def _with_stats(result: FormationResult, stats: RunStats | None, dt: float) -> ScenarioResult:
+    values = {f.name: getattr(result, f.name) for f in fields(FormationResult)}
+    return ScenarioResult(**values, stats=stats, dt=dt)
 
 
 def _gains(spec) -> FlatGains:
@@ -199,21 +232,33 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         If the run would exceed the memory limit
         (:func:`flatlab.limits.check_resources`).
     """
-    from .limits import check_resources
+    from .limits import _dt, check_resources, output_every
 
     check_resources(sc)
     fm = scenario_formation(sc)
+    every = output_every(sc)
     if sc.plant.model == "dynamic":
         from .robust import simulate_robust
 
         seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
         res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5),
                               **_laws(sc, fm))
-        return fm, res.trial(0, fm.parent)
+        res = res.trial(0, fm.parent)
+        if every == 1:
+            return fm, res
+        return fm, _with_stats(thin_result(res, every), stats_from_result(res), _dt(sc))
     if sc.plant.model == "mujoco":
         from .mujoco_plant import run_mujoco_scenario
 
-        return fm, run_mujoco_scenario(sc, fm, robust_setup(sc, fm), _initial(sc, fm, 5))
+        res = run_mujoco_scenario(sc, fm, robust_setup(sc, fm), _initial(sc, fm, 5),
+                                  **_laws(sc, fm))
+        return fm, thin_result(res, every)
+    laws = _laws(sc, fm)
+    if every > 1 and not laws:  # summaries streamed over every step, every `every`-th recorded
+        res, stats = simulate_formation_streamed(
+            fm, duration=sc.duration + sc.settle, dt=sc.dt, initial=_initial(sc, fm),
+            plant=Plant("kinematic", sc.robot), config=_config(sc), every=every)
+        return fm, _with_stats(res, stats, _dt(sc))
     res = simulate_formation(
         fm,
         duration=sc.duration + sc.settle,
@@ -221,8 +266,10 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         initial=_initial(sc, fm),
         plant=Plant("kinematic", sc.robot),
         config=_config(sc),
-        **_laws(sc, fm),
+        **laws,
     )
+    if every > 1:  # another law: every step simulated and summarised, then thinned
+        return fm, _with_stats(thin_result(res, every), stats_from_result(res), _dt(sc))
     return fm, res
 
 
@@ -292,14 +339,16 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
         (:func:`flatlab.metrics.robot_summaries`), ``"diverged": False`` and,
         with ``mc``, ``"monte_carlo"``.
     """
+    stats = getattr(result, "stats", None)
+    dt = float(result.t[1] - result.t[0]) if stats is None else float(result.dt)
     doc = {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
                      "settle": sc.settle,
-                     "dt": float(result.t[1] - result.t[0]), "robots": len(result.names),
+                     "dt": dt, "output_dt": _output_dt(sc, dt), "robots": len(result.names),
                      "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,
                      "reference": sc.formation.reference},
-        "robots": robot_summaries(result),
+        "robots": robot_summaries(result) if stats is None else stats_summaries(result, stats),
         "diverged": False,
     }
     if getattr(result, "collisions", None) is not None:  # the MuJoCo plant's bumper contacts
@@ -307,6 +356,48 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
     if mc is not None:
         doc["monte_carlo"] = mc.to_json()
     return doc
+
+
+def _output_dt(sc, dt: float) -> float:
+    from .limits import output_every
+
+    return dt * output_every(sc)
+
+
+def stats_summaries(result: FormationResult, stats: RunStats) -> list[dict]:
+    """:func:`flatlab.metrics.robot_summaries` from summaries streamed over every step.
+
+    Parameters
+    ----------
+    result : FormationResult
+        The run (its names and parents).
+    stats : flatlab.kernel.RunStats
+        Its summaries.
+
+    Returns
+    -------
+    list of dict
+        The same keys as :func:`~flatlab.metrics.robot_summaries`, in the same order.
+    """
+    cols = {k: getattr(stats, k).tolist() for k in (
+        "final_error", "max_error", "rms_error", "guard_time", "max_wheel_speed",
+        "final_distance_error", "final_bearing_error", "max_distance_error",
+        "max_bearing_error")}
+    pose = stats.final_state[:, :3].tolist()
+    out = []
+    for i, name in enumerate(result.names):
+        row = {"name": name, "role": "leader" if result.parent[i] < 0 else "follower",
+               "final_pose": pose[i], "final_tracking_error": cols["final_error"][i],
+               "max_tracking_error": cols["max_error"][i],
+               "rms_tracking_error": cols["rms_error"][i], "guard_time": cols["guard_time"][i],
+               "max_wheel_speed": cols["max_wheel_speed"][i]}
+        if result.parent[i] >= 0:
+            row["leader"] = result.names[result.parent[i]]
+            for k in ("final_distance_error", "final_bearing_error", "max_distance_error",
+                      "max_bearing_error"):
+                row[k] = cols[k][i]
+        out.append(row)
+    return out
 
 
 def diverged_summary(sc, reason: str) -> dict:
@@ -340,7 +431,8 @@ def diverged_summary(sc, reason: str) -> dict:
         robots.append(row)
     return {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
-                     "settle": sc.settle, "dt": _dt(sc), "robots": len(robots),
+                     "settle": sc.settle, "dt": _dt(sc), "output_dt": _output_dt(sc, _dt(sc)),
+                     "robots": len(robots),
                      "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,
                      "reference": sc.formation.reference},
@@ -514,12 +606,63 @@ def _write_npz(result: FormationResult, path: Path) -> None:
     np.savez(path, t=result.t, names=np.array(result.names), units=units, **arrays)
 
 
+def netcdf_available() -> bool:
+    """Whether ``trajectories.nc`` can be written (h5netcdf installed: ``flatlab[netcdf]``).
+
+    Returns
+    -------
+    bool
+    """
+    try:
+        import h5netcdf  # noqa: F401
+        import h5py  # noqa: F401  (h5netcdf's backend)
+    except ImportError:
+        return False
+    return True
+
+
+def _write_netcdf(result: FormationResult, path: Path) -> None:
+    """The trajectory table as one netCDF-4 array ``trajectories(time, robot, field)``.
+
+    Coordinates: ``time`` (s), ``robot`` (names), ``field`` (the CSV's column names) with
+    their ``unit``; written through h5netcdf, read by xarray, netCDF4 or h5py. Written a
+    block of samples at a time (bounded memory).
+    """
+    import h5netcdf
+    import h5py
+
+    text = h5py.string_dtype("utf-8")
+    n, R = len(result.t), len(result.names)
+    with h5netcdf.File(path, "w") as f:
+        f.dimensions = {"time": n, "robot": R, "field": len(_COLUMNS)}
+        f.attrs["title"] = "flatlab trajectories"
+        f.attrs["source"] = "flatlab simulate"
+        t = f.create_variable("time", ("time",), float, data=result.t)
+        t.attrs["units"] = "s"
+        f.create_variable("robot", ("robot",), text, data=np.array(result.names, dtype=object))
+        f.create_variable("field", ("field",), text,
+                          data=np.array([c for c, _ in _COLUMNS], dtype=object))
+        f.create_variable("unit", ("field",), text,
+                          data=np.array([u for _, u in _COLUMNS], dtype=object))
+        parent = f.create_variable("parent", ("robot",), np.int64, data=result.parent)
+        parent.attrs["description"] = "index of the robot followed, -1 for the leader"
+        var = f.create_variable("trajectories", ("time", "robot", "field"), float,
+                                chunks=(max(1, min(n, (1 << 17) // max(R, 1))), R,
+                                        len(_COLUMNS)))
+        var.attrs["description"] = "every field of every robot at the recorded samples"
+        block = max(1, (1 << 22) // max(1, R * len(_COLUMNS)))
+        for lo in range(0, n, block):
+            sl = slice(lo, lo + block)
+            var[sl] = np.stack(_columns(result, sl), axis=-1)
+
+
 def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
                 doc: dict | None = None, *, animate: bool = False) -> list[str]:
     """Write the output set of a run into ``folder``; returns the file names.
 
-    ``trajectories.csv`` (runs of up to :data:`CSV_MAX_ROBOTS` robots) or
-    ``trajectories.npz`` (larger runs), ``summary.json`` (``doc``, default
+    ``trajectories.csv`` (runs of up to :data:`CSV_MAX_ROBOTS` robots) or, for larger
+    runs, ``trajectories.nc`` (netCDF-4, :func:`netcdf_available`) or, without h5netcdf,
+    ``trajectories.npz``, ``summary.json`` (``doc``, default
     :func:`summary`, with the list of files), ``paths.png``,
     ``tracking_errors.png``, ``formation_errors.png`` (with followers) and, for
     a Monte Carlo scenario, ``monte_carlo.png`` (histograms over the trials).
@@ -563,7 +706,10 @@ def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
     if len(result.names) <= CSV_MAX_ROBOTS:
         _write_csv(result, folder / "trajectories.csv")
         names.append("trajectories.csv")
-    else:
+    elif netcdf_available():
+        _write_netcdf(result, folder / "trajectories.nc")
+        names.append("trajectories.nc")
+    else:  # without the netcdf extra: numpy's own format (the CLI says how to get netCDF)
         _write_npz(result, folder / "trajectories.npz")
         names.append("trajectories.npz")
     style()

@@ -746,6 +746,9 @@ class Scenario:
         Optional short title.
     description : str, default ""
         Optional free text.
+    output_dt : float or None, default None
+        Time between recorded samples, s, a whole multiple of ``dt``; ``None``:
+        :func:`flatlab.limits.output_every`'s default.
 
     Examples
     --------
@@ -773,11 +776,13 @@ class Scenario:
     source: str = _PYTHON
     name: str | None = None
     description: str = ""
+    output_dt: float | None = None
 
     def __post_init__(self) -> None:
         with _located(self.source, ""):
             self._validate_fields()
             self._validate_graph()
+            _check_output_dt(self)
 
     def _validate_fields(self) -> None:
         duration = _real(self.duration, "duration", lo=0.0, unit="s")
@@ -1083,7 +1088,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         top = _table(data, "", _TOP_KEYS)
         leader = _parse_leader(top["leader"], top.get("duration"))
         followers = _parse_followers(top.get("followers", []), leader.name)
-        formation = _parse_simple(top.get("formation", {}), "formation", FormationSpec)
+        followers, formation = _with_shape(top, leader, followers)  # [formation.shape]
+        formation = _parse_simple(formation, "formation", FormationSpec)
         controller = _parse_controller(top.get("controller", {}))
         robot = _parse_robot(top.get("robot", {}))
         plant = _parse_plant(top.get("plant", {}))
@@ -1111,6 +1117,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         source=source,
         name=top.get("name"),
         description=top.get("description", ""),
+        output_dt=top.get("output_dt"),
     )
 
 
@@ -1123,6 +1130,7 @@ _Schema = Mapping[str, tuple[bool, str]]
 _TOP_KEYS: _Schema = {
     "duration": (True, "simulated time, a number in (0, inf) s"),
     "dt": (False, "integration step, a number in (0, duration] s"),
+    "output_dt": (False, "time between recorded samples, a whole multiple of dt in s"),
     "settle": (False, "time simulated after the leader arrives, a number in [0, inf) s"),
     "name": (False, "a string"),
     "description": (False, "a string"),
@@ -1172,6 +1180,7 @@ _GAINS_KEYS: _Schema = {
 }
 _FORMATION_KEYS: _Schema = {
     "bearing_frame": (False, f"one of {', '.join(map(repr, BEARING_FRAMES))}"),
+    "shape": (False, "the [formation.shape] table (generated followers)"),
     "reference": (False, f"one of {', '.join(map(repr, REFERENCES))}"),
     "follower_law": (False, f"one of {', '.join(map(repr, FOLLOWER_LAWS))}"),
 }
@@ -1643,3 +1652,122 @@ def _validate_laws(sc: Scenario) -> None:
     if c.desai_options and f.follower_law != "desai":
         _fail("controller.desai", "gains of follower_law 'desai', but formation.follower_law "
               f"is {f.follower_law!r}: set it to 'desai' or remove the table")
+
+
+# --------------------------------------------------------------------------- formation shapes
+
+#: Most followers one ``[formation.shape]`` may generate.
+MAX_SHAPE_COUNT = 100_000
+_SHAPE_KEYS: _Schema = {
+    "kind": (True, "one of 'line', 'column', 'wedge', 'circle', 'grid'"),
+    "count": (True, f"the number of followers generated, an integer in 1 .. {MAX_SHAPE_COUNT}"),
+    "spacing": (True, "the distance between neighbouring slots, a number in (0, inf) m"),
+    "gains": (True, _GAIN_TEXT),
+    "leader": (False, "the name of the robot the shape is built around (default the leader)"),
+}
+
+
+def _with_shape(top: Mapping[str, Any], leader: LeaderSpec,
+                followers: tuple[FollowerSpec, ...]) -> tuple[tuple[FollowerSpec, ...], Any]:
+    """The followers with those ``[formation.shape]`` generates, and ``[formation]`` without it.
+
+    The generated followers ``f1 .. fN`` (:func:`flatlab.shapes.shape_slots`) come after
+    the listed ones; they share one validated gain set and are built without per-follower
+    validation (every value is checked once, vectorised), so that a 10,000-follower shape
+    parses in milliseconds.
+    """
+    import numpy as np
+
+    from .limits import MAX_COORDINATE
+    from .shapes import SHAPES, shape_slots
+
+    formation = top.get("formation", {})
+    if not isinstance(formation, Mapping) or "shape" not in formation:
+        return followers, formation
+    rest = {k: v for k, v in formation.items() if k != "shape"}
+    path = "formation.shape"
+    table = _table(formation["shape"], path, _SHAPE_KEYS)
+    kind = _choice(table["kind"], f"{path}.kind", SHAPES)
+    count = table["count"]
+    if not isinstance(count, numbers.Integral) or isinstance(count, bool) or not (
+            1 <= count <= MAX_SHAPE_COUNT):
+        _fail(f"{path}.count", f"must be an integer in 1 .. {MAX_SHAPE_COUNT}, got "
+              f"{_describe(count)}")
+    count = int(count)
+    spacing = _real(table["spacing"], f"{path}.spacing", lo=0.0, unit="m")
+    gains = _parse_gains(table["gains"], f"{path}.gains")
+    parent = table.get("leader", _LEADER_ALIAS)
+    parent = _name(parent, f"{path}.leader")
+    names = [leader.name, _LEADER_ALIAS] + [f.name for f in followers]
+    if parent not in names:
+        _fail(f"{path}.leader", f"unknown robot {parent!r}{_did_you_mean(parent, names)} "
+              f"(accepted: the leader or a listed follower: {', '.join(map(repr, names[:12]))}"
+              f"{', ...' if len(names) > 12 else ''})")
+    parent = leader.name if parent == _LEADER_ALIAS else parent
+    generated = [f"f{i}" for i in range(1, count + 1)]
+    taken = set(generated)
+    if leader.name in taken:
+        _fail("leader.name", f"{leader.name!r} is a name [formation.shape] generates (f1 .. "
+              f"f{count}); choose another leader name")
+    for i, f in enumerate(followers):
+        if f.name in taken:
+            _fail(f"followers[{i}].name", f"{f.name!r} is a name [formation.shape] generates "
+                  f"(f1 .. f{count}); choose another name, or a smaller formation.shape.count")
+    _check_shape_gains(top, formation, gains, f"{path}.gains")
+    distance, bearing = shape_slots(kind, count, spacing)
+    if not np.all(np.isfinite(distance)) or distance.max() > MAX_COORDINATE:
+        _fail(f"{path}.spacing", f"puts slots up to {_fmt(float(distance.max()))} m away, more "
+              f"than {MAX_COORDINATE:g} m; use a smaller spacing or count")
+    out = []
+    for name, d, b in zip(generated, distance.tolist(), bearing.tolist(), strict=True):
+        spec = object.__new__(FollowerSpec)  # values validated above, once for all
+        spec.__dict__.update(name=name, leader=parent, distance=d, bearing=b, gains=gains,
+                             initial=None)
+        out.append(spec)
+    return followers + tuple(out), rest
+
+
+def _check_shape_gains(top: Mapping[str, Any], formation: Mapping[str, Any], gains: GainSpec,
+                       path: str) -> None:
+    """The shape's gains against the stability of the discrete loop at ``dt``.
+
+    The same test as :meth:`Scenario._validate_limits` makes for every follower, made
+    here once so that the message names ``formation.shape.gains``; values that are
+    themselves invalid (a bad ``dt`` or plant) are left to the later checks.
+    """
+    from .limits import error_loop_radius, max_stable_dt
+
+    plant = top.get("plant", {})
+    plant = plant if isinstance(plant, Mapping) else {}
+    model = plant.get("model", "kinematic")
+    delay = plant.get("delay", 0.0)
+    dt = top.get("dt")
+    if dt is None:
+        own = formation.get("bearing_frame") == "follower" and model == "kinematic"
+        dt = _FOLLOWER_FRAME_DT if own else _DEFAULT_DT
+    if model not in PLANT_MODELS or not (_is_real(dt) and _is_real(delay)) or not (
+            0 < dt < math.inf and 0 <= delay < math.inf):
+        return
+    nd = round(delay / dt) if delay else 0
+    for axis, (rho0, rho1) in (("x", gains.x), ("y", gains.y)):
+        if error_loop_radius(rho0, rho1, float(dt), model, nd) > 1.0:
+            bound = max_stable_dt(rho0, rho1, model, float(delay))
+            _fail(f"{path}.{axis}", f"[rho0, rho1] = [{_fmt(rho0)}, {_fmt(rho1)}] with dt = "
+                  f"{_fmt(float(dt))} s is numerically unstable on the {model} plant; "
+                  f"accepted: dt < {bound:.3g} s for these gains, or slower gains")
+
+
+def _check_output_dt(sc: Scenario) -> None:
+    """``output_dt``: a whole multiple of the run's ``dt``, at most the run's length."""
+    if sc.output_dt is None:
+        return
+    from .limits import _dt
+
+    dt = _dt(sc)
+    run = sc.duration + sc.settle
+    value = _real(sc.output_dt, "output_dt", lo=0.0, unit="s")
+    k = round(value / dt)
+    if k < 1 or abs(value - k * dt) > 1e-9 * value or value > run * (1 + 1e-12):
+        _fail("output_dt", f"must be a whole multiple of dt = {_fmt(dt)} s between dt and the "
+              f"run (duration + settle = {_fmt(run)} s), got {_fmt(value)}")
+    object.__setattr__(sc, "output_dt", value)
