@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
+import scenarios
 from scipy.optimize import minimize
 
 from flatlab import compare, engine, laws, paper, paths
@@ -355,20 +358,12 @@ def test_laws_run_on_the_dynamic_plant(name):
 
 # --- scenarios ---------------------------------------------------------------------------
 
-BASE = """
-duration = 15.0
-dt = 0.02
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
-[[followers]]
-name = "f1"
-distance = 0.5
-bearing = 0.5
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-initial = [-0.5, -0.2, 0.0]
-"""
+BASE = (
+    "dt = 0.02\n"
+    + scenarios.leader(15.0)
+    + scenarios.follower("f1", distance=0.5, bearing=0.5)
+    + "initial = [-0.5, -0.2, 0.0]\n"
+)
 
 
 def _error(text):
@@ -528,12 +523,13 @@ st = hypothesis.strategies
 def test_generated_law_scenarios_run_or_name_the_key(law, follower, key, value, dynamic):
     table = "desai" if key in ("a1", "d") else law
     text = BASE.replace("duration = 15.0", "duration = 4.0").replace("dt = 0.02", "dt = 0.05")
-    text += f'[controller]\nlaw = "{law}"\n[controller.{table}]\n{key} = {value!r}\n'
+    literal = json.dumps(value, ensure_ascii=False) if isinstance(value, str) else repr(value)
+    text += f'[controller]\nlaw = "{law}"\n[controller.{table}]\n{key} = {literal}\n'
     text += f'[formation]\nfollower_law = "{follower}"\n'
     if dynamic:
         text += '[plant]\nmodel = "dynamic"\n'
     try:
-        sc = loads_scenario(text.replace("'", '"'), "g.toml")
+        sc = loads_scenario(text, "g.toml")
     except ScenarioError as err:
         assert str(err).startswith("g.toml: controller.")
         return

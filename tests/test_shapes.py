@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scenarios
 
 from flatlab.cli import main
 from flatlab.formation import slot_position
@@ -9,14 +10,7 @@ from flatlab.run import scenario_formation
 from flatlab.scenario import ScenarioError, loads_scenario
 from flatlab.shapes import SHAPES, shape_offsets, shape_slots
 
-BASE = """
-duration = 10.0
-dt = 0.01
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = { x = [2.0, 1.0], y = [9.0, 6.0] }
-"""
+BASE = "dt = 0.01\n" + scenarios.leader(10.0)
 SHAPE = """
 [formation.shape]
 kind = "{kind}"
@@ -79,13 +73,7 @@ def test_the_documented_examples():
 
 
 def test_generated_followers_come_after_the_listed_ones():
-    extra = """
-[[followers]]
-name = "scout"
-distance = 0.5
-bearing = 0.0
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-"""
+    extra = scenarios.follower("scout", distance=0.5, bearing=0.0)
     sc = loads_scenario(_text("column", 3, 0.3, extra.replace("[[", "\n[[")))
     assert sc.robot_names == ("leader", "scout", "f1", "f2", "f3")
     assert [f.leader for f in sc.followers] == ["leader"] * 4
@@ -158,13 +146,7 @@ def test_other_shape_errors():
 
 
 def test_names_may_not_clash_with_generated_ones():
-    clash = """
-[[followers]]
-name = "f3"
-distance = 0.5
-bearing = 0.0
-gains = { x = [3.0, 2.0], y = [8.0, 5.0] }
-"""
+    clash = scenarios.follower("f3", distance=0.5, bearing=0.0)
     msg = _error(_text(count=5, extra=clash))
     assert msg.startswith(
         "s.toml: followers[0].name: 'f3' is a name [formation.shape] generates (f1 .. f5)"
