@@ -276,15 +276,15 @@ def register_law(name: str) -> Callable[[type], type]:
 def register_plant(name: str) -> Callable[[type], type]:
     """Class decorator: register a sampled-data plant under ``name`` (``[plant] model``).
 
+    As :func:`register_law`, for a class with ``from_setup(setup, true, r_wheels)``.
+
     Parameters
     ----------
     name : str
-        The scenario name; an identifier, not yet taken.
 
     Returns
     -------
     callable
-        The decorator; it returns the class unchanged (with ``registered_name``).
     """
     return _register(SAMPLED_PLANTS, "plant", name, "from_setup")
 

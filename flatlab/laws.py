@@ -65,7 +65,7 @@ import numpy as np
 
 from .engine import LAWS, LawContext, LawOutput, make_law, register_law
 from .params import RobotParams
-from .tracking import ControllerConfig, direction_guard
+from .tracking import ControllerConfig, direction_guard, flat_feedback
 
 __all__ = [
     "LawOptionError",
@@ -279,18 +279,14 @@ def _limits(u_bar, omega, v, config: ControllerConfig, model: RobotParams):
     return u_bar, w, (w != omega) | hold
 
 
-class _SpeedLaw:
-    """Shared parts of the laws that command a speed (gains per robot, limits)."""
+class _OptionLaw:
+    """Shared parts of the registered laws: validated options, limits, ``from_context``."""
 
     OPTIONS: dict = {}
 
     def __init__(self, ctx: LawContext) -> None:
-        name = type(self).registered_name
-        self.options = _read_options(name, ctx.options, self.OPTIONS)
+        self.options = _read_options(type(self).registered_name, ctx.options, self.OPTIONS)
         self.config, self.model = ctx.config, ctx.model
-        self.omega_n, self.zeta = matched_frequency(ctx.rho0, ctx.rho1)
-        self.speed = self.options.get("speed", DEFAULT_SPEED)
-        self.kv = self.options.get("kv", SPEED_LOOP_RATIO * self.omega_n)
 
     @classmethod
     def from_context(cls, ctx: LawContext):
@@ -306,8 +302,46 @@ class _SpeedLaw:
         """
         return cls(ctx)
 
-    def _finish(self, state, v_cmd, omega, dv_ff, robots, v_r):
+
+class _SpeedLaw(_OptionLaw):
+    """Shared parts of the laws that command a speed from the error posture.
+
+    A subclass gives :meth:`_turn`, its longitudinal gain and turn-rate command; the
+    speed command, the speed loop's feedforward along the error dynamics and the
+    limits are common (see :class:`KanayamaLaw`).
+    """
+
+    #: The speed loop's options, shared by every such law (last in its ``OPTIONS``).
+    SPEED_OPTIONS = {
+        "kv": ("speed-loop gain k_v, 1/s", 0.0, False),
+        "speed": ("reference speed the default gains are matched at, m/s", 0.0, False),
+    }
+
+    def __init__(self, ctx: LawContext) -> None:
+        super().__init__(ctx)
+        self.omega_n, self.zeta = matched_frequency(ctx.rho0, ctx.rho1)
+        self.speed = self.options.get("speed", DEFAULT_SPEED)
+        self.kv = self.options.get("kv", SPEED_LOOP_RATIO * self.omega_n)
+
+    def _turn(self, e_y, e_theta, v_r, omega_r, robots):
+        """``(k_x, omega)``: the gain on ``e_x`` and the commanded turn rate."""
+        raise NotImplementedError
+
+    def __call__(self, state, ref, robots=None, direction=None, extra=None) -> LawOutput:
+        if extra is not None:
+            raise ValueError(
+                f"law {type(self).registered_name!r} takes no flat-space term (integral action "
+                "is for the flatness and dfl_qp laws)"
+            )
+        state = np.asarray(state, dtype=float)
+        ref = np.asarray(ref, dtype=float)
+        theta_r, v_r, u_r, w_r, _ = reference_posture(ref, state[..., 2], direction)
+        ex, ey, eth = posture_error(state, ref[..., 0], theta_r)
+        kx, omega = self._turn(ey, eth, v_r, w_r, robots)
         v = state[..., 3]
+        v_cmd = v_r * np.cos(eth) + kx * ex
+        dex = omega * ey - v + v_r * np.cos(eth)
+        dv_ff = u_r * np.cos(eth) - v_r * np.sin(eth) * (w_r - omega) + kx * dex
         u_bar = dv_ff + _per_robot(self.kv, robots) * (v_cmd - v)
         u_bar, omega, clipped = _limits(u_bar, omega, v, self.config, self.model)
         u_bar, omega, clipped = np.broadcast_arrays(u_bar, omega, clipped)
@@ -363,8 +397,7 @@ class KanayamaLaw(_SpeedLaw):
         "kx": ("longitudinal gain k_x, 1/s", 0.0, False),
         "ky": ("lateral gain k_y, 1/m^2", 0.0, False),
         "ktheta": ("heading gain k_theta, 1/m", 0.0, False),
-        "kv": ("speed-loop gain k_v, 1/s", 0.0, False),
-        "speed": ("reference speed the default gains are matched at, m/s", 0.0, False),
+        **_SpeedLaw.SPEED_OPTIONS,
     }
 
     def __init__(self, ctx: LawContext) -> None:
@@ -374,23 +407,9 @@ class KanayamaLaw(_SpeedLaw):
         self.ky = self.options.get("ky", wn**2 / V**2)
         self.ktheta = self.options.get("ktheta", 2.0 * z * wn / V)
 
-    def __call__(self, state, ref, robots=None, direction=None, extra=None) -> LawOutput:
-        if extra is not None:
-            raise ValueError(
-                "law 'kanayama' takes no flat-space term (integral action "
-                "is for the flatness and dfl_qp laws)"
-            )
-        state = np.asarray(state, dtype=float)
-        ref = np.asarray(ref, dtype=float)
-        theta_r, v_r, u_r, w_r, _ = reference_posture(ref, state[..., 2], direction)
-        ex, ey, eth = posture_error(state, ref[..., 0], theta_r)
+    def _turn(self, e_y, e_theta, v_r, omega_r, robots):
         kx, ky, kt = (_per_robot(k, robots) for k in (self.kx, self.ky, self.ktheta))
-        v = state[..., 3]
-        omega = w_r + v_r * ky * ey + np.abs(v_r) * kt * np.sin(eth)
-        v_cmd = v_r * np.cos(eth) + kx * ex
-        dex = omega * ey - v + v_r * np.cos(eth)
-        dv_ff = u_r * np.cos(eth) - v_r * np.sin(eth) * (w_r - omega) + kx * dex
-        return self._finish(state, v_cmd, omega, dv_ff, robots, v_r)
+        return kx, omega_r + v_r * ky * e_y + np.abs(v_r) * kt * np.sin(e_theta)
 
 
 @register_law("linearized")
@@ -428,19 +447,18 @@ class LinearizedLaw(_SpeedLaw):
 
     - ``zeta`` (1): the damping of the flatness gains' slower output;
     - ``g`` (1/m^2): ``omega_n^2 / speed^2`` (so that ``a = omega_n`` at ``speed``);
-    - ``kv`` (1/s): ``4 omega_n``;
-    - ``speed`` (m/s): the matching speed (:data:`DEFAULT_SPEED`).
+    - ``kv``, ``speed``: as for :class:`KanayamaLaw`.
 
     Parameters
     ----------
     ctx : LawContext
+        The robots' flatness gains (for the defaults), limits and these options.
     """
 
     OPTIONS = {
         "zeta": ("damping zeta of the frozen linear error dynamics", 0.0, False),
         "g": ("gain-schedule constant g in a = sqrt(omega_r^2 + g v_r^2), 1/m^2", 0.0, False),
-        "kv": ("speed-loop gain k_v, 1/s", 0.0, False),
-        "speed": ("reference speed the default gains are matched at, m/s", 0.0, False),
+        **_SpeedLaw.SPEED_OPTIONS,
     }
 
     def __init__(self, ctx: LawContext) -> None:
@@ -464,27 +482,13 @@ class LinearizedLaw(_SpeedLaw):
         a = np.sqrt(omega_r**2 + g * v_r**2)
         return 2.0 * z * a, g * v_r, 2.0 * z * a
 
-    def __call__(self, state, ref, robots=None, direction=None, extra=None) -> LawOutput:
-        if extra is not None:
-            raise ValueError(
-                "law 'linearized' takes no flat-space term (integral action "
-                "is for the flatness and dfl_qp laws)"
-            )
-        state = np.asarray(state, dtype=float)
-        ref = np.asarray(ref, dtype=float)
-        theta_r, v_r, u_r, w_r, _ = reference_posture(ref, state[..., 2], direction)
-        e1, e2, e3 = posture_error(state, ref[..., 0], theta_r)
-        k1, k2, k3 = self.gains(v_r, w_r, robots)
-        v = state[..., 3]
-        omega = w_r + k2 * e2 + k3 * e3
-        v_cmd = v_r * np.cos(e3) + k1 * e1
-        de1 = omega * e2 - v + v_r * np.cos(e3)
-        dv_ff = u_r * np.cos(e3) - v_r * np.sin(e3) * (w_r - omega) + k1 * de1
-        return self._finish(state, v_cmd, omega, dv_ff, robots, v_r)
+    def _turn(self, e_y, e_theta, v_r, omega_r, robots):
+        k1, k2, k3 = self.gains(v_r, omega_r, robots)
+        return k1, omega_r + k2 * e_y + k3 * e_theta
 
 
 @register_law("dfl_qp")
-class DflQpLaw:
+class DflQpLaw(_OptionLaw):
     """Dynamic feedback linearisation relaxed into a QP with a slack: defined at ``v = 0``.
 
     After the idea of Tariq, Ali and Akhtar, "A Relaxed Quadratic-Program-based
@@ -531,25 +535,10 @@ class DflQpLaw:
     OPTIONS = {"v_eps": ("slack price speed v_eps (eps = v_eps^2), m/s", 0.0, False)}
 
     def __init__(self, ctx: LawContext) -> None:
-        self.options = _read_options("dfl_qp", ctx.options, self.OPTIONS)
+        super().__init__(ctx)
         self.rho0 = np.asarray(ctx.rho0, dtype=float)
         self.rho1 = np.asarray(ctx.rho1, dtype=float)
-        self.config, self.model = ctx.config, ctx.model
         self.v_eps = self.options.get("v_eps", 0.02)
-
-    @classmethod
-    def from_context(cls, ctx: LawContext) -> DflQpLaw:
-        """The law for the context's gains and options.
-
-        Parameters
-        ----------
-        ctx : LawContext
-
-        Returns
-        -------
-        DflQpLaw
-        """
-        return cls(ctx)
 
     def __call__(self, state, ref, robots=None, direction=None, extra=None) -> LawOutput:
         state = np.asarray(state, dtype=float)
@@ -561,8 +550,8 @@ class DflQpLaw:
         )
         th, v = state[..., 2], state[..., 3]
         c, s = np.cos(th), np.sin(th)
-        vel = np.stack([v * c, v * s], -1)
-        delta = ref[..., 2] + r1 * (ref[..., 1] - vel) + r0 * (ref[..., 0] - state[..., :2])
+        actual = np.stack([state[..., :2], np.stack([v * c, v * s], -1)], -1)
+        delta = flat_feedback(ref, actual, r0, r1)
         if extra is not None:
             delta = delta + extra
         _, _, _, w_r, _ = reference_posture(ref, th, direction)
@@ -709,14 +698,16 @@ class DesaiLaw:
 
 def _context(
     formation,
-    config: ControllerConfig,
-    model: RobotParams,
-    options: dict,
-    speed: float | None,
-    takes_speed: bool,
+    config: ControllerConfig | None,
+    model: RobotParams | None,
+    options: dict | None,
+    speed: float | None = None,
 ) -> LawContext:
-    opts = dict(options)
-    if takes_speed and "speed" not in opts and speed is not None:
+    """The formation's law context; defaults for ``config``/``model``, ``speed`` if given."""
+    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
+    model = RobotParams() if model is None else model
+    opts = dict(options or {})
+    if speed is not None and "speed" not in opts:
         opts["speed"] = float(speed)
     return LawContext(formation.rho0, formation.rho1, config, model, opts, formation.names)
 
@@ -765,31 +756,22 @@ def formation_law(
         ``None`` for ``"flatness"`` without options (the simulators' default, which may
         use the fused kernel).
     """
-    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
-    model = RobotParams() if model is None else model
-    options = {} if options is None else dict(options)
     if name == "flatness" and not options:
         return None
     takes = name in LAWS and "speed" in getattr(LAWS[name], "OPTIONS", {})
     speed = peak_speed(formation) if takes else None
-    return make_law(name, _context(formation, config, model, options, speed, takes))
+    return make_law(name, _context(formation, config, model, options, speed))
 
 
-def formation_follower_law(
-    name: str,
-    formation,
-    config: ControllerConfig | None = None,
-    model: RobotParams | None = None,
-    options: dict | None = None,
-):
+def formation_follower_law(name: str, formation, config=None, model=None, options=None):
     """The follower law ``name`` (``"slot"``: ``None``, ``"desai"``: :class:`DesaiLaw`).
 
     Parameters
     ----------
     name : {"slot", "desai"}
     formation : flatlab.formation.Formation
-    config : ControllerConfig, optional
-    model : RobotParams, optional
+    config, model : optional
+        As :func:`formation_law`.
     options : dict, optional
         Desai's options.
 
@@ -808,11 +790,7 @@ def formation_follower_law(
             "follower_law 'desai' measures the bearing in the parent's frame: "
             "it needs bearing_frame = 'leader'"
         )
-    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
-    model = RobotParams() if model is None else model
-    ctx = LawContext(
-        formation.rho0, formation.rho1, config, model, dict(options or {}), formation.names
-    )
+    ctx = _context(formation, config, model, options)
     return DesaiLaw(ctx, formation.distances, formation.bearings)
 
 
@@ -838,9 +816,8 @@ def scenario_follower_law(sc, formation, config: ControllerConfig):
 
     Parameters
     ----------
-    sc : flatlab.scenario.Scenario
-    formation : flatlab.formation.Formation
-    config : ControllerConfig
+    sc, formation, config
+        As :func:`scenario_law`.
 
     Returns
     -------

@@ -57,6 +57,7 @@ import numpy as np
 from .engine import register_plant
 from .params import RobotParams
 from .robust import MonteCarloResult, RobustSetup, simulate_robust
+from .robust import monte_carlo as _monte_carlo
 from .simulate import FormationResult
 
 __all__ = [
@@ -666,15 +667,8 @@ class MujocoPlant:
         """True ``[x, y, theta, v, omega]`` of every robot, shape ``(trials, robots, 5)``.
 
         ``theta`` is the chassis yaw, continued across +-pi (it does not wrap); ``v``
-        the axle midpoint's velocity along the heading and ``omega`` the yaw rate.
-
-        Parameters
-        ----------
-        state : MujocoPlant
-
-        Returns
-        -------
-        ndarray
+        the axle midpoint's velocity along the heading and ``omega`` the yaw rate
+        (``state`` is the plant itself, as :meth:`start` returns it).
         """
         q = self.data.qpos[self._qpos]
         qv = self.data.qvel[self._qvel]
@@ -690,16 +684,7 @@ class MujocoPlant:
         return out.reshape(self.shape + (5,))
 
     def wheel_rates(self, state) -> np.ndarray:
-        """Hinge velocities ``(trials, robots, 2)`` (right, left), rad/s.
-
-        Parameters
-        ----------
-        state : MujocoPlant
-
-        Returns
-        -------
-        ndarray
-        """
+        """Hinge velocities ``(trials, robots, 2)`` (right, left), rad/s, of ``state`` (self)."""
         return self.data.qvel[self._wheel_dofs].reshape(self.shape + (2,))
 
     @property
@@ -1020,23 +1005,9 @@ def monte_carlo_mujoco(
     -------
     MonteCarloResult
     """
-    if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
-        raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
-    parts = [
-        simulate_robust(
-            setup,
-            np.arange(s, min(s + chunk_size, trials)),
-            seed=seed,
-            initial=initial,
-            record=False,
-            plant="mujoco",
-        ).metrics
-        for s in range(0, trials, chunk_size)
-    ]
-    metrics = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
-    return MonteCarloResult(setup.formation.names, int(seed), metrics)
+    return _monte_carlo(
+        setup, trials, seed=seed, chunk_size=chunk_size, initial=initial, plant="mujoco"
+    )
 
 
 def on_both_plants(

@@ -670,43 +670,19 @@ class DynamicPlant:
         """
         return cls(true, r_wheels, setup.config.saturate_wheels)
 
+    # start, pose and wheel_rates as :class:`flatlab.engine.SampledPlant` documents them:
+    # the state is the array ``(trials, robots, 5)`` of true ``[x, y, theta, v, omega]``.
+
     def start(self, x0):
-        """The state is the array ``(trials, robots, 5)`` itself.
-
-        Parameters
-        ----------
-        x0 : ndarray, shape (trials, robots, 5)
-
-        Returns
-        -------
-        ndarray
-        """
+        """A float copy of the start states ``x0`` ``(trials, robots, 5)``: the state."""
         return np.array(x0, dtype=float)
 
     def pose(self, state):
-        """``state`` (it is the true ``[x, y, theta, v, omega]``).
-
-        Parameters
-        ----------
-        state : ndarray, shape (trials, robots, 5)
-
-        Returns
-        -------
-        ndarray
-        """
+        """``state`` itself (it is the true ``[x, y, theta, v, omega]``)."""
         return state
 
     def wheel_rates(self, state):
-        """True wheel rates ``(trials, robots, 2)``, rad/s.
-
-        Parameters
-        ----------
-        state : ndarray, shape (trials, robots, 5)
-
-        Returns
-        -------
-        ndarray
-        """
+        """True wheel rates ``(trials, robots, 2)``, rad/s, of the state's robots."""
         return _wheel_rates(state, self.true, self.r_wheels)
 
     @property
@@ -949,9 +925,9 @@ class MonteCarloResult:
 
 
 def _chunk_metrics(setup: RobustSetup, trials: np.ndarray, seed: int, initial=None, law=None,
-                   follower_law=None):
+                   follower_law=None, plant: str = "dynamic"):
     return simulate_robust(setup, trials, seed=seed, initial=initial, record=False, law=law,
-                           follower_law=follower_law).metrics
+                           follower_law=follower_law, plant=plant).metrics
 
 
 def monte_carlo(
@@ -964,6 +940,7 @@ def monte_carlo(
     client=None,
     law=None,
     follower_law=None,
+    plant: str = "dynamic",
 ) -> MonteCarloResult:
     """Run ``trials`` perturbed trials in chunks, locally or on a Dask cluster.
 
@@ -981,7 +958,7 @@ def monte_carlo(
     client : dask.distributed.Client, optional
         Run the chunks on this cluster (``pip install flatlab[dask]``); the
         result is identical to the local run with the same seed.
-    law, follower_law : optional
+    law, follower_law, plant : optional
         As :func:`simulate_robust`.
 
     Returns
@@ -995,11 +972,12 @@ def monte_carlo(
     check_finite("seed", seed)
     chunks = [np.arange(s, min(s + chunk_size, trials)) for s in range(0, trials, chunk_size)]
     if client is None:
-        parts = [_chunk_metrics(setup, c, seed, initial, law, follower_law) for c in chunks]
+        parts = [_chunk_metrics(setup, c, seed, initial, law, follower_law, plant)
+                 for c in chunks]
     else:
         n = len(chunks)
         futures = client.map(_chunk_metrics, [setup] * n, chunks, [seed] * n, [initial] * n,
-                             [law] * n, [follower_law] * n, pure=False)
+                             [law] * n, [follower_law] * n, [plant] * n, pure=False)
         parts = client.gather(futures)
     metrics = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
     return MonteCarloResult(setup.formation.names, int(seed), metrics)

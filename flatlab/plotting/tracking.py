@@ -31,6 +31,19 @@ __all__ = [
 _FLAT = ("$F_1 = x$", "$F_2 = y$")
 
 
+def _xy_panels(rows: int = 1):
+    """``x`` beside ``y`` (``rows`` such pairs) on a shared time axis: ``(fig, axes)``."""
+    return plt.subplots(rows, 2, figsize=(10, 3.8 if rows == 1 else 6.0), sharex=True)
+
+
+def _desired_actual(axes, t, desired, actual, label: str) -> None:
+    """Desired (solid) and actual (dashed) ``x`` on ``axes[0]``, ``y`` on ``axes[1]``."""
+    for c, ax in enumerate(axes):
+        ax.plot(t, desired[:, c], label="desired")
+        ax.plot(t, actual[:, c], "--", label=label)
+        ax.set_ylabel(f"{_FLAT[c]} (m)")
+
+
 def _shade(ax, t, mask, label=None, color="0.85"):
     """Shade the time spans where ``mask`` is true."""
     mask = np.asarray(mask, dtype=bool)
@@ -204,7 +217,7 @@ def plot_controllability(lin, *, title: str = "Jacobian linearisation along the 
     matplotlib.figure.Figure
     """
     A = np.array([s.A for s in lin.systems])
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
+    fig, axes = _xy_panels()
     ax = axes[0]
     ax.plot(lin.t, A[:, 0, 2], label=r"$A_{x\theta} = -v \sin\theta$")
     ax.plot(lin.t, A[:, 1, 2], label=r"$A_{y\theta} = v \cos\theta$")
@@ -242,13 +255,11 @@ def plot_open_loop(
     -------
     matplotlib.figure.Figure
     """
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
-    for c, ax in enumerate(axes):
-        ax.plot(run.t, run.reference[:, c], label="desired")
-        ax.plot(run.t, run.pose[:, c], "--", label="actual (open loop)")
-        if paper_end is not None:
+    fig, axes = _xy_panels()
+    _desired_actual(axes, run.t, run.reference, run.pose, "actual (open loop)")
+    if paper_end is not None:
+        for c, ax in enumerate(axes):
             ax.plot(run.t[-1], paper_end[c], "ks", ms=6, mfc="none", label="paper's end point")
-        ax.set_ylabel(f"{_FLAT[c]} (m)")
     return finish_figure(fig, title, xlabel="t (s)", axes=axes, legend=axes)
 
 
@@ -268,12 +279,9 @@ def plot_closed_loop(
     -------
     matplotlib.figure.Figure
     """
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.0), sharex=True)
+    fig, axes = _xy_panels(rows=2)
+    _desired_actual(axes[0], result.t, result.reference[..., 0], result.state, "actual")
     for c in range(2):
-        ax = axes[0, c]
-        ax.plot(result.t, result.reference[:, c, 0], label="desired")
-        ax.plot(result.t, result.state[:, c], "--", label="actual")
-        ax.set_ylabel(f"{_FLAT[c]} (m)")
         ax = axes[1, c]
         ax.plot(result.t, result.error[:, c], color="C2")
         ax.axhline(0.0, color="k", lw=0.6)
@@ -301,8 +309,8 @@ def plot_error_decay(
     -------
     matplotlib.figure.Figure
     """
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
     tt = pred.t - pred.t[0]
+    fig, axes = _xy_panels()
     for c, ax in enumerate(axes):
         sim = np.abs(pred.simulated[:, c])
         pr = np.abs(pred.predicted[:, c])
@@ -506,7 +514,7 @@ def plot_saturation(
     -------
     matplotlib.figure.Figure
     """
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharex=True)
+    fig, axes = _xy_panels()
     for label, sw, ls in (("unlimited", free, "-"), ("saturated", limited, "--")):
         r = sw.result
         k = r.t <= t_max
