@@ -134,10 +134,8 @@ def trajectory_reference(traj, *, name: str | None = "reference", **kwargs) -> c
     ----------
     traj : PolynomialTrajectory
         Any object with ``flag(t, order)`` returning shape ``(2, order + 1)``.
-    name : str, optional
-        System name.
-    **kwargs
-        Other keyword arguments of ``control.nlsys``.
+    name, **kwargs
+        The system name and other keyword arguments of ``control.nlsys``.
 
     Returns
     -------

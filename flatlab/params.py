@@ -88,10 +88,8 @@ def check_nonnegative(name: str, value: float) -> float:
 
     Parameters
     ----------
-    name : str
-        Parameter name used in the error message.
-    value : float
-        Value to check.
+    name, value : str, float
+        As :func:`check_finite`.
 
     Returns
     -------

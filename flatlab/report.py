@@ -400,7 +400,7 @@ def reading_order_markdown(notebooks_dir: Path | str | None = None) -> str:
     Parameters
     ----------
     notebooks_dir : path-like, optional
-        Default as in :func:`build_report`.
+        The folder, as for :func:`notebook_index`.
 
     Returns
     -------

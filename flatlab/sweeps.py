@@ -149,8 +149,8 @@ def unguarded_turn_rate(
 
     Parameters
     ----------
-    result : TrackingResult
-    gains : FlatGains or sequence of them (one per robot)
+    result, gains
+        As :func:`commanded_delta`.
 
     Returns
     -------
@@ -329,29 +329,25 @@ def pole_sweep(
     glist = [FlatGains(Gains.from_poles([q, q]), Gains.from_poles([q, q])) for q in p]
     start = offset_start(traj, offset)
     initial = np.broadcast_to(start, (p.size, 3))
-    res = simulate_tracking(
-        [traj] * p.size,
-        glist,
-        initial=initial,
-        dt=dt,
-        duration=duration,
-        plant=plant,
-        config=config,
-    )
+
+    def run(step, length):
+        return simulate_tracking(
+            [traj] * p.size,
+            glist,
+            initial=initial,
+            dt=step,
+            duration=length,
+            plant=plant,
+            config=config,
+        )
+
+    res = run(dt, duration)
     err = res.tracking_error
     steps = np.diff(res.t, prepend=res.t[0])
     peak_wheel = np.abs(res.wheel_speeds).max(axis=(0, 2))
     peak_omega = np.abs(res.inputs[..., 1]).max(axis=0)
     if start_dt is not None:
-        fine = simulate_tracking(
-            [traj] * p.size,
-            glist,
-            initial=initial,
-            dt=start_dt,
-            duration=start_window,
-            plant=plant,
-            config=config,
-        )
+        fine = run(start_dt, start_window)
         peak_wheel = np.maximum(peak_wheel, np.abs(fine.wheel_speeds).max(axis=(0, 2)))
         peak_omega = np.maximum(peak_omega, np.abs(fine.inputs[..., 1]).max(axis=0))
     return PoleSweep(

@@ -50,6 +50,12 @@ def _index(result, robots: Sequence[str] | None) -> list[int]:
     return [names.index(r) for r in robots]
 
 
+def _shown(result, robots: Sequence[str] | None) -> list[tuple[int, str]]:
+    """``(index, colour)`` of each robot shown; a robot's colour is its index's in the cycle."""
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    return [(i, colors[i % len(colors)]) for i in _index(result, robots)]
+
+
 def plot_reference_trajectories(t, references, names: Sequence[str], *,
                                 printed: Mapping[str, Mapping] | None = None,
                                 title: str = "Formation reference trajectories"):
@@ -115,11 +121,9 @@ def plot_flat_tracking(result, *, robots: Sequence[str] | None = None,
     ValueError
         If a name in ``robots`` is not a robot of the run.
     """
-    idx = _index(result, robots)
+    shown = _shown(result, robots)
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8), sharex=True)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i in idx:
-        col = colors[i % len(colors)]
+    for i, col in shown:
         for c, ax in enumerate(axes):
             ax.plot(result.t, result.reference[:, i, c, 0], "--", color=col, lw=1.2,
                     label=f"{result.names[i]} desired")
@@ -149,6 +153,7 @@ def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
     Returns
     -------
     matplotlib.figure.Figure
+        The two panels, with the legend (and ``note``) on their right.
 
     Raises
     ------
@@ -157,11 +162,9 @@ def plot_separation_errors(result, *, robots: Sequence[str] | None = None,
     """
     import textwrap
 
-    idx = _index(result, robots)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    shown = _shown(result, robots)
     fig, axes = plt.subplots(1, 2, figsize=(11.5 if note else 10.0, 3.6), sharex=True)
-    for i in idx:
-        col = colors[i % len(colors)]
+    for i, col in shown:
         axes[0].plot(result.t, result.distance_error[:, i], color=col, label=result.names[i])
         axes[1].plot(result.t, result.bearing_error[:, i], color=col, label=result.names[i])
     for ax in axes:

@@ -228,7 +228,7 @@ def plot_friction_runs(results: Mapping[str, object], *, planned_heading: float 
     t_arrival : float, optional
         End of the manoeuvre, s, drawn as a dotted line.
     trial : int
-        Trial shown of each run.
+        Index, in each run's trials, of the one drawn.
     title : str
         Figure title.
 

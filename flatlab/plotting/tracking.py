@@ -508,7 +508,7 @@ def plot_saturation(
     t_max : float
         Right end of the time axis, s.
     title : str
-        Figure title.
+        Figure title; the pole shown is appended to it.
 
     Returns
     -------
