@@ -83,6 +83,7 @@ class Case:
     Attributes
     ----------
     name : str
+        Label of the case in the comparison's tables.
     formation : Formation
     initial : ndarray, shape (robots, 3)
         Start poses (the robots start at rest).

@@ -150,6 +150,7 @@ class Check:
     Attributes
     ----------
     equation : str
+        Where it is printed (an equation or table label).
     statement : str
         What holds.
     verification : str

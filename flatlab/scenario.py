@@ -180,6 +180,24 @@ def _check_depth(data: Any, source: str) -> None:
 # --------------------------------------------------------------------------- specs
 
 
+#: The end of every spec's docstring: what its validation raises.
+_RAISES = """
+
+    Raises
+    ------
+    ScenarioError
+        If a value is out of range; the message names the key and the accepted
+        range.
+    """
+
+
+def _raises_scenario_error(cls: type) -> type:
+    """Class decorator: end the spec's docstring with the :class:`ScenarioError` it raises."""
+    if cls.__doc__:  # None under python -OO
+        cls.__doc__ = cls.__doc__.rstrip() + _RAISES
+    return cls
+
+
 @dataclass(frozen=True)
 class GainSpec:
     """Tracking gains ``[rho0, rho1]`` for each flat output.
@@ -477,6 +495,7 @@ class FormationSpec:
         _choice(self.follower_law, "follower_law", FOLLOWER_LAWS)
 
 
+@_raises_scenario_error
 @dataclass(frozen=True)
 class ControllerSpec:
     """Controller options shared by all robots.
@@ -506,12 +525,6 @@ class ControllerSpec:
         The law's gains (``[controller.NAME]``, :func:`flatlab.laws.law_options`).
     desai_options : mapping, default {}
         The gains of ``follower_law = "desai"`` (``[controller.desai]``).
-
-    Raises
-    ------
-    ScenarioError
-        If a value is out of range; the message names the key and the accepted
-        range.
     """
 
     v_floor: float = 0.01
@@ -540,6 +553,7 @@ class ControllerSpec:
         _check_law_options(self)
 
 
+@_raises_scenario_error
 @dataclass(frozen=True)
 class PlantSpec:
     """What is simulated (``[plant]``).
@@ -569,12 +583,6 @@ class PlantSpec:
         The ``[plant.mujoco]`` table of ``model = "mujoco"`` (the MuJoCo plant of
         :mod:`flatlab.mujoco_plant`, driven like the dynamic plant); its defaults when
         the table is left out.
-
-    Raises
-    ------
-    ScenarioError
-        If a value is out of range; the message names the key and the accepted
-        range.
     """
 
     model: Literal["kinematic", "dynamic", "mujoco"] = "kinematic"
@@ -596,6 +604,7 @@ class PlantSpec:
         object.__setattr__(self, "mujoco", _mujoco_options(self.model, self.mujoco))
 
 
+@_raises_scenario_error
 @dataclass(frozen=True)
 class UncertaintySpec(Uncertainty):
     """Relative errors of the true robot parameters (``[uncertainty]``), each in [0, 1).
@@ -617,12 +626,6 @@ class UncertaintySpec(Uncertainty):
         ``"normal"`` (draws are clipped at 3 standard deviations).
     distribution : {"uniform", "normal"}, default "uniform"
         Distribution of each relative error.
-
-    Raises
-    ------
-    ScenarioError
-        If a value is out of range; the message names the key and the accepted
-        range.
     """
 
     def __post_init__(self) -> None:
@@ -636,6 +639,7 @@ class UncertaintySpec(Uncertainty):
         super().__post_init__()
 
 
+@_raises_scenario_error
 @dataclass(frozen=True)
 class NoiseSpec:
     """Measurement noise (``[noise]``): ``pose = [sx, sy, stheta]`` standard deviations.
@@ -645,12 +649,6 @@ class NoiseSpec:
     pose : tuple of 3 float, default (0, 0, 0)
         Standard deviations of the Gaussian noise on the measured ``x``, ``y``
         (m) and ``theta`` (rad), each in [0, inf).
-
-    Raises
-    ------
-    ScenarioError
-        If a value is out of range; the message names the key and the accepted
-        range.
     """
 
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -661,6 +659,7 @@ class NoiseSpec:
         object.__setattr__(self, "pose", pose)
 
 
+@_raises_scenario_error
 @dataclass(frozen=True)
 class MonteCarloSpec:
     """A Monte Carlo sweep (``[monte_carlo]``): ``trials`` >= 1, integer ``seed``.
@@ -679,12 +678,6 @@ class MonteCarloSpec:
     tolerance : tuple of 2 float, default (0.01, 0.02)
         ``[distance m, bearing rad]``, each in (0, inf): a trial keeps the
         formation when every follower's final errors are within them.
-
-    Raises
-    ------
-    ScenarioError
-        If a value is out of range; the message names the key and the accepted
-        range.
     """
 
     trials: int = 1
@@ -1036,6 +1029,7 @@ def loads_scenario(text: str, source: str = "<string>") -> Scenario:
     Returns
     -------
     Scenario
+        Validated, as :func:`parse_scenario` returns it.
 
     Raises
     ------
