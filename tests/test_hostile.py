@@ -143,24 +143,25 @@ def test_a_folder_as_scenario(capsys, tmp_path):
 
 # --- sizes that would overflow or exhaust memory ---------------------------------------------
 
+DURATION, GOAL = "duration = 15.0", "goal = [1.5, 0.5]"
+
+
+def edited(old: str, new: str) -> str:
+    """``BASE`` with the line ``old`` replaced by ``new``."""
+    return BASE.replace(old, new)
+
+
+# case: (scenario text, key the error names, fragments of its message)
 SIZES = {
-    "duration 1e300": (
-        BASE.replace("duration = 15.0", "duration = 1e300"),
-        "duration: ",
-        ["at most 1e+06 s"],
-    ),
-    "duration 1e7": (
-        BASE.replace("duration = 15.0", "duration = 1e7"),
-        "duration: ",
-        ["at most 1e+06 s"],
-    ),
+    "duration 1e300": (edited(DURATION, "duration = 1e300"), "duration: ", ["at most 1e+06 s"]),
+    "duration 1e7": (edited(DURATION, "duration = 1e7"), "duration: ", ["at most 1e+06 s"]),
     "dt 5e-324": (
-        BASE.replace("duration = 15.0", "duration = 15.0\ndt = 5e-324"),
+        edited(DURATION, DURATION + "\ndt = 5e-324"),
         "duration, dt: ",
         ["unbounded number of steps", MEMORY_ENV],
     ),
     "dt 1e-9": (
-        BASE.replace("duration = 15.0", "duration = 15.0\ndt = 1e-9"),
+        edited(DURATION, DURATION + "\ndt = 1e-9"),
         "duration, dt: ",
         ["1.5e+10 steps x 2 robots", "above the limit of 4 GiB", "a larger dt", MEMORY_ENV],
     ),
@@ -170,17 +171,13 @@ SIZES = {
         ["(0, 1000] m/s"],
     ),
     "initial 1e300": (
-        BASE.replace("goal = [1.5, 0.5]", "goal = [1.5, 0.5]\ninitial = [1e300, 0, 0]"),
+        edited(GOAL, GOAL + "\ninitial = [1e300, 0, 0]"),
         "leader.initial[0]: ",
         ["within +-1e+06 m"],
     ),
-    "goal 1e12": (
-        BASE.replace("goal = [1.5, 0.5]", "goal = [1e12, 0.5]"),
-        "leader.goal[0]: ",
-        ["within +-1e+06 m"],
-    ),
+    "goal 1e12": (edited(GOAL, "goal = [1e12, 0.5]"), "leader.goal[0]: ", ["within +-1e+06 m"]),
     "distance 1e300": (
-        BASE.replace("distance = 0.52", "distance = 1e300"),
+        edited("distance = 0.52", "distance = 1e300"),
         "followers[0].distance: ",
         ["(0, 1e+06] m"],
     ),
@@ -195,7 +192,7 @@ SIZES = {
         ["shorter than the run (duration + settle = 15 s)"],
     ),
     "delay 1e5 s in a 1e6 s run": (
-        BASE.replace("duration = 15.0", "duration = 1e6") + DYNAMIC + "delay = 1e5\n",
+        edited(DURATION, "duration = 1e6") + DYNAMIC + "delay = 1e5\n",
         "plant.delay: ",
         ["unstable", "accepted: a delay of at most"],
     ),

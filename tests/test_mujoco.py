@@ -29,6 +29,25 @@ def mujoco_text(table: str = "", plant: str = 'model = "mujoco"') -> str:
     return ONE_FOLLOWER + f"\n[robot]\ntorque_max = 1.0\n\n[plant]\n{plant}\n" + table
 
 
+def simulate_cli(path, *args, timeout: float = 120, cwd=ROOT):
+    """``flatlab simulate PATH ARGS`` in a fresh interpreter, as a user runs it."""
+    return subprocess.run(
+        [sys.executable, "-m", "flatlab.cli", "simulate", str(path), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+    )
+
+
+def one_error_line(proc) -> str:
+    """The single stderr line of a run that exits 2."""
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
 # --- the model ----------------------------------------------------------------------------
 
 
@@ -245,13 +264,7 @@ def test_traction_torque_of_the_default_robot():
 def test_paper_example_on_mujoco_from_the_cli():
     needs_mujoco()
     t0 = time.perf_counter()
-    proc = subprocess.run(
-        [sys.executable, "-m", "flatlab.cli", "simulate", str(EXAMPLE), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=ROOT,
-    )
+    proc = simulate_cli(EXAMPLE, "--json")
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
@@ -338,16 +351,8 @@ def test_bad_option_from_the_cli_is_one_line_and_exit_2(tmp_path):
     needs_mujoco()
     path = tmp_path / "bad.toml"
     path.write_text(mujoco_text("[plant.mujoco]\ntimestep = 0.02\n"))
-    proc = subprocess.run(
-        [sys.executable, "-m", "flatlab.cli", "simulate", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=ROOT,
-    )
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and f"{path}: plant.mujoco.timestep: " in lines[0]
+    proc = simulate_cli(path, timeout=60)
+    assert f"{path}: plant.mujoco.timestep: " in one_error_line(proc)
     assert proc.stdout == ""
 
 
@@ -360,15 +365,6 @@ def test_wheels_spinning_from_the_cli_is_one_line_naming_torque_max(tmp_path):
             line for line in EXAMPLE.read_text().splitlines() if not line.startswith("torque_max")
         )
     )
-    proc = subprocess.run(
-        [sys.executable, "-m", "flatlab.cli", "simulate", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=tmp_path,
-    )
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr  # MuJoCo's own warning is not printed
-    assert "diverged" in lines[0] and "robot.torque_max" in lines[0]
+    line = one_error_line(simulate_cli(path, cwd=tmp_path))  # MuJoCo's warning is not printed
+    assert "diverged" in line and "robot.torque_max" in line
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # nor logged to a file
