@@ -138,22 +138,30 @@ class ContinuousPlant(Protocol):
     :class:`flatlab.simulate.Plant` is the built-in one (``"kinematic"``, ``"dynamic"``).
     """
 
+    #: The plant's name (``"kinematic"``, ``"dynamic"``).
     kind: str
+    #: The simulated robot.
     params: RobotParams
 
     @property
-    def model(self) -> RobotParams: ...
+    def model(self) -> RobotParams:
+        """The robot the law is given (the nominal one)."""
 
     @property
-    def n_states(self) -> int: ...
+    def n_states(self) -> int:
+        """Length of the state vector ``[x, y, theta, v, (omega)]``."""
 
-    def rhs(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray: ...
+    def rhs(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """State derivative under the law's ``inputs = [u_bar, omega]``."""
 
-    def end_of_step(self, saturate_wheels: bool = False): ...
+    def end_of_step(self, saturate_wheels: bool = False):
+        """``project(x, h)`` applied after every step, or ``None``."""
 
-    def speed_limit(self, x: np.ndarray) -> np.ndarray: ...
+    def speed_limit(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with the wheel speeds within their limit."""
 
-    def torques(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray: ...
+    def torques(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Wheel torques ``[tau_r, tau_l]`` that realise ``inputs`` (dynamic plant)."""
 
 
 @runtime_checkable

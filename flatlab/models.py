@@ -80,9 +80,9 @@ def unicycle_rhs(q: np.ndarray, u: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (..., 3)
     """
-    q = np.asarray(q, dtype=float)
+    theta = np.asarray(q, dtype=float)[..., 2]
     u = np.asarray(u, dtype=float)
-    theta, v, omega = q[..., 2], u[..., 0], u[..., 1]
+    v, omega = u[..., 0], u[..., 1]
     return np.stack([v * np.cos(theta), v * np.sin(theta), omega], axis=-1)
 
 
