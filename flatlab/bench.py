@@ -468,6 +468,12 @@ def formation_of(n_robots: int, *, seed: int = 0, spread: float = 0.05):
     return fm, initial
 
 
+
+def _loop_parts(formation, config):
+    """``(config, rho0, rho1, robots)`` of a formation's closed loop (default config)."""
+    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
+    return config, formation.rho0, formation.rho1, formation.n_robots
+
 def formation_ode(formation: Formation, config: ControllerConfig | None = None):
     """``f(t, z)`` of the closed-loop formation for ``solve_ivp``, ``z`` = all states raveled.
 
@@ -485,8 +491,7 @@ def formation_ode(formation: Formation, config: ControllerConfig | None = None):
     callable
         ``f(t, z) -> dz/dt``.
     """
-    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
-    rho0, rho1, R = formation.rho0, formation.rho1, formation.n_robots
+    config, rho0, rho1, R = _loop_parts(formation, config)
 
     def f(t, z):
         x = z.reshape(R, 4)
@@ -517,8 +522,7 @@ def formation_ode_tabulated(formation: Formation, t: np.ndarray,
     callable
         ``f(t, z) -> dz/dt``.
     """
-    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
-    rho0, rho1, R = formation.rho0, formation.rho1, formation.n_robots
+    config, rho0, rho1, R = _loop_parts(formation, config)
     t = np.asarray(t, dtype=float)
     table = formation.planned_references(t)
     h, last = float(t[1] - t[0]), len(t) - 2
@@ -1318,7 +1322,8 @@ def closed_loop_table(cases: list[dict]) -> str:
     Parameters
     ----------
     cases : list of dict
-        Results of :func:`closed_loop_case`.
+        Results of :func:`closed_loop_case`, one per formation size; each row of the
+        table is one method at one size.
 
     Returns
     -------

@@ -496,11 +496,6 @@ class WaypointPath(SegmentedPath):
     def tf(self) -> float:  # type: ignore[override]
         return float(self._bounds[-1])
 
-    @property
-    def degree(self) -> int:
-        """Orders that carry the heading at rest (the timing law's degree, as for curves)."""
-        return 5
-
     def flag(self, t, order: int = 2) -> np.ndarray:
         """Values and derivatives at ``t``, shape ``t.shape + (2, order + 1)`` (exact jets)."""
         if order < 0:
@@ -514,6 +509,11 @@ class WaypointPath(SegmentedPath):
             if np.any(m):
                 out[m] = leg.jet(tc[m], order)
         return out
+
+    @property
+    def degree(self) -> int:
+        """Orders that carry the heading at rest (the timing law's degree, as for curves)."""
+        return 5
 
     def stretched(self, factor: float) -> WaypointPath:
         """The same route driven ``factor`` times slower."""
@@ -757,10 +757,9 @@ def guard_direction(path, t) -> np.ndarray:
 
     Parameters
     ----------
-    path : FlatPath
-        A plan; its ``guard_direction`` method is used if it has one.
-    t : array_like
-        Times, s.
+    path, t
+        As :func:`path_direction` (``path``'s own ``guard_direction`` method is used
+        if it has one).
 
     Returns
     -------

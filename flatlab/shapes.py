@@ -86,8 +86,12 @@ def shape_slots(kind: str, count: int, spacing: float) -> tuple[np.ndarray, np.n
 
     Parameters
     ----------
-    kind, count, spacing
-        As :func:`shape_offsets`.
+    kind : str
+        One of :data:`SHAPES`.
+    count : int
+        Followers, >= 1.
+    spacing : float
+        Distance between neighbouring slots, m.
 
     Returns
     -------

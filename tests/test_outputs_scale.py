@@ -14,15 +14,15 @@ TEXT = """
 duration = 4.0
 dt = 0.02
 {extra}
-[leader]
-start = [0.0, 0.0]
-goal = [1.5, 0.5]
-gains = {{ x = [2.0, 1.0], y = [9.0, 6.0] }}
 [formation.shape]
 kind = "grid"
 count = {count}
 spacing = 0.4
 gains = {{ x = [3.0, 2.0], y = [8.0, 5.0] }}
+[leader]
+start = [0.0, 0.0]
+goal = [1.5, 0.5]
+gains = {{ x = [2.0, 1.0], y = [9.0, 6.0] }}
 """
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from checks import assert_jets_match_differences
 
 from flatlab import FlatGains, Follower, Formation, simulate_formation
 from flatlab.formation import slot_position
@@ -34,11 +35,7 @@ def test_derivatives_match_finite_differences(name):
     p = PATHS[name]()
     t = np.linspace(p.t0 + 0.3, p.tf - 0.3, 41)
     t = t[np.min(np.abs(t[:, None] - p.rest_times[None, :]), axis=1) > 0.05]
-    h = 1e-5
-    f = p.flag(t, 3)
-    for k in range(1, 4):
-        fd = (p.flag(t + h, 3)[..., k - 1] - p.flag(t - h, 3)[..., k - 1]) / (2 * h)
-        np.testing.assert_allclose(f[..., k], fd, atol=1e-6 * max(1.0, np.abs(f[..., k]).max()))
+    assert_jets_match_differences(p, t, 3, 1e-5)
 
 
 @pytest.mark.parametrize("name", list(PATHS))

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from checks import assert_jets_match_differences
 
 from flatlab.jets import heading_jet
 from flatlab.paths import circle, waypoints
@@ -49,11 +50,7 @@ def test_high_order_jets_match_finite_differences(name):
     t = np.linspace(p.t0 + 0.4, p.tf - 0.4, 23)
     t = t[np.min(np.abs(t[:, None] - p.rest_times[None, :]), axis=1) > 0.2]
     t = t[np.min(np.abs(t[:, None] - p.times[None, :]), axis=1) > 0.05]  # (knots)
-    h = 1e-4
-    f = p.flag(t, 6)
-    for k in range(1, 7):
-        fd = (p.flag(t + h, 6)[..., k - 1] - p.flag(t - h, 6)[..., k - 1]) / (2 * h)
-        np.testing.assert_allclose(f[..., k], fd, atol=1e-6 * max(1.0, np.abs(f[..., k]).max()))
+    assert_jets_match_differences(p, t, 6, 1e-4)
 
 
 @pytest.mark.parametrize("name", list(ROUTES))
