@@ -1311,24 +1311,8 @@ def simulate_formation_streamed(
     tk = t[keep]
     recorded = _recorded_law(X, inputs, raw, config)
     planned = formation.planned_jets(tk, 3)[..., :3]
-    refs_, inputs, guarded, clipped, derr, berr, wheels = sim._record_formation(
-        formation, None, planned, None, X, plant, recorded, None
-    )
-    result = sim.FormationResult(
-        t=tk,
-        state=X,
-        inputs=inputs,
-        reference=refs_,
-        error=refs_[..., 0] - X[..., :2],
-        wheel_speeds=wheels,
-        guarded=guarded,
-        clipped=clipped,
-        torques=None,
-        names=formation.names,
-        parent=formation.parent,
-        distance_error=derr,
-        bearing_error=berr,
-    )
+    recorded = sim._record_formation(formation, None, planned, None, X, plant, recorded, None)
+    result = sim._formation_result(formation, tk, X, plant, recorded)
     run = RunStats(
         final_error=stats[:, 0],
         max_error=stats[:, 1],

@@ -773,9 +773,13 @@ def simulate_formation(
         X = rk4(f, x0, t, plant.end_of_step(config.saturate_wheels))
         planned, theta_dd = planned[0::2], theta_dd[0::2]
     sigma = sigma[0::2]
-    refs, inputs, guarded, clipped, derr, berr, wheels = _record_formation(
-        formation, stage, planned, theta_dd, X, plant, recorded, sigma
-    )
+    recorded = _record_formation(formation, stage, planned, theta_dd, X, plant, recorded, sigma)
+    return _formation_result(formation, t, X, plant, recorded)
+
+
+def _formation_result(formation, t, X, plant: Plant, recorded) -> FormationResult:
+    """The :class:`FormationResult` of states ``X`` and what :func:`_record_formation` returned."""
+    refs, inputs, guarded, clipped, derr, berr, wheels = recorded
     return FormationResult(
         t=t,
         state=X,
