@@ -87,6 +87,7 @@ def _simulate(args) -> int:
         return _fail(str(exc))
     try:
         stage = OutputStage(args.out) if args.out is not None else None
+        args.stage = stage  # main() tells from it whether a signal came after the commit
     except OutputError as exc:
         return _fail(str(exc))
     try:
@@ -362,12 +363,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     with _signals():
         try:
             return handlers[args.command](args)
-        except KeyboardInterrupt:
-            print("flatlab: interrupted (SIGINT); nothing written", file=sys.stderr)
-            return 130
-        except Terminated:
-            print("flatlab: terminated (SIGTERM); nothing written", file=sys.stderr)
-            return 143
+        except (KeyboardInterrupt, Terminated) as exc:
+            sigint = isinstance(exc, KeyboardInterrupt)
+            stage = getattr(args, "stage", None)
+            tail = (f"the outputs in {stage.out} are complete"
+                    if stage is not None and stage.committed else "nothing written")
+            word = "interrupted (SIGINT)" if sigint else "terminated (SIGTERM)"
+            print(f"flatlab: {word}; {tail}", file=sys.stderr)
+            return 130 if sigint else 143
         except BrokenPipeError:
             _silence_stdout()
             return 0

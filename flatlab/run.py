@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import json
 import os
 import shutil
@@ -35,6 +36,7 @@ __all__ = [
     "CSV_MAX_ROBOTS",
     "OutputError",
     "OutputStage",
+    "RECORD_NAME",
     "ScenarioResult",
     "netcdf_available",
     "stats_summaries",
@@ -842,14 +844,40 @@ def _umask() -> int:
     return mask
 
 
+#: flatlab's own record, inside an output folder, of the files it wrote there (name -> SHA-256).
+RECORD_NAME = ".flatlab_outputs.json"
+
+
+def _digest(path: Path) -> str | None:
+    """SHA-256 of a regular file's bytes; ``None`` for a folder, a link or a missing file."""
+    try:
+        if path.is_symlink() or not path.is_file():
+            return None
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+    except OSError:
+        return None
+
+
 class OutputStage:
     """A temporary folder beside ``out`` that becomes ``out``'s output set in one step.
 
     Created before the run (so a bad ``--out`` fails before any work), filled
     with :func:`write_files`, then :meth:`commit` moves the files in: a new
     folder is renamed into place; an existing one loses the previous run's
-    outputs (:data:`OUTPUT_NAMES` and the files its ``summary.json`` lists)
-    and gains the new ones, other files untouched. :meth:`cleanup` (also on
+    outputs and gains the new ones, other files untouched.
+
+    flatlab deletes or replaces only files it wrote there itself: each commit
+    leaves a record, ``.flatlab_outputs.json``, of the names it wrote with the
+    SHA-256 of their bytes, and a file counts as flatlab's only while its bytes
+    still match that record. A file of one of :data:`OUTPUT_NAMES` that is not
+    (a user's own ``summary.json``, a folder of that name, an output changed
+    since) makes the stage refuse the folder before the run, and again at
+    commit time before anything is moved; ``summary.json``'s ``"files"`` list
+    is informative and never decides what is deleted. :meth:`cleanup` (also on
     errors and signals) removes the temporary folder and any parent folders
     created for it. Usable as a context manager.
 
@@ -862,8 +890,9 @@ class OutputStage:
     Raises
     ------
     OutputError
-        If ``out`` is empty, exists and is not a folder, or its parent cannot
-        be written.
+        If ``out`` is empty, exists and is not a folder, holds a file of an
+        output's name that flatlab did not write, or its parent cannot be
+        written.
     """
 
     def __init__(self, out: str | os.PathLike):
@@ -873,6 +902,7 @@ class OutputStage:
         self.out = Path(out)
         if self.out.exists() and not self.out.is_dir():
             raise OutputError(f"--out {self.out}: exists and is not a folder")
+        self._check_foreign(OUTPUT_NAMES)
         self._created: list[Path] = []
         parent = self.out.absolute().parent
         missing = []
@@ -895,29 +925,55 @@ class OutputStage:
     def __exit__(self, *exc) -> None:
         self.cleanup()
 
-    def _previous(self) -> set[str]:
-        names = set(OUTPUT_NAMES)
+    def _record(self) -> dict[str, str]:
+        """The names flatlab wrote into ``out`` with their digests (empty if unreadable)."""
         try:
-            listed = json.loads((self.out / "summary.json").read_text()).get("files", [])
-            names |= {n for n in listed if isinstance(n, str) and n == Path(n).name}
-        except (OSError, ValueError, AttributeError):
-            pass
-        return names
+            rec = json.loads((self.out / RECORD_NAME).read_text(encoding="utf-8"))
+        except (OSError, ValueError, UnicodeDecodeError):
+            return {}
+        files = rec.get("files") if isinstance(rec, dict) else None
+        if not isinstance(files, dict):
+            return {}
+        return {n: d for n, d in files.items()
+                if isinstance(n, str) and isinstance(d, str) and n == Path(n).name}
+
+    def _owned(self) -> set[str]:
+        """The recorded names whose files in ``out`` still hold the bytes flatlab wrote."""
+        return {n for n, d in self._record().items() if _digest(self.out / n) == d}
+
+    def _check_foreign(self, names) -> None:
+        """Refuse ``out`` if one of ``names`` (or the record) is there and is not flatlab's."""
+        if not self.out.is_dir():
+            return
+        record = self.out / RECORD_NAME
+        if record.is_symlink() or (record.exists() and not record.is_file()):
+            raise OutputError(f"--out {self.out}: {RECORD_NAME} is not flatlab's record file; "
+                              "move it away or choose another folder")
+        owned = self._owned()
+        for name in sorted(set(names) - owned):
+            target = self.out / name
+            if target.exists() or target.is_symlink():
+                raise OutputError(
+                    f"--out {self.out}: {name} was not written there by flatlab (or was changed "
+                    "since); flatlab replaces only its own outputs: move it away or choose "
+                    "another folder")
 
     def commit(self) -> list[Path]:
         """Move the staged files into ``out`` as one set; returns their paths there."""
-        names = sorted(p.name for p in self.tmp.iterdir())
+        names = sorted(p.name for p in self.tmp.iterdir() if p.name != RECORD_NAME)
+        digests = {n: _digest(self.tmp / n) for n in names}
+        record = json.dumps({"written_by": "flatlab", "files": digests}, indent=1) + "\n"
+        (self.tmp / RECORD_NAME).write_text(record, encoding="utf-8")
         with _signals_held():
             try:
                 if not self.out.exists():
                     os.chmod(self.tmp, 0o777 & ~_umask())
                     os.rename(self.tmp, self.out)
                 else:
-                    for name in sorted(self._previous() - set(names)):
-                        target = self.out / name
-                        if target.is_file() or target.is_symlink():
-                            target.unlink()
-                    for name in names:
+                    self._check_foreign(set(OUTPUT_NAMES) | set(names))
+                    for name in sorted(self._owned() - set(names)):
+                        (self.out / name).unlink()
+                    for name in [*names, RECORD_NAME]:  # the record last: it lists the set
                         os.replace(self.tmp / name, self.out / name)
                 self.committed = True
             except OSError as exc:

@@ -16,6 +16,7 @@ from scenarios import FOLLOWER_KEYS, ONE_FOLLOWER, ROBOT_KEYS, follower, leader
 
 import flatlab.paper
 from flatlab.cli import main
+from flatlab.run import RECORD_NAME
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -115,7 +116,7 @@ def test_simulate_out_writes_csv_summary_and_pngs(capsys, tmp_path):
     doc = one_json(out)
     files = {Path(f).name for f in doc["files"]}
     assert {"trajectories.csv", "summary.json"} <= files
-    assert {p.name for p in out_dir.iterdir()} == files
+    assert {p.name for p in out_dir.iterdir()} == files | {RECORD_NAME}  # + flatlab's record
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".flatlab-")]  # no temp left
 
     # CSV: header with units, one row per sample, numeric

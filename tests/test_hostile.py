@@ -509,7 +509,7 @@ def test_out_replaces_the_previous_set(capsys, tmp_path):
     first = {p.name for p in out_dir.iterdir()}
     assert "formation_errors.png" in first
     listed = json.loads((out_dir / "summary.json").read_text())["files"]
-    assert set(listed) == first - {"notes.txt"}
+    assert set(listed) == first - {"notes.txt", flatlab.run.RECORD_NAME}
     alone = tmp_path / "alone.toml"
     alone.write_text(SMALL.split("[[followers]]")[0])
     rc, _, _ = run(capsys, "simulate", alone, "--out", out_dir)
@@ -518,9 +518,114 @@ def test_out_replaces_the_previous_set(capsys, tmp_path):
     assert "formation_errors.png" not in second  # the first run's, now stale
     assert (out_dir / "notes.txt").read_text() == "mine"
     assert second == set(json.loads((out_dir / "summary.json").read_text())["files"]) | {
-        "notes.txt"
+        "notes.txt", flatlab.run.RECORD_NAME
     }
     assert no_leftovers(tmp_path)
+
+
+def _first_run(capsys, tmp_path):
+    """A folder holding one flatlab run's outputs, and the small scenario that wrote them."""
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    out_dir = tmp_path / "out"
+    rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
+    assert rc == 0, err
+    return path, out_dir
+
+
+def _snapshot(folder):
+    return {p.name: (p.read_bytes() if p.is_file() else None) for p in folder.iterdir()}
+
+
+def test_out_never_deletes_a_file_listed_by_an_edited_summary(capsys, tmp_path):
+    path, out_dir = _first_run(capsys, tmp_path)
+    (out_dir / "precious.txt").write_text("mine")
+    doc = json.loads((out_dir / "summary.json").read_text())
+    doc["files"].append("precious.txt")  # summary.json is the user's to edit ...
+    (out_dir / "summary.json").write_text(json.dumps(doc))
+    before = _snapshot(out_dir)
+    rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
+    # ... so it is no longer flatlab's own, and the folder is refused whole, before the run
+    assert rc == 2 and "summary.json was not written there by flatlab" in one_line(err)
+    assert _snapshot(out_dir) == before and no_leftovers(tmp_path)
+
+
+def test_out_never_deletes_a_file_named_in_a_forged_record(capsys, tmp_path):
+    path, out_dir = _first_run(capsys, tmp_path)
+    (out_dir / "precious.txt").write_text("mine")
+    (out_dir / "notes.md").write_text("also mine")
+    record = out_dir / flatlab.run.RECORD_NAME
+    rec = json.loads(record.read_text())
+    rec["files"]["precious.txt"] = "0" * 64  # named, but not with the bytes it holds
+    rec["files"]["notes.md"] = rec["files"]["summary.json"]  # another file's digest
+    record.write_text(json.dumps(rec))
+    rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
+    assert rc == 0, err
+    assert (out_dir / "precious.txt").read_text() == "mine"
+    assert (out_dir / "notes.md").read_text() == "also mine"
+
+
+@pytest.mark.parametrize("name", ["paths.png", "summary.json", "trajectories.csv"])
+def test_out_refuses_a_users_file_of_an_output_name(capsys, tmp_path, monkeypatch, name):
+    def never(*a, **k):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(flatlab.run, "run_scenario", never)
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    (out_dir / name).write_bytes(b"the user's own")
+    rc, out, err = run(capsys, "simulate", path, "--json", "--out", out_dir)
+    assert rc == 2 and out == ""
+    line = one_line(err)
+    assert f"{name} was not written there by flatlab" in line and "--out" in line
+    assert _snapshot(out_dir) == {name: b"the user's own"} and no_leftovers(tmp_path)
+
+
+def test_out_refuses_a_folder_of_an_output_name_before_writing(capsys, tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    out_dir = tmp_path / "out"
+    (out_dir / "summary.json").mkdir(parents=True)
+    (out_dir / "summary.json" / "inside.txt").write_text("x")
+    rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
+    assert rc == 2 and "summary.json was not written there by flatlab" in one_line(err)
+    assert sorted(p.name for p in out_dir.iterdir()) == ["summary.json"]
+    assert (out_dir / "summary.json" / "inside.txt").read_text() == "x"
+
+
+def test_out_rechecks_the_folder_before_moving_anything(capsys, tmp_path, monkeypatch):
+    path, out_dir = _first_run(capsys, tmp_path)
+    real = flatlab.run.write_files
+
+    def meanwhile(sc, result, folder, *a, **k):  # a user's file appears during the run
+        names = real(sc, result, folder, *a, **k)
+        (out_dir / "paths.png").write_bytes(b"drawn by hand")
+        return names
+
+    monkeypatch.setattr(flatlab.run, "write_files", meanwhile)
+    before = _snapshot(out_dir)
+    rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
+    assert rc == 2 and "paths.png was not written there by flatlab" in one_line(err)
+    before["paths.png"] = b"drawn by hand"
+    assert _snapshot(out_dir) == before and no_leftovers(tmp_path)
+
+
+def test_a_signal_after_the_outputs_are_in_says_so(capsys, tmp_path, monkeypatch):
+    from flatlab.cli import Terminated
+
+    def late(*a, **k):  # runs after the commit: the feasibility warnings
+        raise Terminated
+
+    monkeypatch.setattr(flatlab.metrics, "wheel_speed_warnings", late)
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    out_dir = tmp_path / "out"
+    rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
+    assert rc == 143
+    assert one_line(err) == f"flatlab: terminated (SIGTERM); the outputs in {out_dir} are complete"
+    assert (out_dir / "summary.json").is_file() and no_leftovers(tmp_path)
 
 
 def test_a_new_out_folder_gets_ordinary_permissions(capsys, tmp_path):

@@ -7,7 +7,7 @@ import pytest
 
 from flatlab import run as run_mod
 from flatlab.cli import main
-from flatlab.run import _COLUMNS, run_scenario
+from flatlab.run import _COLUMNS, RECORD_NAME, run_scenario
 from flatlab.scenario import loads_scenario
 
 TEXT = """
@@ -40,6 +40,7 @@ def test_large_runs_write_netcdf_with_named_dimensions(tmp_path):
     path, out = _run(tmp_path, 149, "output_dt = 0.1")
     names = sorted(p.name for p in out.iterdir())
     assert names == [
+        RECORD_NAME,  # flatlab's record of what it wrote there
         "formation_errors.png",
         "paths.png",
         "summary.json",
