@@ -5,8 +5,11 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-# Reinstall whenever pyproject.toml is newer than the stamp (edited, or changed by a checkout).
+# Reinstall whenever pyproject.toml or constraints.txt is newer than the stamp (edited, or changed
+# by a checkout). constraints.txt pins every version a fresh install gets (the newest that pass).
 STAMP := $(VENV)/.installed
+CONSTRAINTS := constraints.txt
+EXTRAS := test,notebooks,fast,netcdf
 
 LINT_PATHS := $(wildcard flatlab tests benchmarks)
 NOTEBOOKS := $(sort $(wildcard notebooks/*.ipynb))
@@ -14,12 +17,14 @@ PYTEST := $(PY) -m pytest -p no:cacheprovider
 NBVAL := --nbval --nbval-current-env --nbval-sanitize-with .nbval_sanitize.cfg
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test lint format report clean browser
+.PHONY: help venv test test-latest constraints lint format report clean browser
 
 help:
 	@echo "make venv     create .venv and install flatlab with the test, notebook, fast, netcdf and mujoco extras"
 	@echo "make test     ruff, the unit tests and nbval on notebooks/*.ipynb (what .ci/run runs)"
 	@echo "make report   execute every notebook and render HTML into reports/ (works offline)"
+	@echo "make test-latest  the same tests against the newest releases (.venv-latest, no pins)"
+	@echo "make constraints  rewrite constraints.txt from .venv (after make test passed)"
 	@echo "make lint     ruff check and ruff format --check"
 	@echo "make format   ruff format and ruff check --fix"
 	@echo "make clean    remove generated HTML and caches (keeps .venv)"
@@ -27,10 +32,10 @@ help:
 $(PY):
 	$(PYTHON) -m venv $(VENV) || { echo "could not create $(VENV): install the venv module (e.g. apt-get install python3-venv)" >&2; exit 1; }
 
-$(STAMP): pyproject.toml | $(PY)
+$(STAMP): pyproject.toml $(CONSTRAINTS) | $(PY)
 	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e '.[test,notebooks,fast,netcdf]'
-	$(PY) -m pip install -e '.[mujoco]' || echo "could not install the mujoco extra: its tests and notebook 15 will be skipped or fail" >&2
+	$(PY) -m pip install -c $(CONSTRAINTS) -e '.[$(EXTRAS)]'
+	$(PY) -m pip install -c $(CONSTRAINTS) -e '.[mujoco]' || echo "could not install the mujoco extra: its tests and notebook 15 will be skipped or fail" >&2
 	touch $@
 
 venv: $(STAMP)
@@ -45,6 +50,19 @@ ifneq ($(NOTEBOOKS),)
 else
 	@echo "no notebooks/*.ipynb yet: nothing for nbval to check"
 endif
+
+# The newest releases, unpinned, in a venv of their own: what the next fresh install would get
+# without constraints.txt. A failure here is a reason to fix flatlab before moving the pins.
+test-latest: browser
+	$(PYTHON) -m venv .venv-latest
+	.venv-latest/bin/python -m pip install --upgrade pip
+	.venv-latest/bin/python -m pip install --upgrade -e '.[$(EXTRAS),mujoco]'
+	touch .venv-latest/.installed
+	$(MAKE) VENV=.venv-latest test
+
+constraints: $(STAMP)
+	{ sed -n '1,3p' $(CONSTRAINTS); $(PY) -m pip freeze --exclude-editable; } > $(CONSTRAINTS).new
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)
 
 # Headless Chromium for the offline-report test (tests/test_report_browser.py). Installed from
 # the OS packages when missing and possible; otherwise that one test is skipped with a message.

@@ -263,10 +263,11 @@ def _rest_problem(n: int, seed: int = 0):
 
 
 def _ivp_track(inputs_at: Callable, x0, t_eval, duration: float = DURATION) -> np.ndarray:
-    """Positions (2, n) of the extended unicycle driven by ``inputs_at(t)``, tight tolerances."""
+    """Positions (2, n) of the extended unicycle driven by ``inputs_at(t)`` from ``x0`` at
+    ``t_eval[0]``, tight tolerances."""
     from scipy.integrate import solve_ivp
 
-    sol = solve_ivp(lambda tt, x: extended_rhs(x, inputs_at(tt)), (0.0, duration),
+    sol = solve_ivp(lambda tt, x: extended_rhs(x, inputs_at(tt)), (t_eval[0], duration),
                     np.asarray(x0, float), t_eval=t_eval, **REFERENCE_TOLERANCES)
     return sol.y[:2]
 
@@ -396,11 +397,14 @@ def planning_case(n_robots: int, kind: str = "rest", *, baseline_robots: int = 2
         acc = _plan_errors(states[:, 0, :2].T, replay, xf[0])
         for name in ("flatlab (batched)", "flatlab (per robot)"):
             methods[name].update(acc)
-        # From the requested start state: at rest, a flag of length 3 cannot give the
-        # heading, and the python-control trajectory reports 0 there.
+        # From the plan's own state at the first sample after t = 0. At rest a flag of
+        # length 3 cannot give the heading (python-control reports 0 there), and the
+        # omega its inputs carry just after it is 0/0 evaluated from least-squares
+        # coefficients exact only to rounding: integrated from t = 0 it turns the heading
+        # by about 1e-7 rad, a figure that changes with the CPU's BLAS kernel.
         traj, (x, _) = plans[0]
-        replay = _ivp_track(lambda tt: traj.eval([tt])[1][:, 0], x0[0], t)
-        methods["point_to_point + eval"].update(_plan_errors(x[:2], replay, xf[0]))
+        replay = _ivp_track(lambda tt: traj.eval([tt])[1][:, 0], x[:, 1], t[1:])
+        methods["point_to_point + eval"].update(_plan_errors(x[:2, 1:], replay, xf[0]))
         if "solve_ocp (collocation, 11 points)" in methods:
             import control as ct
 

@@ -88,7 +88,11 @@ def test_planning_case_agrees_with_point_to_point(kind):
     assert r["robots"] == 2 and m["point_to_point + eval"]["robots_timed"] == 1
     # the same polynomial: flatlab's and python-control's plans coincide
     assert r["flatlab_vs_point_to_point_max_diff"] < 1e-9
-    # both are exact: replaying their inputs through the ODE follows the plan to the goal
+    # both are exact: replaying their inputs through the ODE follows the plan to the goal.
+    # 1e-8 m is the replay's own accuracy (solve_ivp at rtol 1e-10 / atol 1e-12 over a 1.6 m,
+    # 15 s path gives ~1e-10 m) with margin; the plans themselves agree to rounding (~1e-14 m).
+    # python-control's plan is replayed from its first sample after rest: at v = 0 its omega
+    # is 0/0 of rounded least-squares coefficients, which would add a CPU-dependent ~1e-7 m.
     for name in ("flatlab (batched)", "flatlab (per robot)", "point_to_point + eval"):
         assert m[name]["consistency"] < 1e-8, name
         assert m[name]["goal_miss"] < 1e-8, name
