@@ -183,7 +183,7 @@ _MC_ROWS = (
     ("max_tracking_error", "max tracking err", "m"),
     ("final_distance_error", "final dist err", "m"),
     ("final_bearing_error", "final bear err", "rad"),
-    ("peak_wheel_speed", "peak wheel speed", "rad/s"),
+    ("max_wheel_speed", "max wheel speed", "rad/s"),
 )
 
 
@@ -191,13 +191,14 @@ def _print_monte_carlo(mc: dict) -> None:
     print(f"\nMonte Carlo: {mc['trials']} trials (seed {mc['seed']}), formation kept in "
           f"{100 * mc['fraction_kept_formation']:.1f}% (every follower within tolerance at "
           "the end)")
-    print(f"{'robot':<12} {'quantity':<20} {'unit':<6} {'p50':>10} {'p95':>10} {'max':>10}")
+    print(f"{'robot':<12} {'quantity':<20} {'unit':<6} {'min':>10} {'p50':>10} {'p95':>10} "
+          f"{'max':>10}")
     for r in mc["robots"]:
         for key, label, unit in _MC_ROWS:
             if key in r:
                 p = r[key]
-                print(f"{r['name']:<12} {label:<20} {unit:<6} {_num(p['p50'], 10)} "
-                      f"{_num(p['p95'], 10)} {_num(p['max'], 10)}")
+                print(f"{r['name']:<12} {label:<20} {unit:<6} {_num(p['min'], 10)} "
+                      f"{_num(p['p50'], 10)} {_num(p['p95'], 10)} {_num(p['max'], 10)}")
 
 
 def _fmt(v) -> str:

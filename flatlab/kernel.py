@@ -26,9 +26,9 @@ is an error saying how to install it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,12 +36,10 @@ from .tracking import _DELTA_TOL, ControllerConfig, direction_guard
 
 __all__ = [
     "BACKENDS",
-    "RunStats",
     "kernel_backend",
     "numba_available",
     "recorded_indices",
     "simulate_formation_streamed",
-    "stats_from_result",
     "thin_result",
 ]
 
@@ -616,7 +614,7 @@ def _py_sample(
             for b in range(B):
                 RX[b] += q * Wpb[p, 0, b]
                 RY[b] += q * Wpb[p, 1, b]
-    dtk = t[k] - t[k - 1] if k > 0 else 0.0
+    dtk = t[k + 1] - t[k] if k < n - 1 else 0.0  # forward rectangles, as flatlab.summary
     vf2 = vf * vf
     PXb = np.empty((3, B))  # the followed robots' poses, gathered first
     for b in range(B):
@@ -1066,71 +1064,6 @@ def _numba_run(
 # --- streaming runs ---------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class RunStats:
-    """Per-robot summaries of a run, accumulated over every step (shape (robots,) each).
-
-    Attributes
-    ----------
-    final_error, max_error, rms_error : ndarray
-        ``|F_d - F|`` at the end, its maximum and RMS over every sample, m.
-    guard_time : ndarray
-        Time with ``v^2 < v_floor^2`` (the ``1/v`` guard active), s: the sum of
-        ``t[k] - t[k - 1]`` over those samples.
-    max_wheel_speed : ndarray
-        Largest ``|wheel speed|`` of either wheel, rad/s.
-    final_distance_error, final_bearing_error : ndarray
-        ``l - l_ref`` (m) and ``wrap(phi - phi_ref)`` (rad) at the end (0 for the leader).
-    max_distance_error, max_bearing_error : ndarray
-        Their largest absolute values over the run.
-    final_state : ndarray, shape (robots, 4)
-    samples : int
-        Number of samples summarised (every step plus the start).
-    """
-
-    final_error: np.ndarray
-    max_error: np.ndarray
-    rms_error: np.ndarray
-    guard_time: np.ndarray
-    max_wheel_speed: np.ndarray
-    final_distance_error: np.ndarray
-    max_distance_error: np.ndarray
-    final_bearing_error: np.ndarray
-    max_bearing_error: np.ndarray
-    final_state: np.ndarray
-    samples: int
-
-
-def stats_from_result(result) -> RunStats:
-    """:class:`RunStats` of a fully recorded single run (``FormationResult``), with numpy.
-
-    Parameters
-    ----------
-    result : flatlab.simulate.FormationResult
-        Every step recorded, no batch axis.
-
-    Returns
-    -------
-    RunStats
-    """
-    err = result.tracking_error
-    dt = np.diff(result.t, prepend=result.t[0])
-    derr, berr = result.distance_error, result.bearing_error
-    return RunStats(
-        final_error=err[-1],
-        max_error=err.max(axis=0),
-        rms_error=np.sqrt(np.mean(err**2, axis=0)),
-        guard_time=np.sum(dt[:, None] * result.guarded, axis=0),
-        max_wheel_speed=np.abs(result.wheel_speeds).max(axis=(0, -1)),
-        final_distance_error=derr[-1],
-        max_distance_error=np.abs(derr).max(axis=0),
-        final_bearing_error=berr[-1],
-        max_bearing_error=np.abs(berr).max(axis=0),
-        final_state=result.state[-1, :, :4],
-        samples=len(result.t),
-    )
-
-
 def recorded_indices(n: int, every: int) -> np.ndarray:
     """Sample indices kept when recording every ``every``-th of ``n`` samples (and the last).
 
@@ -1161,14 +1094,15 @@ def thin_result(result, every: int):
     Returns
     -------
     flatlab.simulate.FormationResult
+        At the kept samples, with ``summary`` (the summaries over every step) and
+        ``dt`` (the run's step) set.
     """
-    import dataclasses
-
     if every <= 1:
         return result
     keep = recorded_indices(len(result.t), every)
     n = len(result.t)
-    changes = {}
+    # the summaries and the step stay those of every step: output_dt changes only what is kept
+    changes = {"summary": result.metrics, "dt": result.step}
     for f in dataclasses.fields(result):
         value = getattr(result, f.name)
         if (
@@ -1197,7 +1131,7 @@ def simulate_formation_streamed(
     leader's frame, no wheel saturation) only the recorded samples are ever stored: the
     tracking, formation and wheel-speed summaries and the guard time are accumulated in
     the integration. Otherwise the run is :func:`flatlab.simulate.simulate_formation`,
-    summarised with :func:`stats_from_result` and thinned with :func:`thin_result`.
+    summarised with :func:`flatlab.summary.summarize` and thinned with :func:`thin_result`.
     Both give the same numbers to rounding.
 
     Parameters
@@ -1210,9 +1144,9 @@ def simulate_formation_streamed(
 
     Returns
     -------
-    result : flatlab.simulate.FormationResult
-        At the recorded samples.
-    stats : RunStats
+    flatlab.simulate.FormationResult
+        At the recorded samples, its ``summary`` (:data:`flatlab.summary.CORE`) over
+        every step and ``dt`` the integration step.
     """
     from . import simulate as sim
     from .paths import guard_direction
@@ -1237,7 +1171,7 @@ def simulate_formation_streamed(
         )
         if res.state.ndim != 3:
             raise ValueError("simulate_formation_streamed runs one trial: initial (robots, 3|4)")
-        return thin_result(res, every), stats_from_result(res)
+        return thin_result(res, every)
     tr = formation.trajectory
     t = sim.time_grid(
         tr.duration if duration is None else duration, sim.DEFAULT_DT if dt is None else dt, tr.t0
@@ -1312,18 +1246,16 @@ def simulate_formation_streamed(
     recorded = _recorded_law(X, inputs, raw, config)
     planned = formation.planned_jets(tk, 3)[..., :3]
     recorded = sim._record_formation(formation, None, planned, None, X, plant, recorded, None)
+    summary = {  # the keys of flatlab.summary.CORE
+        "final_tracking_error": stats[:, 0],
+        "max_tracking_error": stats[:, 1],
+        "rms_tracking_error": np.sqrt(stats[:, 2] / n),
+        "final_distance_error": stats[:, 5],
+        "max_distance_error": stats[:, 6],
+        "final_bearing_error": stats[:, 7],
+        "max_bearing_error": _bearing_from_pseudo(stats[:, 8]),
+        "max_wheel_speed": stats[:, 4],
+        "guard_time": stats[:, 3],
+    }
     result = sim._formation_result(formation, tk, X, plant, recorded)
-    run = RunStats(
-        final_error=stats[:, 0],
-        max_error=stats[:, 1],
-        rms_error=np.sqrt(stats[:, 2] / n),
-        guard_time=stats[:, 3],
-        max_wheel_speed=stats[:, 4],
-        final_distance_error=stats[:, 5],
-        max_distance_error=stats[:, 6],
-        final_bearing_error=stats[:, 7],
-        max_bearing_error=_bearing_from_pseudo(stats[:, 8]),
-        final_state=X[-1].copy(),
-        samples=n,
-    )
-    return result, run
+    return dataclasses.replace(result, summary=summary, dt=float(t[1] - t[0]))

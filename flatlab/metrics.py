@@ -35,6 +35,9 @@ def final_max_rms(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray,
 def robot_summaries(result, trial: int | None = None) -> list[dict]:
     """Per-robot summary, as in the ``flatlab simulate --json`` contract.
 
+    The rows of :func:`flatlab.summary.robot_rows` from ``result.metrics`` (the
+    summaries over every step, :mod:`flatlab.summary`).
+
     Parameters
     ----------
     result : flatlab.simulate.FormationResult
@@ -46,42 +49,17 @@ def robot_summaries(result, trial: int | None = None) -> list[dict]:
     list of dict
         ``name``, ``role``, ``leader``, ``final_pose``, ``final/max/rms_tracking_error``
         (m), and for followers ``final/max_distance_error`` (m),
-        ``final/max_bearing_error`` (rad), plus ``guard_time`` (s during which the
-        ``1/v`` guard was active) and ``max_wheel_speed`` (rad/s, the largest
-        recorded ``|wheel speed|`` of either wheel; when the result records wheel
-        speeds, as every simulator's does).
+        ``final/max_bearing_error`` (rad; the final ones signed), plus ``guard_time``
+        (s during which the ``1/v`` guard was active) and ``max_wheel_speed`` (rad/s,
+        the largest ``|wheel speed|`` of either wheel).
     """
-    pick = (lambda a: a) if trial is None else (lambda a: a[:, trial])
-    err = pick(result.tracking_error)
-    state = pick(result.state)
-    dist = pick(result.distance_error)
-    bear = pick(result.bearing_error)
-    guarded = pick(result.guarded)
-    dt = np.diff(result.t, prepend=result.t[0])
-    fin, mx, rms = final_max_rms(err)
-    wheels = getattr(result, "wheel_speeds", None)
-    peak_wheel = None if wheels is None else np.abs(pick(wheels)).max(axis=(0, -1))
-    out = []
-    for i, name in enumerate(result.names):
-        row = {
-            "name": name,
-            "role": "leader" if result.parent[i] < 0 else "follower",
-            "final_pose": [float(v) for v in state[-1, i, :3]],
-            "final_tracking_error": float(fin[i]),
-            "max_tracking_error": float(mx[i]),
-            "rms_tracking_error": float(rms[i]),
-            "guard_time": float(np.sum(dt * guarded[:, i])),
-        }
-        if peak_wheel is not None:
-            row["max_wheel_speed"] = float(peak_wheel[i])
-        if result.parent[i] >= 0:
-            row["leader"] = result.names[result.parent[i]]
-            row["final_distance_error"] = float(dist[-1, i])
-            row["final_bearing_error"] = float(bear[-1, i])
-            row["max_distance_error"] = float(np.abs(dist[:, i]).max())
-            row["max_bearing_error"] = float(np.abs(bear[:, i]).max())
-        out.append(row)
-    return out
+    from .summary import robot_rows
+
+    metrics, pose = result.metrics, result.state[-1]
+    if trial is not None:
+        metrics = {k: v[trial] for k, v in metrics.items()}
+        pose = pose[trial]
+    return robot_rows(result.names, result.parent, metrics, pose)
 
 
 def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:

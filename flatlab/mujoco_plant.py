@@ -50,7 +50,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -73,7 +73,6 @@ __all__ = [
     "robot_inertia",
     "open_loop",
     "wheel_slip",
-    "MujocoFormationResult",
     "run_mujoco_scenario",
     "monte_carlo_mujoco",
     "on_both_plants",
@@ -937,24 +936,7 @@ def wheel_slip(states: np.ndarray, wheel_rates: np.ndarray, params: RobotParams)
 # --- scenario runs --------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class MujocoFormationResult(FormationResult):
-    """A :class:`~flatlab.simulate.FormationResult` of the MuJoCo plant, with its collisions.
-
-    Attributes
-    ----------
-    t, state, inputs, reference, error, wheel_speeds, guarded, clipped, torques
-        As in :class:`~flatlab.simulate.FormationResult`.
-    names, parent, distance_error, bearing_error
-        As in :class:`~flatlab.simulate.FormationResult`.
-    collisions : dict or None
-        :meth:`MujocoPlant.collision_summary` of the run (the JSON's ``"collisions"``).
-    """
-
-    collisions: dict | None = None
-
-
-def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial, **laws) -> MujocoFormationResult:
+def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial, **laws) -> FormationResult:
     """Trial 0 of a ``[plant] model = "mujoco"`` scenario (for :func:`flatlab.run.run_scenario`).
 
     Parameters
@@ -971,17 +953,15 @@ def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial, **laws) -> MujocoFo
 
     Returns
     -------
-    MujocoFormationResult
+    FormationResult
+        With ``extras["collisions"]``: :meth:`MujocoPlant.collision_summary` of the run
+        (the JSON's ``"collisions"``).
     """
     plants = []
     ms = MujocoSetup.from_setup(setup, sc.plant.mujoco, on_plant=plants.append)
     seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
     res = simulate_robust(ms, [0], seed=seed, initial=initial, plant="mujoco", **laws)
-    base = res.trial(0, fm.parent)
-    return MujocoFormationResult(
-        **{f.name: getattr(base, f.name) for f in fields(base)},
-        collisions=plants[-1].collision_summary(0),
-    )
+    return replace(res.trial(0, fm.parent), extras={"collisions": plants[-1].collision_summary(0)})
 
 
 def monte_carlo_mujoco(

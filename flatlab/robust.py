@@ -65,6 +65,7 @@ from .simulate import (
     rk4_step,
     time_grid,
 )
+from .summary import Summary, kept_formation
 from .tracking import ControllerConfig, FlatGains
 
 __all__ = [
@@ -313,7 +314,7 @@ class RobustResult(FormationResult):
 
     The engine's one result type: arrays ``(n, trials, robots, ...)``. ``metrics`` keys:
     ``final/max/rms_tracking_error`` (m), ``final/max/rms_distance_error`` (m),
-    ``final/max/rms_bearing_error`` (rad), ``peak_wheel_speed`` (rad/s), ``effort``
+    ``final/max/rms_bearing_error`` (rad), ``max_wheel_speed`` (rad/s), ``effort``
     (integral of the squared torques, N^2 m^2 s), ``input_effort`` (integral of
     ``u_bar^2 + omega_cmd^2``), ``guard_time`` (s), ``kept_formation`` (bool); they are
     accumulated at every sample (:class:`SummaryRecorder`), also when the histories are
@@ -763,7 +764,8 @@ def _dynamic_rhs_wheels(s, tau, true, r_wheels):
 
 
 class SummaryRecorder:
-    """The engine's recorder: streamed metrics at every sample, and the histories if asked.
+    """The sampled loop's recorder: a :class:`flatlab.summary.Summary` fed at every
+    sample, and the histories if asked.
 
     Parameters
     ----------
@@ -777,14 +779,7 @@ class SummaryRecorder:
 
     def __init__(self, n, B, R, record):
         self.n, self.record = n, record
-        z = np.zeros((B, R))
-        self.sum2 = {"tracking": z.copy(), "distance": z.copy(), "bearing": z.copy()}
-        self.max = {"tracking": z.copy(), "distance": z.copy(), "bearing": z.copy()}
-        self.final = {}
-        self.peak_wheel = z.copy()
-        self.effort = z.copy()
-        self.input_effort = z.copy()
-        self.guard = z.copy()
+        self.summary = Summary((B, R))
         if record:
             shapes = {"state": (5,), "reference": (2, 3), "torques": (2,), "inputs": (2,),
                       "friction": (2,),
@@ -817,16 +812,17 @@ class SummaryRecorder:
             Friction torques from ``k`` to ``k + 1``.
         """
         h = (t[k + 1] - t[k]) if k < self.n - 1 else 0.0
-        values = {"tracking": np.linalg.norm(refs[..., 0] - x[..., :2], axis=-1),
-                  "distance": np.abs(derr), "bearing": np.abs(berr)}
-        for key, val in values.items():
-            self.sum2[key] += val**2
-            np.maximum(self.max[key], val, out=self.max[key])
-            self.final[key] = val
-        np.maximum(self.peak_wheel, np.abs(wheels).max(axis=-1), out=self.peak_wheel)
-        self.effort += h * (tau**2).sum(axis=-1)
-        self.input_effort += h * (inputs**2).sum(axis=-1)
-        self.guard += h * guarded
+        one = np.newaxis
+        self.summary.add(
+            [h],
+            tracking=np.linalg.norm(refs[..., 0] - x[..., :2], axis=-1)[one],
+            wheels=wheels[one],
+            guarded=guarded[one],
+            distance=derr[one],
+            bearing=berr[one],
+            inputs=inputs[one],
+            torques=tau[one],
+        )
         if self.record:
             for key, val in (("state", x), ("reference", refs), ("torques", tau),
                              ("distance_error", derr), ("bearing_error", berr),
@@ -852,17 +848,8 @@ class SummaryRecorder:
         -------
         RobustResult
         """
-        m = {}
-        for key in ("tracking", "distance", "bearing"):
-            m[f"final_{key}_error"] = self.final[key]
-            m[f"max_{key}_error"] = self.max[key]
-            m[f"rms_{key}_error"] = np.sqrt(self.sum2[key] / self.n)
-        m["peak_wheel_speed"] = self.peak_wheel
-        m["effort"] = self.effort
-        m["input_effort"] = self.input_effort
-        m["guard_time"] = self.guard
-        m["kept_formation"] = ((m["final_distance_error"] <= tolerance[0])
-                               & (m["final_bearing_error"] <= tolerance[1]))
+        m = self.summary.metrics()
+        m["kept_formation"] = kept_formation(m, tolerance)
         base = dict.fromkeys(("state", "inputs", "reference", "error", "wheel_speeds",
                               "guarded", "clipped"))
         if self.record:
@@ -909,7 +896,7 @@ class MonteCarloResult:
         """The ``"monte_carlo"`` object of ``flatlab simulate --json``."""
         keys = ("final_tracking_error", "max_tracking_error", "final_distance_error",
                 "max_distance_error", "final_bearing_error", "max_bearing_error",
-                "peak_wheel_speed")
+                "max_wheel_speed")
         robots = []
         for i, name in enumerate(self.names):
             row = {"name": name}
@@ -917,8 +904,9 @@ class MonteCarloResult:
                 if "distance" in key or "bearing" in key:
                     if i == 0:
                         continue
-                p = self.percentiles(key)[:, i]
-                row[key] = {"p50": float(p[0]), "p95": float(p[1]), "max": float(p[2])}
+                p = self.percentiles(key, (0, 50, 95, 100))[:, i]
+                row[key] = {"min": float(p[0]), "p50": float(p[1]), "p95": float(p[2]),
+                            "max": float(p[3])}
             robots.append(row)
         return {"trials": self.trials, "seed": self.seed,
                 "fraction_kept_formation": self.fraction_kept(), "robots": robots}

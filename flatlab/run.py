@@ -13,13 +13,12 @@ import json
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from .formation import Follower, Formation
-from .kernel import RunStats, simulate_formation_streamed, stats_from_result, thin_result
+from .kernel import simulate_formation_streamed, thin_result
 from .metrics import robot_summaries
 from .simulate import (
     DEFAULT_DT,
@@ -37,9 +36,7 @@ __all__ = [
     "OutputError",
     "OutputStage",
     "RECORD_NAME",
-    "ScenarioResult",
     "netcdf_available",
-    "stats_summaries",
     "scenario_formation",
     "robust_setup",
     "run_scenario",
@@ -61,33 +58,6 @@ OUTPUT_NAMES = frozenset({
 })
 #: Runs of up to this many robots write ``trajectories.csv``; larger ones ``trajectories.npz``.
 CSV_MAX_ROBOTS = 100
-
-
-@dataclass(frozen=True)
-class ScenarioResult(FormationResult):
-    """A scenario's run at its recorded samples, with summaries over every step.
-
-    Attributes
-    ----------
-    t, state, inputs, reference, error, wheel_speeds, guarded, clipped, torques
-        As :class:`~flatlab.simulate.FormationResult`, at the recorded samples.
-    names, parent, distance_error, bearing_error
-        As :class:`~flatlab.simulate.FormationResult`.
-    stats : flatlab.kernel.RunStats or None
-        The per-robot summaries accumulated over every step when only every
-        ``output_dt / dt``-th sample is recorded; ``None`` when every step is (the
-        summaries then come from the arrays, :func:`flatlab.metrics.robot_summaries`).
-    dt : float or None
-        The integration step, s.
-    """
-
-    stats: RunStats | None = None
-    dt: float | None = None
-
-
-def _with_stats(result: FormationResult, stats: RunStats | None, dt: float) -> ScenarioResult:
-    values = {f.name: getattr(result, f.name) for f in fields(FormationResult)}
-    return ScenarioResult(**values, stats=stats, dt=dt)
 
 
 def _gains(spec) -> FlatGains:
@@ -234,7 +204,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         If the run would exceed the memory limit
         (:func:`flatlab.limits.check_resources`).
     """
-    from .limits import _dt, check_resources, output_every
+    from .limits import check_resources, output_every
 
     check_resources(sc)
     fm = scenario_formation(sc)
@@ -245,10 +215,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
         res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5),
                               **_laws(sc, fm))
-        res = res.trial(0, fm.parent)
-        if every == 1:
-            return fm, res
-        return fm, _with_stats(thin_result(res, every), stats_from_result(res), _dt(sc))
+        return fm, thin_result(res.trial(0, fm.parent), every)
     if sc.plant.model == "mujoco":
         from .mujoco_plant import run_mujoco_scenario
 
@@ -257,10 +224,10 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         return fm, thin_result(res, every)
     laws = _laws(sc, fm)
     if every > 1 and not laws:  # summaries streamed over every step, every `every`-th recorded
-        res, stats = simulate_formation_streamed(
+        res = simulate_formation_streamed(
             fm, duration=sc.duration + sc.settle, dt=sc.dt, initial=_initial(sc, fm),
             plant=Plant("kinematic", sc.robot), config=_config(sc), every=every)
-        return fm, _with_stats(res, stats, _dt(sc))
+        return fm, res
     res = simulate_formation(
         fm,
         duration=sc.duration + sc.settle,
@@ -270,9 +237,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         config=_config(sc),
         **laws,
     )
-    if every > 1:  # another law: every step simulated and summarised, then thinned
-        return fm, _with_stats(thin_result(res, every), stats_from_result(res), _dt(sc))
-    return fm, res
+    return fm, thin_result(res, every)  # another law: every step summarised, then thinned
 
 
 def run_monte_carlo(sc, client=None):
@@ -341,8 +306,7 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
         (:func:`flatlab.metrics.robot_summaries`), ``"diverged": False`` and,
         with ``mc``, ``"monte_carlo"``.
     """
-    stats = getattr(result, "stats", None)
-    dt = float(result.t[1] - result.t[0]) if stats is None else float(result.dt)
+    dt = result.step
     doc = {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
                      "settle": sc.settle,
@@ -350,11 +314,10 @@ def summary(sc, result: FormationResult, mc=None) -> dict:
                      "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,
                      "reference": sc.formation.reference},
-        "robots": robot_summaries(result) if stats is None else stats_summaries(result, stats),
+        "robots": robot_summaries(result),
         "diverged": False,
     }
-    if getattr(result, "collisions", None) is not None:  # the MuJoCo plant's bumper contacts
-        doc["collisions"] = result.collisions
+    doc |= result.extras  # what the plant reports (MuJoCo's bumper "collisions")
     if mc is not None:
         doc["monte_carlo"] = mc.to_json()
     return doc
@@ -364,42 +327,6 @@ def _output_dt(sc, dt: float) -> float:
     from .limits import output_every
 
     return dt * output_every(sc)
-
-
-def stats_summaries(result: FormationResult, stats: RunStats) -> list[dict]:
-    """:func:`flatlab.metrics.robot_summaries` from summaries streamed over every step.
-
-    Parameters
-    ----------
-    result : FormationResult
-        The run (its names and parents).
-    stats : flatlab.kernel.RunStats
-        Its summaries.
-
-    Returns
-    -------
-    list of dict
-        The same keys as :func:`~flatlab.metrics.robot_summaries`, in the same order.
-    """
-    cols = {k: getattr(stats, k).tolist() for k in (
-        "final_error", "max_error", "rms_error", "guard_time", "max_wheel_speed",
-        "final_distance_error", "final_bearing_error", "max_distance_error",
-        "max_bearing_error")}
-    pose = stats.final_state[:, :3].tolist()
-    out = []
-    for i, name in enumerate(result.names):
-        row = {"name": name, "role": "leader" if result.parent[i] < 0 else "follower",
-               "final_pose": pose[i], "final_tracking_error": cols["final_error"][i],
-               "max_tracking_error": cols["max_error"][i],
-               "rms_tracking_error": cols["rms_error"][i], "guard_time": cols["guard_time"][i],
-               "max_wheel_speed": cols["max_wheel_speed"][i]}
-        if result.parent[i] >= 0:
-            row["leader"] = result.names[result.parent[i]]
-            for k in ("final_distance_error", "final_bearing_error", "max_distance_error",
-                      "max_bearing_error"):
-                row[k] = cols[k][i]
-        out.append(row)
-    return out
 
 
 def diverged_summary(sc, reason: str) -> dict:

@@ -41,6 +41,7 @@ from .models import (
 )
 from .params import RobotParams, check_positive
 from .paths import guard_direction
+from .summary import summarize
 from .tracking import ControllerConfig, FlatGains, _tracking, tracking_inputs
 from .trajectory import PolynomialTrajectory
 
@@ -57,7 +58,6 @@ __all__ = [
     "PLANTS",
     "FormationResult",
     "simulate_formation",
-    "summary_metrics",
     "simulate_open_loop",
     "formation_initial_state",
 ]
@@ -535,62 +535,42 @@ class FormationResult(TrackingResult):
     Attributes
     ----------
     t, state, inputs, reference, error, wheel_speeds, guarded, clipped, torques
-        As :class:`TrackingResult`.
+        As :class:`TrackingResult`, at the recorded samples.
     names : tuple of str
     parent : ndarray of int, shape (robots,)
     distance_error, bearing_error : ndarray, shape (n, ..., robots)
+    summary : dict or None
+        The summaries over *every* step when only some are recorded (``output_dt``):
+        what :attr:`metrics` returns. ``None``: every step is recorded, and
+        :attr:`metrics` is computed from the arrays.
+    dt : float or None
+        The step of the run, s, when the recorded samples are further apart.
+    extras : dict
+        What the plant reports besides the states (MuJoCo's ``"collisions"``).
     """
 
     names: tuple[str, ...] = ()
     parent: np.ndarray | None = None
     distance_error: np.ndarray | None = None
     bearing_error: np.ndarray | None = None
+    summary: dict | None = None
+    dt: float | None = None
+    extras: dict = field(default_factory=dict)
 
     @cached_property
     def metrics(self) -> dict[str, np.ndarray]:
-        """Per-robot summary of the run, each ``([batch,] robots)``.
+        """Per-robot summary of the run over every step, each ``([batch,] robots)``.
 
-        ``final/max/rms_tracking_error`` (m), ``final/max/rms_distance_error`` (m),
-        ``final/max/rms_bearing_error`` (rad), ``peak_wheel_speed`` (rad/s),
-        ``guard_time`` (s, time at the near-rest guard), ``input_effort``
-        (integral of ``u_bar^2 + omega^2``), and ``effort`` (integral of the squared
-        torques) where torques exist: the same keys as a sampled run's
-        :class:`flatlab.robust.RobustResult` (rectangle rule, as it accumulates them).
+        :func:`flatlab.summary.summarize` (keys :data:`flatlab.summary.METRICS`: the
+        names of the JSON's ``robots[]`` and of the Monte Carlo statistics), or the
+        summaries streamed over every step when only some steps are recorded.
         """
-        return summary_metrics(self)
+        return summarize(self) if self.summary is None else self.summary
 
-
-def summary_metrics(result: FormationResult) -> dict[str, np.ndarray]:
-    """Final/max/rms errors, peak wheel speed, guard time and effort of a recorded run.
-
-    Parameters
-    ----------
-    result : FormationResult
-        With histories.
-
-    Returns
-    -------
-    dict of str to ndarray
-        See :attr:`FormationResult.metrics`.
-    """
-    t = result.t
-    n = len(t)
-    w = np.append(np.diff(t), 0.0).reshape((n,) + (1,) * (result.guarded.ndim - 1))
-    values = {"tracking": result.tracking_error}
-    if result.distance_error is not None:
-        values |= {"distance": np.abs(result.distance_error),
-                   "bearing": np.abs(result.bearing_error)}
-    m = {}
-    for key, val in values.items():
-        m[f"final_{key}_error"] = val[-1]
-        m[f"max_{key}_error"] = val.max(axis=0)
-        m[f"rms_{key}_error"] = np.sqrt(np.mean(val**2, axis=0))
-    m["peak_wheel_speed"] = np.abs(result.wheel_speeds).max(axis=(0, -1))
-    m["guard_time"] = (w * result.guarded).sum(axis=0)
-    m["input_effort"] = (w * (result.inputs**2).sum(axis=-1)).sum(axis=0)
-    if result.torques is not None:
-        m["effort"] = (w * (result.torques**2).sum(axis=-1)).sum(axis=0)
-    return m
+    @property
+    def step(self) -> float:
+        """The run's step, s (:attr:`dt`, or the spacing of the recorded samples)."""
+        return float(self.t[1] - self.t[0]) if self.dt is None else float(self.dt)
 
 
 def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho1, law=None,

@@ -31,8 +31,8 @@ from flatlab.simulate import (
     Plant,
     simulate_formation,
     simulate_tracking,
-    summary_metrics,
 )
+from flatlab.summary import summarize
 from flatlab.tracking import ControllerConfig
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
@@ -127,10 +127,10 @@ def test_flatness_law_as_a_part_in_tracking_and_sampled_runs():
 
 
 def test_streamed_metrics_equal_metrics_of_the_histories():
-    """The sampled recorder accumulates what summary_metrics computes from histories."""
+    """The sampled recorder accumulates what flatlab.summary computes from histories."""
     res = simulate_robust(RobustSetup(paper.formation(), duration=5.0), 2, seed=1,
                           initial=paper.table2_initial_poses())
-    again = summary_metrics(res)
+    again = summarize(res)
     for key, value in again.items():
         np.testing.assert_allclose(res.metrics[key], value, rtol=1e-12, atol=1e-15, err_msg=key)
     cont = simulate_formation(paper.formation(), initial=paper.table2_initial_poses())

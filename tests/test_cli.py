@@ -436,7 +436,7 @@ def test_monte_carlo_out_writes_statistics_and_histograms(capsys, tmp_path):
     assert "Monte Carlo: 6 trials" in out
     table = out[out.index("Monte Carlo:"):]
     for label in ("final tracking err   m", "final dist err       m", "final bear err       rad",
-                  "peak wheel speed     rad/s"):
+                  "max wheel speed      rad/s"):
         assert label in table
     assert "unit" in table.splitlines()[1]
     doc = json.loads((out_dir / "summary.json").read_text())

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 from scenarios import FOLLOWER_KEYS, ROBOT_KEYS
 
 from flatlab import paper
 from flatlab.metrics import final_max_rms, robot_summaries
-from flatlab.simulate import simulate_formation
+from flatlab.simulate import FormationResult, simulate_formation
 
 FOLLOWER = FOLLOWER_KEYS | {"leader"}
 
@@ -44,21 +42,26 @@ def _fake(guarded, t=None, batch=False):
     err = np.array([[0.1, 0.3, 0.5], [0.2, 0.1, 0.4], [0.0, 0.2, 0.3], [0.1, 0.0, 0.2]])
     dist = np.array([[0, 0.05, -0.2], [0, 0.02, 0.1], [0, -0.01, 0.05], [0, 0.001, -0.002]])
     bear = np.array([[0, -0.3, 0.4], [0, 0.2, 0.1], [0, 0.01, -0.02], [0, 0.003, 0.004]])
-    res = SimpleNamespace(
+    arrays = {
+        "state": state,
+        "error": np.stack([err, np.zeros_like(err)], -1),  # |F_d - F| = err
+        "distance_error": dist,
+        "bearing_error": bear,
+        "guarded": np.asarray(guarded, bool),
+    }
+    if batch:  # trial 1 is the data above, trial 0 something else
+        arrays = {k: np.stack([np.full_like(a, 7), a], axis=1) for k, a in arrays.items()}
+    shape = arrays["guarded"].shape
+    return FormationResult(
         t=t,
+        inputs=np.zeros(shape + (2,)),
+        reference=np.zeros(shape + (2, 3)),
+        wheel_speeds=np.zeros(shape + (2,)),
+        clipped=np.zeros(shape, bool),
         names=("leader", "a", "b"),
         parent=np.array([-1, 0, 1]),
-        tracking_error=err,
-        state=state,
-        distance_error=dist,
-        bearing_error=bear,
-        guarded=np.asarray(guarded, bool),
+        **arrays,
     )
-    if batch:  # trial 1 is the data above, trial 0 something else
-        for k in ("tracking_error", "state", "distance_error", "bearing_error", "guarded"):
-            a = getattr(res, k)
-            setattr(res, k, np.stack([np.full_like(a, 7), a], axis=1))
-    return res
 
 
 NO_GUARD = np.zeros((4, 3), bool)
@@ -94,11 +97,12 @@ def test_robot_summaries_values():
             assert isinstance(v, str | float | list), (k, type(v))
 
 
-def test_guard_time_counts_the_steps_ending_in_guarded_samples():
+def test_guard_time_counts_the_steps_starting_at_guarded_samples():
+    # forward rectangles (flatlab.summary): a sample's guard holds over the step after it
     g = np.zeros((4, 3), bool)
     g[:, 0] = True  # leader guarded throughout: the whole duration
-    g[[1, 2], 1] = True  # a: two samples after t0, two steps of 1 s
-    g[0, 2] = True  # b: only the first sample, which ends no step
+    g[[1, 2], 1] = True  # a: two samples, two steps of 1 s
+    g[3, 2] = True  # b: only the last sample, which starts no step
     rows = robot_summaries(_fake(g))
     assert [r["guard_time"] for r in rows] == pytest.approx([3.0, 2.0, 0.0])
 
@@ -106,7 +110,7 @@ def test_guard_time_counts_the_steps_ending_in_guarded_samples():
 def test_guard_time_with_a_short_last_step():
     t = np.array([0.0, 0.5, 1.0, 1.2])
     g = np.zeros((4, 3), bool)
-    g[3, 1] = True
+    g[2, 1] = True
     rows = robot_summaries(_fake(g, t=t))
     assert rows[1]["guard_time"] == pytest.approx(0.2)
     assert rows[0]["guard_time"] == 0.0
@@ -117,7 +121,7 @@ def test_robot_summaries_pick_a_trial():
     picked = robot_summaries(_fake(NO_GUARD, batch=True), trial=1)
     assert picked == plain
     other = robot_summaries(_fake(NO_GUARD, batch=True), trial=0)
-    assert other[1]["final_tracking_error"] == 7.0
+    assert other[1]["final_tracking_error"] == pytest.approx(7 * np.sqrt(2))  # error (7, 7)
 
 
 def test_robot_summaries_of_a_simulation():

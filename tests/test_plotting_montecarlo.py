@@ -23,7 +23,7 @@ def test_log_bins_cover_the_finite_values():
 def _sweep(trials=50, robots=3, seed=0):
     rng = np.random.default_rng(seed)
     metrics = {key: 10 ** rng.uniform(-5, -2, (trials, robots)) for key, *_ in PANELS}
-    metrics["peak_wheel_speed"] = rng.uniform(3, 6, (trials, robots))
+    metrics["max_wheel_speed"] = rng.uniform(3, 6, (trials, robots))
     if robots > 1:
         metrics["final_tracking_error"][0, 1] = np.inf  # a diverged trial is left out
     return SimpleNamespace(names=("leader", "f1", "f2"), metrics=metrics, trials=trials)

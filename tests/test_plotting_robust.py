@@ -197,5 +197,5 @@ def test_plot_robustness_cost(sweeps):
     assert lines_with_label(ax_wheel, "wheel-speed limit")
     # the median line of each box is the median of the worst robot per trial
     medians = [ln for ln in ax_wheel.get_lines() if ln.get_color() == "k"]
-    expected = [np.median(worst_case(mc.metrics, "peak_wheel_speed")) for mc in sweeps.values()]
+    expected = [np.median(worst_case(mc.metrics, "max_wheel_speed")) for mc in sweeps.values()]
     np.testing.assert_allclose([ln.get_ydata()[0] for ln in medians], expected)

@@ -282,8 +282,8 @@ def test_monte_carlo_result_percentiles_fraction_and_json(local_sweep):
         else:
             assert "final_distance_error" not in row  # the leader has no formation errors
         for key in keys:
-            assert set(row[key]) == {"p50", "p95", "max"}
-            assert row[key]["p50"] <= row[key]["p95"] <= row[key]["max"]
+            assert set(row[key]) == {"min", "p50", "p95", "max"}
+            assert row[key]["min"] <= row[key]["p50"] <= row[key]["p95"] <= row[key]["max"]
         assert row["final_tracking_error"]["max"] == pytest.approx(fin[:, i].max())
 
 
@@ -537,13 +537,17 @@ def check_monte_carlo_doc(mc: dict, trials: int, names) -> None:
     assert 0.0 <= mc["fraction_kept_formation"] <= 1.0
     assert [r["name"] for r in mc["robots"]] == list(names)
     for i, row in enumerate(mc["robots"]):
-        keys = ["final_tracking_error", "max_tracking_error", "peak_wheel_speed"]
+        keys = ["final_tracking_error", "max_tracking_error", "max_wheel_speed"]
         if i:
             keys += ["final_distance_error", "max_distance_error", "final_bearing_error",
                      "max_bearing_error"]
         for key in keys:
             p = row[key]
-            assert 0.0 <= p["p50"] <= p["p95"] <= p["max"] < math.inf, (row["name"], key)
+            # the final formation errors are signed (l - l_ref, wrap(phi - phi_ref)), the rest
+            # are magnitudes
+            low = -math.inf if key in ("final_distance_error", "final_bearing_error") else 0.0
+            assert low <= p["min"] <= p["p50"] <= p["p95"] <= p["max"] < math.inf, (
+                row["name"], key)
 
 
 def test_cli_monte_carlo_example_runs_1000_trials(capsys):
@@ -689,7 +693,7 @@ def test_saturated_dynamic_plant_never_exceeds_the_wheel_limit(actuation):
     sat = simulate_robust(RobustSetup(fm, config=ControllerConfig(saturate_wheels=True), **kw),
                           2, initial=FAR, seed=3)
     assert peak_wheels(sat) <= NOMINAL.wheel_speed_max * (1 + 1e-12)
-    assert sat.metrics["peak_wheel_speed"].max() <= NOMINAL.wheel_speed_max * (1 + 1e-12)
+    assert sat.metrics["max_wheel_speed"].max() <= NOMINAL.wheel_speed_max * (1 + 1e-12)
 
 
 def test_saturated_dynamic_formation_plant_never_exceeds_the_wheel_limit():

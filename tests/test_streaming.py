@@ -13,19 +13,9 @@ from flatlab.limits import memory_estimate, output_every
 from flatlab.run import run_scenario, summary
 from flatlab.scenario import ScenarioError, loads_scenario
 from flatlab.simulate import simulate_formation
+from flatlab.summary import CORE, summarize
 
-FIELDS = (
-    "final_error",
-    "max_error",
-    "rms_error",
-    "guard_time",
-    "max_wheel_speed",
-    "final_distance_error",
-    "max_distance_error",
-    "final_bearing_error",
-    "max_bearing_error",
-    "final_state",
-)
+FIELDS = CORE
 
 TEXT = """
 duration = 8.0
@@ -61,11 +51,9 @@ def _chain():
     )
 
 
-def _close(a: kernel.RunStats, b: kernel.RunStats, atol=1e-12):
+def _close(a: dict, b: dict, atol=1e-12):
     for name in FIELDS:
-        np.testing.assert_allclose(
-            getattr(a, name), getattr(b, name), rtol=0, atol=atol, err_msg=name
-        )
+        np.testing.assert_allclose(a[name], b[name], rtol=0, atol=atol, err_msg=name)
 
 
 @pytest.mark.parametrize("case", ["paper", "chain", "far-off"])
@@ -81,10 +69,10 @@ def test_streamed_summaries_equal_the_full_run(case, every, monkeypatch):
         init = init.copy()
         init[:, 2] = np.linspace(-3, 3, 30)
     full = simulate_formation(fm, initial=init, duration=6.0)
-    res, stats = kernel.simulate_formation_streamed(fm, initial=init, duration=6.0, every=every)
-    _close(stats, kernel.stats_from_result(full))
+    res = kernel.simulate_formation_streamed(fm, initial=init, duration=6.0, every=every)
+    _close(res.metrics, summarize(full))  # the compiled accumulator = flatlab.summary
     if case == "far-off":
-        assert kernel.stats_from_result(full).max_bearing_error.max() > 3.0
+        assert summarize(full)["max_bearing_error"].max() > 3.0
     keep = kernel.recorded_indices(len(full.t), every)
     assert keep[-1] == len(full.t) - 1 and np.all(np.diff(keep) <= every)
     np.testing.assert_array_equal(res.t, full.t[keep])
@@ -102,8 +90,8 @@ def test_the_numpy_fallback_gives_the_same_summaries(monkeypatch):
     a = kernel.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
     monkeypatch.setenv("FLATLAB_KERNEL", "numpy")
     b = kernel.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
-    _close(a[1], b[1], atol=1e-9)
-    np.testing.assert_allclose(a[0].state, b[0].state, rtol=0, atol=1e-10)
+    _close(a.metrics, b.metrics, atol=1e-9)
+    np.testing.assert_allclose(a.state, b.state, rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
@@ -132,9 +120,9 @@ def test_output_dt_changes_the_recording_not_the_summary(backend, monkeypatch):
 def test_dynamic_plant_runs_are_thinned_after_the_run():
     text = TEXT.format(extra='output_dt = 0.5\n[plant]\nmodel = "dynamic"')
     _, res = run_scenario(loads_scenario(text))
-    assert res.stats is not None and len(res.t) == 8 // 0.5 + 1
+    assert res.summary is not None and len(res.t) == 8 // 0.5 + 1 and res.step == 0.01
     _, full = run_scenario(loads_scenario(text.replace("output_dt = 0.5", "")))
-    _close(res.stats, kernel.stats_from_result(full), atol=0)
+    _close(res.metrics, summarize(full), atol=0)
     np.testing.assert_array_equal(res.state, full.state[::50])
 
 

@@ -15,7 +15,7 @@ PANELS: tuple[tuple[str, str, bool, bool], ...] = (
     ("final_tracking_error", "final tracking error [m]", False, True),
     ("final_distance_error", "final |distance error| [m]", True, True),
     ("final_bearing_error", "final |bearing error| [rad]", True, True),
-    ("peak_wheel_speed", "peak wheel speed [rad/s]", False, False),
+    ("max_wheel_speed", "max wheel speed [rad/s]", False, False),
 )
 
 

@@ -60,7 +60,7 @@ def worst_case(metrics: Mapping[str, np.ndarray], key: str) -> np.ndarray:
         Per-trial metrics, each ``(trials, robots)``
         (:attr:`flatlab.robust.RobustResult.metrics`).
     key : str
-        E.g. ``"final_bearing_error"`` or ``"peak_wheel_speed"``.
+        E.g. ``"final_bearing_error"`` or ``"max_wheel_speed"``.
 
     Returns
     -------
@@ -425,7 +425,7 @@ def plot_robustness_cost(sweeps: Mapping[str, object], *, wheel_speed_max: float
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.9))
     labels = list(sweeps)
-    panels = ((axes[0], "peak_wheel_speed", "peak wheel speed (rad/s)", False),
+    panels = ((axes[0], "max_wheel_speed", "max wheel speed (rad/s)", False),
               (axes[1], "effort", r"effort $\int (\tau_r^2 + \tau_l^2)\,dt$ (N$^2$ m$^2$ s)",
                True))
     for ax, key, ylabel, log in panels:
