@@ -39,11 +39,9 @@ import numpy as np
 
 from .flatness import UnicycleFlatSystem, flat_to_state, state_to_flat
 from .formation import Follower, Formation
+from .kernel import CHUNK, SlotReferences, fused_rk4
 from .models import extended_nlsys, extended_rhs
 from .simulate import (
-    _CHUNK,
-    _fused_rk4,
-    _SlotReferences,
     closed_loop_rhs,
     formation_initial_state,
     half_step_grid,
@@ -52,7 +50,7 @@ from .simulate import (
     time_grid,
 )
 from .tracking import ControllerConfig, tracking_inputs
-from .trajectory import PolynomialTrajectory, _derivative_row, rest_to_rest
+from .trajectory import PolynomialTrajectory, derivative_row, rest_to_rest
 
 __all__ = [
     "REFERENCE_TOLERANCES",
@@ -211,7 +209,7 @@ def plan_many(start, goal, duration: float, *, t0: float = 0.0) -> TrajectoryBat
     kf = goal.shape[-1]
     n = k0 + kf
     low = start / np.array([factorial(j) for j in range(k0)])
-    A = np.array([_derivative_row(duration, j, n) for j in range(kf)])
+    A = np.array([derivative_row(duration, j, n) for j in range(kf)])
     rhs = goal - low @ A[:, :k0].T
     high = np.linalg.solve(A[:, k0:], rhs.reshape(-1, kf).T).T.reshape(N, n_out, kf)
     return TrajectoryBatch(np.concatenate([low, high], axis=-1), t0, t0 + duration)
@@ -710,7 +708,7 @@ def closed_loop_case(n_robots: int, *, python_control: bool = True, scipy_ivp: b
 # --- scaling ------------------------------------------------------------------------------
 
 
-def numpy_throughput(n: int = _CHUNK, repeat: int = 200) -> dict:
+def numpy_throughput(n: int = CHUNK, repeat: int = 200) -> dict:
     """Measured cost of numpy's building blocks on this machine (ns).
 
     ``call``: one ufunc call on a 1-element array (dispatch overhead);
@@ -818,7 +816,7 @@ def _kernel_seconds(fm: Formation, x0: np.ndarray, t: np.ndarray, workers: int, 
     robot = np.tile(np.arange(R), len(agents) // R)
     th = half_step_grid(t)
     P, CS = fm._slot_basis(th, 3)
-    refs = _SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
+    refs = SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
                            np.nan_to_num(fm.bearings), fm.rho0, fm.rho1, robot)
     config = ControllerConfig(v_floor=fm.v_floor)
     buf = np.empty((len(t), len(agents), 4))
@@ -827,7 +825,7 @@ def _kernel_seconds(fm: Formation, x0: np.ndarray, t: np.ndarray, workers: int, 
     from .kernel import kernel_backend
 
     backend = kernel_backend()  # numba when installed, whatever the size (kernel only)
-    secs, _ = _timed(lambda: _fused_rk4(agents, t, refs, r0, r1, config, workers=workers,
+    secs, _ = _timed(lambda: fused_rk4(agents, t, refs, r0, r1, config, workers=workers,
                                         out=buf, backend=backend), repeat)
     return secs
 
@@ -983,7 +981,7 @@ def end_to_end_case(robots: int = 100, large: int = 10000, *, steps: int = 1500,
     ``[formation.shape]`` grid and the same followers listed one by one, and the shape
     with ``--out``; start-up (``flatlab --help``: interpreter and imports) is measured
     and subtracted. The library: ``simulate_formation`` (every step recorded) and
-    ``flatlab.kernel.simulate_formation_streamed`` (summaries streamed, every 16th
+    ``flatlab.loop.simulate_formation_streamed`` (summaries streamed, every 16th
     step recorded) of the same formations, with tracemalloc's peak. python-control:
     ``input_output_response`` of :func:`python_control_formation` at its default
     tolerances on the ``robots``-robot formation (its build not timed).
@@ -1015,7 +1013,7 @@ def end_to_end_case(robots: int = 100, large: int = 10000, *, steps: int = 1500,
 
     import control as ct
 
-    from .kernel import simulate_formation_streamed
+    from .loop import simulate_formation_streamed
 
     duration = steps * dt
     out = {"case": "end to end", "steps": steps, "dt": dt, "robots": robots, "large": large}
@@ -1187,7 +1185,7 @@ def run(quick: bool = False, *, progress: Callable[[str], None] | None = None) -
     out["closed_loop"] = loops
     say("numpy throughput")
     out["throughput"] = numpy_throughput()
-    out["kernel_floor"] = kernel_cost(out["throughput"], _CHUNK)
+    out["kernel_floor"] = kernel_cost(out["throughput"], CHUNK)
     say("scaling")
     if quick:
         out["scaling"] = scaling_case(robots=(1, 10, 100, 1000, 10000), general_up_to=100,

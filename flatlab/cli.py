@@ -100,9 +100,9 @@ def _simulate(args) -> int:
 def _run_and_report(args, sc, stage) -> int:
     from .run import (
         OutputError,
-        _remedy,
         diverged_summary,
         monte_carlo_divergence,
+        remedy,
         run_divergence,
         run_monte_carlo,
         run_scenario,
@@ -116,7 +116,7 @@ def _run_and_report(args, sc, stage) -> int:
             fm, result = run_scenario(sc)
             mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
     except FloatingPointError as exc:
-        message = f"the simulation diverged ({exc}); {_remedy(sc)}"
+        message = f"the simulation diverged ({exc}); {remedy(sc)}"
         if args.json:
             _print_json(diverged_summary(sc, message))
         return _fail(f"{source}: dt: {message}; nothing written")

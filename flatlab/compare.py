@@ -219,35 +219,23 @@ def run_case(
     seconds : float
         Wall time of the simulation.
     """
-    from .simulate import Plant, simulate_formation
+    from .loop import Setup, run
 
     fm = case.formation
     config = ControllerConfig(v_floor=fm.v_floor)
     tl = formation_law(law, fm, config, RobotParams(), options)
     fl = formation_follower_law(follower_law, fm, config, RobotParams())
-    start = time.perf_counter()
-    if plant == "kinematic":
-        res = simulate_formation(
-            fm,
-            duration=case.duration,
-            dt=dt,
-            initial=case.initial,
-            plant=Plant("kinematic"),
-            config=config,
-            law=tl,
-            follower_law=fl,
-        )
-    elif plant == "dynamic":
-        from .robust import simulate_robust
-
-        x0 = np.zeros((fm.n_robots, 5))
-        x0[:, :3] = case.initial
-        rr = simulate_robust(
-            disturbed_setup(case, dt), [0], seed=seed, initial=x0, law=tl, follower_law=fl
-        )
-        res = rr.trial(0, fm.parent)
-    else:
+    if plant not in ("kinematic", "dynamic"):
         raise ValueError(f"plant must be 'kinematic' or 'dynamic', got {plant!r}")
+    sampled = disturbed_setup(case, dt) if plant == "dynamic" else None
+    setup = Setup(fm, plant=plant, config=config, law=tl, follower_law=fl, dt=dt,
+                  duration=case.duration, sampled=sampled, seed=seed)
+    initial = case.initial
+    if plant == "dynamic":  # the robots start at rest where the case puts them
+        initial = np.zeros((fm.n_robots, 5))
+        initial[:, :3] = case.initial
+    start = time.perf_counter()
+    res = run(setup, initial=initial)
     return res, time.perf_counter() - start
 
 

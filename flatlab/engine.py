@@ -21,7 +21,7 @@ Two schedules drive the parts (``docs/architecture.md`` explains them in full):
   evaluated inside every RK4 stage of a :class:`ContinuousPlant` (the kinematic unicycle
   with dynamic extension, or the torque model under computed torque). When the law is
   the flatness law on the kinematic plant with planned references, the same loop runs
-  through a fused kernel (:mod:`flatlab.simulate`'s ``_fused_rk4``), tested equal to the
+  through a fused kernel (:mod:`flatlab.simulate`'s ``fused_rk4``), tested equal to the
   general path to round-off.
 - **sampled data** (:func:`flatlab.robust.simulate_robust`, :func:`flatlab.robust.monte_carlo`):
   the law runs once per control period on the sensor's measurement, the actuator turns its
@@ -61,6 +61,10 @@ from .params import RobotParams
 from .tracking import ControllerConfig, tracking_inputs
 
 __all__ = [
+    "OPTIONAL_PARTS",
+    "ENTRY_POINT_GROUPS",
+    "load_object",
+    "lookup",
     "LawOutput",
     "LawContext",
     "TrackingLaw",
@@ -317,13 +321,105 @@ def plant_names() -> tuple[str, ...]:
     return tuple(SAMPLED_PLANTS)
 
 
+#: flatlab's own parts that live in optional modules (their extras), loaded on first use.
+OPTIONAL_PARTS = {"law": {}, "plant": {"mujoco": "flatlab.mujoco_plant:MujocoPlant"}}
+#: The entry-point groups through which another package adds laws and plants.
+ENTRY_POINT_GROUPS = {"law": "flatlab.laws", "plant": "flatlab.plants"}
+
+
+def load_object(spec: str) -> Any:
+    """The object a ``"package.module:Name"`` string names (``Name`` may be dotted).
+
+    Parameters
+    ----------
+    spec : str
+
+    Returns
+    -------
+    object
+
+    Raises
+    ------
+    ValueError
+        If ``spec`` is not of that form, or the module or the name cannot be loaded.
+    """
+    import importlib
+
+    module, sep, attr = spec.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"expected 'package.module:Class', got {spec!r}")
+    try:
+        obj = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except ImportError as exc:
+        raise ValueError(f"cannot import {module!r} ({exc})") from None
+    except AttributeError:
+        raise ValueError(f"module {module!r} has no {attr!r}") from None
+    return obj
+
+
+def lookup(kind: str, name: str) -> type:
+    """The law or sampled plant class of a scenario name, loading it if it is a plug-in.
+
+    In this order: a registered name (:func:`register_law`, :func:`register_plant`);
+    one of flatlab's optional parts (:data:`OPTIONAL_PARTS`: ``"mujoco"``); an entry
+    point of the group :data:`ENTRY_POINT_GROUPS` (``flatlab.laws`` /
+    ``flatlab.plants``) of an installed package; a ``"package.module:Class"`` string.
+    A class loaded so is registered under ``name``; it must have the factory
+    classmethod of its kind (``from_context`` for a law, ``from_setup`` for a plant).
+
+    Parameters
+    ----------
+    kind : {"law", "plant"}
+    name : str
+
+    Returns
+    -------
+    type
+
+    Raises
+    ------
+    ValueError
+        If nothing of that name can be found or loaded (the message lists the
+        registered names and the other ways).
+    """
+    table, factory = (LAWS, "from_context") if kind == "law" else (SAMPLED_PLANTS, "from_setup")
+    if not isinstance(name, str):
+        raise ValueError(f"{kind} must be a string, got {type(name).__name__}")
+    if name in table:
+        return table[name]
+    group = ENTRY_POINT_GROUPS[kind]
+    target = OPTIONAL_PARTS[kind].get(name)
+    if target is None and ":" not in name:
+        from importlib.metadata import entry_points
+
+        target = next((ep.value for ep in entry_points(group=group) if ep.name == name), None)
+    if target is None and ":" in name:
+        target = name
+    if target is None:
+        raise ValueError(f"{kind} must be one of {tuple(table)}, an entry point of the group "
+                         f"{group!r} or 'package.module:Class', got {name!r}")
+    try:
+        cls = load_object(target)
+    except ValueError as exc:
+        raise ValueError(f"{kind} {name!r}: {exc}") from None
+    if name in table:  # the module registered it itself on import
+        return table[name]
+    if not isinstance(cls, type) or not callable(getattr(cls, factory, None)):
+        raise ValueError(f"{kind} {name!r}: {target} is not a class with a classmethod "
+                         f"{factory}()")
+    table[name] = cls
+    return cls
+
+
 def make_law(name: str, ctx: LawContext) -> TrackingLaw:
     """The registered law ``name`` built for ``ctx``.
 
     Parameters
     ----------
     name : str
-        A name from :func:`law_names`.
+        A name from :func:`law_names`, or a plug-in's (:func:`lookup`).
     ctx : LawContext
 
     Returns
@@ -333,11 +429,9 @@ def make_law(name: str, ctx: LawContext) -> TrackingLaw:
     Raises
     ------
     ValueError
-        If no law of that name is registered (the message lists those that are).
+        If no law of that name can be found (the message lists those that are).
     """
-    if name not in LAWS:
-        raise ValueError(f"law must be one of {law_names()}, got {name!r}")
-    return LAWS[name].from_context(ctx)
+    return lookup("law", name).from_context(ctx)
 
 
 # --- the flatness law ----------------------------------------------------------------------

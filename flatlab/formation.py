@@ -535,7 +535,7 @@ class Formation:
             ``l - l_ref`` (m) and ``wrap(phi - phi_ref)`` (rad); 0 for the leader.
             The bearing is measured in :attr:`bearing_frame`.
         """
-        return _formation_errors(np.asarray(state, dtype=float), self._error_terms())
+        return errors_from_terms(np.asarray(state, dtype=float), self._error_terms())
 
     def slot_errors(self, state: np.ndarray) -> np.ndarray:
         """Distance of every follower from its slot computed from the *actual* poses, m.
@@ -567,7 +567,7 @@ class Formation:
         return par, frame, parent >= 0, np.nan_to_num(self.distances), np.nan_to_num(self.bearings)
 
 
-def _formation_errors(state: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]:
+def errors_from_terms(state: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]:
     """:meth:`Formation.formation_errors` given its :meth:`Formation._error_terms`."""
     par, frame, is_f, l_ref, phi_ref = terms
     dist, bear = separation_bearing(state[..., par, :2], state[..., :, :2], state[..., frame, 2])

@@ -32,14 +32,15 @@ import os
 
 import numpy as np
 
-from .tracking import _DELTA_TOL, ControllerConfig, direction_guard
+from .tracking import DELTA_TOL, ControllerConfig, direction_guard
 
 __all__ = [
     "BACKENDS",
+    "default_law",
+    "fusable",
     "kernel_backend",
     "numba_available",
     "recorded_indices",
-    "simulate_formation_streamed",
     "thin_result",
 ]
 
@@ -49,7 +50,7 @@ BACKENDS = ("numba", "numpy")
 #: Agents (robots x trials) per chunk of the numpy kernel: enough to amortise numpy's
 #: per-call overhead, few enough for the chunk's ~50 rows of work arrays to stay in a
 #: 2 MB L2 cache.
-_CHUNK = 8192
+CHUNK = 8192
 #: Agent-steps from which the numba kernel runs on all cores (threads cost ~10-50 us).
 _PARALLEL_FROM = 200_000
 
@@ -116,8 +117,62 @@ def kernel_backend(requested: str | None = None, work: float | None = None) -> s
     return requested
 
 
-def _use_fused(plant, config: ControllerConfig) -> bool:
-    return plant.kind == "kinematic" and not config.saturate_wheels
+def default_law(law, follower_law, rho0, rho1, config: ControllerConfig) -> bool:
+    """Whether ``law`` / ``follower_law`` are the fused kernel's law: the flatness law.
+
+    ``None`` (the simulators' default) or a law whose class declares ``fusable = True``
+    (:class:`flatlab.engine.FlatnessLaw`) with exactly the gains ``rho0, rho1`` and the
+    settings ``config`` of the loop; and no follower law (slot tracking).
+
+    Parameters
+    ----------
+    law : flatlab.engine.TrackingLaw or None
+    follower_law : callable or None
+    rho0, rho1 : ndarray
+        The loop's gains, ``(robots, 2)`` or ``(2,)``.
+    config : ControllerConfig
+        The loop's settings.
+
+    Returns
+    -------
+    bool
+    """
+    if follower_law is not None:
+        return False
+    if law is None:
+        return True
+    if not getattr(law, "fusable", False):
+        return False
+    r0, r1 = law.gains(None)
+    same = np.array_equal(np.broadcast_to(r0, np.shape(rho0)), rho0) and np.array_equal(
+        np.broadcast_to(r1, np.shape(rho1)), rho1)
+    return same and getattr(law, "config", config) == config
+
+
+def fusable(*, plant: str, reference: str = "planned", bearing_frame: str = "leader",
+            saturate_wheels: bool = False, default: bool = True) -> bool:
+    """The one test of whether the fused kernel (numpy or numba) can run a loop.
+
+    The simulators, the streamed runner and the memory estimate
+    (:func:`flatlab.limits.streams`) all ask this function.
+
+    Parameters
+    ----------
+    plant : str
+        ``"kinematic"`` (the only plant the kernel integrates) or another.
+    reference : {"planned", "measured"}
+    bearing_frame : {"leader", "follower"}
+    saturate_wheels : bool
+        Wheel-speed saturation (not in the kernel).
+    default : bool
+        The law is the kernel's own (:func:`default_law`).
+
+    Returns
+    -------
+    bool
+    """
+    return (default and plant == "kinematic" and reference == "planned"
+            and bearing_frame == "leader" and not saturate_wheels)  # fmt: skip
 
 
 def _gain_weights(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
@@ -125,7 +180,7 @@ def _gain_weights(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
     return np.stack([r0, r1, np.ones_like(r0)], axis=-1)
 
 
-class _TableReferences:
+class TableReferences:
     """``K`` tabulated per robot on the half-step grid, shape ``(2 n - 1, 2, robots)``."""
 
     def __init__(
@@ -162,7 +217,7 @@ class _TableReferences:
         return np.zeros((1, 1, 2)), np.ascontiguousarray(self.positions.transpose(1, 0, 2))
 
 
-class _SlotReferences:
+class SlotReferences:
     """``K`` of depth-1 leader-frame slots from the leader's basis (see Formation._slot_basis).
 
     ``K(j)`` of every agent is ``Q[j] @ W``: ``Q`` (half-steps, 12) holds the leader's
@@ -205,7 +260,7 @@ class _SlotReferences:
         return self.Wp, np.zeros((1, 1, 2))
 
 
-def _fused_rk4(
+def fused_rk4(
     x0,
     t,
     references,
@@ -214,7 +269,7 @@ def _fused_rk4(
     config: ControllerConfig,
     *,
     workers=None,
-    chunk: int = _CHUNK,
+    chunk: int = CHUNK,
     out: np.ndarray | None = None,
     record_inputs: bool = False,
     direction: np.ndarray | None = None,
@@ -226,7 +281,7 @@ def _fused_rk4(
     ----------
     x0 : ndarray, shape (agents, 4)
     t : ndarray, shape (n,)
-    references : _TableReferences or _SlotReferences
+    references : TableReferences or SlotReferences
     r0, r1 : ndarray, shape (agents, 2)
         Gains of every agent.
     workers : int, optional
@@ -303,7 +358,7 @@ def _fused_rk4(
     return (out, inputs, raw) if record_inputs else out
 
 
-def _recorded_law(X, inputs, raw, config: ControllerConfig):
+def recorded_law(X, inputs, raw, config: ControllerConfig):
     """``(inputs, guarded, clipped)`` of a fused run, as :func:`tracking_inputs` flags them."""
     v = X[..., 3]
     return inputs, v * v < config.v_floor**2, inputs[..., 1] != raw
@@ -523,7 +578,7 @@ def _py_stage(B, S, D, cc, kx, ky, R, sgrow, guard, vf, wmax, kv, kh, out, raw):
                 perp = raw[b]
                 lim = -kv * w * vf / (vf - w)
                 su = sig * ub
-                if su < lim and math.hypot(ub, perp) > _DELTA_TOL:
+                if su < lim and math.hypot(ub, perp) > DELTA_TOL:
                     om = out[2, b]
                     beta = min(max(1.0 - w / vf, 0.0), 1.0)
                     turn = kh * math.atan2(sig * perp, su)
@@ -587,7 +642,7 @@ def _py_sample(
     Block-local accumulators ``ST`` (9, B): 0 final tracking error, 1 its max, 2 its sum
     of squares, 3 guard time, 4 peak wheel speed, 5 final distance error, 6 max
     ``|distance error|``, 7 final bearing error, 8 max ``|bearing error|`` as the
-    pseudo-angle of :func:`_bearing_from_pseudo`. The main loop has no calls or branches
+    pseudo-angle of :func:`bearing_from_pseudo`. The main loop has no calls or branches
     (SIMD); the robot each agent follows (its row ``PO`` of ``PX``, ``IS`` 1 for a
     follower) is read from ``PX``.
     """
@@ -673,7 +728,7 @@ def _py_sample(
             ST[7, b] = IS[b] * math.atan2(ST[7, b], RX[b])
 
 
-def _bearing_from_pseudo(p: np.ndarray) -> np.ndarray:
+def bearing_from_pseudo(p: np.ndarray) -> np.ndarray:
     """``|bearing error|`` from the monotone pseudo-angle of :func:`_py_sample`.
 
     ``p = |sin|`` up to 45 degrees, ``1.5 - cos`` up to 135, ``3 - |sin|`` beyond: each
@@ -728,7 +783,7 @@ def _py_kernel(
     wb,
     stats,
 ):
-    """Integrate the agents ``idx`` over ``t``; see :func:`_numba_run`.
+    """Integrate the agents ``idx`` over ``t``; see :func:`numba_run`.
 
     ``out`` (rows, agents, 4) receives the state at every ``every``-th sample and at the
     last, ``inputs`` / ``raw`` (with ``record``) the law's inputs there.
@@ -925,7 +980,7 @@ _sample = _py_sample
 _prange = range
 
 
-def _threads(workers, work: int) -> int:
+def threads_for(workers, work: int) -> int:
     import numba
 
     most = numba.config.NUMBA_NUM_THREADS
@@ -939,7 +994,7 @@ def _numba_rk4(
 ) -> None:
     """The numba kernel: states into ``out`` (n, agents, 4), inputs and raw omega if given."""
     N = x0.shape[0]
-    _numba_run(
+    numba_run(
         x0,
         t,
         references,
@@ -950,14 +1005,14 @@ def _numba_rk4(
         inputs,
         raw,
         direction,
-        _threads(workers, N * (len(t) - 1)),
+        threads_for(workers, N * (len(t) - 1)),
         [np.arange(N)],
         1,
         None,
     )
 
 
-def _numba_run(
+def numba_run(
     x0,
     t,
     references,
@@ -1113,149 +1168,3 @@ def thin_result(result, every: int):
         ):
             changes[f.name] = np.ascontiguousarray(value[keep])
     return dataclasses.replace(result, **changes)
-
-
-def simulate_formation_streamed(
-    formation,
-    *,
-    duration=None,
-    dt=None,
-    initial=None,
-    plant="kinematic",
-    config: ControllerConfig | None = None,
-    every: int = 1,
-):
-    """A formation run recorded every ``every`` steps, with summaries over every step.
-
-    On the compiled kernel (numba installed; kinematic plant, planned references in the
-    leader's frame, no wheel saturation) only the recorded samples are ever stored: the
-    tracking, formation and wheel-speed summaries and the guard time are accumulated in
-    the integration. Otherwise the run is :func:`flatlab.simulate.simulate_formation`,
-    summarised with :func:`flatlab.summary.summarize` and thinned with :func:`thin_result`.
-    Both give the same numbers to rounding.
-
-    Parameters
-    ----------
-    formation, duration, dt, initial, plant, config
-        As :func:`flatlab.simulate.simulate_formation` (one trial: ``initial`` of shape
-        (robots, 3|4)).
-    every : int
-        Steps between recorded samples (the last sample is always recorded).
-
-    Returns
-    -------
-    flatlab.simulate.FormationResult
-        At the recorded samples, its ``summary`` (:data:`flatlab.summary.CORE`) over
-        every step and ``dt`` the integration step.
-    """
-    from . import simulate as sim
-    from .paths import guard_direction
-
-    plant = sim.Plant(plant) if isinstance(plant, str) else plant
-    config = ControllerConfig(v_floor=formation.v_floor) if config is None else config
-    every = max(1, int(every))
-    fusable = (
-        formation.reference == "planned"
-        and formation.bearing_frame == "leader"
-        and sim._use_fused(plant, config)
-    )
-    x0 = sim.formation_initial_state(formation, initial, plant.n_states)
-    tr = formation.trajectory
-    steps = round(
-        (tr.duration if duration is None else duration) / (sim.DEFAULT_DT if dt is None else dt)
-    )
-    numba = kernel_backend(None, formation.n_robots * steps) == "numba"
-    if not fusable or x0.ndim != 2 or not numba:
-        res = sim.simulate_formation(
-            formation, duration=duration, dt=dt, initial=initial, plant=plant, config=config
-        )
-        if res.state.ndim != 3:
-            raise ValueError("simulate_formation_streamed runs one trial: initial (robots, 3|4)")
-        return thin_result(res, every)
-    tr = formation.trajectory
-    t = sim.time_grid(
-        tr.duration if duration is None else duration, sim.DEFAULT_DT if dt is None else dt, tr.t0
-    )
-    n, R = len(t), formation.n_robots
-    th = sim.half_step_grid(t)
-    robot = np.arange(R)
-    if formation.depth.max() <= 1:
-        P, CS = formation._slot_basis(th, 3)
-        refs = _SlotReferences(
-            P[..., :3],
-            CS[..., :3],
-            np.nan_to_num(formation.distances),
-            np.nan_to_num(formation.bearings),
-            formation.rho0,
-            formation.rho1,
-            robot,
-        )
-    else:
-        refs = _TableReferences(
-            formation.planned_jets(th, 3)[..., :3],
-            formation.rho0,
-            formation.rho1,
-            robot,
-            keep_positions=True,
-        )
-    keep = recorded_indices(n, every)
-    X = np.empty((len(keep), R, 4))
-    inputs = np.empty((len(keep), R, 2))
-    raw = np.empty((len(keep), R))
-    parent = np.asarray(formation.parent, dtype=np.int64)
-    followed = np.unique(parent[parent >= 0])
-    pslot = np.full(R, -1, dtype=np.int64)
-    pslot[followed] = np.arange(len(followed))
-    PX = np.zeros((n, max(len(followed), 1), 3))
-    stats = np.zeros((R, 9))
-    depth = np.asarray(formation.depth)
-    levels = [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
-    sigma = guard_direction(tr, th).reshape(len(th), 1)
-    guard = config.keep_direction and bool(np.any(sigma))
-    bad = _numba_run(
-        x0.reshape(R, 4),
-        t,
-        refs,
-        formation.rho0,
-        formation.rho1,
-        config,
-        X,
-        inputs,
-        raw,
-        sigma if guard else None,
-        _threads(None, R * (n - 1)),
-        levels,
-        every,
-        (
-            parent,
-            pslot if len(followed) else np.full(1, -1, dtype=np.int64),
-            PX,
-            np.nan_to_num(formation.distances),
-            np.nan_to_num(formation.bearings),
-            plant.params.r,
-            plant.params.b,
-            stats,
-        ),
-    )
-    if np.any(bad >= 0):
-        step = int(bad[bad >= 0].min())
-        raise FloatingPointError(
-            f"simulation state became non-finite at step {step}, t = {t[step]}"
-        )
-    tk = t[keep]
-    recorded = _recorded_law(X, inputs, raw, config)
-    planned = formation.planned_jets(tk, 3)[..., :3]
-    recorded = sim._record_formation(formation, None, planned, None, X, plant, recorded, None)
-    summary = {  # the keys of flatlab.summary.CORE
-        "final_tracking_error": stats[:, 0],
-        "max_tracking_error": stats[:, 1],
-        "rms_tracking_error": np.sqrt(stats[:, 2] / n),
-        "final_distance_error": stats[:, 5],
-        "max_distance_error": stats[:, 6],
-        "final_bearing_error": stats[:, 7],
-        "max_bearing_error": _bearing_from_pseudo(stats[:, 8]),
-        "max_wheel_speed": stats[:, 4],
-        "guard_time": stats[:, 3],
-    }
-    result = sim._formation_result(formation, tk, X, plant, recorded)
-    return dataclasses.replace(result, summary=summary, dt=float(t[1] - t[0]))

@@ -63,7 +63,7 @@ import math
 
 import numpy as np
 
-from .engine import LAWS, LawContext, LawOutput, make_law, register_law
+from .engine import LawContext, LawOutput, lookup, make_law, register_law
 from .params import RobotParams
 from .tracking import ControllerConfig, direction_guard, flat_feedback
 
@@ -221,7 +221,7 @@ def matched_frequency(rho0, rho1) -> tuple[np.ndarray, np.ndarray]:
 # --- options --------------------------------------------------------------------------
 
 
-def _read_options(law: str, options: dict, spec: dict) -> dict:
+def read_options(law: str, options: dict, spec: dict) -> dict:
     """Validate ``options`` against ``spec`` = ``{key: (description, lo, lo_closed)}``."""
     out = {}
     for key, value in dict(options).items():
@@ -255,7 +255,7 @@ def law_options(name: str) -> dict[str, str]:
     -------
     dict of str to str
     """
-    cls = DesaiLaw if name == "desai" else LAWS[name]
+    cls = DesaiLaw if name == "desai" else lookup("law", name)
     return {k: v[0] for k, v in getattr(cls, "OPTIONS", {}).items()}
 
 
@@ -285,7 +285,7 @@ class _OptionLaw:
     OPTIONS: dict = {}
 
     def __init__(self, ctx: LawContext) -> None:
-        self.options = _read_options(type(self).registered_name, ctx.options, self.OPTIONS)
+        self.options = read_options(type(self).registered_name, ctx.options, self.OPTIONS)
         self.config, self.model = ctx.config, ctx.model
 
     @classmethod
@@ -619,7 +619,7 @@ class DesaiLaw:
     registered_name = "desai"
 
     def __init__(self, ctx: LawContext, distance, bearing) -> None:
-        self.options = _read_options("desai", ctx.options, self.OPTIONS)
+        self.options = read_options("desai", ctx.options, self.OPTIONS)
         self.config, self.model = ctx.config, ctx.model
         wn, _ = matched_frequency(ctx.rho0, ctx.rho1)
         self.a1 = self.options.get("a1", wn)
@@ -758,7 +758,7 @@ def formation_law(
     """
     if name == "flatness" and not options:
         return None
-    takes = name in LAWS and "speed" in getattr(LAWS[name], "OPTIONS", {})
+    takes = "speed" in getattr(lookup("law", name), "OPTIONS", {})
     speed = peak_speed(formation) if takes else None
     return make_law(name, _context(formation, config, model, options, speed))
 

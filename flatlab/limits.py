@@ -213,7 +213,7 @@ class MemoryEstimate:
         return name, *self.parts[name]
 
 
-def _dt(sc) -> float:
+def scenario_dt(sc) -> float:
     from .simulate import DEFAULT_DT, FOLLOWER_FRAME_DT
 
     if sc.dt is not None:
@@ -245,7 +245,7 @@ def output_every(sc) -> int:
     -------
     int
     """
-    dt = _dt(sc)
+    dt = scenario_dt(sc)
     if sc.output_dt is not None:
         return max(1, round(sc.output_dt / dt))
     robots = 1 + len(sc.followers)
@@ -261,22 +261,34 @@ def output_every(sc) -> int:
 def streams(sc) -> bool:
     """Whether the run of ``sc`` records only every :func:`output_every`-th sample.
 
-    True when the compiled kernel runs it (kinematic plant, planned references in the
-    leader's frame, no wheel saturation, numba installed and chosen,
-    :func:`flatlab.kernel.kernel_backend`) and ``output_every(sc) > 1``;
+    True when the compiled kernel runs it (:func:`flatlab.kernel.fusable`, the predicate
+    the simulators use: kinematic plant, planned references in the leader's frame, no
+    wheel saturation, the default flatness law and slot followers), numba is installed
+    and chosen (:func:`flatlab.kernel.kernel_backend`) and ``output_every(sc) > 1``;
     otherwise every step is recorded (and the outputs thinned afterwards).
-    """
-    from .kernel import kernel_backend
 
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+
+    Returns
+    -------
+    bool
+    """
+    from .kernel import fusable, kernel_backend
+
+    c = sc.controller
+    default = c.law == "flatness" and not c.law_options and sc.formation.follower_law == "slot"
+    if not fusable(plant=sc.plant.model, reference=sc.formation.reference,
+                   bearing_frame=sc.formation.bearing_frame,
+                   saturate_wheels=c.saturate_wheels, default=default) or output_every(sc) <= 1:
+        return False
     with np.errstate(over="ignore"):
-        work = (1 + len(sc.followers)) * (sc.duration + sc.settle) / _dt(sc)
+        work = (1 + len(sc.followers)) * (sc.duration + sc.settle) / scenario_dt(sc)
     try:
-        numba = kernel_backend(None, work) == "numba"
+        return kernel_backend(None, work) == "numba"
     except ValueError:
-        numba = False
-    return (numba and output_every(sc) > 1 and sc.plant.model == "kinematic"
-            and sc.formation.reference == "planned" and sc.formation.bearing_frame == "leader"
-            and not sc.controller.saturate_wheels)
+        return False
 
 
 def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
@@ -294,7 +306,7 @@ def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
         Computed in floating point from the sizes alone, so absurd sizes give
         a huge (or infinite) estimate instead of overflowing.
     """
-    dt = _dt(sc)
+    dt = scenario_dt(sc)
     with np.errstate(over="ignore"):
         steps = (sc.duration + sc.settle) / dt + 1.0
         if streams(sc):  # only the recorded samples are held (summaries are streamed)
@@ -359,7 +371,7 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
         If the estimate exceeds :func:`memory_limit`, or ``FLATLAB_MAX_MEMORY``
         is not a valid size.
     """
-    from .scenario import ScenarioError
+    from .errors import ScenarioError
 
     try:
         limit = memory_limit()

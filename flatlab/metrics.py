@@ -6,6 +6,8 @@ import numpy as np
 
 __all__ = [
     "final_max_rms",
+    "error_dynamics_residual",
+    "settling_time",
     "robot_summaries",
     "planned_wheel_speeds",
     "wheel_speed_warnings",
@@ -177,3 +179,77 @@ def _planned_wheel_speeds_of_slots(formation, params, t, block: int = 256) -> np
         wheel = (np.sqrt(v2) + params.b * omega) / params.r
         peak[lo:lo + block] = np.nan_to_num(wheel, nan=np.inf).max(axis=0)
     return peak
+
+
+def valid_samples(result, robot: int, margin: int = 3) -> np.ndarray:
+    """Samples farther than ``margin`` steps from any guarded or clipped sample."""
+    bad = result.guarded[:, robot] | result.clipped[:, robot]
+    return ~(np.convolve(bad.astype(float), np.ones(2 * margin + 1), mode="same") > 0)
+
+
+def error_dynamics_residual(result, robot: int, gains, *, margin: int = 3) -> tuple[float, float]:
+    """How well a simulated error obeys ``e'' + rho1 e' + rho0 e = 0`` (eqs. 29, 35).
+
+    Derivatives by central differences on the (uniform) time grid; samples
+    within ``margin`` steps of a guarded or clipped sample (where the law is
+    deliberately not the linear one) are left out.
+
+    Parameters
+    ----------
+    result : flatlab.simulate.FormationResult or TrackingResult with a robot axis
+    robot : int
+        Index of the robot on the result's robot axis.
+    gains : flatlab.tracking.FlatGains
+        The robot's gains, ``rho0`` and ``rho1`` of shape ``(2,)`` (x, y).
+    margin : int
+        Samples on each side of a guarded or clipped sample that are left out.
+
+    Returns
+    -------
+    residual, scale : float
+        Max ``|e'' + rho1 e' + rho0 e|`` over the used samples, and the max of
+        ``|e''| + |rho1 e'| + |rho0 e|`` there (m/s^2).
+    """
+    e = result.error[:, robot, :]
+    h = float(result.t[1] - result.t[0])
+    de = (e[2:] - e[:-2]) / (2 * h)
+    dde = (e[2:] - 2 * e[1:-1] + e[:-2]) / h**2
+    r0, r1 = gains.rho0, gains.rho1
+    res = dde + r1 * de + r0 * e[1:-1]
+    scale = np.abs(dde) + np.abs(r1 * de) + np.abs(r0 * e[1:-1])
+    ok = valid_samples(result, robot, margin)[1:-1]
+    if not ok.any():
+        raise ValueError("no sample outside the guarded/clipped spans")
+    return float(np.abs(res[ok]).max()), float(scale[ok].max())
+
+
+def settling_time(gains, *, tol: float = 0.02, horizon: float = 60.0) -> float:
+    """Time after which a unit initial error stays within ``tol`` (s), for ``Gains``.
+
+    Uses the closed-form solution of ``e'' + rho1 e' + rho0 e = 0`` from
+    ``e(0) = 1, e'(0) = 0``: ``(p2 e^(p1 t) - p1 e^(p2 t)) / (p2 - p1)`` for the
+    poles ``p1 != p2``, ``(1 - p t) e^(p t)`` for a double pole.
+
+    Parameters
+    ----------
+    gains : flatlab.tracking.Gains
+        Scalar ``rho0`` (1/s^2) and ``rho1`` (1/s) of one error axis.
+    tol : float
+        Band around zero, as a fraction of the initial error.
+    horizon : float
+        Time searched, s, on a grid of 60001 samples.
+
+    Returns
+    -------
+    float
+        The first grid time after the last excursion beyond ``tol``, s (0 if
+        none; ``horizon`` if the error is still outside the band there).
+    """
+    t = np.linspace(0.0, horizon, 60001)
+    p1, p2 = np.roots([1.0, gains.rho1, gains.rho0]).astype(complex)
+    if abs(p1 - p2) < 1e-9 * max(abs(p1), 1.0):
+        e = (1.0 - p1 * t) * np.exp(p1 * t)
+    else:
+        e = (p2 * np.exp(p1 * t) - p1 * np.exp(p2 * t)) / (p2 - p1)
+    out = np.flatnonzero(np.abs(e.real) > tol)
+    return float(t[min(out[-1] + 1, len(t) - 1)]) if out.size else 0.0

@@ -49,16 +49,14 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from .engine import register_plant
 from .params import RobotParams
-from .robust import MonteCarloResult, RobustSetup, simulate_robust
+from .robust import MonteCarloResult, RobustSetup
 from .robust import monte_carlo as _monte_carlo
-from .simulate import FormationResult
 
 __all__ = [
     "CASTERS",
@@ -73,7 +71,6 @@ __all__ = [
     "robot_inertia",
     "open_loop",
     "wheel_slip",
-    "run_mujoco_scenario",
     "monte_carlo_mujoco",
     "on_both_plants",
 ]
@@ -213,35 +210,25 @@ class MujocoSetup(RobustSetup):
         As in :class:`~flatlab.robust.RobustSetup`.
     mujoco : MujocoOptions
         How the robots are modelled.
-    on_plant : callable, optional
-        Called with each :class:`MujocoPlant` built from this setup (to read its
-        collision counts after a run).
     """
 
     mujoco: MujocoOptions = field(default_factory=MujocoOptions)
-    on_plant: Callable | None = field(default=None, compare=False, repr=False)
 
     @classmethod
-    def from_setup(
-        cls,
-        setup: RobustSetup,
-        mujoco: MujocoOptions | None = None,
-        on_plant: Callable | None = None,
-    ) -> MujocoSetup:
+    def from_setup(cls, setup: RobustSetup, mujoco: MujocoOptions | None = None) -> MujocoSetup:
         """``setup`` with MuJoCo options added.
 
         Parameters
         ----------
         setup : RobustSetup
         mujoco : MujocoOptions, optional
-        on_plant : callable, optional
 
         Returns
         -------
         MujocoSetup
         """
         base = {f.name: getattr(setup, f.name) for f in fields(RobustSetup)}
-        return cls(**base, mujoco=MujocoOptions() if mujoco is None else mujoco, on_plant=on_plant)
+        return cls(**base, mujoco=MujocoOptions() if mujoco is None else mujoco)
 
 
 # --- the model -----------------------------------------------------------------------------
@@ -587,11 +574,7 @@ class MujocoPlant:
         MujocoPlant
         """
         opt = getattr(setup, "mujoco", None)
-        plant = cls(true, r_wheels, opt, setup.formation.names)
-        hook = getattr(setup, "on_plant", None)
-        if hook is not None:
-            hook(plant)
-        return plant
+        return cls(true, r_wheels, opt, setup.formation.names)
 
     # -- protocol ----------------------------------------------------------------------------
 
@@ -798,6 +781,16 @@ class MujocoPlant:
         self.contact_time += h * (touching & self._touching)
         self._touching = touching
 
+    def extras(self) -> dict:
+        """What the run reports besides the states: ``{"collisions": [one per trial]}``.
+
+        Returns
+        -------
+        dict
+            ``"collisions"``: :meth:`collision_summary` of every trial.
+        """
+        return {"collisions": [self.collision_summary(j) for j in range(self.shape[0])]}
+
     def collision_summary(self, trial: int = 0) -> dict:
         """The ``"collisions"`` object of a run's JSON for one trial.
 
@@ -936,34 +929,6 @@ def wheel_slip(states: np.ndarray, wheel_rates: np.ndarray, params: RobotParams)
 # --- scenario runs --------------------------------------------------------------------------
 
 
-def run_mujoco_scenario(sc, fm, setup: RobustSetup, initial, **laws) -> FormationResult:
-    """Trial 0 of a ``[plant] model = "mujoco"`` scenario (for :func:`flatlab.run.run_scenario`).
-
-    Parameters
-    ----------
-    sc : flatlab.scenario.Scenario
-    fm : flatlab.formation.Formation
-    setup : RobustSetup
-        :func:`flatlab.run.robust_setup` of the scenario.
-    initial : ndarray, shape (robots, 5)
-        Start states.
-    **laws
-        ``law=`` / ``follower_law=`` of the scenario, passed to
-        :func:`flatlab.robust.simulate_robust`.
-
-    Returns
-    -------
-    FormationResult
-        With ``extras["collisions"]``: :meth:`MujocoPlant.collision_summary` of the run
-        (the JSON's ``"collisions"``).
-    """
-    plants = []
-    ms = MujocoSetup.from_setup(setup, sc.plant.mujoco, on_plant=plants.append)
-    seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
-    res = simulate_robust(ms, [0], seed=seed, initial=initial, plant="mujoco", **laws)
-    return replace(res.trial(0, fm.parent), extras={"collisions": plants[-1].collision_summary(0)})
-
-
 def monte_carlo_mujoco(
     setup: MujocoSetup, trials: int, *, seed: int = 0, chunk_size: int = 500, initial=None
 ) -> MonteCarloResult:
@@ -1025,17 +990,11 @@ def on_both_plants(
         ``{"dynamic": result, "mujoco": result}`` (:class:`~flatlab.robust.RobustResult`
         or :class:`~flatlab.robust.MonteCarloResult`).
     """
-    from .robust import monte_carlo as mc_dynamic
+    from .loop import Setup, run, sweep
 
-    ms = MujocoSetup.from_setup(setup, options)
-    if monte_carlo:
-        return {
-            "dynamic": mc_dynamic(setup, trials, seed=seed, initial=initial),
-            "mujoco": monte_carlo_mujoco(ms, trials, seed=seed, initial=initial),
-        }
-    return {
-        "dynamic": simulate_robust(setup, trials, seed=seed, initial=initial, record=record),
-        "mujoco": simulate_robust(
-            ms, trials, seed=seed, initial=initial, record=record, plant="mujoco"
-        ),
-    }
+    out = {}
+    for name, sampled in (("dynamic", setup), ("mujoco", MujocoSetup.from_setup(setup, options))):
+        loop = Setup(setup.formation, plant=name, sampled=sampled, seed=seed)
+        out[name] = (sweep(loop, trials, initial=initial) if monte_carlo
+                     else run(loop, initial=initial, trials=trials, record=record))
+    return out

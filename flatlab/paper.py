@@ -587,7 +587,7 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
     list of dict
         One row per reported quantity, with the keys above.
     """
-    from .errata import error_dynamics_residual, settling_time
+    from .metrics import error_dynamics_residual, settling_time
     from .simulate import open_loop_formation, simulate_formation
 
     rows = []

@@ -360,6 +360,7 @@ class RobustResult(FormationResult):
             raise ValueError("this run was not recorded (record=False)")
         ref = self.reference[:, j]
         return FormationResult(
+            extras={k: v[j] for k, v in self.extras.items()},
             t=self.t, state=self.state[:, j], inputs=self.inputs[:, j], reference=ref,
             error=ref[..., 0] - self.state[:, j, :, :2], wheel_speeds=self.wheel_speeds[:, j],
             guarded=self.guarded[:, j], clipped=self.clipped[:, j], torques=self.torques[:, j],
@@ -415,9 +416,10 @@ def simulate_robust(
     law : flatlab.engine.TrackingLaw, optional
         Default the flatness law with the formation's gains and ``setup.config``.
     plant : str
-        A registered sampled-data plant (:func:`flatlab.engine.plant_names`):
-        ``"dynamic"`` (:class:`DynamicPlant`, the default) or one added with
-        :func:`flatlab.engine.register_plant`.
+        A sampled-data plant (:func:`flatlab.engine.lookup`): ``"dynamic"``
+        (:class:`DynamicPlant`, the default), ``"mujoco"``, one added with
+        :func:`flatlab.engine.register_plant`, an entry point of ``flatlab.plants``
+        or a ``"package.module:Class"`` name.
     follower_law : callable, optional
         The followers' formation law (:func:`flatlab.simulate.formation_stage`).
 
@@ -425,10 +427,9 @@ def simulate_robust(
     -------
     RobustResult
     """
-    from .engine import SAMPLED_PLANTS, plant_names
+    from .engine import lookup
 
-    if plant not in SAMPLED_PLANTS:
-        raise ValueError(f"plant must be one of {plant_names()}, got {plant!r}")
+    plant_class = lookup("plant", plant)
     fm = setup.formation
     idx = np.arange(trials) if isinstance(trials, int | np.integer) else np.asarray(trials)
     if idx.ndim != 1 or idx.size == 0:
@@ -439,9 +440,9 @@ def simulate_robust(
     n = len(t)
     jets = fm.planned_jets(t, 3)
     planned = jets[..., :3][:, None]  # (n, 1, R, 2, 3): shared by all trials
-    from .simulate import _planned_heading_accel
+    from .simulate import planned_heading_accel
 
-    theta_dd = _planned_heading_accel(jets, fm.v_floor, t >= fm.trajectory.tf)[:, None]
+    theta_dd = planned_heading_accel(jets, fm.v_floor, t >= fm.trajectory.tf)[:, None]
     # the plan's driving sign, for the law's start-up guard (flatlab.tracking.direction_guard)
     sigma = guard_direction(fm.trajectory, t)[:, None, None]
     rel, noise = _trial_draws(setup, idx, seed, n, R)
@@ -454,7 +455,7 @@ def simulate_robust(
     stage = formation_stage(fm, Plant("dynamic", nominal), setup.config, fm.rho0, fm.rho1, law,
                             follower_law)
     x0 = np.broadcast_to(formation_initial_state(fm, initial, 5), (B, R, 5)).copy()
-    body = SAMPLED_PLANTS[plant].from_setup(setup, true, r_wheels)
+    body = plant_class.from_setup(setup, true, r_wheels)
     state = body.start(x0)
     sensor = EncoderSensor(nominal, noise)
     if setup.actuation == "computed_torque":
@@ -493,7 +494,9 @@ def simulate_robust(
         acc.add(k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped, tau_f)
     if not np.all(np.isfinite(body.pose(state))):
         raise FloatingPointError("robust simulation became non-finite; check gains and limits")
-    return acc.result(fm.names, idx, t, setup.tolerance, fm.parent)
+    res = acc.result(fm.names, idx, t, setup.tolerance, fm.parent)
+    extras = getattr(body, "extras", None)  # what the plant reports besides states, per trial
+    return res if extras is None else replace(res, extras=extras())
 
 
 class EncoderSensor:

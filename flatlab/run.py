@@ -18,14 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from .formation import Follower, Formation
-from .kernel import simulate_formation_streamed, thin_result
 from .metrics import robot_summaries
 from .simulate import (
     DEFAULT_DT,
     FormationResult,
-    Plant,
     formation_initial_state,
-    simulate_formation,
 )
 from .tracking import ControllerConfig, FlatGains
 
@@ -39,6 +36,7 @@ __all__ = [
     "netcdf_available",
     "scenario_formation",
     "robust_setup",
+    "build_setup",
     "run_scenario",
     "run_monte_carlo",
     "summary",
@@ -178,6 +176,40 @@ def _initial(sc, fm: Formation, n_states: int = 4) -> np.ndarray:
     return x0
 
 
+def build_setup(sc):
+    """The :class:`flatlab.loop.Setup` of a scenario: the one place a scenario becomes a loop.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+        A loaded scenario (:func:`flatlab.scenario.load_scenario`).
+
+    Returns
+    -------
+    flatlab.loop.Setup
+        The formation (:func:`scenario_formation`), the plant (``[plant] model``; the
+        kinematic plant on the continuous schedule, the others sampled with
+        :func:`robust_setup`, and the ``[plant.mujoco]`` options on MuJoCo), the laws of
+        ``[controller]`` and ``[formation] follower_law``, the controller settings,
+        ``dt``, ``duration + settle`` and the seed of ``[monte_carlo]`` (0 without it):
+        the single run is trial 0 of the sweep.
+    """
+    from .loop import Setup
+
+    fm = scenario_formation(sc)
+    seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
+    sampled = None
+    if sc.plant.model != "kinematic":
+        sampled = robust_setup(sc, fm)
+        if sc.plant.model == "mujoco":
+            from .mujoco_plant import MujocoSetup
+
+            sampled = MujocoSetup.from_setup(sampled, sc.plant.mujoco)
+    return Setup(fm, plant=sc.plant.model, robot=sc.robot, config=_config(sc), dt=sc.dt,
+                 duration=sc.duration + sc.settle, sampled=sampled, seed=seed,
+                 **_laws(sc, fm))
+
+
 def run_scenario(sc) -> tuple[Formation, FormationResult]:
     """Simulate a scenario; returns the formation and its result.
 
@@ -205,39 +237,13 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         (:func:`flatlab.limits.check_resources`).
     """
     from .limits import check_resources, output_every
+    from .loop import run
 
     check_resources(sc)
-    fm = scenario_formation(sc)
-    every = output_every(sc)
-    if sc.plant.model == "dynamic":
-        from .robust import simulate_robust
-
-        seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
-        res = simulate_robust(robust_setup(sc, fm), [0], seed=seed, initial=_initial(sc, fm, 5),
-                              **_laws(sc, fm))
-        return fm, thin_result(res.trial(0, fm.parent), every)
-    if sc.plant.model == "mujoco":
-        from .mujoco_plant import run_mujoco_scenario
-
-        res = run_mujoco_scenario(sc, fm, robust_setup(sc, fm), _initial(sc, fm, 5),
-                                  **_laws(sc, fm))
-        return fm, thin_result(res, every)
-    laws = _laws(sc, fm)
-    if every > 1 and not laws:  # summaries streamed over every step, every `every`-th recorded
-        res = simulate_formation_streamed(
-            fm, duration=sc.duration + sc.settle, dt=sc.dt, initial=_initial(sc, fm),
-            plant=Plant("kinematic", sc.robot), config=_config(sc), every=every)
-        return fm, res
-    res = simulate_formation(
-        fm,
-        duration=sc.duration + sc.settle,
-        dt=sc.dt,
-        initial=_initial(sc, fm),
-        plant=Plant("kinematic", sc.robot),
-        config=_config(sc),
-        **laws,
-    )
-    return fm, thin_result(res, every)  # another law: every step summarised, then thinned
+    setup = build_setup(sc)
+    fm = setup.formation
+    n_states = 4 if setup.schedule == "continuous" else 5
+    return fm, run(setup, initial=_initial(sc, fm, n_states), every=output_every(sc))
 
 
 def run_monte_carlo(sc, client=None):
@@ -265,21 +271,15 @@ def run_monte_carlo(sc, client=None):
         If the sweep would exceed the memory limit.
     """
     from .limits import check_resources
-    from .robust import monte_carlo
+    from .loop import sweep
 
     if sc.monte_carlo is None:
         raise ValueError("the scenario has no [monte_carlo] table")
     check_resources(sc)
-    fm = scenario_formation(sc)
+    setup = build_setup(sc)
     mc = sc.monte_carlo
-    if sc.plant.model == "mujoco":
-        from .mujoco_plant import MujocoSetup, monte_carlo_mujoco
-
-        setup = MujocoSetup.from_setup(robust_setup(sc, fm), sc.plant.mujoco)
-        return monte_carlo_mujoco(setup, mc.trials, seed=mc.seed, chunk_size=mc.chunk_size,
-                                  initial=_initial(sc, fm, 5))
-    return monte_carlo(robust_setup(sc, fm), mc.trials, seed=mc.seed, chunk_size=mc.chunk_size,
-                       initial=_initial(sc, fm, 5), client=client, **_laws(sc, fm))
+    return sweep(setup, mc.trials, chunk_size=mc.chunk_size,
+                 initial=_initial(sc, setup.formation, 5), client=client)
 
 
 def summary(sc, result: FormationResult, mc=None) -> dict:
@@ -345,7 +345,7 @@ def diverged_summary(sc, reason: str) -> dict:
         The layout of :func:`summary` (robots in the formation's order, every
         metric ``None``), with ``"diverged": True`` and ``"divergence": reason``.
     """
-    from .limits import _dt
+    from .limits import scenario_dt
 
     fm_order = [sc.leader.name] + [sc.followers[i].name for i in sc.topological_order()]
     leader_of = {f.name: f.leader for f in sc.followers}
@@ -360,7 +360,8 @@ def diverged_summary(sc, reason: str) -> dict:
         robots.append(row)
     return {
         "scenario": {"source": str(sc.source), "name": sc.name, "duration": sc.duration,
-                     "settle": sc.settle, "dt": _dt(sc), "output_dt": _output_dt(sc, _dt(sc)),
+                     "settle": sc.settle, "dt": scenario_dt(sc),
+                     "output_dt": _output_dt(sc, scenario_dt(sc)),
                      "robots": len(robots),
                      "plant": sc.plant.model, "controller": sc.controller.variant,
                      "bearing_frame": sc.formation.bearing_frame,
@@ -378,7 +379,7 @@ def _gains_key(sc, name: str) -> str:
     return f"followers[{index[name]}].gains"
 
 
-def _remedy(sc) -> str:
+def remedy(sc) -> str:
     """What to change when a run of ``sc`` diverged."""
     extra = ""
     if sc.plant.model != "kinematic":
@@ -414,7 +415,7 @@ def run_divergence(sc, result: FormationResult) -> tuple[str, str] | None:
     return (f"dt, {_gains_key(sc, d['robot'])}",
             f"the simulation diverged: the tracking error of {d['robot']!r} reached {size} at "
             f"t = {d['time']:.4g} s (more than {DIVERGENCE_FACTOR:g} x the scene size of "
-            f"{d['scene']:.3g} m); {_remedy(sc)}")
+            f"{d['scene']:.3g} m); {remedy(sc)}")
 
 
 def monte_carlo_divergence(sc, mc, result: FormationResult) -> tuple[str, str] | None:
@@ -450,7 +451,7 @@ def monte_carlo_divergence(sc, mc, result: FormationResult) -> tuple[str, str] |
         return None
     return ("dt, plant, uncertainty",
             f"{count} of {mc.trials} Monte Carlo trials diverged (a tracking error above "
-            f"{bound:.3g} m or non-finite); {_remedy(sc)}, or smaller [uncertainty] spreads")
+            f"{bound:.3g} m or non-finite); {remedy(sc)}, or smaller [uncertainty] spreads")
 
 
 def strict_json(doc):

@@ -51,6 +51,7 @@ from typing import Any, Literal, NoReturn
 from flatlab.params import PERTURBABLE, RobotParams
 from flatlab.robust import DISTRIBUTIONS, Uncertainty
 
+from .errors import ScenarioError, join_key
 from .laws import FOLLOWER_LAWS
 
 __all__ = [
@@ -91,51 +92,6 @@ _PYTHON = "<python>"  # source of errors raised by dataclasses built in Python
 _LEADER_ALIAS = "leader"  # a follower's ``leader`` key may always name the leader this way
 
 
-class ScenarioError(ValueError):
-    """An invalid scenario: names the source, the key path and what is accepted.
-
-    Parameters
-    ----------
-    source : str
-        File path, or ``"<string>"`` / ``"<python>"`` when there is no file.
-    key : str
-        Key path such as ``"followers[1].distance"``; ``""`` for file-level
-        problems (unreadable file, malformed TOML).
-    message : str
-        What is wrong and what is accepted.
-    line : int or None, optional
-        Line number in the file, when known (malformed TOML).
-
-    Examples
-    --------
-    >>> str(ScenarioError("x.toml", "followers[1].distance", "must be > 0, got -0.5"))
-    'x.toml: followers[1].distance: must be > 0, got -0.5'
-    """
-
-    def __init__(self, source: str, key: str, message: str, *, line: int | None = None):
-        super().__init__(source, key, message)
-        self.source = source
-        self.key = key
-        self.message = message
-        self.line = line
-
-    def __str__(self) -> str:
-        if self.key:
-            return f"{self.source}: {self.key}: {self.message}"
-        return f"{self.source}: {self.message}"
-
-    def __reduce__(self):  # keep ``line`` when pickled (e.g. across processes)
-        return (_rebuild_error, (self.source, self.key, self.message, self.line))
-
-    def relocated(self, source: str, prefix: str) -> ScenarioError:
-        """Return a copy with ``source`` set and ``prefix`` prepended to the key path."""
-        return ScenarioError(source, _join(prefix, self.key), self.message, line=self.line)
-
-
-def _rebuild_error(source: str, key: str, message: str, line: int | None) -> ScenarioError:
-    return ScenarioError(source, key, message, line=line)
-
-
 #: Largest scenario file read, bytes: room for about 10,000 followers written out in full.
 MAX_FILE_BYTES = 16 << 20
 #: Deepest nesting of tables and arrays accepted (the schema needs 4: followers[i].gains.x[j]).
@@ -172,7 +128,7 @@ def _check_depth(data: Any, source: str) -> None:
             raise ScenarioError(source, path, f"nested {depth} levels deep; scenarios nest tables "
                                 f"and arrays at most {MAX_NESTING} levels")
         if isinstance(value, Mapping):
-            stack.extend((v, _join(path, str(k)), depth + 1) for k, v in value.items())
+            stack.extend((v, join_key(path, str(k)), depth + 1) for k, v in value.items())
         elif isinstance(value, list):
             stack.extend((v, f"{path}[{i}]", depth + 1) for i, v in enumerate(value))
 
@@ -1185,7 +1141,8 @@ _CONTROLLER_KEYS: _Schema = {
     "variant": (False, f"one of {', '.join(map(repr, VARIANTS))}"),
     "integral": (False, "[ki_x, ki_y], numbers in (0, inf) 1/s^3"),
     "integral_limit": (False, "a number in (0, inf] m s"),
-    "law": (False, "the tracking law, one of 'flatness', 'kanayama', 'linearized', 'dfl_qp'"),
+    "law": (False, "the tracking law, one of 'flatness', 'kanayama', 'linearized', 'dfl_qp', "
+            "a plug-in's entry point (group flatlab.laws) or 'package.module:Class'"),
     **{name: (False, f"the [controller.{name}] table of that law's gains")
        for name in ("kanayama", "linearized", "dfl_qp", "desai")},
 }
@@ -1295,14 +1252,6 @@ def _robot_message(text: str) -> str:
 # --------------------------------------------------------------------------- helpers
 
 
-def _join(prefix: str, key: str) -> str:
-    if not prefix:
-        return key
-    if not key:
-        return prefix
-    return prefix + key if key.startswith("[") else f"{prefix}.{key}"
-
-
 def _fail(key: str, message: str) -> NoReturn:
     raise ScenarioError(_PYTHON, key, message)
 
@@ -1350,10 +1299,10 @@ def _table(data: Any, path: str, schema: _Schema) -> Mapping[str, Any]:
         if key not in schema:
             hint = _did_you_mean(str(key), tuple(schema))
             accepted = ", ".join(schema)
-            _fail(_join(path, str(key)), f"unknown key{hint} (accepted keys: {accepted})")
+            _fail(join_key(path, str(key)), f"unknown key{hint} (accepted keys: {accepted})")
     for key, (required, text) in schema.items():
         if required and key not in data:
-            _fail(_join(path, key), f"missing required key ({text})")
+            _fail(join_key(path, key), f"missing required key ({text})")
     return data
 
 
@@ -1587,6 +1536,9 @@ def _parse_controller(data: Any) -> ControllerSpec:
     if not isinstance(data, Mapping):
         return _parse_simple(data, "controller", ControllerSpec)
     names = _law_tables()
+    law = data.get("law")
+    if isinstance(law, str) and law not in names:  # a plug-in's gains: [controller."pkg.mod:Cls"]
+        names = (*names, law)
     for key, value in data.items():
         if key in names and not isinstance(value, Mapping):
             _fail(f"controller.{key}", f"must be a table ([controller.{key}]) of the law's "
@@ -1605,11 +1557,16 @@ def _parse_controller(data: Any) -> ControllerSpec:
 
 def _check_law_options(spec: ControllerSpec) -> None:
     """``controller.law`` is registered and takes the gains given (``controller.NAME.KEY``)."""
-    from .engine import LAWS, law_names
-    from .laws import DesaiLaw, LawOptionError, _read_options
+    from .engine import law_names, lookup
+    from .laws import DesaiLaw, LawOptionError, read_options
 
-    _choice(spec.law, "law", law_names())
-    for label, opts, cls in ((spec.law, spec.law_options, LAWS[spec.law]),
+    try:
+        law_class = lookup("law", spec.law)  # a registered law, or a plug-in loaded now
+    except ValueError as exc:
+        if not isinstance(spec.law, str) or ":" not in spec.law:
+            _choice(spec.law, "law", law_names())  # a misspelt name: the list and a suggestion
+        _fail("law", str(exc))
+    for label, opts, cls in ((spec.law, spec.law_options, law_class),
                              ("desai", spec.desai_options, DesaiLaw)):
         if not isinstance(opts, Mapping):
             _fail(label, f"must be a table of the law's gains, got {_describe(opts)}")
@@ -1619,7 +1576,7 @@ def _check_law_options(spec: ControllerSpec) -> None:
         if not accepted:
             _fail(label, f"law {label!r} takes no gains table (remove [controller.{label}])")
         try:
-            clean = _read_options(label, opts, accepted)
+            clean = read_options(label, opts, accepted)
         except LawOptionError as err:
             _fail(f"{label}.{err.key}", err.message)
         object.__setattr__(spec, "law_options" if label == spec.law else "desai_options",
@@ -1755,9 +1712,9 @@ def _check_output_dt(sc: Scenario) -> None:
     """``output_dt``: a whole multiple of the run's ``dt``, at most the run's length."""
     if sc.output_dt is None:
         return
-    from .limits import _dt
+    from .limits import scenario_dt
 
-    dt = _dt(sc)
+    dt = scenario_dt(sc)
     run = sc.duration + sc.settle
     value = _real(sc.output_dt, "output_dt", lo=0.0, unit="s")
     k = round(value / dt)

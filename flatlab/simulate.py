@@ -21,15 +21,13 @@ from functools import cached_property
 import numpy as np
 
 from .engine import FlatnessLaw, TrackingLaw
-
-# The fused kernel lives in flatlab.kernel; these names stay importable from here.
-from .kernel import (  # noqa: F401
-    _CHUNK,
-    _fused_rk4,
-    _recorded_law,
-    _SlotReferences,
-    _TableReferences,
-    _use_fused,
+from .kernel import (
+    SlotReferences,
+    TableReferences,
+    default_law,
+    fusable,
+    fused_rk4,
+    recorded_law,
 )
 from .models import (
     body_velocity,
@@ -42,7 +40,7 @@ from .models import (
 from .params import RobotParams, check_positive
 from .paths import guard_direction
 from .summary import summarize
-from .tracking import ControllerConfig, FlatGains, _tracking, tracking_inputs
+from .tracking import ControllerConfig, FlatGains, tracking_inputs, tracking_with_velocity
 from .trajectory import PolynomialTrajectory
 
 __all__ = [
@@ -326,7 +324,8 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
     if plant.kind == "kinematic":  # eq. (19): dx/dt, dy/dt are the law's F' = v (cos, sin)
 
         def f(j: int, x: np.ndarray) -> np.ndarray:
-            inputs, _, _, vel = _tracking(x, refs[j], rho0, rho1, config, model, None, sig(j))
+            inputs, _, _, vel = tracking_with_velocity(x, refs[j], rho0, rho1, config, model,
+                                                       None, sig(j))
             return np.concatenate([vel, inputs[..., ::-1]], axis=-1)
 
         return f
@@ -455,17 +454,18 @@ def simulate_tracking(
     if single:
         rho0, rho1 = rho0[0], rho1[0]
     x0 = _initial_state(trajs, initial, plant.n_states, t0, single)
-    if law is None and _use_fused(plant, config):
+    if fusable(plant=plant.kind, saturate_wheels=config.saturate_wheels,
+               default=default_law(law, None, rho0, rho1, config)):
         R = len(trajs)
-        table = _TableReferences(refs.reshape(len(refs), R, 2, -1)[..., :3],
+        table = TableReferences(refs.reshape(len(refs), R, 2, -1)[..., :3],
                                  np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2)),
                                  np.arange(R))
-        X, inputs, raw = _fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
+        X, inputs, raw = fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
                                     np.broadcast_to(rho1, (R, 2)), config, record_inputs=True,
                                     direction=sigma.reshape(len(th), -1))
         shape = (len(t),) + x0.shape[:-1]
         X = X.reshape(shape + (4,))
-        recorded = _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
+        recorded = recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
     else:
         if config.saturate_wheels:
             x0 = plant.speed_limit(x0)
@@ -671,6 +671,7 @@ def simulate_formation(
     config: ControllerConfig | None = None,
     law: TrackingLaw | None = None,
     follower_law=None,
+    fuse: bool = True,
 ) -> FormationResult:
     """Simulate a whole formation, optionally many trials at once.
 
@@ -696,6 +697,10 @@ def simulate_formation(
         it applies).
     follower_law : callable, optional
         The followers' formation law (:func:`formation_stage`); default: slot tracking.
+    fuse : bool
+        Use the fused kernel where it applies (:func:`flatlab.kernel.fusable`);
+        ``False`` runs the general path (the ``"continuous"`` backend of
+        :func:`flatlab.loop.run`), to compare the two.
 
     Returns
     -------
@@ -708,8 +713,6 @@ def simulate_formation(
     if dt is None:
         dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
-    # the formation's own flatness law: the fused kernel may run it
-    flat_law = law is None and follower_law is None
     if formation.bearing_frame == "follower" and formation.follower_frame_law == "complete":
         if law is not None or follower_law is not None:
             raise ValueError("bearing_frame = 'follower' with the complete law runs its own "
@@ -722,7 +725,10 @@ def simulate_formation(
     rho1 = formation.rho1
     stage = formation_stage(formation, plant, config, rho0, rho1, law, follower_law)
     planned_frame = formation.reference == "planned" and formation.bearing_frame == "leader"
-    fused = planned_frame and flat_law and _use_fused(plant, config)
+    fused = fuse and fusable(plant=plant.kind, reference=formation.reference,
+                    bearing_frame=formation.bearing_frame,
+                    saturate_wheels=config.saturate_wheels,
+                    default=default_law(law, follower_law, rho0, rho1, config))
     # The fused kernel builds its references itself: the jets are needed on the samples only.
     samples = t if fused else half_step_grid(t)
     jets = formation.planned_jets(samples, 3)
@@ -731,7 +737,7 @@ def simulate_formation(
     sigma = guard_direction(tr, half_step_grid(t))
     # theta'' of the plan: only measured references in the leader frame use it
     if formation.reference == "measured" and formation.bearing_frame == "leader":
-        theta_dd = _planned_heading_accel(jets, formation.v_floor, samples >= tr.tf)
+        theta_dd = planned_heading_accel(jets, formation.v_floor, samples >= tr.tf)
     else:
         theta_dd = np.zeros(jets.shape[:2])
     planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])
@@ -753,12 +759,12 @@ def simulate_formation(
         X = rk4(f, x0, t, plant.end_of_step(config.saturate_wheels))
         planned, theta_dd = planned[0::2], theta_dd[0::2]
     sigma = sigma[0::2]
-    recorded = _record_formation(formation, stage, planned, theta_dd, X, plant, recorded, sigma)
-    return _formation_result(formation, t, X, plant, recorded)
+    recorded = record_formation(formation, stage, planned, theta_dd, X, plant, recorded, sigma)
+    return formation_result(formation, t, X, plant, recorded)
 
 
-def _formation_result(formation, t, X, plant: Plant, recorded) -> FormationResult:
-    """The :class:`FormationResult` of states ``X`` and what :func:`_record_formation` returned."""
+def formation_result(formation, t, X, plant: Plant, recorded) -> FormationResult:
+    """The :class:`FormationResult` of states ``X`` and what :func:`record_formation` returned."""
     refs, inputs, guarded, clipped, derr, berr, wheels = recorded
     return FormationResult(
         t=t,
@@ -782,14 +788,14 @@ def _formation_result(formation, t, X, plant: Plant, recorded) -> FormationResul
 _BLOCK = 1 << 18
 
 
-def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recorded=None,
+def record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recorded=None,
                       direction=None):
     """References, inputs, guard flags, formation errors and wheel speeds, in time blocks.
 
     ``recorded``: ``(inputs, guarded, clipped)`` already known (fused kernel), with
     planned references: the law is not evaluated again.
     """
-    from .formation import _formation_errors
+    from .formation import errors_from_terms
 
     shape = X.shape[:-1]
     if recorded is None:
@@ -814,7 +820,7 @@ def _record_formation(formation, stage, planned, theta_dd, X, plant: Plant, reco
         if r is not given:  # references built from the state: one copy per trial
             refs = np.empty(shape + r.shape[-2:]) if refs is None else refs
             refs[b] = r
-        derr[b], berr[b] = _formation_errors(X[b], terms)
+        derr[b], berr[b] = errors_from_terms(X[b], terms)
         omega = inputs[b, ..., 1] if plant.kind == "kinematic" else X[b, ..., 4]
         wheels[b] = wheel_speeds(X[b, ..., 3], omega, plant.params)
     if refs is None:  # planned: shared by the trials
@@ -835,19 +841,19 @@ def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: Controlle
     th = half_step_grid(t)
     if formation.depth.max() <= 1:  # slots of the leader: affine in its heading's cos, sin
         P, CS = formation._slot_basis(th, 3)
-        refs = _SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(formation.distances),
+        refs = SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(formation.distances),
                                np.nan_to_num(formation.bearings), rho0, rho1, robot)
     else:
-        refs = _TableReferences(formation.planned_jets(th, 3)[..., :3], rho0, rho1, robot)
+        refs = TableReferences(formation.planned_jets(th, 3)[..., :3], rho0, rho1, robot)
     sig = None if direction is None else np.asarray(direction).reshape(len(th), -1)[:, :1]
-    X, inputs, raw = _fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config,
+    X, inputs, raw = fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config,
                                 record_inputs=True, direction=sig)
     shape = (len(t),) + x0.shape[:-1]
     X = X.reshape(shape + (4,))
-    return X, _recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
+    return X, recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
 
 
-def _planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.ndarray:
+def planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.ndarray:
     """theta'' of every robot's planned motion, shape (n, robots) (nan where unavailable)."""
     from .jets import heading_jet
 

@@ -409,10 +409,11 @@ def tracking_inputs(
     inputs, guarded, clipped
         As :func:`endogenous_inputs`.
     """
-    return _tracking(state, ref, rho0, rho1, config, params, extra, direction)[:3]
+    return tracking_with_velocity(state, ref, rho0, rho1, config, params, extra, direction)[:3]
 
 
-def _tracking(state, ref, rho0, rho1, config=None, params=None, extra=None, direction=None):
+def tracking_with_velocity(state, ref, rho0, rho1, config=None, params=None, extra=None,
+                           direction=None):
     """:func:`tracking_inputs`, plus the flat velocity ``F' = v (cos, sin)`` (..., 2).
 
     ``cos`` and ``sin`` of the heading are computed once, for the flat flag and
@@ -431,7 +432,7 @@ def _tracking(state, ref, rho0, rho1, config=None, params=None, extra=None, dire
 
 
 #: |delta| (m/s^2) below which the start-up guard treats delta as round-off and stays off.
-_DELTA_TOL = 1e-9
+DELTA_TOL = 1e-9
 
 
 def direction_guard(u_bar, perp, omega, v, direction, config: ControllerConfig):
@@ -492,7 +493,7 @@ def direction_guard(u_bar, perp, omega, v, direction, config: ControllerConfig):
     gap = np.where(near, vf - w, 1.0)
     lim = np.where(near, -kv * w * vf / gap, -np.inf)
     su = sigma * u_bar
-    binds = near & (su < lim) & (np.hypot(u_bar, perp) > _DELTA_TOL)
+    binds = near & (su < lim) & (np.hypot(u_bar, perp) > DELTA_TOL)
     if not np.any(binds):
         return u_bar, omega
     lim = np.where(binds, lim, 0.0)
@@ -672,7 +673,7 @@ def follower_frame_guard(
     d_perp = lw * (np.sin(a) * s + np.cos(a) * c)
     gap = np.where(near, vf - w, 1.0)
     lim = np.where(near, -kv * w * vf / gap, -np.inf)
-    binds = near & (sigma * u_bar < lim) & (np.hypot(d_par, d_perp) > _DELTA_TOL)
+    binds = near & (sigma * u_bar < lim) & (np.hypot(d_par, d_perp) > DELTA_TOL)
     if not np.any(binds):
         return u_bar, omega_dot, binds
     beta = np.where(binds, np.clip(1.0 - w / vf, 0.0, 1.0), 0.0)

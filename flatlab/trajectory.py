@@ -121,7 +121,7 @@ class PolynomialTrajectory:
         # The start conditions fix the low coefficients exactly (c_j = F^(j)(t0) / j!);
         # the end conditions then determine the upper ones.
         low = start / np.array([factorial(j) for j in range(k0)])
-        A = np.array([_derivative_row(T, j, n) for j in range(kf)])
+        A = np.array([derivative_row(T, j, n) for j in range(kf)])
         rhs = end - (A[:, :k0] @ low.T).T
         high = np.linalg.solve(A[:, k0:], rhs.T).T
         return cls(np.concatenate([low, high], axis=1), t0, tf)
@@ -327,7 +327,7 @@ def _displacement_scale(traj: PolynomialTrajectory) -> float:
         return float(np.max(np.abs(c) * powers))
 
 
-def _derivative_row(tau: float, j: int, n: int) -> np.ndarray:
+def derivative_row(tau: float, j: int, n: int) -> np.ndarray:
     """Row of the j-th derivative of ``[1, tau, ..., tau^(n-1)]``."""
     row = np.zeros(n)
     for p in range(j, n):
@@ -586,17 +586,3 @@ def fit_to_limits(
         itself stretched by 1 if already feasible).
     """
     return traj.stretched(feasibility(traj, params, **kwargs).stretch_needed)
-
-
-# Leader paths beyond the polynomial (waypoint routes, circles, figure-eights) live in
-# flatlab.paths; they are re-exported here, next to the polynomial plans they stand in for.
-from .paths import (  # noqa: E402
-    CurvePath,
-    FlatPath,
-    WaypointPath,
-    circle,
-    lemniscate,
-    waypoints,
-)
-
-__all__ += ["FlatPath", "CurvePath", "WaypointPath", "circle", "lemniscate", "waypoints"]

@@ -25,7 +25,7 @@ def _both(fn):
 
 def _slot_refs(fm, t, robot):
     P, CS = fm._slot_basis(half_step_grid(t), 3)
-    return kernel._SlotReferences(
+    return kernel.SlotReferences(
         P[..., :3],
         CS[..., :3],
         np.nan_to_num(fm.distances),
@@ -37,7 +37,7 @@ def _slot_refs(fm, t, robot):
 
 
 def _table_refs(fm, t, robot):
-    return kernel._TableReferences(
+    return kernel.TableReferences(
         fm.planned_jets(half_step_grid(t), 3)[..., :3], fm.rho0, fm.rho1, robot
     )
 
@@ -74,7 +74,7 @@ def test_backends_agree_with_guard_and_clip(refs, omega_max):
     cfg = ControllerConfig(v_floor=fm.v_floor, omega_max=omega_max)
     sigma = np.ones((2 * len(t) - 1, 1))
     got = {
-        b: kernel._fused_rk4(
+        b: kernel.fused_rk4(
             x0, t, ref, fm.rho0, fm.rho1, cfg, record_inputs=True, direction=sigma, backend=b
         )
         for b in kernel.BACKENDS
@@ -84,10 +84,10 @@ def test_backends_agree_with_guard_and_clip(refs, omega_max):
     np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-8)
     np.testing.assert_allclose(ra, rb, rtol=0, atol=1e-8)
     # the cases are real: the guard turned robots, the clip bound (unless omega_max = inf)
-    _, guarded, clipped = kernel._recorded_law(Xa, ua, ra, cfg)
+    _, guarded, clipped = kernel.recorded_law(Xa, ua, ra, cfg)
     assert guarded.any()
     assert clipped.any() == np.isfinite(omega_max)
-    np.testing.assert_array_equal(clipped, kernel._recorded_law(Xb, ub, rb, cfg)[2])
+    np.testing.assert_array_equal(clipped, kernel.recorded_law(Xb, ub, rb, cfg)[2])
     assert Xa[:, :, 3].min() > -1e-3  # both drive forwards (the guard acted)
     assert np.max(np.abs(ua[..., 1])) <= omega_max
 
@@ -105,8 +105,8 @@ def test_guard_off_and_reverse_legs_agree():
         (ControllerConfig(), per_agent),
         (ControllerConfig(), None),
     ):
-        a = kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, direction=sig, backend="numba")
-        b = kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, direction=sig, backend="numpy")
+        a = kernel.fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, direction=sig, backend="numba")
+        b = kernel.fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, direction=sig, backend="numpy")
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
 
 
@@ -150,8 +150,8 @@ def test_threads_do_not_change_the_numbers():
     t = time_grid(1.0, 0.01)
     ref = _slot_refs(fm, t, np.arange(fm.n_robots))
     cfg = ControllerConfig()
-    one = kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, workers=1, backend="numba")
-    two = kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, workers=2, backend="numba")
+    one = kernel.fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, workers=1, backend="numba")
+    two = kernel.fused_rk4(x0, t, ref, fm.rho0, fm.rho1, cfg, workers=2, backend="numba")
     np.testing.assert_array_equal(one, two)
 
 
@@ -163,7 +163,7 @@ def test_a_blow_up_names_the_step_in_both_backends():
     for backend in kernel.BACKENDS:
         with pytest.raises(FloatingPointError, match="non-finite at step"):
             with np.errstate(all="ignore"):
-                kernel._fused_rk4(x0, t, ref, fm.rho0, fm.rho1, ControllerConfig(), backend=backend)
+                kernel.fused_rk4(x0, t, ref, fm.rho0, fm.rho1, ControllerConfig(), backend=backend)
 
 
 def test_backend_choice_and_messages(monkeypatch):

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from flatlab import bench, kernel, paper
+from flatlab import bench, kernel, loop, paper
 from flatlab.cli import main
 from flatlab.formation import Follower, Formation
 from flatlab.limits import memory_estimate, output_every
@@ -69,7 +69,7 @@ def test_streamed_summaries_equal_the_full_run(case, every, monkeypatch):
         init = init.copy()
         init[:, 2] = np.linspace(-3, 3, 30)
     full = simulate_formation(fm, initial=init, duration=6.0)
-    res = kernel.simulate_formation_streamed(fm, initial=init, duration=6.0, every=every)
+    res = loop.simulate_formation_streamed(fm, initial=init, duration=6.0, every=every)
     _close(res.metrics, summarize(full))  # the compiled accumulator = flatlab.summary
     if case == "far-off":
         assert summarize(full)["max_bearing_error"].max() > 3.0
@@ -87,9 +87,9 @@ def test_the_numpy_fallback_gives_the_same_summaries(monkeypatch):
     pytest.importorskip("numba")
     fm, init = _chain(), None
     monkeypatch.setenv("FLATLAB_KERNEL", "numba")
-    a = kernel.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
+    a = loop.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
     monkeypatch.setenv("FLATLAB_KERNEL", "numpy")
-    b = kernel.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
+    b = loop.simulate_formation_streamed(fm, initial=init, duration=5.0, every=5)
     _close(a.metrics, b.metrics, atol=1e-9)
     np.testing.assert_allclose(a.state, b.state, rtol=0, atol=1e-10)
 
