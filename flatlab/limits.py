@@ -312,11 +312,12 @@ def memory_estimate(sc, *, out: bool = False) -> MemoryEstimate:
         if streams(sc):  # only the recorded samples are held (summaries are streamed)
             steps = np.floor((steps - 1.0) / output_every(sc)) + 2.0
     robots = 1 + len(sc.followers)
-    per = _PER_ROBOT_SAMPLE[sc.plant.model] + (_PER_ROBOT_SAMPLE_OUT if out else 0)
+    model = sc.plant.model if sc.plant.model in _PER_SAMPLE else "dynamic"  # a plug-in: sampled
+    per = _PER_ROBOT_SAMPLE[model] + (_PER_ROBOT_SAMPLE_OUT if out else 0)
     size_keys = "duration, dt" + (", settle" if sc.settle else "")
     parts = {
         "the recorded run": (
-            steps * (robots * per + _PER_SAMPLE[sc.plant.model]) + _FIXED,
+            steps * (robots * per + _PER_SAMPLE[model]) + _FIXED,
             size_keys,
             "a shorter duration"
             + (" or settle" if sc.settle else "")

@@ -541,7 +541,7 @@ class PlantSpec:
         the table is left out.
     """
 
-    model: Literal["kinematic", "dynamic", "mujoco"] = "kinematic"
+    model: str = "kinematic"
     actuation: Literal["computed_torque", "wheel_pi"] = "computed_torque"
     omega_bandwidth: float = 20.0
     wheel_pi: tuple[float, float] = (0.5, 5.0)
@@ -549,7 +549,15 @@ class PlantSpec:
     mujoco: Any = None
 
     def __post_init__(self) -> None:
-        _choice(self.model, "model", PLANT_MODELS)
+        if self.model not in PLANT_MODELS:  # a plug-in sampled plant, or a misspelt name
+            try:
+                from .engine import lookup
+
+                lookup("plant", self.model)
+            except ValueError as exc:
+                if not isinstance(self.model, str) or ":" not in self.model:
+                    _choice(self.model, "model", PLANT_MODELS)
+                _fail("model", str(exc))
         _choice(self.actuation, "actuation", ACTUATIONS)
         bw = _real(self.omega_bandwidth, "omega_bandwidth", lo=0.0, unit="rad/s")
         object.__setattr__(self, "omega_bandwidth", bw)
@@ -1147,7 +1155,8 @@ _CONTROLLER_KEYS: _Schema = {
        for name in ("kanayama", "linearized", "dfl_qp", "desai")},
 }
 _PLANT_KEYS: _Schema = {
-    "model": (False, f"one of {', '.join(map(repr, PLANT_MODELS))}"),
+    "model": (False, f"one of {', '.join(map(repr, PLANT_MODELS))}, a plug-in's entry point "
+              "(group flatlab.plants) or 'package.module:Class'"),
     "actuation": (False, f"one of {', '.join(map(repr, ACTUATIONS))}"),
     "omega_bandwidth": (False, "a number in (0, inf) rad/s"),
     "wheel_pi": (False, "[kp, ki], numbers in [0, inf)"),
@@ -1696,7 +1705,7 @@ def _check_shape_gains(top: Mapping[str, Any], formation: Mapping[str, Any], gai
     if dt is None:
         own = formation.get("bearing_frame") == "follower" and model == "kinematic"
         dt = _FOLLOWER_FRAME_DT if own else _DEFAULT_DT
-    if model not in PLANT_MODELS or not (_is_real(dt) and _is_real(delay)) or not (
+    if not isinstance(model, str) or not (_is_real(dt) and _is_real(delay)) or not (
             0 < dt < math.inf and 0 <= delay < math.inf):
         return
     nd = round(delay / dt) if delay else 0
