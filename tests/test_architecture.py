@@ -99,12 +99,12 @@ def test_make_law_names_the_choices():
 
 
 def test_flatness_law_as_a_part_equals_the_default_fused_run():
-    """Passing the default law explicitly selects the general path: same numbers."""
+    """The flatness law as a part, on the general path, gives the fused kernel's numbers."""
     fm = paper.formation()
     start = paper.table2_initial_poses()
     fused = simulate_formation(fm, initial=start, duration=16.0)
     cfg = ControllerConfig(v_floor=fm.v_floor)
-    general = simulate_formation(fm, initial=start, duration=16.0,
+    general = simulate_formation(fm, initial=start, duration=16.0, fuse=False,
                                  law=FlatnessLaw(fm.rho0, fm.rho1, cfg))
     assert np.max(np.abs(fused.state - general.state)) < 1e-11
     assert np.max(np.abs(fused.inputs - general.inputs)) < 1e-9
