@@ -50,6 +50,9 @@ python-control boundary (:class:`UnicycleFlatSystem`'s ``forward``, ``reverse``,
 
 from __future__ import annotations
 
+import sys
+import warnings
+
 import numpy as np
 from control import flatsys
 
@@ -61,7 +64,9 @@ __all__ = [
     "flat_to_state",
     "check_direction",
     "UnicycleFlatSystem",
+    "RestHeadingWarning",
     "FLAT_PARAMS",
+    "REST_HEADING_TOL",
 ]
 
 
@@ -134,33 +139,63 @@ def flat_to_state(
     direction = check_direction(direction)
     atol = check_nonnegative("rest_tol", rest_tol)
     rtol = check_nonnegative("rest_rtol", rest_rtol)
-    d1 = flag[..., :, 1]
-    speed = np.hypot(d1[..., 0], d1[..., 1])
-    tol = atol + rtol * np.maximum(1.0, np.hypot(flag[..., 0, 0], flag[..., 1, 0]))
+    if heading_at_rest is not None:
+        heading_at_rest = np.asarray(heading_at_rest, dtype=float)
+        if not np.all(np.isfinite(heading_at_rest)):
+            raise ValueError(f"heading_at_rest must be finite (rad), got {heading_at_rest!r}")
+    parts = _reverse_parts(np.moveaxis(flag[..., 0, :], -1, 0), np.moveaxis(flag[..., 1, :], -1, 0),
+                           direction, heading_at_rest, atol, rtol)
+    return np.stack(parts[:4], axis=-1), np.stack(parts[4:], axis=-1)
+
+
+def _reverse_parts(fx, fy, direction, hint, atol, rtol):
+    """The reverse map on components-first flags: ``fx[k]``, ``fy[k]`` the k-th derivatives.
+
+    ``fx``, ``fy`` have shape ``(K, ...)`` (or ``(K,)``); returns the six arrays
+    ``x, y, theta, v, u_bar, omega`` of shape ``(...)``. Arguments are already
+    validated. Where every sample moves (the common case, and every sample
+    python-control evaluates away from rest) the rest handling is skipped; its
+    results are the same as the general branch's, which is the same arithmetic.
+    """
+    px, py, dx, dy = fx[0], fy[0], fx[1], fy[1]
+    radius, speed = np.hypot(fx[:2], fy[:2])  # |F|, |F'|: one call for both
+    tol = atol + rtol * np.maximum(1.0, radius)
     moving = speed > tol
+    if bool(moving) if moving.ndim == 0 else moving.all():
+        # (-dy, -dx and -speed are direction * dy, ... exactly, without the products' cost)
+        theta = np.arctan2(dy, dx) if direction > 0 else np.arctan2(-dy, -dx)
+        v = speed if direction > 0 else -speed
+        c, s = np.cos(theta), np.sin(theta)
+        d2x, d2y = fx[2], fy[2]
+        return px, py, theta, v, d2x * c + d2y * s, (d2y * c - d2x * s) / v
     # Heading: from F' where moving; at rest from the first non-zero higher derivative,
     # remembering its order (its parity decides whether the flag is ambiguous).
-    hx, hy = d1[..., 0].copy(), d1[..., 1].copy()
+    hx, hy = dx, dy
     order = np.where(moving, 1, 0)
-    for k in range(2, flag.shape[-1]):
-        dk = flag[..., :, k]
-        use = (order == 0) & (np.hypot(dk[..., 0], dk[..., 1]) > tol)
-        hx = np.where(use, dk[..., 0], hx)
-        hy = np.where(use, dk[..., 1], hy)
+    for k in range(2, len(fx)):
+        use = (order == 0) & (np.hypot(fx[k], fy[k]) > tol)
+        hx = np.where(use, fx[k], hx)
+        hy = np.where(use, fy[k], hy)
         order = np.where(use, k, order)
     defined = order > 0
     theta = np.arctan2(direction * hy, direction * hx)
-    if heading_at_rest is None:
+    if hint is None:
         theta = np.where(defined, theta, 0.0)
     else:
-        hint = np.asarray(heading_at_rest, dtype=float)
-        if not np.all(np.isfinite(hint)):
-            raise ValueError(f"heading_at_rest must be finite (rad), got {heading_at_rest!r}")
         # Even order at rest: starting along F^(k) or stopping against it; take the nearer.
         flip = (order >= 2) & (order % 2 == 0) & (np.abs(_wrap(theta - hint)) > np.pi / 2)
         theta = np.where(flip, _wrap(theta + np.pi), theta)
         theta = np.where(defined, theta, hint)
-    return heading_state(flag, theta, np.where(moving, direction * speed, 0.0), moving)
+    v = np.where(moving, direction * speed, 0.0)
+    return (fx[0], fy[0], theta, v) + _heading_inputs(fx[2], fy[2], theta, v, moving)
+
+
+def _heading_inputs(d2x, d2y, theta, v, moving):
+    """``u_bar`` (``F''`` along the heading), ``omega`` (its normal part over ``v``; 0 at rest)."""
+    c, s = np.cos(theta), np.sin(theta)
+    u_bar = d2x * c + d2y * s
+    cross = d2y * c - d2x * s
+    return u_bar, np.where(moving, cross / np.where(moving, v, 1.0), 0.0)
 
 
 def heading_state(flag, theta, v, moving) -> tuple[np.ndarray, np.ndarray]:
@@ -187,11 +222,7 @@ def heading_state(flag, theta, v, moving) -> tuple[np.ndarray, np.ndarray]:
     state : ndarray, shape (..., 4)
     inputs : ndarray, shape (..., 2)
     """
-    d2 = flag[..., :, 2]
-    c, s = np.cos(theta), np.sin(theta)
-    u_bar = d2[..., 0] * c + d2[..., 1] * s
-    cross = d2[..., 1] * c - d2[..., 0] * s
-    omega = np.where(moving, cross / np.where(moving, v, 1.0), 0.0)
+    u_bar, omega = _heading_inputs(flag[..., 0, 2], flag[..., 1, 2], theta, v, moving)
     state = np.stack([flag[..., 0, 0], flag[..., 1, 0], theta, v], axis=-1)
     return state, np.stack([u_bar, omega], axis=-1)
 
@@ -222,6 +253,24 @@ def check_direction(direction) -> int:
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
+
+class RestHeadingWarning(UserWarning):
+    """A rest-to-rest request whose headings the planned motion cannot meet.
+
+    Issued by :meth:`UnicycleFlatSystem.check_rest_to_rest` (and so by
+    ``control.flatsys.point_to_point`` on a :class:`UnicycleFlatSystem`).
+
+    Parameters
+    ----------
+    *args, **kwargs
+        The message, as for any ``Warning``.
+    """
+
+
+#: Largest heading difference (rad) between a rest state and the straight line it is left
+#: along that does not warn: replayed from the requested heading, a move of length L then
+#: misses its goal by about L * 1e-6, a millionth of the move.
+REST_HEADING_TOL = 1e-6
 
 #: Keys of :attr:`UnicycleFlatSystem.params` (python-control's ``params`` dict).
 FLAT_PARAMS = ("heading_at_rest",)
@@ -300,7 +349,6 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
             self.forward,
             self.reverse,
             updfcn=lambda t, x, u, params: extended_rhs(x, u),
-            outfcn=lambda t, x, u, params: np.asarray(x, dtype=float),
             inputs=["u_bar", "omega"],
             outputs=["x", "y", "theta", "v"],
             states=["x", "y", "theta", "v"],
@@ -308,14 +356,31 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
             name=name,
             **kwargs,
         )
+        # The outputs are the state. python-control's FlatSystem would install its
+        # flat-output function (x, y only); an nlsys whose ``outfcn`` is None outputs
+        # its state, which is what create_statefbk_iosystem checks for.
+        self.outfcn = None
+        self._rest_boundary = None  # see _check_rest_boundary
 
     def _hint(self, params):
-        p = dict(self.params)
-        p.update(_check_flat_params(params, "params"))
-        return p.get("heading_at_rest")
+        """``heading_at_rest`` of ``params`` (validated) if given there, else the system's."""
+        if params is not None:
+            if not isinstance(params, dict):
+                raise ValueError(f"params must be a dict, got {type(params).__name__}")
+            if "heading_at_rest" in params:
+                h = params["heading_at_rest"]
+                return None if h is None else check_finite("params['heading_at_rest']", h)
+        return self.params.get("heading_at_rest")
 
     def forward(self, x, u, params=None):
         """Flat flag of a state and input (python-control's ``forward``).
+
+        Mapping a state at rest with ``u_bar = 0`` drops its heading (it does not
+        enter the flag). When two such states are mapped one after the other by
+        the same caller with the same ``params`` (as ``point_to_point`` maps its
+        boundary states), and a straight line between them cannot meet their
+        headings, a :class:`RestHeadingWarning` says so (see
+        :meth:`check_rest_to_rest`).
 
         Parameters
         ----------
@@ -324,14 +389,14 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
         u : array_like, shape (2,) or (2, n)
             ``[u_bar, omega]``.
         params : dict, optional
-            Unused by the forward map (accepted for python-control).
+            ``heading_at_rest`` is validated; the map itself has no parameters.
 
         Returns
         -------
         zflag : list of 2 ndarrays, each shape (3,) or (3, n)
             ``zflag[i][k]``: k-th derivative of flat output i (x, then y).
         """
-        _check_flat_params(params, "params")
+        self._hint(params)
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
         if x.shape[:1] != (4,) or u.shape[:1] != (2,) or x.shape[1:] != u.shape[1:]:
@@ -339,8 +404,18 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
                 "x must have shape (4,) or (4, n) and u (2,) or (2, n), "
                 f"got {x.shape} and {u.shape}"
             )
-        flag = state_to_flat(np.moveaxis(x, 0, -1), np.moveaxis(u, 0, -1))
-        return [np.moveaxis(flag[..., 0, :], -1, 0), np.moveaxis(flag[..., 1, :], -1, 0)]
+        px, py, theta, v = x
+        u_bar, omega = u
+        c, s = np.cos(theta), np.sin(theta)
+        vw = v * omega
+        zflag = [np.array([px, v * c, u_bar * c - vw * s]),
+                 np.array([py, v * s, u_bar * s + vw * c])]
+        # (|x| + |y| bounds the rest test's max(1, |F|) - 1: a cheap filter before the test)
+        if x.ndim == 1 and abs(v) <= self.rest_tol + self.rest_rtol * (1.0 + abs(px) + abs(py)):
+            self._check_rest_boundary(x, zflag, params)
+        else:
+            self._rest_boundary = None
+        return zflag
 
     def reverse(self, zflag, params=None):
         """State and input of a flat flag (python-control's ``reverse``).
@@ -362,20 +437,101 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
         """
         if len(zflag) != 2:
             raise ValueError(f"zflag must hold 2 flat outputs (x, y), got {len(zflag)}")
-        zx, zy = (np.asarray(z, dtype=float) for z in zflag)
+        zx = np.asarray(zflag[0], dtype=float)
+        zy = np.asarray(zflag[1], dtype=float)
         if zx.shape != zy.shape:
             raise ValueError(
                 f"zflag[0] and zflag[1] must have the same shape, got {zx.shape} and {zy.shape}"
             )
-        flag = np.stack([np.moveaxis(zx, 0, -1), np.moveaxis(zy, 0, -1)], axis=-2)
-        state, inputs = flat_to_state(
-            flag,
-            direction=self.direction,
-            heading_at_rest=self._hint(params),
-            rest_tol=self.rest_tol,
-            rest_rtol=self.rest_rtol,
+        if zx.ndim not in (1, 2) or zx.shape[0] < 3:
+            raise ValueError(
+                f"zflag[i] must have shape (K,) or (K, n) with K >= 3, got {zx.shape}"
+            )
+        x, y, theta, v, u_bar, omega = _reverse_parts(
+            zx, zy, self.direction, self._hint(params), self.rest_tol, self.rest_rtol
         )
-        return np.moveaxis(state, -1, 0), np.moveaxis(inputs, -1, 0)
+        return np.array([x, y, theta, v]), np.array([u_bar, omega])
+
+    def check_rest_to_rest(self, x0, xf, params=None, *, stacklevel: int = 2) -> bool:
+        """Warn if a rest-to-rest plan between ``x0`` and ``xf`` cannot keep their headings.
+
+        Between two states at rest with zero inputs (``v = 0``, ``u_bar = 0``)
+        the flat flag fixes the positions only: the headings do not enter it.
+        Such a plan (``point_to_point`` with zero end inputs, the quintic of
+        :func:`flatlab.trajectory.rest_to_rest`) runs along the straight line,
+        so it meets the headings only if they are the line's (turned by pi when
+        ``direction = -1``); otherwise the trajectory reads ``heading_at_rest``
+        (or 0) at the ends, the line's heading between them, and a robot
+        started with the requested heading does not reach the goal.
+
+        Parameters
+        ----------
+        x0, xf : array_like, shape (4,)
+            Start and goal ``[x, y, theta, v]``.
+        params : dict, optional
+            As for :meth:`reverse` (its ``heading_at_rest`` is named in the message).
+        stacklevel : int
+            Passed to ``warnings.warn``.
+
+        Returns
+        -------
+        bool
+            True if a :class:`RestHeadingWarning` was issued: a heading differs
+            from the line's by more than :data:`REST_HEADING_TOL`. Two states at
+            one point with different headings also warn (the plan cannot turn
+            at rest).
+        """
+        p0 = np.asarray(x0, dtype=float)[:3]
+        pf = np.asarray(xf, dtype=float)[:3]
+        d = pf[:2] - p0[:2]
+        length = float(np.hypot(d[0], d[1]))
+        if length > self._rest_tolerance(pf):
+            line = float(np.arctan2(self.direction * d[1], self.direction * d[0]))
+            miss = [abs(float(_wrap(h - line))) for h in (p0[2], pf[2])]
+            where = f"the straight line's heading {line:.6g} rad"
+        else:
+            line = float(p0[2])
+            miss = [0.0, abs(float(_wrap(pf[2] - p0[2])))]
+            where = "a plan that does not move (it cannot turn at rest)"
+        if max(miss) <= REST_HEADING_TOL:
+            return False
+        hint = self._hint(params)
+        ends = "0" if hint is None else f"heading_at_rest = {hint:.6g}"
+        warnings.warn(
+            f"rest-to-rest plan from {p0[:2].tolist()} heading {p0[2]:.6g} rad to "
+            f"{pf[:2].tolist()} heading {pf[2]:.6g} rad: at rest with zero inputs the heading "
+            f"is not in the flat flag, and the plan follows {where}, so the requested headings "
+            f"are not met (the trajectory reads {ends} at the ends). Request the line's heading "
+            f"(and pass params={{'heading_at_rest': {line:.6g}}} so that the rest samples read "
+            "it), or plan the turn with the degree-7 flatlab.trajectory.rest_to_rest(start, goal, "
+            "duration, heading0=..., headingf=...).",
+            RestHeadingWarning,
+            stacklevel=stacklevel + 1,
+        )
+        return True
+
+    def _rest_tolerance(self, x):
+        return self.rest_tol + self.rest_rtol * max(1.0, float(np.hypot(x[0], x[1])))
+
+    def _check_rest_boundary(self, x, zflag, params) -> None:
+        """Pair consecutive rest boundaries mapped by one caller, and check the pair."""
+        tol = self._rest_tolerance(x)
+        if not (abs(x[3]) <= tol and np.hypot(zflag[0][2], zflag[1][2]) <= tol):
+            # moving, or F'' carries the heading
+            self._rest_boundary = None
+            return
+        # point_to_point maps x0, then xf, from two places in one frame with one params
+        # dict: the same frame object, a later instruction, the same params.
+        caller = sys._getframe(2)
+        mark = (id(caller), caller.f_code, caller.f_lasti, id(params))
+        prev = self._rest_boundary
+        self._rest_boundary = (mark, x.copy())
+        if prev is None or params is None:
+            return
+        (fid, code, lasti, pid), x0 = prev
+        if (fid, code, pid) == mark[:2] + mark[3:] and lasti < mark[2]:
+            self._rest_boundary = None
+            self.check_rest_to_rest(x0, x, params, stacklevel=4)
 
 
 def _check_flat_params(params, where: str) -> dict:

@@ -337,3 +337,129 @@ def test_point_to_point_reverse_direction():
     np.testing.assert_allclose(u[0], w[:, 0], atol=1e-9)
     # omega = cross / v amplifies the least-squares round-off of point_to_point near rest
     np.testing.assert_allclose(u[1], w[:, 1], atol=1e-7)
+
+
+# --- the fast maps against the reference implementation ------------------------------------------
+
+
+def _reference_flat_to_state(flag, direction=1, heading_at_rest=None, rest_tol=1e-12,
+                             rest_rtol=1e-10):
+    """The reverse map as flatlab computed it before the fast path (the oracle).
+
+    Written out in full on the (..., 2, K) layout, one ``np.where`` per case, so
+    that the components-first implementation is checked against an independent text.
+    """
+    flag = np.asarray(flag, dtype=float)
+    d1 = flag[..., :, 1]
+    speed = np.hypot(d1[..., 0], d1[..., 1])
+    tol = rest_tol + rest_rtol * np.maximum(1.0, np.hypot(flag[..., 0, 0], flag[..., 1, 0]))
+    moving = speed > tol
+    hx, hy = d1[..., 0].copy(), d1[..., 1].copy()
+    order = np.where(moving, 1, 0)
+    for k in range(2, flag.shape[-1]):
+        dk = flag[..., :, k]
+        use = (order == 0) & (np.hypot(dk[..., 0], dk[..., 1]) > tol)
+        hx = np.where(use, dk[..., 0], hx)
+        hy = np.where(use, dk[..., 1], hy)
+        order = np.where(use, k, order)
+    defined = order > 0
+    theta = np.arctan2(direction * hy, direction * hx)
+    if heading_at_rest is None:
+        theta = np.where(defined, theta, 0.0)
+    else:
+        hint = np.asarray(heading_at_rest, dtype=float)
+        flip = (order >= 2) & (order % 2 == 0) & (np.abs(wrap(theta - hint)) > np.pi / 2)
+        theta = np.where(flip, wrap(theta + np.pi), theta)
+        theta = np.where(defined, theta, hint)
+    v = np.where(moving, direction * speed, 0.0)
+    d2 = flag[..., :, 2]
+    c, s = np.cos(theta), np.sin(theta)
+    u_bar = d2[..., 0] * c + d2[..., 1] * s
+    cross = d2[..., 1] * c - d2[..., 0] * s
+    omega = np.where(moving, cross / np.where(moving, v, 1.0), 0.0)
+    return (np.stack([flag[..., 0, 0], flag[..., 1, 0], theta, v], axis=-1),
+            np.stack([u_bar, omega], axis=-1))
+
+
+def _random_flags(rng, n, K):
+    """Flags of every kind: moving, slow, at rest with F'' or only F''' / F'''' set, all zero."""
+    flag = rng.normal(scale=2.0, size=(n, 2, K))
+    kind = rng.integers(0, 6, n)
+    flag[kind == 1, :, 1] *= 1e-6  # slow but moving
+    flag[kind >= 2, :, 1] = 0.0  # exactly at rest
+    flag[kind >= 3, :, 2] = 0.0  # ... and no acceleration
+    if K > 3:
+        flag[kind >= 4, :, 3] = 0.0
+    flag[kind == 5] = np.where(np.arange(K) == 0, flag[kind == 5], 0.0)  # nothing moves
+    return flag
+
+
+# Same operands, same operations in the same order: equal up to one rounding of a libm
+# function (numpy may evaluate sin/cos in a SIMD loop on some CPUs and layouts).
+ULPS = 4 * np.finfo(float).eps
+
+
+def _assert_same(new, ref):
+    (s1, u1), (s2, u2) = new, ref
+    np.testing.assert_array_equal(s1[..., :2], s2[..., :2])
+    np.testing.assert_allclose(s1[..., 2], s2[..., 2], rtol=0, atol=ULPS * np.pi)
+    np.testing.assert_allclose(s1[..., 3], s2[..., 3], rtol=ULPS, atol=0)
+    # at rest the discrete outcomes are exact: v = 0, omega = 0
+    rest = s2[..., 3] == 0
+    assert np.array_equal(s1[..., 3] == 0, rest)
+    assert np.all(u1[..., 1][rest] == 0)
+    np.testing.assert_allclose(u1, u2, rtol=1e3 * ULPS, atol=1e3 * ULPS)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), K=st.integers(3, 5), direction=st.sampled_from([1, -1]),
+       hint=st.one_of(st.none(), st.floats(-4.0, 4.0)))
+def test_fast_reverse_equals_the_reference(seed, K, direction, hint):
+    """flat_to_state and UnicycleFlatSystem.reverse, batch and one sample, against the oracle."""
+    rng = np.random.default_rng(seed)
+    flag = _random_flags(rng, 64, K)
+    ref = _reference_flat_to_state(flag, direction, hint)
+    _assert_same(flat_to_state(flag, direction=direction, heading_at_rest=hint), ref)
+    sys = UnicycleFlatSystem(direction, heading_at_rest=hint)
+    x, u = sys.reverse([flag[:, 0, :].T, flag[:, 1, :].T])
+    _assert_same((x.T, u.T), ref)
+    for i in (0, 1, 2, 3, 4, 5, 17, 63):
+        xi, ui = sys.reverse(flag[i])  # one sample, as python-control calls it
+        _assert_same((xi, ui), (ref[0][i], ref[1][i]))
+        np.testing.assert_array_equal(xi, x[:, i])
+        np.testing.assert_array_equal(ui, u[:, i])
+
+
+def test_fast_reverse_keeps_the_rest_cases():
+    """v = 0 exactly: the hint, the start-of-motion limit, the braking flip, omega = 0."""
+    sys = UnicycleFlatSystem()
+    stop = [np.array([1.0, 0.0, -0.3]), np.array([2.0, 0.0, 0.0])]  # F'' against +x
+    assert sys.reverse(stop)[0][2] == np.pi  # read as starting along -x
+    x, u = sys.reverse(stop, {"heading_at_rest": 0.1})  # braking while facing +x
+    assert x[2] == 0.0 and x[3] == 0.0 and u[1] == 0.0 and u[0] == pytest.approx(-0.3)
+    still = [np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])]
+    assert sys.reverse(still)[0][2] == 0.0
+    assert sys.reverse(still, {"heading_at_rest": -2.0})[0][2] == -2.0
+    jerk = [np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.0, 1.0])]
+    assert sys.reverse(jerk)[0][2] == pytest.approx(np.pi / 4)
+    assert UnicycleFlatSystem(-1).reverse(jerk)[0][2] == pytest.approx(-3 * np.pi / 4)
+    with pytest.raises(ValueError, match="K >= 3"):
+        sys.reverse([np.zeros(2), np.zeros(2)])
+    with pytest.raises(ValueError, match="params must be a dict"):
+        sys.reverse(still, [0.1])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_fast_forward_equals_state_to_flat(seed):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(4, 50))
+    x[3, :10] = 0.0  # at rest
+    u = rng.normal(size=(2, 50))
+    ref = state_to_flat(x.T, u.T)  # (50, 2, 3)
+    sys = UnicycleFlatSystem()
+    z = np.stack(sys.forward(x, u))  # (2, 3, 50)
+    np.testing.assert_array_equal(z[:, 0], ref[:, :, 0].T)
+    np.testing.assert_allclose(z.transpose(2, 0, 1), ref, rtol=ULPS, atol=ULPS)
+    for i in (0, 11, 49):
+        np.testing.assert_array_equal(np.stack(sys.forward(x[:, i], u[:, i])), z[..., i])

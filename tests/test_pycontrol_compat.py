@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import control as ct
 import control.flatsys as fs
@@ -10,7 +11,7 @@ import control.optimal as opt
 import numpy as np
 import pytest
 
-from flatlab.flatness import UnicycleFlatSystem, state_to_flat
+from flatlab.flatness import RestHeadingWarning, UnicycleFlatSystem, state_to_flat
 from flatlab.models import (
     dynamic_nlsys,
     dynamic_rhs,
@@ -317,3 +318,121 @@ def test_state_to_flat_is_the_forward_map_transposed():
     u = np.array([[0.3, -0.2], [0.0, 0.4]])
     z = UnicycleFlatSystem().forward(x.T, u.T)
     np.testing.assert_allclose(np.stack(z).transpose(2, 0, 1), state_to_flat(x, u))
+
+
+# --- rest-to-rest headings the plan cannot meet --------------------------------------------------
+
+
+def test_table1_as_written_warns_and_the_warning_is_true():
+    """Headings 0 at both ends of a line along 0.3218 rad: warned, and the replay misses."""
+    sys = UnicycleFlatSystem()
+    with pytest.warns(RestHeadingWarning, match="heading_at_rest") as record:
+        traj = fs.point_to_point(sys, 15, [0, 0, 0, 0], [0, 0], [1.5, 0.5, 0, 0], [0, 0])
+    assert len(record) == 1
+    message = str(record[0].message)
+    assert "rest_to_rest" in message and "heading0" in message and "0.321751" in message
+    assert record[0].filename == __file__  # points at the user's call
+    t = np.linspace(0.0, 15.0, 1501)
+    x, u = traj.eval(t)
+    assert x[2, 0] == 0.0 and x[2, -1] == 0.0 and x[2, 750] == pytest.approx(H)
+    replay = ct.input_output_response(sys, t, u, x[:, 0], solve_ivp_kwargs={"rtol": 1e-9})
+    miss = np.hypot(*(replay.states[:2, -1] - [1.5, 0.5]))
+    assert miss > 0.4  # the straight drive along 0 rad ends about 0.5 m from the goal
+
+
+@pytest.mark.parametrize("hint", [None, H])
+@pytest.mark.parametrize("basis", [fs.PolyFamily(6), fs.BSplineFamily([0, 7.5, 15], 6)], ids=str)
+def test_consistent_rest_to_rest_does_not_warn(hint, basis):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RestHeadingWarning)
+        paper_line(UnicycleFlatSystem(heading_at_rest=hint), basis)
+        # reverse motion: the robot faces away from the goal, along the line turned by pi
+        fs.point_to_point(UnicycleFlatSystem(-1), 15.0, [1.5, 0.5, H, 0], [0, 0], [0, 0, H, 0],
+                          [0, 0], basis=basis)
+        # a start with u_bar != 0 carries its heading in F'': no rest-to-rest pair
+        fs.point_to_point(UnicycleFlatSystem(heading_at_rest=np.pi / 4), 10.0, [0, 0, 0.0, 0],
+                          [0.05, 0], [1.0, 1.0, np.pi / 2, 0], [-0.05, 0], basis=fs.PolyFamily(8))
+
+
+def test_rest_heading_check_cases():
+    sys = UnicycleFlatSystem()
+    assert not sys.check_rest_to_rest([0, 0, H, 0], [1.5, 0.5, H + 1e-7, 0])  # within the tol
+    with pytest.warns(RestHeadingWarning):
+        assert sys.check_rest_to_rest([0, 0, H, 0], [1.5, 0.5, H + 1e-3, 0])  # the goal's only
+    with pytest.warns(RestHeadingWarning, match="does not move"):
+        assert sys.check_rest_to_rest([1, 1, 0, 0], [1, 1, 0.5, 0])  # turning on the spot
+    with pytest.warns(RestHeadingWarning):  # driving backwards along the line's own heading
+        assert UnicycleFlatSystem(-1).check_rest_to_rest([0, 0, H, 0], [1.5, 0.5, H, 0])
+    with pytest.warns(RestHeadingWarning, match="heading_at_rest = 0.2"):
+        sys.check_rest_to_rest([0, 0, 0, 0], [1, 1, 0, 0], {"heading_at_rest": 0.2})
+
+
+def test_rest_states_mapped_apart_are_not_paired():
+    """Only two rest states mapped one after the other by one caller are a request."""
+    sys = UnicycleFlatSystem()
+    params = sys.params
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RestHeadingWarning)
+        for x in ([0, 0, 0, 0], [1.5, 0.5, 0, 0]):  # one call site, twice
+            sys.forward(x, [0, 0], params)
+
+        def one(x):
+            return sys.forward(x, [0, 0], params)
+
+        one([0, 0, 0, 0])
+        one([1.5, 0.5, 0, 0])  # two frames
+        sys.forward([0, 0, 0, 0], [0, 0], params)
+        sys.forward([1, 0, 0, 0.5], [0, 0], params)  # moving: breaks the pair
+        sys.forward([1.5, 0.5, 0, 0], [0, 0], params)
+        sys.forward([0, 0, 0, 0], [0, 0])
+        sys.forward([1.5, 0.5, 0, 0], [0, 0])  # no params: not python-control's call
+    with pytest.warns(RestHeadingWarning):
+        sys.forward([0, 0, 0, 0], [0, 0], params)
+        sys.forward([1.5, 0.5, 0, 0], [0, 0], params)
+
+
+# --- python-control's state-feedback and equilibrium helpers -------------------------------------
+
+
+def test_create_statefbk_iosystem_without_warning():
+    sys = UnicycleFlatSystem()
+    assert sys.outfcn is None  # python-control's mark of "the output is the state"
+    x, u = np.array([0.1, 0.2, 0.3, 0.4]), np.array([0.5, 0.6])
+    np.testing.assert_array_equal(sys.output(0.0, x, u), x)
+    lin = ct.linearize(sys, [0, 0, 0.3, 0.5], [0, 0])
+    K, _, _ = ct.lqr(lin, np.eye(4), np.eye(2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ctrl, loop = ct.create_statefbk_iosystem(sys, K)
+    # regulating to a moving operating point from a small offset: the closed loop converges
+    T = np.linspace(0.0, 10.0, 101)
+    xd = np.vstack([0.5 * np.cos(0.3) * T, 0.5 * np.sin(0.3) * T, np.full_like(T, 0.3),
+                    np.full_like(T, 0.5)])
+    resp = ct.input_output_response(loop, T, np.vstack([xd, np.zeros((2, T.size))]),
+                                    [0.05, -0.05, 0.35, 0.5])
+    # LQR poles -0.71 ... -0.87: a 7 cm start error decays by about exp(-7) in 10 s
+    assert np.abs(resp.states[:, -1] - xd[:, -1]).max() < 0.01
+
+
+def test_find_eqpt_with_the_state_as_outputs():
+    """Equilibria: v = u_bar = omega = 0 at any pose. Fixing all four outputs asks 8 equations."""
+    sys = UnicycleFlatSystem()
+    pose = [1.0, 2.0, 0.3, 0.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        x, u = ct.find_eqpt(sys, [0.5, 1.0, 0.3, 0.2], [0.1, 0.1], y0=pose, iy=[0, 1])
+    np.testing.assert_allclose(x[:2], pose[:2], atol=1e-9)
+    np.testing.assert_allclose([x[3], *u], 0.0, atol=1e-9)
+    # iy=[0, 1, 2, 3] with every derivative zero: 8 equations in 6 unknowns. python-control
+    # warns about the count and scipy's default method cannot take a non-square system ...
+    plain = ct.nlsys(lambda t, x, u, p: extended_rhs(x, u), None, inputs=2, states=4, outputs=4)
+    for system in (sys, plain):  # ... for python-control's own systems just the same
+        with pytest.warns(UserWarning, match="number of constraints"):
+            with pytest.raises(TypeError, match="mismatch between the input and output shape"):
+                ct.find_eqpt(system, [0.5, 1, 0.3, 0.2], [0.1, 0.1], y0=pose, iy=[0, 1, 2, 3])
+    # the least-squares method takes it
+    with pytest.warns(UserWarning, match="number of constraints"):
+        x, u = ct.find_eqpt(sys, [0.5, 1, 0.3, 0.2], [0.1, 0.1], y0=pose, iy=[0, 1, 2, 3],
+                            root_method="lm")
+    np.testing.assert_allclose(x, pose, atol=1e-9)
+    np.testing.assert_allclose(u, 0.0, atol=1e-9)
