@@ -434,6 +434,9 @@ def simulate_tracking(
     -------
     TrackingResult
     """
+    from .ctsys import as_flat_path  # python-control trajectories: flatlab.ctsys.as_flat_path
+
+    trajectory = as_flat_path(trajectory, duration=duration)
     if direction not in (1, -1):
         raise ValueError(f"direction must be 1 (forward) or -1 (reverse), got {direction!r}")
     plant = Plant(plant) if isinstance(plant, str) else plant
