@@ -522,7 +522,11 @@ class UnicycleFlatSystem(flatsys.FlatSystem):
             return
         # point_to_point maps x0, then xf, from two places in one frame with one params
         # dict: the same frame object, a later instruction, the same params.
-        caller = sys._getframe(2)
+        try:
+            caller = sys._getframe(2)
+        except ValueError:  # called from the outermost frame: no caller to pair with
+            self._rest_boundary = None
+            return
         mark = (id(caller), caller.f_code, caller.f_lasti, id(params))
         prev = self._rest_boundary
         self._rest_boundary = (mark, x.copy())
