@@ -345,6 +345,11 @@ class RobustResult(FormationResult):
     friction : ndarray or None
         Wheel friction torques ``(n, trials, robots, 2)`` (N m) acting from sample
         ``k`` to ``k + 1``; ``None`` unless recorded.
+    summary, dt
+        As :class:`~flatlab.simulate.FormationResult` (set when thinned).
+    extras : dict
+        What the plant reports besides states, one entry per trial for each key
+        (MuJoCo's ``"collisions"``); :meth:`trial` picks one.
     """
 
     trials: np.ndarray

@@ -433,7 +433,7 @@ def simulate_tracking(
     -------
     TrackingResult
     """
-    from .ctsys import as_flat_path  # python-control trajectories: flatlab.ctsys.as_flat_path
+    from .pcpath import as_flat_path  # python-control trajectories (flatlab.ctsys.as_flat_path)
 
     trajectory = as_flat_path(trajectory, duration=duration)
     if direction not in (1, -1):
