@@ -1,4 +1,4 @@
-"""The ``flatlab`` command: ``simulate``, ``paper``, ``report``, ``bench``.
+"""The ``flatlab`` command: ``simulate``, ``paper``, ``report``, ``bench``, ``margins``.
 
 Errors in the input (a bad scenario file, a bad value, a run that would not fit
 the memory limit or that diverged) end with exit status 2 and one message on
@@ -45,6 +45,11 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="time planning and simulation against python-control/scipy")
     b.add_argument("--json", action="store_true", help="print the results as one JSON document")
     b.add_argument("--quick", action="store_true", help="fewer robots and repeats (< 2 min)")
+    m = sub.add_parser("margins", help="gain, phase, delay and disk margins of a scenario's loops")
+    m.add_argument("scenario", help="scenario file, see docs/scenario.md")
+    m.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    m.add_argument("--no-simulate", action="store_true",
+                   help="skip the simulated delay limit (margins only, instant)")
     return p
 
 
@@ -296,6 +301,30 @@ def _bench(args) -> int:
     return 0
 
 
+def _margins(args) -> int:
+    from .limits import check_resources
+    from .margins import format_margins, scenario_margins
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        sc = load_scenario(args.scenario)
+        check_resources(sc)
+    except ScenarioError as exc:
+        return _fail(str(exc))
+    try:
+        with np.errstate(all="ignore"):
+            doc = scenario_margins(sc, simulate=not args.no_simulate)
+    except ScenarioError as exc:
+        return _fail(str(exc))
+    except (ValueError, FloatingPointError) as exc:
+        return _fail(f"{args.scenario}: {exc}")
+    if args.json:
+        _print_json(doc)
+    else:
+        print(format_margins(doc))
+    return 0
+
+
 class Terminated(BaseException):
     """Raised in the main process on SIGTERM (a BaseException, like KeyboardInterrupt)."""
 
@@ -352,7 +381,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv : sequence of str, optional
         Arguments without the program name (``["simulate", "examples/paper.toml"]``);
         default ``sys.argv[1:]``. The commands are ``simulate``, ``paper``,
-        ``report`` and ``bench`` (``flatlab COMMAND --help``).
+        ``report``, ``bench`` and ``margins`` (``flatlab COMMAND --help``).
 
     Returns
     -------
@@ -360,7 +389,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         The exit status above.
     """
     args = _parser().parse_args(argv)
-    handlers = {"simulate": _simulate, "paper": _paper, "report": _report, "bench": _bench}
+    handlers = {"simulate": _simulate, "paper": _paper, "report": _report, "bench": _bench,
+                "margins": _margins}
     with _signals():
         try:
             return handlers[args.command](args)
