@@ -48,7 +48,6 @@ of the simulator). It is what limits the delay the simulated robot takes
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -317,6 +316,50 @@ def _disk(S: np.ndarray) -> tuple[float, float, float]:
     return alpha, dgm, dpm
 
 
+def _crossings(L: ct.TransferFunction):
+    """Gain crossovers with their phase margins, phase crossovers with their gain margins.
+
+    Sign changes of ``log |L|`` and of ``Im L`` (where ``Re L < 0``) on a dense grid
+    (log-spaced, plus linear up to the Nyquist frequency of a sampled loop, fine
+    enough for the phase of a long delay line), refined by Brent's method on the
+    polynomial response. A sampled loop's Nyquist frequency, where the locus ends on
+    the real axis, counts as a phase crossover when ``L`` is negative there.
+    """
+    from scipy.optimize import brentq
+
+    w = _frequency_grid(L, 8000)
+    if L.dt:
+        order = len(L.den[0][0])
+        w = np.union1d(w, np.linspace(w[0], math.pi / L.dt, 40 * order + 2000))
+
+    def resp(x):
+        return complex(_response(L, np.array([x]))[0])
+
+    Lw = _response(L, w)
+    with np.errstate(all="ignore"):
+        logmag = np.log(np.abs(Lw))
+    wgc, pm = [], []
+    for k in np.flatnonzero(np.sign(logmag[:-1]) * np.sign(logmag[1:]) < 0):
+        x = brentq(lambda v: math.log(abs(resp(v))), w[k], w[k + 1], xtol=1e-14, rtol=1e-13)
+        wgc.append(x)
+        pm.append((math.degrees(np.angle(resp(x))) + 360.0) % 360.0 - 180.0)
+    wpc, gm = [], []
+    im = Lw.imag
+    for k in np.flatnonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0):
+        x = brentq(lambda v: resp(v).imag, w[k], w[k + 1], xtol=1e-14, rtol=1e-13)
+        val = resp(x)
+        if val.real < 0:
+            wpc.append(x)
+            gm.append(1.0 / abs(val))
+    if L.dt:  # the Nyquist frequency: L is real there
+        wn = math.pi / L.dt
+        ln = resp(wn)
+        if ln.real < 0 and not any(abs(x - wn) < 1e-9 * wn for x in wpc):
+            wpc.append(wn)
+            gm.append(1.0 / abs(ln))
+    return np.array(wgc), np.array(pm), np.array(wpc), np.array(gm)
+
+
 def _closed_loop_stable(L: ct.TransferFunction) -> bool:
     poles = ct.feedback(L, 1).poles()
     if L.dt:
@@ -327,11 +370,14 @@ def _closed_loop_stable(L: ct.TransferFunction) -> bool:
 def margins(L: ct.TransferFunction, *, omega: Sequence[float] | None = None) -> Margins:
     """Gain, phase, delay and disk margins and sensitivity peaks of a SISO loop.
 
-    Uses python-control's ``stability_margins`` (all crossings) and
-    ``disk_margins`` (balanced, skew 0). Phase crossings at frequencies below a
-    thousandth of the crossover are the double integrator's -180 deg at DC,
-    not margins, and are left out; a sampled loop's Nyquist frequency, where
-    the locus meets the real axis and python-control may miss it, is added.
+    The definitions are python-control's ``stability_margins`` (all crossings,
+    the smallest margins) and ``disk_margins`` (balanced, skew 0), checked
+    against them in the tests. The crossings are found here, on the loop's
+    polynomial response: python-control's polynomial method loses the sampled
+    loop's crossover for ``dt`` below about 1e-4 s (its coefficients cancel)
+    and misses the Nyquist frequency, where the sampled locus ends on the real
+    axis. Phase crossings below a thousandth of the crossover are the double
+    integrator's -180 deg at DC, not margins, and are left out.
 
     Parameters
     ----------
@@ -348,30 +394,20 @@ def margins(L: ct.TransferFunction, *, omega: Sequence[float] | None = None) -> 
     """
     notes = {}
     w = _frequency_grid(L) if omega is None else np.asarray(omega, dtype=float)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(L, returnall=True, method="poly")
-    gm, pm, wpc, wgc = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (gm, pm, wpc, wgc))
+    wgc, pm, wpc, gm = _crossings(L)
     if wgc.size:
-        dms = np.radians(pm) / wgc
+        dms = np.where(pm > 0, np.radians(pm) / wgc, 0.0)
         i = int(np.argmin(pm))
         pm_deg, wc = float(pm[i]), float(wgc[i])
-        delay_margin = float(np.min(np.where(dms >= 0, dms, np.inf))) if np.any(dms >= 0) else 0.0
+        delay_margin = float(np.min(dms))
     else:
         pm_deg, wc, delay_margin = math.inf, math.nan, math.inf
         notes["phase_margin_deg"] = "infinite: |L| never crosses 1"
         notes["crossover_rad_s"] = "undefined: |L| never crosses 1"
         notes["delay_margin_s"] = "infinite: |L| never crosses 1"
     ref = wc if math.isfinite(wc) else 1.0
-    keep = (wpc > _DC * ref) & (gm > 1e-6)
+    keep = wpc > _DC * ref
     gm, wpc = list(gm[keep]), list(wpc[keep])
-    if L.dt:  # the Nyquist frequency: the locus ends on the real axis there
-        wn = math.pi / L.dt
-        ln = complex(_response(L, np.array([wn]))[0])
-        if ln.real < 0 and abs(ln.imag) <= 1e-9 * max(1.0, abs(ln)) and not any(
-                abs(x - wn) < 1e-6 * wn for x in wpc):
-            gm.append(1.0 / abs(ln))
-            wpc.append(wn)
     upper = [(g, x) for g, x in zip(gm, wpc, strict=True) if g > 1.0]
     lower = [g for g in gm if g < 1.0]
     if upper:
@@ -637,7 +673,8 @@ class DelayLimit:
         The robot.
     flat_steps : int or None
         Longest stable whole-sample delay of the robot's sampled flat loops
-        (the smaller of x and y).
+        (the smaller of x and y); ``-1``: unstable without delay; ``None``:
+        stable up to :data:`MAX_DELAY_STEPS`.
     actuated_steps : int or None
         The same including the lateral channel through the turn-rate loop
         (computed torque only; ``None`` otherwise).
@@ -661,7 +698,7 @@ class DelayLimit:
     notes: dict[str, str] = field(default_factory=dict)
 
     def _s(self, steps):
-        return None if steps is None else steps * self.dt
+        return None if steps is None or steps < 0 else steps * self.dt
 
     def to_json(self) -> dict:
         """The limits in seconds and their ratios (``None`` where missing).
@@ -680,10 +717,16 @@ class DelayLimit:
         def ratio(a, b):
             return None if a is None or not b else a / b
 
+        notes = dict(self.notes)
+        for key, steps in (("predicted_delay_limit_s", self.flat_steps),
+                           ("predicted_delay_limit_actuated_s", self.actuated_steps),
+                           ("simulated_delay_limit_s", self.simulated_steps)):
+            if steps is not None and steps < 0:
+                notes[key] = "unstable without delay"
         return {"predicted_delay_limit_s": flat, "predicted_delay_limit_actuated_s": act,
                 "simulated_delay_limit_s": sim, "ratio": ratio(sim, flat),
                 "ratio_actuated": ratio(sim, act), "limiting_loop": self.limiting,
-                "delay_notes": dict(self.notes)}
+                "delay_notes": notes}
 
 
 def predicted_delay_limit(gains, dt: float, bandwidth: float | None = None,
@@ -900,9 +943,6 @@ def scenario_margins(sc, *, simulate: bool = True) -> dict:
             doc["delay_notes"]["simulated_delay_limit_s"] = "not simulated (--no-simulate)"
         elif sim[i] is None:
             doc["delay_notes"]["simulated_delay_limit_s"] = "stable up to the searched 200 samples"
-        elif sim[i] < 0:
-            doc["delay_notes"]["simulated_delay_limit_s"] = "unstable without delay"
-            doc["simulated_delay_limit_s"] = None
         outputs = [_output_json(o, gg, dt, delay, bw) for o, gg in (("x", g.x), ("y", g.y))]
         robots.append({"name": name, "outputs": outputs, **doc})
     return {"scenario": {"source": sc.source, "dt": dt, "delay_s": delay,
