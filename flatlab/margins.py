@@ -74,6 +74,7 @@ __all__ = [
     "simulated_delay_limit",
     "scenario_margins",
     "format_margins",
+    "design_tradeoff",
 ]
 
 #: Order of the Pade approximation of a delay in the continuous loop.
@@ -1005,3 +1006,81 @@ def format_margins(doc: dict) -> str:
     lines.append("delay limits: the longest stable delay in whole samples; ratio = simulated / "
                  "predicted")
     return "\n".join(lines)
+
+
+def design_tradeoff(
+    crossovers: Sequence[float],
+    phase_margin_deg: float = 60.0,
+    *,
+    dt: float = 0.01,
+    duration: float = 15.0,
+    initial: Sequence[float] = (0.0, 0.1, 0.0),
+    params=None,
+) -> dict[str, np.ndarray]:
+    """Margins, bandwidth and peak wheel speed of gains designed for a phase margin.
+
+    For each crossover ``wc`` the gains of :func:`design_gains` ``(PM, wc)`` are
+    used on both flat outputs of the paper's leader (rest to rest from
+    ``(0, 0)`` to ``(1.5, 0.5)`` in ``duration`` s, starting from ``initial``,
+    by default 10 cm to the side of the plan's start), all designs in one batch
+    of :func:`flatlab.simulate.simulate_tracking` on the kinematic plant. The
+    wheel-speed peak of the fast designs is shaped by the turn-rate clip
+    ``omega_max`` (:class:`flatlab.tracking.ControllerConfig`).
+
+    Parameters
+    ----------
+    crossovers : sequence of float
+        Wanted gain crossovers, rad/s, > 0.
+    phase_margin_deg : float
+        Wanted phase margin, deg, in (0, 90).
+    dt : float
+        Step of the simulation and period of the sampled margins, s.
+    duration : float
+        The plan's duration, s.
+    initial : sequence of 3 floats
+        The robot's start pose ``[x, y, theta]``, m, m, rad.
+    params : flatlab.params.RobotParams, optional
+        The robot (wheel radius and half axle for the wheel speeds); default
+        flatlab's.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Each of shape ``(len(crossovers),)``: ``crossover_rad_s``, ``rho0``, ``rho1``,
+        ``delay_margin_s`` (continuous), ``sampled_delay_margin_s`` (at ``dt``),
+        ``peak_sensitivity``, ``bandwidth_rad_s`` (-3 dB of ``T``),
+        ``damping_ratio``, ``peak_wheel_speed`` (rad/s) and ``max_tracking_error`` (m).
+    """
+    from .params import RobotParams
+    from .simulate import Plant, simulate_tracking
+    from .tracking import FlatGains
+    from .trajectory import rest_to_rest
+
+    wcs = np.array([check_positive("crossover", w) for w in crossovers], dtype=float)
+    pairs = [design_gains(phase_margin_deg, w) for w in wcs]
+    out: dict[str, list] = {k: [] for k in (
+        "rho0", "rho1", "delay_margin_s", "sampled_delay_margin_s", "peak_sensitivity",
+        "bandwidth_rad_s", "damping_ratio")}
+    for r0, r1 in pairs:
+        cont = loop_margins(r0, r1)
+        samp = loop_margins(r0, r1, dt)
+        T = sensitivities(loop(r0, r1))[1]
+        out["rho0"].append(r0)
+        out["rho1"].append(r1)
+        out["delay_margin_s"].append(cont.delay_margin_s)
+        out["sampled_delay_margin_s"].append(samp.delay_margin_s if samp.stable else math.nan)
+        out["peak_sensitivity"].append(cont.peak_sensitivity)
+        out["bandwidth_rad_s"].append(float(ct.bandwidth(T)))
+        out["damping_ratio"].append(r1 / (2.0 * math.sqrt(r0)))
+    traj = rest_to_rest((0.0, 0.0), (1.5, 0.5), duration)
+    gains = [FlatGains.from_pairs(p, p) for p in pairs]
+    robot = RobotParams() if params is None else params
+    with np.errstate(all="ignore"):
+        res = simulate_tracking([traj] * len(pairs), gains, dt=dt,
+                                initial=np.tile(np.asarray(initial, float), (len(pairs), 1)),
+                                plant=Plant("kinematic", robot))
+    doc = {k: np.array(v) for k, v in out.items()}
+    doc["crossover_rad_s"] = wcs
+    doc["peak_wheel_speed"] = np.abs(res.wheel_speeds).max(axis=(0, 2))
+    doc["max_tracking_error"] = res.tracking_error.max(axis=0)
+    return doc
