@@ -333,20 +333,36 @@ def _crossings(L: ct.TransferFunction):
         order = len(L.den[0][0])
         w = np.union1d(w, np.linspace(w[0], math.pi / L.dt, 40 * order + 2000))
 
-    def resp(x):
-        return complex(_response(L, np.array([x]))[0])
+    num, den = np.asarray(L.num[0][0], float), np.asarray(L.den[0][0], float)
+    dt = L.dt
+
+    def resp(x):  # scalar Horner: far cheaper than numpy calls inside Brent's loop
+        z = complex(math.cos(x * dt), math.sin(x * dt)) if dt else complex(0.0, x)
+        n = d = 0j
+        for c in num:
+            n = n * z + c
+        for c in den:
+            d = d * z + c
+        return n / d
 
     Lw = _response(L, w)
     with np.errstate(all="ignore"):
         logmag = np.log(np.abs(Lw))
     wgc, pm = [], []
     for k in np.flatnonzero(np.sign(logmag[:-1]) * np.sign(logmag[1:]) < 0):
+        if math.log(abs(resp(w[k]))) * math.log(abs(resp(w[k + 1]))) > 0:
+            continue  # a sign change of rounding only
         x = brentq(lambda v: math.log(abs(resp(v))), w[k], w[k + 1], xtol=1e-14, rtol=1e-13)
         wgc.append(x)
         pm.append((math.degrees(np.angle(resp(x))) + 360.0) % 360.0 - 180.0)
     wpc, gm = [], []
     im = Lw.imag
-    for k in np.flatnonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0):
+    ref = min(wgc) if wgc else 1.0  # below _DC * ref: the -180 deg (or -270 deg) of DC
+    flips = ((np.sign(im[:-1]) * np.sign(im[1:]) < 0) & ((Lw.real[:-1] < 0) | (Lw.real[1:] < 0))
+             & (w[1:] > _DC * ref))
+    for k in np.flatnonzero(flips):
+        if resp(w[k]).imag * resp(w[k + 1]).imag > 0:
+            continue
         x = brentq(lambda v: resp(v).imag, w[k], w[k + 1], xtol=1e-14, rtol=1e-13)
         val = resp(x)
         if val.real < 0:
