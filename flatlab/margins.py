@@ -15,8 +15,8 @@ and the closed loop ``1 / (1 + L)`` has the characteristic polynomial
   samples in the sampled loop; the continuous loop takes a delay only as a
   Pade approximation (``pade_order``, said so in :attr:`Margins.notes`).
 * gain, phase and delay margins, the gain crossover, the peak sensitivity
-  ``Ms`` and the balanced disk margin (:func:`margins`, from python-control's
-  ``stability_margins`` and ``disk_margins``), with ``None`` and a reason
+  ``Ms`` and the balanced disk margin (:func:`margins`, as python-control's
+  ``stability_margins`` and ``disk_margins`` define them), with ``None`` and a reason
   where a margin is infinite or undefined (:meth:`Margins.to_json`).
 * closed forms for the continuous loop (:func:`closed_form`): with
   ``|L(j wc)| = 1``, ``wc^4 = rho1^2 wc^2 + rho0^2``, the phase margin is
@@ -41,8 +41,8 @@ lateral channel's loop, broken at the actuator input, is then
 
 (:func:`loop` with ``bandwidth=bw``; sampled exactly with the hold and delay
 of the simulator). It is what limits the delay the simulated robot takes
-(:func:`predicted_delay_limit`), checked by bisection on the simulated loop in
-:func:`simulated_delay_limit`.
+(:func:`predicted_delay_limit`), checked against the simulated loop by an
+integer search over the delay in :func:`simulated_delay_limit`.
 """
 
 from __future__ import annotations
@@ -211,7 +211,7 @@ class Margins:
     peak_complementary : float
         ``Mt = max |T|``.
     disk_margin : float
-        Balanced disk margin ``alpha = 1 / max |S - T| * 2 = 1 / max |S - 1/2|``.
+        Balanced disk margin ``alpha = 2 / max |S - T| = 1 / max |S - 1/2|``.
     disk_gain_margin_db, disk_phase_margin_deg : float
         Gain and phase variations the disk margin guarantees (simultaneous).
     stable : bool
@@ -822,8 +822,9 @@ def simulated_delay_limit(
     delay. A robot has lost stability when its tracking error over the last
     quarter of the run exceeds ``threshold`` (and twice its error without
     delay) or is not finite; a run that goes non-finite counts for every robot
-    (the simulator stops). Per robot, an integer search starts at the
-    prediction and walks to the boundary, sharing the runs between robots.
+    (the simulator stops). Per robot, an integer search brackets the boundary
+    from the prediction (up by doubling steps, or down to 0) and bisects it,
+    sharing the runs between robots.
 
     Parameters
     ----------
@@ -870,12 +871,25 @@ def simulated_delay_limit(
             p = predicted[i]
             start = p.actuated_steps if p.actuated_steps is not None else p.flat_steps
             start = 0 if start is None or start < 0 else min(start, max_steps)
-        d = start
-        while d > 0 and not ok(d, i):
-            d -= 1
-        while d < max_steps and ok(d + 1, i):
-            d += 1
-        out.append(None if d >= max_steps else d)
+        # bracket [lo stable, hi unstable]: from the prediction, up by doubling steps or
+        # down to the known-stable 0, then bisect (stability assumed monotone in the delay)
+        if ok(start, i):
+            lo, step, hi = start, 1, None
+            while hi is None and lo < max_steps:
+                nxt = min(lo + step, max_steps)
+                if ok(nxt, i):
+                    lo, step = nxt, 2 * step
+                else:
+                    hi = nxt
+            if hi is None:
+                out.append(None)
+                continue
+        else:
+            lo, hi = 0, start
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if ok(mid, i) else (lo, mid)
+        out.append(lo)
     return out
 
 
@@ -941,6 +955,10 @@ def scenario_margins(sc, *, simulate: bool = True) -> dict:
     if bw is not None:
         notes["sampled_lateral"] = (f"outputs[].sampled_lateral: the lateral channel through the "
                                     f"computed-torque turn-rate loop of {bw:g} rad/s")
+    if setup.integral is not None:
+        notes["integral"] = ("the scenario's integral action ([controller] variant = \"pid\") is "
+                             "not in these loops (it adds a pole at 0 and lowers the phase "
+                             "margin); the simulated limit includes it")
     if sc.plant.model != "dynamic":
         notes["plant"] = (f"the scenario's plant is {sc.plant.model}; the delay limit is simulated "
                           f"on flatlab's torque-driven plant with the scenario's [robot], "

@@ -340,10 +340,12 @@ def test_margins_with_the_scenario_delay(capsys):
     assert rc == 0
     doc = strict_loads(out)
     assert doc["scenario"]["delay_s"] == 0.02 and doc["scenario"]["actuation"] == "wheel_pi"
+    assert "integral" in doc["notes"] and "plant" not in doc["notes"]
     for r in doc["robots"]:
         assert r["predicted_delay_limit_actuated_s"] is None  # no wheel-PI model
         for o in r["outputs"]:
             assert o["sampled"]["delay_s"] == 0.02
+            assert o["sampled"]["stable"] and o["sampled"]["notes"]["delay"].startswith("exact")
             assert o["sampled"]["delay_margin_s"] < o["delay_margin_s"] - 0.02
             assert "sampled_lateral" not in o
 
