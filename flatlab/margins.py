@@ -443,13 +443,17 @@ def margins(L: ct.TransferFunction, *, omega: Sequence[float] | None = None) -> 
     S, T = dw / (dw + nw), nw / (dw + nw)  # no 0/0 at the loop's poles
     ms, mt = float(np.max(np.abs(S))), float(np.max(np.abs(T)))
     alpha, dgm, dpm = _disk(S)
+    stable = _closed_loop_stable(L)
+    if not stable:
+        notes["stable"] = ("the closed loop is unstable (poles outside the unit circle or in the "
+                           "right half-plane): the margins describe no stable loop")
     return Margins(
         gain_margin=float(gmax), lower_gain_margin=float(glow),
         phase_crossover_rad_s=float(wpcx), phase_margin_deg=pm_deg, crossover_rad_s=wc,
         delay_margin_s=float(delay_margin), peak_sensitivity=ms, peak_complementary=mt,
         disk_margin=float(alpha), disk_gain_margin_db=float(dgm),
         disk_phase_margin_deg=float(dpm),
-        stable=_closed_loop_stable(L), dt=float(L.dt) if L.dt else None, notes=notes,
+        stable=stable, dt=float(L.dt) if L.dt else None, notes=notes,
     )
 
 

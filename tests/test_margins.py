@@ -267,6 +267,13 @@ def test_radius_error_range_from_the_gain_margins():
     assert radius_error_range(loop_margins(9.0, 6.0)) == (-1.0, math.inf)
 
 
+def test_an_unstable_sampled_loop_says_so():
+    m = loop_margins(9.0, 6.0, 0.4)  # 2 / (rho1 dt) < 1: unstable at the Nyquist frequency
+    assert not m.stable and "unstable" in m.to_json()["notes"]["stable"]
+    assert delay_limit_steps(9.0, 6.0, 0.4) == -1
+    assert loop_margins(9.0, 6.0, 0.1).stable
+
+
 def test_bad_gains_are_refused_with_the_name():
     with pytest.raises(ValueError, match="rho1"):
         loop(2.0, -1.0)
