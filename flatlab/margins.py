@@ -912,6 +912,19 @@ def _output_json(name: str, g, dt: float, delay: float, bandwidth: float | None)
     return row
 
 
+def _start_states(sc, fm) -> np.ndarray:
+    """The scenario's start states ``(robots, 5)``: on the plan, or at a given pose at rest."""
+    from .simulate import formation_initial_state
+
+    x0 = formation_initial_state(fm, None, 5)
+    given = {sc.leader.name: sc.leader.initial} | {f.name: f.initial for f in sc.followers}
+    for i, name in enumerate(fm.names):
+        if given.get(name) is not None:
+            x0[i, :3] = given[name]
+            x0[i, 3:] = 0.0
+    return x0
+
+
 def scenario_margins(sc, *, simulate: bool = True) -> dict:
     """The ``flatlab margins`` document of a scenario.
 
@@ -923,8 +936,9 @@ def scenario_margins(sc, *, simulate: bool = True) -> dict:
 
     The delay limit is simulated on the torque-driven plant with the
     scenario's ``[robot]`` (nominal, no parameter errors, noise or friction
-    beyond ``[true_robot]``), actuation and controller, also for a scenario on
-    the kinematic plant, which has no delay to vary.
+    beyond ``[true_robot]``), actuation and controller and the flatness law (the
+    law these margins are for, whatever ``[controller] law`` says), also for a
+    scenario on the kinematic plant, which has no delay to vary.
 
     Parameters
     ----------
@@ -969,11 +983,9 @@ def scenario_margins(sc, *, simulate: bool = True) -> dict:
                           f"actuation ({setup.actuation}) and controller")
     sim = [None] * fm.n_robots
     if simulate:
-        from .run import _initial
-
         nominal = replace(setup, true=None, uncertainty=type(setup.uncertainty)(),
                           pose_noise=(0.0, 0.0, 0.0))
-        sim = simulated_delay_limit(nominal, predicted, initial=_initial(sc, fm, 5))
+        sim = simulated_delay_limit(nominal, predicted, initial=_start_states(sc, fm))
     robots = []
     for i, (name, g) in enumerate(zip(fm.names, fm.gains, strict=True)):
         lim = replace(predicted[i], simulated_steps=sim[i])
