@@ -468,7 +468,7 @@ def kinematic_nlsys(name: str | None = "unicycle", **kwargs) -> ct.NonlinearIOSy
     """
     return ct.nlsys(
         lambda t, x, u, params: unicycle_rhs(x, u),
-        lambda t, x, u, params: np.asarray(x, dtype=float),
+        None,  # the outputs are the state: python-control can verify it
         inputs=["v", "omega"],
         states=["x", "y", "theta"],
         outputs=["x", "y", "theta"],
@@ -494,7 +494,7 @@ def extended_nlsys(name: str | None = "unicycle_ext", **kwargs) -> ct.NonlinearI
     """
     return ct.nlsys(
         lambda t, x, u, params: extended_rhs(x, u),
-        lambda t, x, u, params: np.asarray(x, dtype=float),
+        None,  # the outputs are the state: python-control can verify it
         inputs=["u_bar", "omega"],
         states=["x", "y", "theta", "v"],
         outputs=["x", "y", "theta", "v"],
@@ -569,7 +569,7 @@ def dynamic_nlsys(
 
     return ct.nlsys(
         lambda t, x, u, p: dynamic_rhs(x, u, robot(p)),
-        lambda t, x, u, p: np.asarray(x, dtype=float),
+        None,  # the outputs are the state: python-control can verify it
         inputs=["tau_r", "tau_l"],
         states=["x", "y", "theta", "v", "omega"],
         outputs=["x", "y", "theta", "v", "omega"],

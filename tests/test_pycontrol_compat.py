@@ -414,6 +414,19 @@ def test_create_statefbk_iosystem_without_warning():
     assert np.abs(resp.states[:, -1] - xd[:, -1]).max() < 0.01
 
 
+@pytest.mark.parametrize("factory", ["kinematic_nlsys", "extended_nlsys", "dynamic_nlsys"])
+def test_the_model_factories_declare_their_outputs_as_the_state(factory):
+    import flatlab.models as models
+
+    sys = getattr(models, factory)()
+    assert sys.outfcn is None and sys.noutputs == sys.nstates
+    x = np.linspace(0.1, 0.5, sys.nstates)
+    np.testing.assert_array_equal(sys.output(0.0, x, np.zeros(sys.ninputs)), x)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "cannot verify system output is system state" no more
+        ct.create_statefbk_iosystem(sys, np.zeros((sys.ninputs, sys.nstates)))
+
+
 def test_find_eqpt_with_the_state_as_outputs():
     """Equilibria: v = u_bar = omega = 0 at any pose. Fixing all four outputs asks 8 equations."""
     sys = UnicycleFlatSystem()
