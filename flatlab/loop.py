@@ -194,31 +194,11 @@ class FusedBackend:
     name = "fused"
 
     def supports(self, setup: Setup) -> bool:
-        """:attr:`Setup.fusable`.
-
-        Parameters
-        ----------
-        setup : Setup
-
-        Returns
-        -------
-        bool
-        """
+        """:attr:`Setup.fusable`."""
         return setup.fusable
 
     def run(self, setup: Setup, initial, trials, every: int, record: bool):
-        """See :func:`run`.
-
-        Parameters
-        ----------
-        setup : Setup
-        initial, trials, every, record
-            As :func:`run`.
-
-        Returns
-        -------
-        FormationResult
-        """
+        """The run of ``setup`` (the arguments of :func:`run`)."""
         one = initial is None or np.ndim(initial) == 2
         if every > 1 and one:  # summaries streamed over every step, every `every`-th kept
             return simulate_formation_streamed(
@@ -236,31 +216,11 @@ class ContinuousBackend:
     name = "continuous"
 
     def supports(self, setup: Setup) -> bool:
-        """Whether the setup is on the continuous schedule.
-
-        Parameters
-        ----------
-        setup : Setup
-
-        Returns
-        -------
-        bool
-        """
+        """Whether the setup is on the continuous schedule."""
         return setup.schedule == "continuous"
 
     def run(self, setup: Setup, initial, trials, every: int, record: bool):
-        """See :func:`run`.
-
-        Parameters
-        ----------
-        setup : Setup
-        initial, trials, every, record
-            As :func:`run`.
-
-        Returns
-        -------
-        FormationResult
-        """
+        """The run of ``setup`` (the arguments of :func:`run`)."""
         res = simulate_formation(
             setup.formation, duration=setup.duration, dt=setup.dt, initial=initial,
             plant=Plant(setup.plant, setup.robot), config=setup.config, law=setup.law,
@@ -274,31 +234,11 @@ class SampledBackend:
     name = "sampled"
 
     def supports(self, setup: Setup) -> bool:
-        """Whether the setup is on the sampled schedule.
-
-        Parameters
-        ----------
-        setup : Setup
-
-        Returns
-        -------
-        bool
-        """
+        """Whether the setup is on the sampled schedule."""
         return setup.schedule == "sampled"
 
     def run(self, setup: Setup, initial, trials, every: int, record: bool):
-        """See :func:`run`.
-
-        Parameters
-        ----------
-        setup : Setup
-        initial, trials, every, record
-            As :func:`run`.
-
-        Returns
-        -------
-        FormationResult or flatlab.robust.RobustResult
-        """
+        """The run of ``setup`` (the arguments of :func:`run`)."""
         res = simulate_robust(
             setup.sampled, [0] if trials is None else trials, seed=setup.seed,
             initial=initial, record=record, law=setup.law, plant=setup.plant,
