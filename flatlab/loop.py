@@ -161,6 +161,11 @@ class Setup:
             sampled = RobustSetup(self.formation, nominal=self.robot, config=config,
                                   dt=DEFAULT_DT if self.dt is None else self.dt,
                                   duration=self.duration)
+        for key in ("config", "dt", "duration"):  # the sampled parts hold these: no silent override
+            given, held = getattr(self, key), getattr(sampled, key)
+            if given is not None and given != held:
+                raise ValueError(f"{key}: {given!r} differs from sampled.{key} = {held!r}; on the "
+                                 "sampled schedule give it in sampled (a RobustSetup) only")
         set_(self, "sampled", sampled)
         set_(self, "config", sampled.config)
         set_(self, "dt", sampled.dt)

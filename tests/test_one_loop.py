@@ -153,6 +153,13 @@ def test_a_sweep_needs_the_sampled_schedule():
         run(Setup(paper.formation()), trials=2)
     with pytest.raises(ValueError, match="plant must be one of"):
         Setup(paper.formation(), plant="hovercraft")
+    # a sampled setup holds its own dt, duration and config: a different one is not ignored
+    from flatlab.robust import RobustSetup
+
+    sampled = RobustSetup(paper.formation(), dt=0.01, duration=5.0)
+    assert Setup(paper.formation(), plant="dynamic", sampled=sampled, dt=0.01).dt == 0.01
+    with pytest.raises(ValueError, match=r"dt: 0.02 differs from sampled.dt = 0.01"):
+        Setup(paper.formation(), plant="dynamic", sampled=sampled, dt=0.02)
 
 
 # --- plug-ins ---------------------------------------------------------------------------------
