@@ -15,6 +15,10 @@ LINT_PATHS := $(wildcard flatlab tests benchmarks)
 NOTEBOOKS := $(sort $(wildcard notebooks/*.ipynb))
 PYTEST := $(PY) -m pytest -p no:cacheprovider
 NBVAL := --nbval --nbval-current-env --nbval-sanitize-with .nbval_sanitize.cfg
+# pytest-xdist workers for make test: one per core by default; WORKERS=0 runs in one process.
+# nbval needs --dist loadscope: a notebook's cells share one kernel, so one worker runs them all.
+WORKERS ?= auto
+XDIST := $(if $(filter 0,$(WORKERS)),,-n $(WORKERS))
 
 .DEFAULT_GOAL := help
 .PHONY: help venv test test-latest constraints lint format report clean browser
@@ -44,9 +48,9 @@ venv: $(STAMP)
 # backend instead: under Agg, figures would vanish from the outputs nbval compares.
 test: $(STAMP) browser
 	$(PY) -m ruff check $(LINT_PATHS)
-	MPLBACKEND=Agg $(PYTEST) tests
+	MPLBACKEND=Agg $(PYTEST) $(XDIST) tests
 ifneq ($(NOTEBOOKS),)
-	MPLBACKEND=module://matplotlib_inline.backend_inline $(PYTEST) $(NBVAL) $(NOTEBOOKS)
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(PYTEST) $(XDIST) $(if $(XDIST),--dist loadscope) $(NBVAL) $(NOTEBOOKS)
 else
 	@echo "no notebooks/*.ipynb yet: nothing for nbval to check"
 endif
