@@ -10,22 +10,52 @@ part of the pipeline::
     scenario -> trajectory -> formation -> tracking -> flatness -> models -> simulate -> metrics
 """
 
-from .flatness import UnicycleFlatSystem, flat_to_state, state_to_flat
-from .formation import Follower, Formation
-from .params import RobotParams
-from .paths import FlatPath, circle, lemniscate, waypoints
-from .simulate import (
-    FormationResult,
-    Plant,
-    TrackingResult,
-    simulate_formation,
-    simulate_open_loop,
-    simulate_tracking,
-)
-from .tracking import ControllerConfig, FlatGains, Gains
-from .trajectory import PolynomialTrajectory, feasibility, fit_to_limits, rest_to_rest
+import importlib
 
 __version__ = "0.1.0"
+
+#: Where each re-exported name lives. The modules load on first use of a name (PEP 562),
+#: so ``import flatlab`` and the ``flatlab`` command start without numpy's, scipy's or
+#: python-control's import time; ``flatlab.cli`` installs its signal handlers first.
+_HOME = {
+    "ControllerConfig": "tracking",
+    "FlatGains": "tracking",
+    "FlatPath": "paths",
+    "Follower": "formation",
+    "Formation": "formation",
+    "FormationResult": "simulate",
+    "Gains": "tracking",
+    "Plant": "simulate",
+    "PolynomialTrajectory": "trajectory",
+    "RobotParams": "params",
+    "TrackingResult": "simulate",
+    "UnicycleFlatSystem": "flatness",
+    "circle": "paths",
+    "feasibility": "trajectory",
+    "fit_to_limits": "trajectory",
+    "flat_to_state": "flatmaps",
+    "lemniscate": "paths",
+    "rest_to_rest": "trajectory",
+    "simulate_formation": "simulate",
+    "simulate_open_loop": "simulate",
+    "simulate_tracking": "simulate",
+    "state_to_flat": "flatmaps",
+    "waypoints": "paths",
+}
+
+
+def __getattr__(name: str):
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module 'flatlab' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value  # the next lookup is a plain attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOME))
+
 
 __all__ = [
     "ControllerConfig",

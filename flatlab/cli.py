@@ -1,4 +1,4 @@
-"""The ``flatlab`` command: ``simulate``, ``paper``, ``report``, ``bench``, ``margins``.
+"""The flatlab command: simulate, paper, report, bench, margins.
 
 Errors in the input (a bad scenario file, a bad value, a run that would not fit
 the memory limit or that diverged) end with exit status 2 and one message on
@@ -18,7 +18,10 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
+from . import __version__
+
+# numpy and the rest of flatlab are imported inside the commands, after main() has installed
+# its signal handlers: a Ctrl-C during start-up then ends with one line, not a traceback.
 
 __all__ = ["main"]
 
@@ -31,6 +34,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="flatlab", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"flatlab {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="simulate a scenario file (TOML)")
     s.add_argument("scenario", help="scenario file, see docs/scenario.md")
@@ -103,6 +107,8 @@ def _simulate(args) -> int:
 
 
 def _run_and_report(args, sc, stage) -> int:
+    import numpy as np
+
     from .run import (
         OutputError,
         diverged_summary,
@@ -302,6 +308,8 @@ def _bench(args) -> int:
 
 
 def _margins(args) -> int:
+    import numpy as np
+
     from .limits import check_resources
     from .margins import format_margins, scenario_margins
     from .scenario import ScenarioError, load_scenario
@@ -388,11 +396,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         The exit status above.
     """
-    args = _parser().parse_args(argv)
     handlers = {"simulate": _simulate, "paper": _paper, "report": _report, "bench": _bench,
                 "margins": _margins}
-    with _signals():
+    args = None
+    with _signals():  # first: a signal at any moment after this ends with one line
         try:
+            args = _parser().parse_args(argv)
             return handlers[args.command](args)
         except (KeyboardInterrupt, Terminated) as exc:
             sigint = isinstance(exc, KeyboardInterrupt)

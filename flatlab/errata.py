@@ -42,7 +42,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from . import paper
-from .flatness import state_to_flat
+from .flatmaps import state_to_flat
 from .formation import separation_bearing, slot_position, wrap_angle
 from .metrics import error_dynamics_residual, settling_time, valid_samples
 from .params import RobotParams

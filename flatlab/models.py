@@ -40,11 +40,14 @@ driving it stays below the Coulomb torque (static friction).
 from __future__ import annotations
 
 from dataclasses import fields, replace
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from .params import RobotParams
+
+if TYPE_CHECKING:  # python-control loads on first use (see flatlab/__init__.py)
+    import control as ct
 
 __all__ = [
     "unicycle_rhs",
@@ -466,6 +469,8 @@ def kinematic_nlsys(name: str | None = "unicycle", **kwargs) -> ct.NonlinearIOSy
     control.NonlinearIOSystem
         States ``x, y, theta``; inputs ``v, omega``; outputs the state.
     """
+    import control as ct
+
     return ct.nlsys(
         lambda t, x, u, params: unicycle_rhs(x, u),
         None,  # the outputs are the state: python-control can verify it
@@ -492,6 +497,8 @@ def extended_nlsys(name: str | None = "unicycle_ext", **kwargs) -> ct.NonlinearI
     control.NonlinearIOSystem
         States ``x, y, theta, v``; inputs ``u_bar, omega``; outputs the state.
     """
+    import control as ct
+
     return ct.nlsys(
         lambda t, x, u, params: extended_rhs(x, u),
         None,  # the outputs are the state: python-control can verify it
@@ -551,6 +558,8 @@ def dynamic_nlsys(
         later ``params=`` (keys that are not robot parameters are left to the
         other subsystems of an interconnection, as python-control does).
     """
+    import control as ct
+
     base = RobotParams() if params is None else params
     if isinstance(base, dict):
         base = _robot_params(RobotParams(), base)

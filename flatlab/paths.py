@@ -60,7 +60,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .flatness import heading_state
+from .flatmaps import heading_state
 from .jets import heading_jet, jet_sin_cos
 from .params import RobotParams, check_finite, check_positive
 

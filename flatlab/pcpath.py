@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .flatness import check_direction, flat_to_state, state_to_flat
+from .flatmaps import check_direction, flat_to_state, state_to_flat
 from .params import check_finite
 
 __all__ = ["as_flat_path", "flat_path", "BasisTrajectoryPath", "EvalTrajectoryPath"]

@@ -895,6 +895,7 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
     wdmax = _OMEGA_DOT_PER_OMEGA_MAX * wmax
     lim = model if limits is None else limits
     v_max = lim.wheel_speed_max * lim.r
+    levels = formation.levels[1:]
 
     def law(x, lead, sigma=None):
         shape = x.shape[:-1]
@@ -905,7 +906,7 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
                                      None if sigma is None else sigma[..., 0])
         refs[..., 0, :, :] = lead
         u[..., 0], w[..., 0], guarded[..., 0], clipped[..., 0] = inp[..., 0], inp[..., 1], g, cl
-        for level in formation.levels[1:]:
+        for level in levels:
             p = par[level]
             if measured:  # the parent's actual flag: p, v e_theta, u e_theta + v omega e_perp
                 xp, up, wp = x[..., p, :], u[..., p], w[..., p]
@@ -1017,7 +1018,7 @@ def formation_initial_state(formation, initial=None, n_states: int = 4) -> np.nd
     -------
     ndarray, shape ([batch,] robots, n_states)
     """
-    from .flatness import flat_to_state
+    from .flatmaps import flat_to_state
 
     planned0 = formation.planned_references(np.array([formation.trajectory.t0]))[0]
     R = formation.n_robots

@@ -18,13 +18,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from .simulate import Plant, TrackingResult, simulate_open_loop, simulate_tracking
 from .tracking import ControllerConfig, FlatGains, Gains, flat_feedback
 from .trajectory import PolynomialTrajectory
+
+if TYPE_CHECKING:  # python-control loads on first use (see flatlab/__init__.py)
+    import control as ct
 
 __all__ = [
     "convergence_time",
@@ -413,6 +416,8 @@ def frozen_linearisations(
     -------
     FrozenLinearisation
     """
+    import control as ct
+
     from .models import extended_nlsys
 
     sys = extended_nlsys() if sys is None else sys

@@ -28,11 +28,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from .params import RobotParams, check_finite, check_positive
+
+if TYPE_CHECKING:  # python-control loads on first use (see flatlab/__init__.py)
+    import control as ct
 
 __all__ = [
     "Gains",
@@ -96,6 +99,8 @@ class Gains:
         eq. (29); ``dcgain() = -1 / rho0`` is the steady error per unit
         constant disturbance.
         """
+        import control as ct
+
         A = [[0.0, 1.0], [-self.rho0, -self.rho1]]
         return ct.ss(
             A,
@@ -114,6 +119,8 @@ class Gains:
         ``(rho1 s + rho0) / (s^2 + rho1 s + rho0)``: the flat output's response
         to the desired flat output when the feedforward ``F_d''`` is left out.
         """
+        import control as ct
+
         return ct.tf([self.rho1, self.rho0], [1.0, self.rho1, self.rho0], name=name)
 
     def poles(self) -> np.ndarray:
@@ -145,6 +152,8 @@ class Gains:
 
     def damp(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``control.damp`` of the error system: per-pole (wn, zeta, poles)."""
+        import control as ct
+
         return ct.damp(self.error_system(), doprint=False)
 
     @property
@@ -162,6 +171,8 @@ class Gains:
         ``control.place`` is ill-conditioned) on the double integrator
         ``e'' = delta`` in state-space form; ``K = [rho0, rho1]``.
         """
+        import control as ct
+
         p = np.asarray(poles, dtype=complex).ravel()
         if p.size != 2:
             raise ValueError(f"poles must be 2 values, got {p.size}")

@@ -39,7 +39,7 @@ from math import factorial
 
 import numpy as np
 
-from .flatness import check_direction, flat_to_state
+from .flatmaps import check_direction, flat_to_state
 from .models import wheel_speeds
 from .params import RobotParams, check_finite, check_positive
 
