@@ -39,8 +39,16 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulate a scenario file (TOML)")
     s.add_argument("scenario", help="scenario file, see docs/scenario.md")
     s.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    s.add_argument("--out", metavar="DIR", help="write trajectories (CSV) and figures (PNG)")
+    s.add_argument("--out", metavar="DIR",
+                   help="write summary.json, the trajectories (trajectories.csv; .nc or .npz for "
+                   "large runs) and the figures (PNG) into DIR")
     s.add_argument("--animate", action="store_true", help="with --out: also formation.gif")
+    s.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr (they are printed only to a terminal, "
+                   "or with FLATLAB_PROGRESS=1)")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the [monte_carlo] sweep on this Dask scheduler (tcp://host:8786; "
+                   "default $DASK_SCHEDULER_ADDRESS, else here); needs the dask extra")
     pp = sub.add_parser("paper", help="the paper's reported values against flatlab's")
     pp.add_argument("--json", action="store_true", help="print the table as JSON")
     r = sub.add_parser("report", help="execute the notebooks and render HTML")
@@ -94,21 +102,56 @@ def _simulate(args) -> int:
         check_resources(sc, out=args.out is not None)
     except ScenarioError as exc:
         return _fail(str(exc))
+    address = args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+    if args.scheduler is not None and sc.monte_carlo is None:
+        return _fail(f"--scheduler: {args.scenario} has no [monte_carlo] table: there is no "
+                     "sweep to send to the cluster")
     try:
         stage = OutputStage(args.out) if args.out is not None else None
         args.stage = stage  # main() tells from it whether a signal came after the commit
     except OutputError as exc:
         return _fail(str(exc))
     try:
-        return _run_and_report(args, sc, stage)
+        with _dask_client(address if sc.monte_carlo is not None else None) as client:
+            args.client = client
+            return _run_and_report(args, sc, stage)
+    except _SchedulerError as exc:
+        return _fail(str(exc))
     finally:
         if stage is not None:
             stage.cleanup()
 
 
+class _SchedulerError(Exception):
+    pass
+
+
+@contextmanager
+def _dask_client(address: str | None):
+    """A ``dask.distributed.Client`` of the scheduler at ``address`` (None: no client)."""
+    if address is None:
+        yield None
+        return
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise _SchedulerError(f"--scheduler {address}: needs dask ({exc}); install it with "
+                              "pip install 'flatlab[dask]'") from None
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise _SchedulerError(f"--scheduler {address}: cannot connect to a Dask scheduler "
+                              f"there ({type(exc).__name__}: {exc})") from None
+    try:
+        yield client
+    finally:
+        client.close()
+
+
 def _run_and_report(args, sc, stage) -> int:
     import numpy as np
 
+    from .progress import Progress, progress_wanted
     from .run import (
         OutputError,
         diverged_summary,
@@ -125,7 +168,11 @@ def _run_and_report(args, sc, stage) -> int:
     try:
         with np.errstate(all="ignore"):
             fm, result = run_scenario(sc)
-            mc = run_monte_carlo(sc) if sc.monte_carlo is not None else None
+            mc = None
+            if sc.monte_carlo is not None:
+                progress = Progress("Monte Carlo", sc.monte_carlo.trials, "trials",
+                                    enabled=progress_wanted(quiet=args.quiet))
+                mc = run_monte_carlo(sc, client=getattr(args, "client", None), progress=progress)
     except FloatingPointError as exc:
         message = f"the simulation diverged ({exc}); {remedy(sc)}"
         if args.json:

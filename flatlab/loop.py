@@ -320,7 +320,7 @@ def run(setup: Setup, *, initial=None, trials=None, every: int = 1, record: bool
 
 
 def sweep(setup: Setup, trials: int, *, chunk_size: int = 500, initial=None,
-          client=None) -> MonteCarloResult:
+          client=None, progress=None) -> MonteCarloResult:
     """``trials`` perturbed runs of a sampled setup (:func:`flatlab.robust.monte_carlo`).
 
     Trial ``i`` draws from ``default_rng([setup.seed, i])``, so trial 0 of a sweep is the
@@ -338,6 +338,8 @@ def sweep(setup: Setup, trials: int, *, chunk_size: int = 500, initial=None,
         Start states shared by all trials.
     client : dask.distributed.Client, optional
         Spread the chunks over a cluster.
+    progress : callable, optional
+        ``progress(trials_done, trials)``, called as chunks finish.
 
     Returns
     -------
@@ -349,7 +351,7 @@ def sweep(setup: Setup, trials: int, *, chunk_size: int = 500, initial=None,
                          f"on the {setup.schedule} schedule")
     return monte_carlo(setup.sampled, trials, seed=setup.seed, chunk_size=chunk_size,
                        initial=initial, client=client, law=setup.law,
-                       follower_law=setup.follower_law, plant=setup.plant)
+                       follower_law=setup.follower_law, plant=setup.plant, progress=progress)
 
 
 def simulate_formation_streamed(

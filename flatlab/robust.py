@@ -398,6 +398,7 @@ def simulate_robust(
     law: TrackingLaw | None = None,
     plant: str = "dynamic",
     follower_law=None,
+    tick=None,
 ) -> RobustResult:
     """Simulate ``trials`` perturbed copies of the formation under sampled-data control.
 
@@ -427,6 +428,8 @@ def simulate_robust(
         or a ``"package.module:Class"`` name.
     follower_law : callable, optional
         The followers' formation law (:func:`flatlab.simulate.formation_stage`).
+    tick : callable, optional
+        Called with the fraction of control periods done, every 64 periods (progress).
 
     Returns
     -------
@@ -475,6 +478,8 @@ def simulate_robust(
     acc = SummaryRecorder(n, B, R, record)
     torque_saturated = np.zeros((B, R), dtype=bool)  # at the previous control step
     for k in range(n):
+        if tick is not None and k % 64 == 0:
+            tick(k / n)
         x = body.pose(state)
         meas, wheels = sensor.measure(k, x, body.wheel_rates(state))
         extra = None if ki is None else ki * integ
@@ -921,9 +926,9 @@ class MonteCarloResult:
 
 
 def _chunk_metrics(setup: RobustSetup, trials: np.ndarray, seed: int, initial=None, law=None,
-                   follower_law=None, plant: str = "dynamic"):
+                   follower_law=None, plant: str = "dynamic", tick=None):
     return simulate_robust(setup, trials, seed=seed, initial=initial, record=False, law=law,
-                           follower_law=follower_law, plant=plant).metrics
+                           follower_law=follower_law, plant=plant, tick=tick).metrics
 
 
 def monte_carlo(
@@ -937,6 +942,7 @@ def monte_carlo(
     law=None,
     follower_law=None,
     plant: str = "dynamic",
+    progress=None,
 ) -> MonteCarloResult:
     """Run ``trials`` perturbed trials in chunks, locally or on a Dask cluster.
 
@@ -956,10 +962,21 @@ def monte_carlo(
         result is identical to the local run with the same seed.
     law, follower_law, plant : optional
         As :func:`simulate_robust`.
+    progress : callable, optional
+        Called as ``progress(trials_done, trials)`` during and after each chunk (here:
+        a chunk's trials counted in proportion to its control periods done; on a
+        cluster: as each chunk's result arrives, in any order).
 
     Returns
     -------
     MonteCarloResult
+
+    Notes
+    -----
+    On a cluster every chunk is one task: a worker lost mid-sweep has its chunks
+    recomputed by Dask on the others (up to ``distributed.scheduler.allowed-failures``
+    times), and since a trial's draws depend only on ``(seed, trial)`` the result does
+    not change.
     """
     if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
@@ -967,13 +984,29 @@ def monte_carlo(
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
     check_finite("seed", seed)
     chunks = [np.arange(s, min(s + chunk_size, trials)) for s in range(0, trials, chunk_size)]
+    tell = progress or (lambda done, total: None)
     if client is None:
-        parts = [_chunk_metrics(setup, c, seed, initial, law, follower_law, plant)
-                 for c in chunks]
+        parts, done = [], 0
+        for c in chunks:
+            size = len(c)
+
+            def tick(fraction, done=done, size=size):
+                tell(done + int(fraction * size), trials)
+
+            parts.append(_chunk_metrics(setup, c, seed, initial, law, follower_law, plant,
+                                        tick if progress is not None else None))
+            done += len(c)
+            tell(done, trials)
     else:
+        from distributed import as_completed
+
         n = len(chunks)
         futures = client.map(_chunk_metrics, [setup] * n, chunks, [seed] * n, [initial] * n,
                              [law] * n, [follower_law] * n, [plant] * n, pure=False)
+        size, done = {f.key: len(c) for f, c in zip(futures, chunks, strict=True)}, 0
+        for f in as_completed(futures):
+            done += size[f.key]
+            tell(done, trials)
         parts = client.gather(futures)
     metrics = {k: np.concatenate([p[k] for p in parts], axis=0) for k in parts[0]}
     return MonteCarloResult(setup.formation.names, int(seed), metrics)

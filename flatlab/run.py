@@ -246,7 +246,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
     return fm, run(setup, initial=_initial(sc, fm, n_states), every=output_every(sc))
 
 
-def run_monte_carlo(sc, client=None):
+def run_monte_carlo(sc, client=None, progress=None):
     """The scenario's ``[monte_carlo]`` sweep (:func:`flatlab.robust.monte_carlo`).
 
     Parameters
@@ -256,6 +256,8 @@ def run_monte_carlo(sc, client=None):
     client : dask.distributed.Client, optional
         Passed on to :func:`flatlab.robust.monte_carlo` to spread the chunks
         of trials over workers (default: run them here, one after the other).
+    progress : callable, optional
+        ``progress(trials_done, trials)`` as chunks finish (:class:`flatlab.progress.Progress`).
 
     Returns
     -------
@@ -279,7 +281,7 @@ def run_monte_carlo(sc, client=None):
     setup = build_setup(sc)
     mc = sc.monte_carlo
     return sweep(setup, mc.trials, chunk_size=mc.chunk_size,
-                 initial=_initial(sc, setup.formation, 5), client=client)
+                 initial=_initial(sc, setup.formation, 5), client=client, progress=progress)
 
 
 def summary(sc, result: FormationResult, mc=None) -> dict:
