@@ -206,7 +206,11 @@ def _run_and_report(args, sc, stage) -> int:
     from .metrics import wheel_speed_warnings  # an infeasible plan must not run silently
 
     limits = sc.true_robot if sc.plant.model != "kinematic" and sc.true_robot else sc.robot
-    for line in wheel_speed_warnings(fm, result, limits, sc.controller.saturate_wheels):
+    warnings = wheel_speed_warnings(fm, result, limits, sc.controller.saturate_wheels)
+    if len(warnings) > _MANY_WARNINGS:  # one line with a count, not one per robot
+        warnings = [f"{len(warnings)} robots exceed the wheels' limit (max_wheel_speed of each "
+                    f"in --json); the first, {warnings[0]}"]
+    for line in warnings:
         print(f"flatlab: warning: {line}", file=sys.stderr)
     if args.json:
         _print_json(doc)
@@ -215,8 +219,16 @@ def _run_and_report(args, sc, stage) -> int:
     return 0
 
 
+#: Above this many warnings of the same kind, the command prints one line with a count.
+_MANY_WARNINGS = 3
+#: Above this many robots, the text summary gives statistics and the worst robots.
+_MANY_ROBOTS = 20
+_WORST = 5
+
+
 def _print_summary(sc, doc: dict) -> None:
-    print(f"{sc.source}: {len(doc['robots'])} robots, {sc.duration:g} s"
+    robots = doc["robots"]
+    print(f"{sc.source}: {len(robots)} robots, {sc.duration:g} s"
           + (f" + {sc.settle:g} s settling" if sc.settle else "")
           + f", dt = {doc['scenario']['dt']:g} s, plant {sc.plant.model}, bearing frame "
           f"{sc.formation.bearing_frame}, references {sc.formation.reference}")
@@ -225,9 +237,27 @@ def _print_summary(sc, doc: dict) -> None:
             ("final dist err [m]", "final_distance_error", 18),
             ("final bear err [rad]", "final_bearing_error", 20)]
     print(f"{'robot':<12} " + " ".join(f"{h:>{w}}" for h, _, w in cols))
-    for r in doc["robots"]:
+    shown = robots
+    if len(robots) > _MANY_ROBOTS:  # statistics over the robots, then the worst few
+        print(f"over the {len(robots)} robots (each robot in --json; the signed errors by "
+              "magnitude):")
+        for label, pick in (("min", min), ("median", None), ("max", max)):
+            cells = []
+            for _, k, w in cols:
+                # signed errors are ranked by size: the min/max rows are the smallest/largest
+                values = sorted((abs(r[k]) if "final_d" in k or "final_b" in k else r[k])
+                                for r in robots if r.get(k) is not None)
+                if not values:
+                    cells.append(" " * w)
+                    continue
+                v = values[len(values) // 2] if pick is None else pick(values)
+                cells.append(_num(v, w))
+            print(f"{label:<12} " + " ".join(cells))
+        shown = sorted(robots, key=lambda r: -(r.get("max_tracking_error") or 0.0))[:_WORST]
+        print(f"the {len(shown)} robots with the largest max err:")
+    for r in shown:
         cells = [(_num(r[k], w) if k in r else " " * w) for _, k, w in cols]
-        print(f"{r['name']:<12} " + " ".join(cells))
+        print(f"{r['name'][:12]:<12} " + " ".join(cells))
     print("err: distance to the robot's own reference; dist/bear err: separation and bearing "
           "to the robot followed minus the slot's")
     if "monte_carlo" in doc:

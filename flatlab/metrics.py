@@ -130,11 +130,10 @@ def wheel_speed_warnings(formation, result, params, saturate_wheels: bool) -> li
     if saturate_wheels or not np.isfinite(limit):
         return []
     plan = planned_wheel_speeds(formation, params)
-    stats = getattr(result, "stats", None)  # summaries over every step of a thinned run
-    run = None if result is None else np.abs(result.wheel_speeds).max(
-        axis=tuple(range(result.wheel_speeds.ndim - 2)) + (-1,))
-    if stats is not None:
-        run = stats.max_wheel_speed
+    run = None
+    if result is not None:  # over every step, also of a run that records only some
+        peak = np.asarray(result.metrics["max_wheel_speed"])
+        run = peak.reshape(-1, peak.shape[-1]).max(axis=0)
     lines = []
     for i, name in enumerate(formation.names):
         ran = None if run is None else float(run[i])
