@@ -1120,7 +1120,7 @@ def machine_info() -> dict:
     Returns
     -------
     dict
-        ``cpu``, ``cores``, ``load``, library versions.
+        ``date`` (of the run, UTC), ``cpu``, ``cores``, ``load``, library versions.
     """
     import control
     import scipy
@@ -1139,6 +1139,7 @@ def machine_info() -> dict:
     except OSError:
         load = None
     return {
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "cpu": cpu,
         "cores": os.cpu_count(),
         "load_average": load,
