@@ -11,6 +11,7 @@ part of the pipeline::
 """
 
 import importlib
+import importlib.util
 
 __version__ = "0.1.0"
 
@@ -46,9 +47,12 @@ _HOME = {
 
 def __getattr__(name: str):
     home = _HOME.get(name)
-    if home is None:
+    if home is not None:
+        value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    elif not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}"):
+        value = importlib.import_module(f"{__name__}.{name}")  # flatlab.paths after import flatlab
+    else:
         raise AttributeError(f"module 'flatlab' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
     globals()[name] = value  # the next lookup is a plain attribute
     return value
 

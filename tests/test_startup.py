@@ -73,6 +73,7 @@ def test_import_flatlab_loads_nothing_until_a_name_is_used():
         "assert simulate_formation is flatlab.simulate.simulate_formation\n"
         "assert UnicycleFlatSystem is flatlab.flatness.UnicycleFlatSystem\n"
         "assert set(flatlab.__all__) <= set(dir(flatlab))\n"
+        "assert flatlab.metrics.settling_time  # a submodule, as when __init__ imported it\n"
         "print(before)\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
