@@ -160,6 +160,22 @@ def reverse_parts(fx, fy, direction, hint, atol, rtol):
     validated. Where every sample moves (the common case, and every sample
     python-control evaluates away from rest) the rest handling is skipped; its
     results are the same as the general branch's, which is the same arithmetic.
+
+    Parameters
+    ----------
+    fx, fy : ndarray, shape (K, ...) or (K,)
+        Derivatives 0..K-1 of the flat outputs x and y, components first.
+    direction : {1, -1}
+        Driving direction (:func:`check_direction`).
+    hint : float or None
+        ``heading_at_rest`` (see :func:`flat_to_state`).
+    atol, rtol : float
+        The rest test ``|F'| <= atol + rtol max(1, |F|)``.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``x, y, theta, v, u_bar, omega``, each of shape ``(...)``.
     """
     px, py, dx, dy = fx[0], fy[0], fx[1], fy[1]
     radius, speed = np.hypot(fx[:2], fy[:2])  # |F|, |F'|: one call for both
@@ -255,5 +271,16 @@ def check_direction(direction) -> int:
 
 
 def wrap_angle(a):
-    """Angles reduced to [-pi, pi)."""
+    """Angles reduced to [-pi, pi).
+
+    Parameters
+    ----------
+    a : array_like
+        Angles, rad.
+
+    Returns
+    -------
+    ndarray
+        ``a`` modulo 2 pi, in [-pi, pi).
+    """
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

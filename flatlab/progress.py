@@ -25,6 +25,17 @@ def progress_wanted(stream: TextIO | None = None, quiet: bool = False) -> bool:
 
     ``quiet`` wins; then ``FLATLAB_PROGRESS`` (``1``/``0``); else whether the stream
     is a terminal.
+
+    Parameters
+    ----------
+    stream : file, optional
+        Where the lines would go; default ``sys.stderr``.
+    quiet : bool
+        The command's ``--quiet``.
+
+    Returns
+    -------
+    bool
     """
     if quiet:
         return False
