@@ -46,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="execute the notebooks and render HTML")
     r.add_argument("--out", metavar="DIR", default="reports", help="output folder (reports)")
     r.add_argument("--notebooks", metavar="DIR", help="notebook folder (./notebooks)")
+    r.add_argument("--timeout", metavar="SECONDS", type=int, default=600,
+                   help="seconds allowed per cell (600)")
     b = sub.add_parser("bench", help="time planning and simulation against python-control/scipy")
     b.add_argument("--json", action="store_true", help="print the results as one JSON document")
     b.add_argument("--quick", action="store_true", help="fewer robots and repeats (< 2 min)")
@@ -286,7 +288,10 @@ def _report(args) -> int:
     probe = out if out.exists() else next(p for p in out.absolute().parents if p.exists())
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         return _fail(f"--out {out}: cannot write: {probe} is not a writable folder")
-    argv = ["--out", args.out] + (["--notebooks", args.notebooks] if args.notebooks else [])
+    if args.timeout <= 0:
+        return _fail(f"--timeout: must be a whole number of seconds > 0, got {args.timeout}")
+    argv = ["--out", args.out, "--timeout", str(args.timeout)]
+    argv += ["--notebooks", args.notebooks] if args.notebooks else []
     try:
         return report_main(argv)
     except OSError as exc:

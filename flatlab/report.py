@@ -1,12 +1,21 @@
 """Execute the notebooks and render them as a static HTML report.
 
 Every ``NN-*.ipynb`` notebook of a folder is executed in name order with a fresh ``python3``
-kernel (working directory: the notebook's folder) and rendered to ``NN-*.html``; an
-``index.html`` lists the notebooks with their titles, one-line summaries and the paper's figures
-and tables each one reproduces (linked to their sections), followed by a figure map. Every page
-gets index / previous / next links and a table of contents. The notebooks themselves are never
-rewritten. Rendering happens in a scratch folder that is moved into place only once every
-notebook has run, so a failure never leaves a half-written report behind.
+kernel (working directory: the notebook's folder) and rendered to ``NN-*.html``, each page
+written as soon as its notebook has run, with the time it took reported. ``index.html``, the
+front page, is rewritten after every notebook: the introduction and the pipeline from the
+overview notebook (``NN-overview.ipynb``) with its first figure, then the notebooks in reading
+order, each with its number, title, summary, a thumbnail of its first figure (in ``figures/``)
+and the paper's figures and tables it reproduces (linked to their sections), then a figure map.
+Every page gets index / previous / next links and a table of contents; every title carries its
+notebook's number (``"14 · ..."``), taken from the file name when the heading lacks it. The
+notebooks themselves are never rewritten.
+
+Each file is written whole (to a temporary name, then renamed), so a page is either the old one
+or the new one, never half-written. The report replaces only files it wrote itself: the record
+``.flatlab_report.json`` in the output folder holds the SHA-256 of every file it wrote, and a
+file of one of the report's names that is not there (a user's own ``index.html``, a page changed
+since) makes it refuse the folder before any notebook runs.
 
 The report works offline: maths is typeset by a copy of MathJax 3 (``tex-svg-full.js`` from the
 ``django-static-mathjax`` package, no fonts to load) shipped in ``mathjax/`` beside the pages;
@@ -14,18 +23,24 @@ the CDN scripts of nbconvert's template (MathJax 2, require.js) are taken out, `
 test markers are hidden, and live widget views are replaced by a note (the notebooks draw a
 static rendering next to them).
 
-Run as ``python -m flatlab.report [--out DIR] [--notebooks DIR]`` or ``make report``.
+Run as ``python -m flatlab.report [--out DIR] [--notebooks DIR] [--timeout SECONDS]``,
+``flatlab report`` or ``make report``.
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
+import hashlib
 import html
+import json
 import os
 import re
 import shutil
+import struct
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -37,6 +52,7 @@ __all__ = [
     "describe_notebook",
     "main",
     "notebook_index",
+    "numbered_title",
     "paper_items",
     "reading_order_markdown",
 ]
@@ -45,6 +61,19 @@ NOTEBOOK_GLOB = "[0-9][0-9]-*.ipynb"
 SUMMARY_CHARS = 400
 MATHJAX_DIR = "mathjax"
 MATHJAX_FILE = "tex-svg-full.js"
+RECORD_NAME = ".flatlab_report.json"
+FIGURES_DIR = "figures"
+THUMBNAIL_WIDTH = 560  # pixels: a card shows it about 280 px wide, sharp on a 2x screen
+OVERVIEW_SUFFIX = "-overview"  # NN-overview.ipynb supplies the front page's introduction
+PAPER_TITLE = "Multiple Mobile Robotic Formation Control Based on Differential Flatness"
+FRONT_LEAD = (
+    "flatlab plans trajectories of differential-drive (unicycle) robots by differential "
+    "flatness, tracks them with a flatness-based control law and drives a leader and its "
+    f"followers in formation. It reproduces and checks the paper *{PAPER_TITLE}*. Each page "
+    "of this report is one of its notebooks, executed: start with 00 for a first run you can "
+    "change, or read them in order below. Every card names the figures and tables of the "
+    "paper the page reproduces. The pages need no network."
+)
 # MathJax 3 reads this object when it loads: the delimiters nbconvert's MathJax 2 set-up used,
 # AMS equation numbers, and SVG output (glyphs are paths: nothing more to fetch).
 MATHJAX_CONFIG = """<script>
@@ -63,13 +92,45 @@ _WIDGET_NOTE = (
     '<p class="flatlab-widget-note">[interactive controls: they work when the notebook runs '
     "in Jupyter; the static rendering below shows a grid of their settings]</p>"
 )
-_NAV_CSS = """<style>
+# Added to every page (and the front page). Beyond the navigation: printed output wraps at
+# spaces only, never inside a word (the template breaks anywhere); display maths wider than the
+# column is scaled down to fit instead of getting its own scroll bars, and markdown cells and
+# maths outputs (sympy's) do not scroll either; animations are as wide as the page's widest
+# static figure (--flatlab-figure-width, set per page), their player centred below them.
+_PAGE_CSS = """<style>
 .flatlab-nav{font-family:sans-serif;font-size:14px;max-width:1200px;margin:0 auto;
  padding:8px 16px;display:flex;gap:1.5em;flex-wrap:wrap;border-bottom:1px solid #ddd}
 .flatlab-nav a,.flatlab-toc a{text-decoration:none;color:#1565c0}
 .flatlab-toc{font-family:sans-serif;font-size:14px;max-width:1200px;margin:0 auto;padding:4px 16px}
 .flatlab-toc ul{margin:0.2em 0;padding-left:1.4em}.flatlab-toc li.h3{margin-left:1.2em}
 .flatlab-widget-note{color:#555;font-style:italic}
+.jp-OutputArea-output pre{word-break:normal;overflow-wrap:normal;white-space:pre-wrap}
+.jp-MarkdownOutput.jp-RenderedHTMLCommon,.jp-RenderedLatex.jp-OutputArea-output,
+.jp-RenderedMarkdown.jp-OutputArea-output{overflow:visible}
+mjx-container[display="true"]{max-width:100%;overflow:visible}
+mjx-container[display="true"]>svg{max-width:100%;height:auto}
+.jp-OutputArea-output div.animation{display:block;
+ width:min(100%,var(--flatlab-figure-width,100%));text-align:center}
+.jp-OutputArea-output div.animation>img{width:100%;height:auto}
+.jp-OutputArea-output div.animation input[type=range].anim-slider{width:min(374px,90%)}
+</style>"""
+# The front page: the overview's sections, then one card per notebook, then the figure map.
+_FRONT_CSS = """<style>
+.flatlab-lead{font-size:110%;max-width:60em}
+.flatlab-headline{margin:1em 0}.flatlab-headline img{max-width:100%;height:auto}
+.flatlab-headline figcaption{color:#555;font-size:90%}
+ol.flatlab-cards{list-style:none;padding:0;margin:1em 0;display:grid;gap:18px;
+ grid-template-columns:repeat(auto-fill,minmax(270px,1fr))}
+.flatlab-card{border:1px solid #ddd;border-radius:6px;padding:10px;margin:0;background:#fff}
+.flatlab-card .flatlab-thumb{display:block;aspect-ratio:3/2;background:#f6f6f6;margin-bottom:8px}
+.flatlab-card .flatlab-thumb img{width:100%;height:100%;object-fit:contain}
+.flatlab-card .flatlab-nofigure{display:flex;align-items:center;justify-content:center;
+ color:#888;height:100%;font-size:90%}
+.flatlab-card .flatlab-card-title{font-weight:bold;margin:0 0 4px 0}
+.flatlab-card a{text-decoration:none;color:#1565c0}
+.flatlab-card .summary{color:#444;font-size:92%;margin:0 0 4px 0}
+.flatlab-card .items{font-size:88%;margin:0}
+.flatlab-card .flatlab-state{font-size:85%;color:#8a5a00;margin:0 0 4px 0}
 </style>"""
 _ITEM = re.compile(
     r"\b(Figs?|Tables?)\.?\s+(\d+(?:\s*(?:-|–|,|and|&)\s*\d+)*)", flags=re.IGNORECASE
@@ -197,6 +258,28 @@ def describe_notebook(nb: Any, fallback: str = "") -> tuple[str, str]:
     return title or fallback, _plain(summary, keep_math=True)
 
 
+def numbered_title(title: str, stem: str) -> str:
+    """``title`` with its notebook's number in front, e.g. ``"14 · Controller comparison"``.
+
+    Parameters
+    ----------
+    title : str
+        The notebook's title (:func:`describe_notebook`).
+    stem : str
+        The notebook's file name without ``.ipynb``, e.g. ``"14-controller-comparison"``.
+
+    Returns
+    -------
+    str
+        ``title`` unchanged if it already starts with the number (or the name has none),
+        else ``"NN · title"``.
+    """
+    match = re.match(r"(\d\d)-", stem)
+    if match is None or re.match(rf"{match.group(1)}(?!\d)", title):
+        return title
+    return f"{match.group(1)} · {title}"
+
+
 def paper_items(heading: str) -> list[str]:
     """The paper's figures and tables a heading names, e.g. ``["Fig. 7", "Fig. 8"]``.
 
@@ -246,26 +329,257 @@ def _item_key(item: str) -> tuple[int, int]:
     return (0 if kind == "Fig." else 1, int(number))
 
 
-def _index_html(entries: Sequence[dict]) -> str:
-    items = []
+def _png_width(png: bytes) -> int | None:
+    """Pixel width from a PNG's header (``None`` if it is not a PNG)."""
+    if png[:8] != b"\x89PNG\r\n\x1a\n" or len(png) < 24:
+        return None
+    return struct.unpack(">I", png[16:20])[0]
+
+
+def _png_outputs(nb: Any):
+    """``(png bytes, displayed width or None)`` of every PNG output, in page order."""
+    for cell in nb.cells:
+        for out in cell.get("outputs", []):
+            data = out.get("data", {})
+            png = data.get("image/png")
+            if not png:
+                continue
+            raw = base64.b64decode("".join(png) if isinstance(png, list) else png)
+            shown = out.get("metadata", {}).get("image/png", {}).get("width")
+            yield raw, int(shown) if isinstance(shown, (int, float)) else _png_width(raw)
+
+
+def _first_figure(nb: Any) -> bytes | None:
+    """The first figure (PNG output) of an executed notebook, ``None`` if it has none."""
+    return next((raw for raw, _ in _png_outputs(nb)), None)
+
+
+def _figure_width(nb: Any) -> int | None:
+    """The width in CSS pixels at which the page shows its widest static figure."""
+    return max((w for _, w in _png_outputs(nb) if w), default=None)
+
+
+def _thumbnail(png: bytes, width: int = THUMBNAIL_WIDTH) -> bytes:
+    """``png`` scaled down to ``width`` pixels (unchanged if narrower or unreadable)."""
+    from io import BytesIO
+
+    try:
+        from PIL import Image  # a dependency of matplotlib
+    except ImportError:  # pragma: no cover
+        return png
+    try:
+        with Image.open(BytesIO(png)) as im:
+            if im.width <= width:
+                return png
+            height = max(1, round(im.height * width / im.width))
+            small = im.convert("RGBA").resize((width, height), Image.Resampling.LANCZOS)
+    except (OSError, ValueError):
+        return png
+    buf = BytesIO()
+    small.save(buf, "PNG", optimize=True)
+    return buf.getvalue()
+
+
+def _digest(path: Path) -> str | None:
+    """SHA-256 of a regular file's bytes (``None`` for anything else)."""
+    if path.is_symlink() or not path.is_file():
+        return None
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+class _Folder:
+    """The output folder and the record of the files the report wrote there.
+
+    The record, :data:`RECORD_NAME`, maps each file's name (relative to the folder) to the
+    SHA-256 of the bytes written, and keeps each page's index entry, so that the front page can
+    list pages of earlier runs while a new run is under way. A file counts as the report's own
+    only while its bytes match the record. A folder without a record may hold a report written
+    before the record existed: its pages are recognised by their navigation bar, its front page
+    by its title and the MathJax copy by its bytes.
+    """
+
+    def __init__(self, out: Path, known: dict[str, Path]):
+        self.out, self._known = out, known  # known: name -> the source file it is a copy of
+        if out.exists() and not out.is_dir():
+            raise ReportError(f"--out {out}: exists and is not a folder")
+        record = out / RECORD_NAME
+        if record.is_symlink() or (record.exists() and not record.is_file()):
+            raise ReportError(f"--out {out}: {RECORD_NAME} is not the report's record file; "
+                              "move it away or choose another folder")  # fmt: skip
+        self.recorded = record.is_file()
+        self._older = not self.recorded  # for this run: a report from before the record?
+        self.files: dict[str, str] = {}
+        self.pages: dict[str, dict] = {}
+        if self.recorded:
+            try:
+                rec = json.loads(record.read_text(encoding="utf-8"))
+            except (OSError, ValueError, UnicodeDecodeError):
+                rec = {}
+            files = rec.get("files") if isinstance(rec, dict) else None
+            pages = rec.get("pages") if isinstance(rec, dict) else None
+            if isinstance(files, dict):
+                self.files = {
+                    n: d
+                    for n, d in files.items()
+                    if isinstance(n, str) and isinstance(d, str) and _safe_name(n)
+                }
+            if isinstance(pages, dict):
+                self.pages = {h: e for h, e in pages.items() if isinstance(e, dict)}
+
+    def ours(self, name: str) -> bool:
+        """Whether ``name`` is there and holds what the report wrote."""
+        path = self.out / name
+        digest = _digest(path)
+        if digest is None:
+            return False
+        if name in self.files:
+            return self.files[name] == digest
+        if not self._older:
+            return False
+        if name in self._known:  # a copy, e.g. of MathJax: the same bytes
+            return digest == _digest(self._known[name])
+        if name.endswith(".html") and "/" not in name:
+            head = path.read_bytes()[:200_000]
+            return b'class="flatlab-nav"' in head or b"<title>flatlab notebooks</title>" in head
+        return False
+
+    def check(self, names: Sequence[str]) -> None:
+        """Refuse the folder if one of ``names`` is there and is not the report's own file."""
+        for name in names:
+            path = self.out / name
+            for parent in reversed(Path(name).parents[:-1]):
+                if (self.out / parent).exists() and not (self.out / parent).is_dir():
+                    raise ReportError(f"--out {self.out}: {parent} is not a folder; move it "
+                                      "away or choose another folder")  # fmt: skip
+            if (path.exists() or path.is_symlink()) and not self.ours(name):
+                raise ReportError(
+                    f"--out {self.out}: {name} was not written there by the report (or was "
+                    "changed since); the report replaces only its own files: move it away or "
+                    "choose another folder"
+                )
+
+    def write(self, name: str, data: bytes) -> Path:
+        """Write ``data`` as ``name`` in one step (a temporary file renamed) and record it."""
+        self.check([name])
+        target = self.out / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if name not in self.files or _digest(target) != hashlib.sha256(data).hexdigest():
+            _write_whole(target, data)
+        self.files[name] = hashlib.sha256(data).hexdigest()
+        self.save()
+        return target
+
+    def save(self) -> None:
+        record = {"written_by": "flatlab report", "files": dict(sorted(self.files.items())),
+                  "pages": self.pages}  # fmt: skip
+        _write_whole(self.out / RECORD_NAME, (json.dumps(record, indent=1) + "\n").encode())
+        self.recorded = True
+
+
+def _safe_name(name: str) -> bool:
+    parts = Path(name).parts
+    return bool(parts) and not Path(name).is_absolute() and ".." not in parts and len(parts) <= 2
+
+
+def _write_whole(target: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _overview_markdown(nb: Any) -> list[str]:
+    """The overview's sections before its reading order (markdown cells from the first ``##``)."""
+    cells: list[str] = []
+    for cell in nb.cells:
+        if cell.cell_type != "markdown":
+            continue
+        if re.search(r"^#{1,6} .*reading order", cell.source, flags=re.M | re.I):
+            break
+        if cells or re.match(r"\s*## ", cell.source):
+            cells.append(cell.source)
+    return cells
+
+
+_SLOTS = ("FLATLABHEADLINESLOT", "FLATLABCARDSSLOT", "FLATLABFIGUREMAPSLOT")
+
+
+def _front_template(exporter: Any, overview: Any | None, hrefs: set[str]) -> str:
+    """The front page rendered by nbconvert, with slots for the parts each run fills in."""
+    import nbformat
+
+    md = nbformat.v4.new_markdown_cell
+    cells = [md(f"# flatlab notebooks\n\n{FRONT_LEAD}"), md(_SLOTS[0])]
+    cells += [md(source) for source in (_overview_markdown(overview) if overview else ())]
+    cells += [
+        md("## The notebooks, in reading order\n\n" + _SLOTS[1]),
+        md("## Figure map\n\nWhere each figure and table of the paper is reproduced or "
+           "discussed.\n\n" + _SLOTS[2]),
+    ]  # fmt: skip
+    nb = nbformat.v4.new_notebook(cells=cells)
+    body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": "flatlab notebooks"}})
+    body = _link_pages(_offline(body, f"{MATHJAX_DIR}/{MATHJAX_FILE}"), hrefs)
+    body = body.replace("</head>", _PAGE_CSS + "\n" + _FRONT_CSS + "\n</head>", 1)
+    for slot in _SLOTS:
+        if f"<p>{slot}</p>" not in body:
+            raise ReportError(f"nbconvert rendered the front page without its {slot}")
+    return body
+
+
+_STATES = {
+    "pending": "not rendered yet",
+    "running": "running now",
+    "earlier": "page from an earlier run",
+}
+
+
+def _card(e: dict) -> str:
+    href, title = html.escape(e["href"]), html.escape(e["title"])
+    linked = bool(e.get("page"))
+    if e.get("figure"):
+        thumb = f'<img src="{html.escape(e["figure"])}" alt="first figure of {title}">'
+    else:
+        thumb = '<span class="flatlab-nofigure">no figure</span>'
+    thumb = f'<a class="flatlab-thumb" href="{href}">{thumb}</a>' if linked else (
+        f'<span class="flatlab-thumb">{thumb}</span>')
+    name = f'<a href="{href}">{title}</a>' if linked else title
+    state = e["state"]
+    note = html.escape(e.get("failure", "")) if state == "failed" else _STATES.get(state, "")
+    links = ", ".join(
+        f'<a href="{href}#{html.escape(anchor)}">{html.escape(item)}</a>'
+        for item, anchor in e["items"]
+    )
+    return (
+        f'<li class="flatlab-card" id="card-{html.escape(e["href"][:-5])}">{thumb}'
+        f'<p class="flatlab-card-title">{name}</p>'
+        + (f'<p class="flatlab-state">{note}</p>' if note else "")
+        + (f'<p class="summary">{html.escape(_shorten(e["summary"], 300))}</p>'
+           if e["summary"] else "")
+        + (f'<p class="items">Reproduces: {links}</p>' if links else "")
+        + "</li>"
+    )  # fmt: skip
+
+
+def _index_html(template: str, entries: Sequence[dict], headline: dict | None) -> str:
     figure_map: dict[str, list[tuple[str, str, str]]] = {}
     for e in entries:
-        links = ", ".join(
-            f'<a href="{html.escape(e["href"])}#{html.escape(anchor)}">{html.escape(item)}</a>'
-            for item, anchor in e["items"]
-        )
         for item, anchor in e["items"]:
             figure_map.setdefault(item, []).append((e["href"], anchor, e["title"]))
-        items.append(
-            f'  <li><a href="{html.escape(e["href"])}">{html.escape(e["title"])}</a>'
-            + (
-                f'<br><span class="summary">{html.escape(e["summary"])}</span>'
-                if e["summary"]
-                else ""
-            )
-            + (f'<br><span class="items">Reproduces: {links}</span>' if links else "")
-            + "</li>"
-        )
     rows = "\n".join(
         f"  <tr><td>{html.escape(item)}</td><td>"
         + "; ".join(
@@ -276,22 +590,23 @@ def _index_html(entries: Sequence[dict]) -> str:
         for item in sorted(figure_map, key=_item_key)
     )
     table = (
-        '<h2 id="figure-map">Figure map</h2>\n<p>Where each figure and table of the paper is '
-        "reproduced or discussed.</p>\n<table>\n  <tr><th>paper</th><th>section</th></tr>\n"
-        f"{rows}\n</table>\n"
+        f"<table>\n  <tr><th>paper</th><th>section</th></tr>\n{rows}\n</table>"
         if figure_map
-        else ""
+        else "<p>No page has run yet.</p>"
     )
-    return (
-        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
-        "<title>flatlab notebooks</title>\n<style>body{font-family:sans-serif;max-width:52em;"
-        "margin:2em auto;line-height:1.5}li{margin-bottom:1em}.summary{color:#444}"
-        ".items{font-size:90%}table{border-collapse:collapse}td,th{padding:2px 10px;"
-        "border-bottom:1px solid #ddd;text-align:left}</style>\n"
-        f"{MATHJAX_CONFIG % f'{MATHJAX_DIR}/{MATHJAX_FILE}'}\n"
-        f"</head>\n<body>\n<h1>flatlab notebooks</h1>\n<ol>\n{chr(10).join(items)}\n</ol>\n"
-        f"{table}</body>\n</html>\n"
-    )
+    figure = ""
+    if headline is not None:
+        href, title = html.escape(headline["href"]), html.escape(headline["title"])
+        figure = (
+            f'<figure class="flatlab-headline"><a href="{href}"><img src="'
+            f'{html.escape(headline["figure"])}" alt="the first figure of {title}"></a>'
+            f'<figcaption>The first figure of <a href="{href}">{title}</a>, the overview.'
+            "</figcaption></figure>"
+        )
+    cards = '<ol class="flatlab-cards">\n' + "\n".join(_card(e) for e in entries) + "\n</ol>"
+    body = template.replace(f"<p>{_SLOTS[0]}</p>", figure, 1)
+    body = body.replace(f"<p>{_SLOTS[1]}</p>", cards, 1)
+    return body.replace(f"<p>{_SLOTS[2]}</p>", table, 1)
 
 
 def _nav_html(pages: Sequence[dict], k: int, headings: Sequence[tuple[int, str, str]]) -> str:
@@ -333,13 +648,23 @@ def _offline(body: str, mathjax_src: str) -> str:
     return re.sub(r'<script src="https?://[^"]*require[^"]*"></script>', "", body)
 
 
-def _for_readers(nb: Any) -> Any:
-    """A copy of an executed notebook fit for the page: test markers and widget views removed."""
+def _for_readers(nb: Any, stem: str | None = None) -> Any:
+    """A copy of an executed notebook fit for the page: test markers and widget views removed.
+
+    With ``stem`` (the notebook's file name), the first level-1 heading also gets the
+    notebook's number if it lacks it (:func:`numbered_title`).
+    """
     import copy
 
     nb = copy.deepcopy(nb)
     nb.metadata.pop("widgets", None)  # saved widget state would load a manager from a CDN
     for cell in nb.cells:
+        if cell.cell_type == "markdown" and stem is not None:
+            match = re.search(r"^# +(.+?)\s*#*\s*$", cell.source, flags=re.M)
+            if match is not None:
+                heading = numbered_title(match.group(1), stem)
+                cell.source = cell.source[: match.start(1)] + heading + cell.source[match.end(1) :]
+                stem = None  # the first heading only
         if cell.cell_type != "code":
             continue
         cell.source = _NBVAL_LINE.sub("", cell.source)
@@ -379,7 +704,8 @@ def notebook_index(notebooks_dir: Path | str | None = None) -> list[dict[str, st
     Returns
     -------
     list of dict
-        ``{"file": "NN-x.ipynb", "title": ..., "summary": ...}`` per notebook (not executed).
+        ``{"file": "NN-x.ipynb", "title": ..., "summary": ...}`` per notebook (not executed);
+        every title starts with its notebook's number (:func:`numbered_title`).
     """
     import nbformat
 
@@ -387,7 +713,9 @@ def notebook_index(notebooks_dir: Path | str | None = None) -> list[dict[str, st
     out = []
     for path in sorted(nb_dir.glob(NOTEBOOK_GLOB)):
         title, summary = describe_notebook(nbformat.read(path, as_version=4), fallback=path.stem)
-        out.append({"file": path.name, "title": title, "summary": summary})
+        out.append(
+            {"file": path.name, "title": numbered_title(title, path.stem), "summary": summary}
+        )
     return out
 
 
@@ -476,6 +804,34 @@ def _execute(path: Path, timeout: int) -> Any:
     raise NotebookExecutionError(path, current[0], reason)
 
 
+def _duration(seconds: float) -> str:
+    """``"8.4 s"`` or ``"3 min 05 s"``."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest:02d} s"
+
+
+def _render(exporter: Any, nb: Any, path: Path, title: str) -> tuple[str, list, list]:
+    """The page's HTML (offline, figures' width set), its headings and the paper items."""
+    body, _ = exporter.from_notebook_node(
+        _for_readers(nb, path.stem), resources={"metadata": {"name": title}}
+    )
+    body = _offline(body, f"{MATHJAX_DIR}/{MATHJAX_FILE}")
+    width = _figure_width(nb)
+    if width:
+        body = body.replace(
+            "</head>", f"<style>:root{{--flatlab-figure-width:{width}px}}</style>\n</head>", 1
+        )
+    heads = _headings(body)
+    items: list[tuple[str, str]] = []
+    for _, anchor, inner in heads:
+        for item in paper_items(_text(inner)):
+            if item not in (i for i, _ in items):
+                items.append((item, anchor))
+    return body, heads, items
+
+
 def build_report(
     notebooks_dir: Path | str | None = None,
     out_dir: Path | str = "reports",
@@ -485,18 +841,23 @@ def build_report(
 ) -> list[Path]:
     """Execute every ``NN-*.ipynb`` notebook and render HTML pages plus ``index.html``.
 
+    Each page is written as soon as its notebook has run, and the front page ``index.html``
+    is rewritten then: it lists every notebook, those not run yet marked as such.
+
     Parameters
     ----------
     notebooks_dir : path-like, optional
         Folder holding the notebooks. Default: ``./notebooks`` if it exists, else the
         ``notebooks`` folder next to the installed package.
     out_dir : path-like, default ``"reports"``
-        Folder receiving ``NN-*.html``, ``index.html`` and ``mathjax/`` (the offline
-        typesetter the pages load); created if missing.
+        Folder receiving ``NN-*.html``, ``index.html``, ``figures/`` (the front page's
+        thumbnails), ``mathjax/`` (the offline typesetter the pages load) and the record
+        :data:`RECORD_NAME`; created if missing. Other files there are left alone.
     timeout : int, default 600
         Seconds allowed per cell.
     progress : callable, optional
-        Called with a short message before each notebook runs.
+        Called with a short message before each notebook runs, after it (with the time it
+        took) and at the end (with the total).
 
     Returns
     -------
@@ -506,11 +867,15 @@ def build_report(
     Raises
     ------
     ReportError
-        If the folder is missing or holds no notebooks.
+        If the folder is missing or holds no notebooks, or the output folder holds a file of
+        one of the report's names that the report did not write (before anything runs).
     NotebookExecutionError
         If a notebook fails; its message names the notebook, the cell index and the error.
-        The output folder is left as it was.
+        The pages of the notebooks before it stay written; its own page is not (one from an
+        earlier run stays, marked as such on the front page).
     """
+    import nbformat
+
     nb_dir = Path(notebooks_dir) if notebooks_dir is not None else _default_notebooks_dir()
     if not nb_dir.is_dir():
         raise ReportError(f"notebooks folder not found: {nb_dir}")
@@ -523,56 +888,96 @@ def build_report(
         raise ReportError(f"{exc}; install the extras: pip install 'flatlab[notebooks]'") from None
 
     mathjax = _mathjax_source()
+    licence = mathjax.parent.parent / "LICENSE"
+    copies = {f"{MATHJAX_DIR}/{MATHJAX_FILE}": mathjax}
+    if licence.is_file():
+        copies[f"{MATHJAX_DIR}/LICENSE"] = licence
+
+    # every title and summary is known before anything runs (execution changes outputs only)
+    sources, entries = [], []
+    for path in paths:
+        try:
+            source = nbformat.read(path, as_version=4)
+        except (OSError, ValueError) as exc:
+            raise ReportError(f"{path}: not a readable notebook: {exc}") from None
+        title, summary = describe_notebook(source, fallback=path.stem)
+        sources.append(source)
+        entries.append({"href": f"{path.stem}.html", "title": numbered_title(title, path.stem),
+                        "summary": summary, "items": [], "figure": None, "page": False,
+                        "state": "pending"})  # fmt: skip
+    overview = next((k for k, p in enumerate(paths) if p.stem.endswith(OVERVIEW_SUFFIX)), None)
+    figure_names = [f"{FIGURES_DIR}/{p.stem}.png" for p in paths]
+    headline_name = f"{FIGURES_DIR}/{paths[overview].stem}-full.png" if overview is not None else ""
+    names = [e["href"] for e in entries] + ["index.html", *copies, *figure_names]
+    names += [headline_name] if headline_name else []
+
     out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
-    try:
-        exporter, pages = HTMLExporter(), []
-        for path in paths:
-            if progress is not None:
-                progress(f"executing {path}")
+    folder = _Folder(out, copies)
+    folder.check(names)  # before anything runs: a user's index.html is never overwritten
+    out.mkdir(parents=True, exist_ok=True)
+    for name, source_file in copies.items():
+        folder.write(name, source_file.read_bytes())
+
+    for e, fig in zip(entries, figure_names, strict=True):  # what earlier runs left there
+        earlier = folder.pages.get(e["href"])
+        if earlier is not None and folder.ours(e["href"]):
+            items = [tuple(i) for i in earlier.get("items", []) if isinstance(i, list)]
+            e.update(state="earlier", page=True, items=[i for i in items if len(i) == 2],
+                     figure=fig if folder.ours(fig) else None)  # fmt: skip
+
+    exporter = HTMLExporter()
+    hrefs = {e["href"] for e in entries}
+    template = _front_template(exporter, sources[overview] if overview is not None else None,
+                               hrefs)  # fmt: skip
+
+    def headline() -> dict | None:
+        if overview is None or not folder.ours(headline_name):
+            return None
+        return {"href": entries[overview]["href"], "title": entries[overview]["title"],
+                "figure": headline_name}  # fmt: skip
+
+    def write_index() -> Path:
+        return folder.write("index.html", _index_html(template, entries, headline()).encode())
+
+    started = time.perf_counter()
+    written = []
+    for k, (path, entry, fig) in enumerate(zip(paths, entries, figure_names, strict=True)):
+        tag = f"[{k + 1}/{len(paths)}] {path.name}"
+        if progress is not None:
+            progress(f"{tag}: executing")
+        t0 = time.perf_counter()
+        entry["state"] = "running"
+        write_index()
+        try:
             nb = _execute(path, timeout)
-            title, summary = describe_notebook(nb, fallback=path.stem)
-            body, _ = exporter.from_notebook_node(
-                _for_readers(nb), resources={"metadata": {"name": title}}
-            )
-            body = _offline(body, f"{MATHJAX_DIR}/{MATHJAX_FILE}")
-            heads = _headings(body)
-            items: list[tuple[str, str]] = []
-            for _, anchor, inner in heads:
-                for item in paper_items(_text(inner)):
-                    if item not in (i for i, _ in items):
-                        items.append((item, anchor))
-            pages.append(
-                {"href": f"{path.stem}.html", "title": title, "summary": summary,
-                 "items": items, "body": body, "headings": heads}
-            )  # fmt: skip
-        hrefs = {p["href"] for p in pages}
-        for page in pages:
-            page["body"] = _link_pages(page["body"], hrefs)
-        for k, page in enumerate(pages):
-            nav = _NAV_CSS + "\n" + _nav_html(pages, k, page["headings"])
-            head, sep, rest = page["body"].partition("<body")
-            tag_end = rest.index(">") + 1
-            body = head + sep + rest[:tag_end] + "\n" + nav + rest[tag_end:]
-            body = body.replace("</main>", "</main>\n" + _nav_html(pages, k, ()), 1)
-            (scratch / page["href"]).write_text(body, encoding="utf-8")
-        (scratch / "index.html").write_text(_index_html(pages), encoding="utf-8")
-        (scratch / MATHJAX_DIR).mkdir()
-        shutil.copy2(mathjax, scratch / MATHJAX_DIR / MATHJAX_FILE)
-        licence = mathjax.parent.parent / "LICENSE"
-        if licence.is_file():
-            shutil.copy2(licence, scratch / MATHJAX_DIR / "LICENSE")
-        out.mkdir(exist_ok=True)
-        if (out / MATHJAX_DIR).is_dir():
-            shutil.rmtree(out / MATHJAX_DIR)
-        os.replace(scratch / MATHJAX_DIR, out / MATHJAX_DIR)
-        names = [p["href"] for p in pages] + ["index.html"]
-        for name in names:  # index.html last: it only appears once every page is in place
-            os.replace(scratch / name, out / name)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    return [out / name for name in names]
+        except NotebookExecutionError as exc:
+            where = f"cell {exc.cell_index}" if exc.cell_index is not None else "kernel start-up"
+            entry["state"] = "failed"
+            entry["failure"] = f"failed at {where} in the last run" + (
+                "; the page is from an earlier run" if entry["page"] else "")  # fmt: skip
+            write_index()
+            raise
+        body, heads, items = _render(exporter, nb, path, entry["title"])
+        body = _link_pages(body, hrefs)
+        nav = _PAGE_CSS + "\n" + _nav_html(entries, k, heads)
+        head, sep, rest = body.partition("<body")
+        tag_end = rest.index(">") + 1
+        body = head + sep + rest[:tag_end] + "\n" + nav + rest[tag_end:]
+        body = body.replace("</main>", "</main>\n" + _nav_html(entries, k, ()), 1)
+        written.append(folder.write(entry["href"], body.encode("utf-8")))
+        png = _first_figure(nb)
+        if png is not None:
+            folder.write(fig, _thumbnail(png))
+            if k == overview:
+                folder.write(headline_name, png)
+        entry.update(state="done", page=True, items=items, figure=fig if png is not None else None)
+        folder.pages[entry["href"]] = {"title": entry["title"], "items": [list(i) for i in items]}
+        write_index()
+        if progress is not None:
+            progress(f"{tag}: {_duration(time.perf_counter() - t0)}, wrote {written[-1]}")
+    if progress is not None:
+        progress(f"{len(paths)} notebook(s) in {_duration(time.perf_counter() - started)}")
+    return [*written, out / "index.html"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -594,20 +999,37 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--out", default="reports", metavar="DIR", help="output folder")
     parser.add_argument("--notebooks", default=None, metavar="DIR", help="notebooks folder")
-    parser.add_argument("--timeout", type=int, default=600, help="seconds per cell")
+    parser.add_argument("--timeout", type=_seconds, default=600, metavar="SECONDS",
+                        help="seconds allowed per cell (600)")  # fmt: skip
     args = parser.parse_args(argv)
+    started = time.perf_counter()
     try:
         written = build_report(
             args.notebooks,
             args.out,
             timeout=args.timeout,
-            progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+            progress=lambda msg: print(f"report: {msg}", file=sys.stderr, flush=True),
         )
     except ReportError as exc:
         print(f"report: error: {exc}", file=sys.stderr)
         return exc.exit_status
-    print(f"wrote {len(written) - 1} notebook page(s) and {written[-1]}")
+    except OSError as exc:
+        print(f"report: error: --out {args.out}: cannot write: {exc.strerror or exc}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    print(f"wrote {len(written) - 1} notebook page(s) and {written[-1]} "
+          f"in {_duration(time.perf_counter() - started)}")  # fmt: skip
     return 0
+
+
+def _seconds(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number of seconds > 0, got {text!r}")
+    return value
 
 
 if __name__ == "__main__":

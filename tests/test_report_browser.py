@@ -1,4 +1,5 @@
-"""The rendered report in a real browser, offline: maths typeset, animations playing.
+"""The rendered report in a real browser, offline: maths typeset, animations playing, the
+front page's thumbnails shown and its pages numbered.
 
 Uses headless Chromium (Debian package ``chromium``; ``make test`` installs it when missing and
 it can). Every host name resolves to nothing, so a page that needed the network would fail.
@@ -35,12 +36,12 @@ MATHS = [
 ]
 
 
-def _dom(url: str, budget: int = 10000) -> str:
+def _dom(url: str, budget: int = 10000, extra: tuple[str, ...] = ()) -> str:
     """The page's DOM after ``budget`` ms of (virtual) time in headless Chromium."""
     cmd = [
         CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--host-resolver-rules=MAP * ~NOTFOUND", f"--virtual-time-budget={budget}", "--dump-dom",
-        url,
+        "--host-resolver-rules=MAP * ~NOTFOUND", f"--virtual-time-budget={budget}", *extra,
+        "--dump-dom", url,
     ]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -105,3 +106,82 @@ def test_animation_plays_offline(tmp_path):
     early = _shown_frame(_dom(page_file.as_uri(), budget=1000), page)
     late = _shown_frame(_dom(page_file.as_uri(), budget=1500), page)
     assert early > 0 and (late - early) % 20 in range(2, 15), (early, late)
+
+
+# A page in the report's folder that opens the front page in a frame and writes what the
+# browser made of it into its own DOM (file pages may read each other with
+# --allow-file-access-from-files): each card's title and, for every thumbnail, whether the
+# browser decoded it and at what size it shows it.
+_PROBE = """<!DOCTYPE html><html><body><pre id="probe">not loaded</pre>
+<iframe id="front" src="index.html" style="width:1280px;height:4000px"></iframe>
+<script>
+document.getElementById("front").addEventListener("load", function () {
+  var d = this.contentDocument;
+  setTimeout(function () {
+    var cards = Array.from(d.querySelectorAll("li.flatlab-card")).map(function (li) {
+      var img = li.querySelector("img");
+      return {title: li.querySelector(".flatlab-card-title").textContent,
+              img: img ? [img.getAttribute("src"), img.complete, img.naturalWidth,
+                          Math.round(img.getBoundingClientRect().width)] : null};
+    });
+    var head = d.querySelector(".flatlab-headline img");
+    document.getElementById("probe").textContent = JSON.stringify({cards: cards,
+      headline: head ? head.naturalWidth : null,
+      maths: d.querySelectorAll("mjx-container").length});
+  }, 1500);
+});
+</script></body></html>"""
+
+
+def test_front_page_thumbnails_and_numbers(tmp_path, monkeypatch):
+    import base64
+    import html
+    import io
+    import json
+
+    from PIL import Image
+
+    import flatlab.report as report
+
+    def png(colour: str) -> str:
+        buf = io.BytesIO()
+        Image.new("RGB", (800, 400), colour).save(buf, "PNG")
+        return base64.b64encode(buf.getvalue()).decode()
+
+    def figure(colour: str):
+        cell = nbformat.v4.new_code_cell("plt.show()")
+        cell.outputs = [nbformat.v4.new_output("display_data", data={"image/png": png(colour)})]
+        return cell
+
+    md = nbformat.v4.new_markdown_cell
+    nb_dir = tmp_path / "nbs"
+    nb_dir.mkdir()
+    notebooks = {
+        "00-start": [md("# 00 · Start\n\nA first run."), figure("red")],
+        "01-overview": [md("# 01 · Overview\n\nThe index."),
+                        md("## The problem\n\nA unicycle, $\\dot\\theta = \\omega$."),
+                        md("## The notebooks, in reading order"), figure("green")],
+        "14-compare": [md("# Controller comparison\n\nNo number in its heading."), figure("blue")],
+        "15-last": [md("# 15 · Last\n\nNo figure.")],
+    }  # fmt: skip
+    for stem, cells in notebooks.items():
+        nbformat.write(nbformat.v4.new_notebook(cells=cells), nb_dir / f"{stem}.ipynb")
+    # the stored outputs stand in for execution: this test is about the browser's view
+    monkeypatch.setattr(report, "_execute", lambda path, timeout: nbformat.read(path, 4))
+    out = tmp_path / "site"
+    build_report(nb_dir, out)
+    (out / "probe.html").write_text(_PROBE, encoding="utf-8")
+    cmd_extra = "--allow-file-access-from-files"
+    dom = _dom((out / "probe.html").as_uri(), budget=8000, extra=(cmd_extra,))
+    probe = re.search(r'<pre id="probe">(.*?)</pre>', dom, flags=re.S).group(1)
+    seen = json.loads(html.unescape(probe))
+    titles = [c["title"] for c in seen["cards"]]
+    assert titles == ["00 · Start", "01 · Overview", "14 · Controller comparison", "15 · Last"]
+    thumbs = [c["img"] for c in seen["cards"]]
+    assert thumbs[3] is None  # no figure, no image
+    for (src, complete, natural, shown), stem in zip(thumbs[:3], notebooks, strict=False):
+        assert src == f"figures/{stem}.png"
+        assert complete and natural == 560  # decoded from the file beside the page, offline
+        assert 200 <= shown <= 560  # shown at card size, inside its card
+    assert seen["headline"] == 800
+    assert seen["maths"] >= 1  # the overview's formula, typeset on the front page
