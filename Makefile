@@ -27,6 +27,7 @@ help:
 	@echo "make venv     create .venv and install flatlab with the test, notebook, fast, netcdf and mujoco extras"
 	@echo "make test     ruff, the unit tests and nbval on notebooks/*.ipynb (what .ci/run runs)"
 	@echo "make report   execute every notebook and render HTML into reports/ (works offline)"
+	@echo "make lab      open the notebooks in JupyterLab (from .venv)"
 	@echo "make test-latest  the same tests against the newest releases (.venv-latest, no pins)"
 	@echo "make constraints  rewrite constraints.txt from .venv (after make test passed)"
 	@echo "make lint     ruff check and ruff format --check"
@@ -80,6 +81,11 @@ browser:
 
 report: $(STAMP)
 	$(PY) -m flatlab.report --out reports
+
+# JupyterLab from .venv on notebooks/ (the notebook extra installs it); Ctrl-C stops it.
+.PHONY: lab
+lab: $(STAMP)
+	$(VENV)/bin/jupyter lab notebooks/
 
 lint: $(STAMP)
 	$(PY) -m ruff check $(LINT_PATHS)
