@@ -553,8 +553,8 @@ def _card(e: dict) -> str:
     linked = bool(e.get("page"))
     if e.get("figure"):
         thumb = f'<img src="{html.escape(e["figure"])}" alt="first figure of {title}">'
-    else:
-        thumb = '<span class="flatlab-nofigure">no figure</span>'
+    else:  # a page without a figure, or no page yet (its state says so)
+        thumb = f'<span class="flatlab-nofigure">{"no figure" if linked else ""}</span>'
     thumb = f'<a class="flatlab-thumb" href="{href}">{thumb}</a>' if linked else (
         f'<span class="flatlab-thumb">{thumb}</span>')
     name = f'<a href="{href}">{title}</a>' if linked else title

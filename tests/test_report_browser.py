@@ -108,40 +108,59 @@ def test_animation_plays_offline(tmp_path):
     assert early > 0 and (late - early) % 20 in range(2, 15), (early, late)
 
 
-# A page in the report's folder that opens the front page in a frame and writes what the
-# browser made of it into its own DOM (file pages may read each other with
-# --allow-file-access-from-files): each card's title and, for every thumbnail, whether the
-# browser decoded it and at what size it shows it.
+# A page in the report's folder that opens one of its pages in a frame and writes what the
+# browser made of it into its own DOM as JSON (file pages may read each other with
+# --allow-file-access-from-files). ``look`` is the body of a function of the frame's document.
 _PROBE = """<!DOCTYPE html><html><body><pre id="probe">not loaded</pre>
-<iframe id="front" src="index.html" style="width:1280px;height:4000px"></iframe>
+<iframe id="page" src="%s" style="width:1280px;height:4000px;border:0"></iframe>
 <script>
-document.getElementById("front").addEventListener("load", function () {
+document.getElementById("page").addEventListener("load", function () {
   var d = this.contentDocument;
   setTimeout(function () {
-    var cards = Array.from(d.querySelectorAll("li.flatlab-card")).map(function (li) {
-      var img = li.querySelector("img");
-      return {title: li.querySelector(".flatlab-card-title").textContent,
-              img: img ? [img.getAttribute("src"), img.complete, img.naturalWidth,
-                          Math.round(img.getBoundingClientRect().width)] : null};
-    });
-    var head = d.querySelector(".flatlab-headline img");
-    document.getElementById("probe").textContent = JSON.stringify({cards: cards,
-      headline: head ? head.naturalWidth : null,
-      maths: d.querySelectorAll("mjx-container").length});
+    var look = function (d) { %s };
+    document.getElementById("probe").textContent = JSON.stringify(look(d));
   }, 1500);
 });
 </script></body></html>"""
 
 
-def test_front_page_thumbnails_and_numbers(tmp_path, monkeypatch):
-    import base64
+def _probe(out, page: str, look: str):
     import html
-    import io
     import json
 
-    from PIL import Image
+    (out / "probe.html").write_text(_PROBE % (page, look), encoding="utf-8")
+    dom = _dom((out / "probe.html").as_uri(), budget=8000,
+               extra=("--allow-file-access-from-files",))  # fmt: skip
+    found = re.search(r'<pre id="probe">(.*?)</pre>', dom, flags=re.S)
+    assert found, dom[-2000:]
+    return json.loads(html.unescape(found.group(1)))
 
+
+_CARDS = """
+  var cards = Array.from(d.querySelectorAll("li.flatlab-card")).map(function (li) {
+    var img = li.querySelector("img");
+    return {title: li.querySelector(".flatlab-card-title").textContent,
+            img: img ? [img.getAttribute("src"), img.complete, img.naturalWidth,
+                        Math.round(img.getBoundingClientRect().width)] : null};
+  });
+  var head = d.querySelector(".flatlab-headline img");
+  return {cards: cards, headline: head ? head.naturalWidth : null,
+          maths: d.querySelectorAll("mjx-container").length};
+"""
+
+
+def _stored(monkeypatch):
+    """Let the report take the notebooks' stored outputs instead of executing them."""
     import flatlab.report as report
+
+    monkeypatch.setattr(report, "_execute", lambda path, timeout: nbformat.read(path, 4))
+
+
+def test_front_page_thumbnails_and_numbers(tmp_path, monkeypatch):
+    import base64
+    import io
+
+    from PIL import Image
 
     def png(colour: str) -> str:
         buf = io.BytesIO()
@@ -166,15 +185,10 @@ def test_front_page_thumbnails_and_numbers(tmp_path, monkeypatch):
     }  # fmt: skip
     for stem, cells in notebooks.items():
         nbformat.write(nbformat.v4.new_notebook(cells=cells), nb_dir / f"{stem}.ipynb")
-    # the stored outputs stand in for execution: this test is about the browser's view
-    monkeypatch.setattr(report, "_execute", lambda path, timeout: nbformat.read(path, 4))
+    _stored(monkeypatch)  # the stored outputs stand in for execution: this is about the view
     out = tmp_path / "site"
     build_report(nb_dir, out)
-    (out / "probe.html").write_text(_PROBE, encoding="utf-8")
-    cmd_extra = "--allow-file-access-from-files"
-    dom = _dom((out / "probe.html").as_uri(), budget=8000, extra=(cmd_extra,))
-    probe = re.search(r'<pre id="probe">(.*?)</pre>', dom, flags=re.S).group(1)
-    seen = json.loads(html.unescape(probe))
+    seen = _probe(out, "index.html", _CARDS)
     titles = [c["title"] for c in seen["cards"]]
     assert titles == ["00 · Start", "01 · Overview", "14 · Controller comparison", "15 · Last"]
     thumbs = [c["img"] for c in seen["cards"]]
@@ -185,3 +199,75 @@ def test_front_page_thumbnails_and_numbers(tmp_path, monkeypatch):
         assert 200 <= shown <= 560  # shown at card size, inside its card
     assert seen["headline"] == 800
     assert seen["maths"] >= 1  # the overview's formula, typeset on the front page
+
+
+_LAYOUT = """
+  var scrolling = [];
+  d.querySelectorAll(".jp-OutputArea-output, .jp-MarkdownOutput, mjx-container").forEach(
+    function (el) {
+      var st = d.defaultView.getComputedStyle(el);
+      var y = (st.overflowY == "auto" || st.overflowY == "scroll") &&
+              el.scrollHeight > el.clientHeight + 1;
+      var x = (st.overflowX == "auto" || st.overflowX == "scroll") &&
+              el.scrollWidth > el.clientWidth + 1;
+      if (x || y) { scrolling.push(el.className || el.tagName); }
+    });
+  var broken = [];
+  d.querySelectorAll(".jp-OutputArea-output pre").forEach(function (pre) {
+    var text = pre.firstChild, re = /\\S+/g, m;
+    if (!text || text.nodeType != 3) { return; }
+    while ((m = re.exec(text.data)) !== null) {
+      var r = d.createRange();
+      r.setStart(text, m.index);
+      r.setEnd(text, m.index + m[0].length);
+      var tops = Array.from(r.getClientRects()).map(function (q) { return Math.round(q.top); });
+      if (new Set(tops).size > 1) { broken.push(m[0]); }
+    }
+  });
+  var maths = Array.from(d.querySelectorAll('mjx-container[display="true"]')).map(
+    function (m) { return Math.round(m.getBoundingClientRect().width); });
+  var anim = d.querySelector(".animation img"), fig = d.querySelector(".jp-RenderedImage img");
+  return {scrolling: scrolling, broken: broken, maths: maths,
+          column: Math.round(d.querySelector(".jp-OutputArea-output").clientWidth),
+          anim: anim ? Math.round(anim.getBoundingClientRect().width) : null,
+          fig: fig ? Math.round(fig.getBoundingClientRect().width) : null};
+"""
+
+
+def test_pages_without_scroll_bars_or_broken_words(tmp_path, monkeypatch):
+    import base64
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.new("RGB", (700, 300), "gray").save(buf, "PNG")
+    figure = nbformat.v4.new_code_cell("plt.show()")
+    figure.outputs = [nbformat.v4.new_output(
+        "display_data", data={"image/png": base64.b64encode(buf.getvalue()).decode()})]
+    frame = base64.b64encode(buf.getvalue()).decode()
+    player = ('<div class="animation"><img id="_anim_img1" src="data:image/png;base64,'
+              f'{frame}"><div class="anim-controls">controls</div></div>')
+    words = " ".join(f"word{i:03d}withalongtail" for i in range(60))
+    wide = "+".join(f"x_{{{i}}}" for i in range(120))
+    code = nbformat.v4.new_code_cell("show()")
+    code.outputs = [
+        nbformat.v4.new_output("stream", name="stdout", text=words + "\n"),
+        nbformat.v4.new_output("display_data", data={"text/latex": (
+            "$$\\begin{bmatrix}\\cos\\theta & -v\\sin\\theta \\\\ \\sin\\theta & "
+            "v\\cos\\theta\\end{bmatrix}$$")}),
+        nbformat.v4.new_output("display_data", data={"text/latex": f"$${wide}$$"}),
+        nbformat.v4.new_output("display_data", data={"text/html": player}),
+    ]  # fmt: skip
+    md = nbformat.v4.new_markdown_cell(f"# 01 · Layout\n\n$${wide}$$\n\n$$\\sum_{{k=0}}^n k$$")
+    nb_dir = tmp_path / "nbs"
+    nb_dir.mkdir()
+    nbformat.write(nbformat.v4.new_notebook(cells=[md, figure, code]), nb_dir / "01-layout.ipynb")
+    _stored(monkeypatch)
+    out = tmp_path / "site"
+    build_report(nb_dir, out)
+    seen = _probe(out, "01-layout.html", _LAYOUT)
+    assert seen["scrolling"] == []  # no maths or output with a scroll bar of its own
+    assert seen["broken"] == []  # the long printed line wraps between words only
+    assert len(seen["maths"]) == 4 and max(seen["maths"]) <= seen["column"]  # wide ones shrunk
+    assert seen["fig"] == 700 and seen["anim"] == 700  # the animation as wide as the figure
