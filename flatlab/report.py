@@ -405,7 +405,7 @@ class _Folder:
     list pages of earlier runs while a new run is under way. A file counts as the report's own
     only while its bytes match the record. A folder without a record may hold a report written
     before the record existed: its pages are recognised by their navigation bar, its front page
-    by its title and the MathJax copy by its bytes.
+    by its title, and its MathJax copy by its bytes or by that front page beside it.
     """
 
     def __init__(self, out: Path, known: dict[str, Path]):
@@ -446,12 +446,18 @@ class _Folder:
             return self.files[name] == digest
         if not self._older:
             return False
-        if name in self._known:  # a copy, e.g. of MathJax: the same bytes
-            return digest == _digest(self._known[name])
-        if name.endswith(".html") and "/" not in name:
-            head = path.read_bytes()[:200_000]
-            return b'class="flatlab-nav"' in head or b"<title>flatlab notebooks</title>" in head
-        return False
+        if name in self._known:  # a copy of MathJax: the same bytes, or beside an older report
+            return digest == _digest(self._known[name]) or self._older_page("index.html")
+        return name.endswith(".html") and "/" not in name and self._older_page(name)
+
+    def _older_page(self, name: str) -> bool:
+        """Whether ``name`` is a page or front page written before the record existed."""
+        path = self.out / name
+        if path.is_symlink() or not path.is_file():
+            return False
+        with open(path, "rb") as f:
+            head = f.read(200_000)
+        return b'class="flatlab-nav"' in head or b"<title>flatlab notebooks</title>" in head
 
     def check(self, names: Sequence[str]) -> None:
         """Refuse the folder if one of ``names`` is there and is not the report's own file."""

@@ -459,12 +459,20 @@ def test_folder_of_an_older_report_is_taken_over(tmp_path, stored):
     out.mkdir()  # pages written before the record existed: recognised by their navigation bar
     (out / "01-a.html").write_text('<nav class="flatlab-nav"><a rel="index" href="index.html">')
     (out / "index.html").write_text("<title>flatlab notebooks</title><h1>flatlab notebooks</h1>")
+    (out / "mathjax").mkdir()
+    (out / "mathjax" / "tex-svg-full.js").write_text("an older MathJax")
     build_report(nb_dir, out)
+    assert (out / "mathjax" / "tex-svg-full.js").stat().st_size > 100_000
     assert CARD.findall((out / "index.html").read_text("utf-8")) == [("01-a.html", "01 · A")]
     (out / "02-b.html").write_text("<html>a page of mine</html>")
     _write(nb_dir / "02-b.ipynb", new_md("# B"))
     with pytest.raises(ReportError, match="02-b.html"):
         build_report(nb_dir, out)  # with a record, only recorded files are the report's
+    other = tmp_path / "other"  # without a record, a MathJax of unknown origin is not taken
+    (other / "mathjax").mkdir(parents=True)
+    (other / "mathjax" / "tex-svg-full.js").write_text("someone's MathJax")
+    with pytest.raises(ReportError, match="tex-svg-full.js"):
+        build_report(nb_dir, other)
 
 
 def test_cli_report_timeout(tmp_path, stored, capsys):
