@@ -963,6 +963,12 @@ def build_report(
                 "; the page is from an earlier run" if entry["page"] else "")  # fmt: skip
             write_index()
             raise
+        except BaseException:  # interrupted (Ctrl-C, SIGTERM): no more "running now"
+            entry["state"] = "failed"
+            entry["failure"] = "stopped before it finished in the last run" + (
+                "; the page is from an earlier run" if entry["page"] else "")  # fmt: skip
+            write_index()
+            raise
         body, heads, items = _render(exporter, nb, path, entry["title"])
         body = _link_pages(body, hrefs)
         nav = _PAGE_CSS + "\n" + _nav_html(entries, k, heads)

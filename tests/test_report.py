@@ -488,3 +488,23 @@ def test_cli_report_timeout(tmp_path, stored, capsys):
     err = capsys.readouterr().err
     assert err == "flatlab: error: --timeout: must be a whole number of seconds > 0, got 0\n"
     assert len(stored) == 1
+
+
+def test_an_interrupted_run_says_so_on_the_front_page(tmp_path, monkeypatch):
+    import flatlab.report as report
+
+    nb_dir, out = tmp_path / "nbs", tmp_path / "site"
+    _site(nb_dir)
+
+    def fake(path, timeout):
+        if Path(path).stem == "14-compare":
+            raise KeyboardInterrupt
+        return nbformat.read(path, as_version=4)
+
+    monkeypatch.setattr(report, "_execute", fake)
+    with pytest.raises(KeyboardInterrupt):
+        build_report(nb_dir, out)
+    index = (out / "index.html").read_text(encoding="utf-8")
+    card = re.search(r'id="card-14-compare">.*?</li>', index, re.S).group(0)
+    assert "stopped before it finished" in card and "running now" not in index
+    assert (out / "01-overview.html").is_file() and not (out / "14-compare.html").exists()
