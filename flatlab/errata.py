@@ -45,7 +45,6 @@ from . import paper
 from .flatness import state_to_flat
 from .formation import separation_bearing, slot_position, wrap_angle
 from .metrics import error_dynamics_residual, settling_time, valid_samples
-from .params import RobotParams
 from .simulate import simulate_formation
 from .tracking import ControllerConfig, flat_feedback
 from .trajectory import heading_at_rest
@@ -54,6 +53,9 @@ __all__ = [
     "Erratum",
     "Check",
     "errata",
+    "withdrawn",
+    "IDS",
+    "WITHDRAWN",
     "checked_correct",
     "coverage",
     "table",
@@ -100,6 +102,9 @@ class Erratum:
     equations : tuple of int
         Equation numbers the record concerns (may be empty for tables/text).
     level : {"equation", "table", "text", "omission"}
+    id : str
+        The record's stable number, ``"E1"`` ... (:func:`errata` sets it; a
+        number is never reused, see :func:`withdrawn`).
     """
 
     where: str
@@ -112,6 +117,7 @@ class Erratum:
     evidence: str = ""
     equations: tuple = ()
     level: str = "equation"
+    id: str = ""
 
     def __post_init__(self) -> None:
         if self.check not in ("symbolic", "numeric"):
@@ -131,8 +137,9 @@ class Erratum:
     verified = _alias("passed")
 
     def to_json(self) -> dict:
-        """``where, paper, correct, check, passed, evidence, level, equations`` (JSON types)."""
+        """``id, where, paper, correct, check, passed, evidence, level, equations`` (JSON types)."""
         return {
+            "id": self.id,
             "where": self.where,
             "paper": self.paper,
             "correct": self.correct,
@@ -662,34 +669,42 @@ def _eq31_heading() -> Erratum:
         "(9) measured from theta_j or from theta_i2 (sympy); theta_i1 matches neither. "
         f"Numerically: with theta_i1 a 0.3 rad turn of follower 1 alone moves follower 2's "
         f"slot by {moved:.3f} m",
-        (30, 31),
+        (31,),
         "equation",
     )
 
 
-def _distance_symbol() -> Erratum:
+def _distance_check() -> Check:
+    """Former E7: ``d^ref`` of (9) and ``l^ref`` of (10) are one quantity under two names."""
     sp, der, fg, xj, yj, xi, yi, theta, ell, phi = _geometry_symbols()
-    d_sym = sp.Symbol("d", positive=True)
-
-    def holds(form) -> bool:
-        in9, in10 = form
-        a = phi + theta
-        slot = {xi: xj - in10 * sp.cos(a), yi: yj - in10 * sp.sin(a)}
-        return der.is_zero(fg.distance.xreplace(slot) - in9)
-
-    return Erratum(
-        "(9) distance symbol",
-        "the distance is d^ref in eq. (9), Table 2 and Sect. 4B but l^ref in Sect. 2C, "
-        "eqs. (10)-(12), (30)-(31) and the captions of Figs. 7, 8, 10",
-        "one quantity, one symbol: the d^ref of (9) is the l^ref of (10)",
-        "symbolic",
-        holds,
-        (d_sym, ell),
-        (ell, ell),
-        "the distance formula of (9) at the slot of (10) must equal (9)'s own symbol "
-        "identically; with two symbols it leaves l^ref - d^ref",
+    a = phi + theta
+    slot = {xi: xj - ell * sp.cos(a), yi: yj - ell * sp.sin(a)}
+    ok = der.is_zero(fg.distance.xreplace(slot) - ell)
+    return Check(
+        "(9) distance",
+        "the distance formula of (9) inverts the distance of (10): sqrt((x_j - x_i)^2 + "
+        "(y_j - y_i)^2) at the slot of (10) is l^ref. The paper names it d^ref in (9), Table 2 "
+        "and Sect. 4B and l^ref elsewhere: two names for one quantity, no value depends on it",
+        "sympy: the formula of (9) at the slot of (10) minus l^ref simplifies to 0",
+        bool(ok),
         (9,),
-        "text",
+    )
+
+
+def _eq30_check() -> Check:
+    """(30) is eq. (10) for follower 1 with its own heading: right in the follower frame."""
+    sp, der, _, xj, yj, _, _, _, ell, phi = _geometry_symbols()
+    th_1 = sp.Symbol("theta_i1", real=True)
+    ok = _returns_phi(sp, der, _heading_pair(sp, th_1, th_1, xj, yj, ell, phi), phi)
+    return Check(
+        "(30)",
+        "follower 1's reference F - l^{ref1} (cos, sin)(phi^{ref1} + theta_i1) is eq. (10) for "
+        "s = 1; with (9) measured from theta_i1 as well (bearing_frame='follower') it is "
+        "consistent (the heading mismatch of (9) and (10) is the (9), (10) record)",
+        "sympy: the bearing of (9) (atan2 form) from theta_i1 at the slot built with theta_i1 "
+        "returns phi^{ref1}",
+        bool(ok),
+        (30,),
     )
 
 
@@ -750,41 +765,54 @@ def _eq22_yddot() -> Erratum:
     )
 
 
-def _eq23_powers() -> Erratum:
-    T = 15.0
-    start, goal = np.array([0.3, -0.2]), np.array(paper.LEADER_GOAL.value)
+def _quintic_powers_hold(powers) -> bool:
+    """Former E10's check: do the powers ``t^k`` of eq. (23) give eq. (24) from Table 1?
 
-    def holds(powers) -> bool:
-        k = np.asarray(powers, dtype=float)
-        rows = []
-        for tt in (0.0, T):  # F, F', F'' at both ends
-            rows.append(tt**k)
-            rows.append(np.where(k >= 1, k * tt ** np.maximum(k - 1, 0), 0.0))
-            rows.append(np.where(k >= 2, k * (k - 1) * tt ** np.maximum(k - 2, 0), 0.0))
-        A = np.array(rows)
-        b = np.array([[p0, 0, 0, pf, 0, 0] for p0, pf in zip(start, goal, strict=True)]).T
-        coef, *_ = np.linalg.lstsq(A, b, rcond=None)
-        square = A.shape[0] == A.shape[1] and np.linalg.matrix_rank(A) == A.shape[0]
-        return bool(square and np.abs(A @ coef - b).max() < 1e-9)
+    Table 1's boundary problem (F, F', F'' at t = 0 and 15 s, at rest, from the origin)
+    solved by least squares with the candidate powers must be met exactly (residual below
+    1e-9 m, m/s, m/s^2, round-off being ~1e-14 for these 6 x 6 systems) and must give the
+    printed coefficients of eq. (24): t^5, t^4, t^3 to the printed digits, every other power
+    contributing less than 1 nm at t = 15 s.
+    """
+    k = np.asarray(powers, dtype=float)
+    if k.ndim != 1 or k.size == 0 or np.any(k < 0) or len(set(k.tolist())) != k.size:
+        return False
+    T = paper.DURATION.value
+    rows = []
+    for tt in (0.0, T):  # F, F', F'' at both ends
+        rows.append(np.where(k >= 0, tt**k, 0.0))
+        rows.append(np.where(k >= 1, k * tt ** np.maximum(k - 1, 0), 0.0))
+        rows.append(np.where(k >= 2, k * (k - 1) * tt ** np.maximum(k - 2, 0), 0.0))
+    A = np.array(rows)
+    start, goal = paper.LEADER_START.value, paper.LEADER_GOAL.value
+    b = np.array([[p0, 0, 0, pf, 0, 0] for p0, pf in zip(start, goal, strict=True)]).T
+    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+    if np.abs(A @ coef - b).max() > 1e-9:
+        return False
+    for axis, c in zip(("x", "y"), coef.T, strict=True):
+        by_power = dict(zip(k.tolist(), c, strict=True))
+        for power, printed in zip((5, 4, 3), paper.EQ24[axis].value, strict=True):
+            got = by_power.pop(float(power), 0.0)
+            if float(f"{got:.{_digits(printed)}g}") != printed:
+                return False
+        if any(abs(v) * T**p > 1e-9 for p, v in by_power.items()):
+            return False
+    return True
 
-    traj = paper.leader_trajectory()
-    low = float(np.abs(traj.coefficients[:, :3]).max())
-    return Erratum(
-        "(23) and its text",
-        "'six terminal conditions for the six states x, y, theta, v, u_bar, omega'; "
-        "coefficients a_k, b_k with k = [1, ..., 5]",
-        "six conditions per output, F, F', F'' at both ends, fix the six coefficients of "
-        "t^0..t^5 (k = 0..5); theta and omega at rest are not free conditions (Table 1's "
-        "theta cannot be imposed); a_0 = b_0 = 0 only because Table 1 starts at the origin",
-        "numeric",
-        holds,
-        (1, 2, 3, 4, 5),
-        (0, 1, 2, 3, 4, 5),
-        "the rest-to-rest boundary system (F, F', F'' at t = 0, 15 s) for a start off the "
-        "origin, (0.3, -0.2) m, must be square, full rank and solved exactly with the "
-        f"candidate powers; eq. (24)'s own t^0..t^2 coefficients are {format_value(low)}",
+
+def _eq23_check() -> Check:
+    """Former E10: k = 1..5 is right for Table 1's start at the origin."""
+    ok = _quintic_powers_hold((1, 2, 3, 4, 5)) and _quintic_powers_hold((0, 1, 2, 3, 4, 5))
+    wrong = not any(_quintic_powers_hold(p) for p in ((0, 1, 2, 3, 4, 6), (0, 1, 2, 5, 6, 7)))
+    return Check(
+        "(23) powers",
+        "F = sum_k a_k t^k with k = 1..5: with Table 1's start at the origin a_0 = 0, and the "
+        "six states at each end (x, y; v, theta; u_bar, omega) are F, F', F'' there",
+        "Table 1's boundary problem solved with k = 1..5 (and with k = 0..5) is met exactly "
+        "and gives eq. (24) to the printed digits; powers (0, 1, 2, 3, 4, 6) and (0, 1, 2, 5, "
+        "6, 7) also meet the six conditions but not eq. (24)",
+        bool(ok and wrong),
         (23,),
-        "equation",
     )
 
 
@@ -813,7 +841,32 @@ def _table1_theta() -> Erratum:
     )
 
 
+def _table2_holds(pos, lead, spec, tol) -> bool:
+    """A Table 2 position is right for its row: distance and bearing within rounding.
+
+    The distance is checked against ``d_ref`` for any heading; the bearing against ``phi_ref``
+    with the formation's heading at that end as the paper gives it: Table 1's 0, or the plan's
+    heading (eq. (24), a straight line).
+    """
+    p = np.asarray(pos, dtype=float)
+    for th in (0.0, paper.path_heading()):
+        d, b = separation_bearing(lead, p, th)
+        if (
+            abs(d - spec["distance"]) <= tol["distance"]
+            and abs(wrap_angle(b - spec["bearing"])) <= tol["bearing"]
+        ):
+            return True
+    return False
+
+
 def _table2() -> tuple[list, list]:
+    """Table 2's rows: errata (the distance fails for every heading), checks (consistent).
+
+    A row whose distance fits but whose bearing fits only a heading the paper never gives
+    (follower 1's final row: 0.100 rad, a heading of its own that eq. (10) would use) is
+    neither: it is the assumption row of :func:`flatlab.paper.reproduction_table` and the
+    withdrawn E13 of :func:`withdrawn`.
+    """
     errs, checks = [], []
     ph = paper.path_heading()
     leader = {
@@ -822,18 +875,12 @@ def _table2() -> tuple[list, list]:
     }
     for name, rep in paper.TABLE2.items():
         spec = rep.value
+        tol = paper.table2_tolerances(name)
         for end in ("initial", "final"):
             lead = leader[end]
 
-            def holds(pos, lead=lead, spec=spec) -> bool:
-                for th in (0.0, ph):
-                    d, b = separation_bearing(lead, np.asarray(pos, dtype=float), th)
-                    if (
-                        abs(d - spec["distance"]) < 0.01
-                        and abs(wrap_angle(b - spec["bearing"])) < 0.01
-                    ):
-                        return True
-                return False
+            def holds(pos, lead=lead, spec=spec, tol=tol) -> bool:
+                return _table2_holds(pos, lead, spec, tol)
 
             where = f"Table 2 {name} {end}"
             printed = spec[end]
@@ -844,26 +891,30 @@ def _table2() -> tuple[list, list]:
             )
             d0, b0 = separation_bearing(lead, np.array(printed), 0.0)
             dq, bq = separation_bearing(lead, np.array(printed), ph)
-            implied = (
-                f"the printed position implies l = {float(d0):.4f} m and phi = "
-                f"{float(b0):.4f} rad (leader heading 0) or {float(bq):.4f} rad "
-                f"(heading {ph:.4f})"
-            )
             how = (
-                "the candidate position's distance and bearing from the leader (inverse of "
-                "eq. (10), formation.separation_bearing) must be within 0.01 m and 0.01 rad "
-                "of the row's d_ref, phi_ref, with the leader heading 0 (Table 1) or "
-                f"{ph:.4f} rad (the plan); " + implied
+                "the candidate position's distance from the leader must be within "
+                f"{tol['distance']:.4f} m of d_ref and its bearing (inverse of eq. (10)) within "
+                f"{tol['bearing']:.4f} rad of phi_ref, with the leader heading 0 (Table 1) or "
+                f"{ph:.4f} rad (the plan): the rounding of the printed digits "
+                "(paper.table2_tolerances); the printed position is "
+                f"{float(d0):.4f} m from the leader, at bearing {float(b0):.4f} rad (heading 0) "
+                f"or {float(bq):.4f} rad (heading {ph:.4f})"
             )
             if holds(printed):
                 checks.append(Check(where, "consistent with its d_ref, phi_ref", how, True, ()))
                 continue
+            if abs(d0 - spec["distance"]) <= tol["distance"]:
+                continue  # a heading of the follower's own would fit: not an erratum
             errs.append(
                 Erratum(
                     where,
                     f"F1, F2 = {format_value(printed)} m with d_ref = {spec['distance']} m, "
                     f"phi_ref = {spec['bearing']} rad",
-                    f"the slot of eq. (10) for the leader heading 0: {format_value(slot0)} m",
+                    f"the printed position is {float(d0):.4f} m from the leader, not "
+                    f"{spec['distance']} m, whatever the heading: if the distance and bearing "
+                    f"columns are right, the slot of eq. (10) is {format_value(slot0)} m "
+                    f"(leader heading 0) or {format_value(_slot(lead, spec, ph))} m "
+                    f"(heading {ph:.4f} rad)",
                     "numeric",
                     holds,
                     printed,
@@ -874,6 +925,14 @@ def _table2() -> tuple[list, list]:
                 )
             )
     return errs, checks
+
+
+def _slot(lead, spec, heading: float) -> tuple:
+    a = spec["bearing"] + heading
+    return (
+        float(lead[0] - spec["distance"] * math.cos(a)),
+        float(lead[1] - spec["distance"] * math.sin(a)),
+    )
 
 
 def _eq32() -> Erratum:
@@ -916,28 +975,80 @@ def _eq32() -> Erratum:
     )
 
 
+@lru_cache(maxsize=1)
+def _eq33_34_forms() -> dict:
+    """Symbols and candidate forms ``(A, X)`` for the (33)-(34) record, first flat output.
+
+    ``A`` is the feed-forward term of delta in (33), ``X`` what (34) subtracts from the
+    reference's acceleration (the follower's own F''). The leader's ``F_j(t)`` and heading
+    ``theta(t)`` and the follower's ``F(t)`` are arbitrary functions of time; the reference
+    is the first row of (30)/(31).
+    """
+    import sympy as sp
+
+    t = sp.Symbol("t", real=True)
+    ell, r0, r1 = sp.symbols("l rho_0 rho_1", positive=True)
+    phi = sp.Symbol("phi", real=True)
+    Fj, th, F = (sp.Function(n, real=True)(t) for n in ("F_j", "theta", "F"))
+    ref = Fj - ell * sp.cos(phi + th)  # (30)/(31), first row
+    e = ref - F  # (32) corrected
+    a = phi + th
+    eq12 = Fj.diff(t, 2) + ell * (th.diff(t, 2) * sp.sin(a) + th.diff(t) ** 2 * sp.cos(a))
+    feedback = r1 * e.diff(t) + r0 * e
+    return {
+        "t": t,
+        "rho": (r0, r1),
+        "reference": ref,
+        "error": e,
+        "follower": F,
+        "feedback": feedback,
+        "printed": (F.diff(t, 2), Fj.diff(t, 2)),
+        "reference_vs_leader": (ref.diff(t, 2), Fj.diff(t, 2)),
+        "leader_feedforward": (Fj.diff(t, 2), F.diff(t, 2)),
+        "correct": (ref.diff(t, 2), F.diff(t, 2)),
+        "correct_eq12": (eq12, eq12 + feedback),
+    }
+
+
 def _eq33_34() -> Erratum:
-    run = _paper_run("leader")
+    import sympy as sp
 
-    def holds(target) -> bool:  # which robot's F'' is "the follower's actual F''" in (34)
-        return all(_flat_accel_vs_delta(run, i, i if target == "own" else 0) < 1e-9 for i in (1, 2))
+    f = _eq33_34_forms()
+    t, F, e = f["t"], f["follower"], f["error"]
+    r0, r1 = f["rho"]
 
-    leader = min(_flat_accel_vs_delta(run, i, 0) for i in (1, 2))
+    def zero(expr) -> bool:
+        # polynomial in the derivatives and in sin/cos of phi, theta(t): expanding (with the
+        # angle sums expanded) decides it; sympy.simplify takes ~20 s on these and is not needed
+        return sp.expand(sp.expand_trig(expr)) == 0
+
+    def holds(form) -> bool:
+        A, X = form
+        delta = A + f["feedback"]  # (33) with the candidate feed-forward
+        realised = {F.diff(t, 2): delta}  # the follower's F'' is delta (eq. (26))
+        closed = (e.diff(t, 2) + r1 * e.diff(t) + r0 * e).xreplace(realised)
+        return zero(closed) and zero(sp.sympify(X).xreplace(realised) - delta)
+
     return Erratum(
         "(33), (34)",
-        "delta^{fs} = F''^{fs} + ...; F''^{fs} - delta^{fs} = F''^{fs} - F''_1 = e''^{fs}: the "
-        "reference's and the follower's accelerations share one symbol, and the follower's "
-        "actual F'' appears as F''_1, the leader's",
+        "'let F''^{fs} = delta^{fs}'; delta^{fs} = F''^{fs} + rho_1 e' + rho_0 e (33); "
+        "F''^{fs} - delta^{fs} = F''^{fs} - F''_1 = e''^{fs} (34): the follower's realised "
+        "acceleration and its reference's share the symbol F''^{fs}, and (34) subtracts F''_1, "
+        "the leader's symbol",
         "delta^{fs} = F''_ref^{fs} + rho_1^{fs} e'^{fs} + rho_0^{fs} e^{fs}; F''_ref^{fs} - "
-        "delta^{fs} = F''_ref^{fs} - F''^{fs} = e''^{fs}: the follower's own acceleration "
-        "equals its delta (eq. (26))",
-        "numeric",
+        "delta^{fs} = F''_ref^{fs} - F''^{fs} = e''^{fs}, F''^{fs} the follower's own "
+        "acceleration (= delta^{fs})",
+        "symbolic",
         holds,
-        "leader",
-        "own",
-        "in the paper's closed loop (leader frame, Table 2's start) the candidate robot's F'' "
-        "must equal each follower's delta at every sample outside the 1/v guard (< 1e-9 "
-        f"m/s^2); the leader's F'' differs by up to {leader:.3f} m/s^2",
+        f["printed"],
+        f["correct"],
+        "for arbitrary leader F_j(t), heading theta(t) and follower F(t), with the reference of "
+        "(30)/(31) and e = F_ref - F, the candidate feed-forward A in delta = A + rho_1 e' + "
+        "rho_0 e must give e'' + rho_1 e' + rho_0 e = 0 identically once the follower realises "
+        "F'' = delta, and the candidate subtrahend of (34) must equal delta (sympy). Read as "
+        "printed, A = F''^{fs} is the realised F'' (leaving e'' = 0 required), and F''_1 "
+        "differs from delta; the leader's F''_j as feed-forward misses the l theta'' and "
+        "l theta'^2 terms of eq. (12)",
         (33, 34),
         "equation",
     )
@@ -969,112 +1080,177 @@ def _error_sign() -> Erratum:
     )
 
 
-def _about_zero_seconds() -> Erratum:
-    import control as ct
+def _plan_speed(t) -> np.ndarray:
+    """Speed of the rest-to-rest quintic from Table 1 in closed form, m/s.
 
-    run = _paper_run("leader")
-    g = paper.formation().leader_gains
-    lead_max = float(run.max_error[0])
-    T = np.linspace(0.0, 30.0, 30001)
-
-    def settle(gains) -> float:
-        resp = ct.initial_response(gains.error_system(), T, X0=[1.0, 0.0])
-        out = np.flatnonzero(np.abs(np.ravel(resp.outputs)) > 0.02)
-        return float(T[min(out[-1] + 1, len(T) - 1)]) if out.size else 0.0
-
-    reference = max(settle(g.x), settle(g.y))
-
-    def holds(seconds) -> bool:
-        return abs(float(seconds) - reference) <= 0.05 * reference + 0.02
-
-    predicted = max(settling_time(g.x), settling_time(g.y))
-    return Erratum(
-        "Sect. 4A text on Fig. 4",
-        "the flatness controller 'reaches the desired trajectory in about 0 s'",
-        f"from an initial error the designed error dynamics (29) need {predicted:.2f} s to "
-        "settle to 2 % (x; y is faster); the leader shows no transient only because it starts "
-        f"at its planned position (its error stays below {1e3 * lead_max:.3g} mm)",
-        "numeric",
-        holds,
-        0.0,
-        predicted,
-        "the candidate time must match, within 5 %, the 2 % settling time of the leader's "
-        "error systems (Gains.error_system) from e(0) = 1, e'(0) = 0 computed by "
-        f"control.initial_response ({reference:.2f} s); the corrected value comes from the "
-        "closed-form solution (errata.settling_time)",
-        (),
-        "text",
-    )
+    ``v(t) = 30 L t^2 (T - t)^2 / T^5`` with ``L`` the straight distance of Table 1 and
+    ``T = 15 s``: exactly zero at both ends, positive in between.
+    """
+    T = paper.DURATION.value
+    L = float(np.hypot(*np.subtract(paper.LEADER_GOAL.value, paper.LEADER_START.value)))
+    t = np.asarray(t, dtype=float)
+    return 30.0 * L * t**2 * (T - t) ** 2 / T**5
 
 
 def _v_zero() -> Erratum:
-    traj = paper.leader_trajectory()
-    t = np.linspace(traj.t0, traj.tf, 1501)
-    state, _ = traj.state(t)
-    theta, v = state[:, 2], state[:, 3]
+    T = paper.DURATION.value
+    t = np.linspace(0.0, T, 1501)  # the run of Fig. 4 on a 10 ms grid
     floor = ControllerConfig().v_floor
 
-    def holds(times) -> bool:  # eq. (20)'s matrix must be invertible wherever it is inverted
-        idx = np.isin(t, np.asarray(times, dtype=float))
-        c, s = np.cos(theta[idx]), np.sin(theta[idx])
-        D = np.stack([np.stack([c, -v[idx] * s], -1), np.stack([s, v[idx] * c], -1)], -2)
-        return bool(idx.any() and np.abs(np.linalg.det(D)).min() > 1e-6)
+    def holds(times) -> bool:
+        # eq. (20)'s matrix [[cos, -v sin], [sin, v cos]] has determinant v: the inverse of
+        # (21) exists exactly where v != 0. The candidate gives the times the law inverts it.
+        times = np.asarray(times, dtype=float)
+        inside = (times >= 0.0) & (times <= T)
+        return bool(times.size and inside.all() and np.all(_plan_speed(times) != 0.0))
 
-    inside = t[v >= floor]
+    slow = float(t[np.flatnonzero(_plan_speed(t) >= floor)[0]])
     return Erratum(
         "(20), (21) and Table 1: v = 0",
         "after eq. (20): F'' is linear in (u_bar, omega) 'only if v not zero'; yet the plan "
-        "(Table 1, eq. (24)) starts and ends at v = 0 and the law is applied from t = 0 to 15 s",
-        "the inverse of (20) (omega = delta_perp / v in (21)) exists only while v != 0: a "
-        "rest-to-rest plan needs a rule near its ends (flatlab bounds 1/v below v_floor = "
+        "(Table 1, eq. (24)) starts and ends at v = 0 and the law (21) runs from t = 0 to 15 s",
+        "the inverse of (20) (omega = delta_perp / v in (21)) exists on the open interval "
+        "0 < t < 15 s only: a rest-to-rest plan needs a rule at and near its ends, which the "
+        "paper does not give (flatlab bounds 1/v below v_floor = "
         f"{floor:g} m/s, which the plan's speed stays under for the first and the last "
-        f"{float(inside[0]):.2f} s)",
+        f"{slow:.2f} s)",
         "numeric",
         holds,
         t,
-        inside,
-        "the determinant of eq. (20)'s matrix (= v) along the plan must be nonzero at every "
-        f"time the candidate inverts it; at t = 0 and 15 s it is {float(v[0]):g} and "
-        f"{float(v[-1]):g}",
+        t[1:-1],
+        "the determinant of eq. (20)'s matrix is v; along the plan v(t) = 30 L t^2 (15 - t)^2 "
+        "/ 15^5 (closed form, Table 1's L = |(1.5, 0.5)| m), exactly 0 at t = 0 and 15 s and "
+        "positive in between: every time the candidate inverts (20) at must have v != 0",
         (20, 21),
         "omission",
     )
 
 
-def _open_loop_cause() -> Erratum:
-    traj = paper.leader_trajectory()
-    target = np.array(paper.OPEN_LOOP_END.value)
-    member = paper.fit_open_loop()
+def _disturbance() -> Erratum:
+    import control as ct
+    import sympy as sp
 
-    def holds(setup) -> bool:
-        heading, scale, b = setup
-        end = paper._open_loop_end(traj, heading, scale, RobotParams(b=b), 0.01)
-        return bool(np.hypot(*(end - target)) < 1e-3)
+    from . import derivations as der
 
-    nominal = (float(paper.TABLE1["theta"].value[0]), (1.0, 1.0), RobotParams().b)
-    end0 = paper._open_loop_end(traj, *nominal[:2], RobotParams(), 0.01)
+    w, r0, r1, s = sp.symbols("w rho_0 rho_1 s", positive=True)
+    # a constant acceleration disturbance w on the robot (F'' = delta + w) turns (29) into
+    # e'' + rho1 e' + rho0 e = -w; the final-value theorem gives the limit of e
+    limit = sp.limit(s * (-w / s) / (s**2 + r1 * s + r0), s, 0)
+
+    def holds(form) -> bool:  # the limit of e(t) under a constant disturbance w
+        return der.is_zero(sp.sympify(form) - limit)
+
+    g = paper.formation().leader_gains
+    dc = float(np.real(ct.dcgain(g.x.error_system())))
+    T = np.linspace(0.0, 40.0, 4001)
+    resp = ct.forced_response(g.x.error_system(), T, U=0.01 * np.ones_like(T))
+    final = float(np.ravel(resp.outputs)[-1])
     return Erratum(
-        "Sect. 4A on Fig. 3: the open-loop drift",
-        "the open loop ends at (0.78, 1.25) m instead of (1.5, 0.5) m; no cause, robot "
-        "parameter or start heading is given",
-        "some unstated perturbation: a start heading with wheel-radius scales, e.g. "
-        f"{member.describe()}; paper.open_loop_family() gives others, none singled out",
-        "numeric",
+        "Sect. 3C: 'asymptotically stable for all disturbances'",
+        "the error of the tracking law 'is asymptotically stable for all disturbances': the "
+        "error goes to zero whatever the disturbance",
+        "not for a persistent one: a constant acceleration disturbance w gives e'' + rho_1 e' "
+        "+ rho_0 e = -w and e(t) -> -w / rho_0, a steady error; the law rejects decaying "
+        "disturbances and initial errors, not constant ones (that would need integral action)",
+        "symbolic",
         holds,
-        nominal,
-        (member.initial_heading, member.wheel_scale, member.axle_length),
-        "the candidate open loop (the plan's wheel speeds, start heading, wheel scales, b) "
-        "must end within 1 mm of (0.78, 1.25) m; the robot as described (Table 1's heading, "
-        f"exact wheels) ends at {format_value(tuple(np.round(end0, 4)))} m",
+        sp.Integer(0),
+        -w / r0,
+        "the candidate limit of e(t) must equal the final value s E(s) at s -> 0 of (29) with "
+        "the constant input -w (sympy: -w/rho_0). With the leader's x gains (rho_0 = 2) "
+        f"python-control gives dcgain = {dc:.3g} and a 0.01 m/s^2 disturbance leaves "
+        f"{1e3 * final:.3g} mm at 40 s",
         (),
-        "omission",
+        "text",
     )
+
+
+#: Stable numbers of the errata: ``where`` -> ``"E<n>"``. Numbers are never reused;
+#: withdrawn ones are in :data:`WITHDRAWN`.
+IDS = {
+    "(6), (7)": "E1",
+    "(4) expanded": "E2",
+    "(5), (6) state list": "E3",
+    "(9) bearing": "E4",
+    "(9), (10) heading": "E5",
+    "(31) follower 2 heading": "E6",
+    "(21) theta": "E8",
+    "(22) F2''": "E9",
+    "Table 1 theta": "E11",
+    "Table 2 follower1 initial": "E12",
+    "Table 2 follower2 final": "E14",
+    "(32)": "E15",
+    "(33), (34)": "E16",
+    "Sect. 3C, error of [1]": "E17",
+    "(20), (21) and Table 1: v = 0": "E19",
+    "Sect. 3C: 'asymptotically stable for all disturbances'": "E21",
+}
+
+#: Former errata, withdrawn on review: id -> (former ``where``, status now, where it is now, why).
+WITHDRAWN = {
+    "E7": (
+        "(9) distance symbol",
+        "correct",
+        "checked_correct() '(9) distance'; reproduction row 'eq. (9): d^ref ...'",
+        "a notation slip (d^ref and l^ref name one distance), not an error: the formula of (9) "
+        "inverts (10), and no check can tell two spellings apart",
+    ),
+    "E10": (
+        "(23) and its text",
+        "correct",
+        "checked_correct() '(23) powers'; reproduction row 'eq. (23): powers k = 1..5 ...'",
+        "for Table 1's start at the origin k = 1..5 solves the boundary problem exactly and "
+        "gives eq. (24); the former check needed a start the paper does not have",
+    ),
+    "E13": (
+        "Table 2 follower1 final",
+        "assumption",
+        "reproduction rows 'Table 2 follower1 final position ...'",
+        "the printed position is within rounding of d_ref, and its bearing is phi_ref for a "
+        "follower heading of 0.100 rad: eq. (10) uses the follower's own heading, which the "
+        "paper never gives, so the row cannot be shown wrong",
+    ),
+    "E18": (
+        "Sect. 4A text on Fig. 4",
+        "agrees",
+        "reproduction row 'Fig. 4: the leader reaches the desired trajectory in about 0 s'",
+        "from the paper's start the leader is on its plan from t = 0 (error below a "
+        "millimetre), so 'about 0 s' holds; the settling time from an initial error is "
+        "flatlab's hypothetical, not a claim of the paper",
+    ),
+    "E20": (
+        "Sect. 4A on Fig. 3: the open-loop drift",
+        "unverifiable",
+        "reproduction rows 'Fig. 3: ...' (nominal robot unverifiable, family fitted) and "
+        "'robot parameters and plant'",
+        "the paper names no cause; a cause fitted to the reported end point is accepted by "
+        "construction, so it cannot be checked",
+    ),
+}
+
+
+def withdrawn() -> list[dict]:
+    """Former errata withdrawn on review: ``id, where, status, now, reason`` each.
+
+    Their numbers are not reused: :func:`errata` keeps the others' ids (E1 ... E21, with
+    these gaps).
+
+    Returns
+    -------
+    list of dict
+    """
+    return [
+        {"id": k, "where": w, "status": st, "now": now, "reason": why}
+        for k, (w, st, now, why) in WITHDRAWN.items()
+    ]
 
 
 @lru_cache(maxsize=1)
 def _errata() -> tuple:
+    from dataclasses import replace
+
     t2, _ = _table2()
-    return tuple(
+    records = (
         [
             _torque_signs(),
             _eq4_terms(),
@@ -1082,15 +1258,14 @@ def _errata() -> tuple:
             _eq9_bearing(),
             _eq9_10_heading(),
             _eq31_heading(),
-            _distance_symbol(),
             _eq21_theta(),
             _eq22_yddot(),
-            _eq23_powers(),
             _table1_theta(),
         ]
         + t2
-        + [_eq32(), _eq33_34(), _error_sign(), _about_zero_seconds(), _v_zero(), _open_loop_cause()]
+        + [_eq32(), _eq33_34(), _error_sign(), _v_zero(), _disturbance()]
     )
+    return tuple(replace(r, id=IDS[r.where]) for r in records)
 
 
 def errata() -> list[Erratum]:
@@ -1267,7 +1442,13 @@ def _numeric_checks() -> list:
 def _checked() -> tuple:
     sym = _symbolic_records()
     _, t2 = _table2()
-    return tuple(_symbolic_checks() + sym + _numeric_checks() + t2)
+    return tuple(
+        _symbolic_checks()
+        + sym
+        + [_distance_check(), _eq30_check(), _eq23_check()]
+        + _numeric_checks()
+        + t2
+    )
 
 
 def checked_correct() -> list[Check]:

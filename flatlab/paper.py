@@ -39,6 +39,7 @@ __all__ = [
     "formation",
     "table2_initial_poses",
     "table2_consistency",
+    "table2_tolerances",
     "STATUSES",
     "path_heading",
     "OpenLoopFit",
@@ -214,6 +215,41 @@ def table2_initial_poses(theta: float = 0.0) -> np.ndarray:
     return np.array([[x, y, theta] for x, y in pts])
 
 
+def _decimals(value: float) -> int:
+    """Decimals of a number as printed in the text (``-0.49`` -> 2, ``1.054`` -> 3, ``1`` -> 0)."""
+    text = repr(float(value))
+    return 0 if text.endswith(".0") else len(text.split(".")[1])
+
+
+def table2_tolerances(robot: str) -> dict:
+    """How far a Table 2 row may be off its own distance and bearing from rounding alone.
+
+    Each printed number is exact to half a unit of its last digit. The positions of a row are
+    printed to ``u`` (0.01 m: the most decimals in the row), so the true position lies within
+    ``u / sqrt(2)`` of the printed one (half the diagonal of the rounding square): its distance
+    from the leader moves by at most that, its bearing by at most that over the distance. The
+    printed distance and bearing add half a unit of their own last digit.
+
+    Parameters
+    ----------
+    robot : {"follower1", "follower2"}
+
+    Returns
+    -------
+    dict
+        ``position`` (half-diagonal, m), ``distance`` (m) and ``bearing`` (rad) tolerances.
+    """
+    spec = TABLE2[robot].value
+    u = 10.0 ** -max(_decimals(c) for end in ("initial", "final") for c in spec[end])
+    half_diagonal = u / math.sqrt(2.0)
+    d = spec["distance"]
+    return {
+        "position": half_diagonal,
+        "distance": half_diagonal + 0.5 * 10.0 ** -_decimals(d),
+        "bearing": half_diagonal / d + 0.5 * 10.0 ** -_decimals(spec["bearing"]),
+    }
+
+
 def table2_consistency() -> list[dict]:
     """Check each Table 2 row against its own distance and bearing columns.
 
@@ -231,7 +267,10 @@ def table2_consistency() -> list[dict]:
         ``end``, ``leader_heading`` (label), ``theta`` (rad),
         ``printed_position`` (m), ``implied_distance`` (m), ``implied_bearing``
         (rad), ``slot_position`` (m, where the printed distance and bearing put
-        the follower) and ``consistent`` (bool).
+        the follower), ``consistent`` (bool), ``distance_consistent`` (the
+        implied distance within the rounding of :func:`table2_tolerances`: no
+        heading can repair a row that fails it) and ``implied_heading`` (the
+        heading, rad, for which the printed position has the printed bearing).
     """
     path_heading = heading_at_rest(leader_trajectory())[0]
     leader_pts = {"initial": LEADER_START.value, "final": LEADER_GOAL.value}
@@ -258,6 +297,10 @@ def table2_consistency() -> list[dict]:
                             abs(dist - spec["distance"]) < 0.01
                             and abs(bear - spec["bearing"]) < 0.01
                         ),
+                        "distance_consistent": bool(
+                            abs(dist - spec["distance"]) <= table2_tolerances(name)["distance"]
+                        ),
+                        "implied_heading": float(bear + theta - spec["bearing"]),
                     }
                 )
     return rows
