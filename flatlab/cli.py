@@ -238,6 +238,10 @@ def _paper(args) -> int:
         return textwrap.wrap(text, width, initial_indent=f"    {label}: ",
                              subsequent_indent=" " * (6 + len(label)))
 
+    counts = ", ".join(f"{sum(r['status'] == s for r in rows)} {s}" for s in STATUSES)
+    print(f"{len(rows)} quantities: {counts}")
+    print(f"{len(records)} errata and omissions, {sum(e['passed'] for e in records)} "
+          "of their checks passed\n")
     print(f"{'status':<13}quantity")
     previous = None
     for r in rows:
@@ -255,8 +259,6 @@ def _paper(args) -> int:
                                               for k, v in r["assumptions"].items()))
         previous = r["assumptions"]
         print("\n".join(lines))
-    counts = ", ".join(f"{sum(r['status'] == s for r in rows)} {s}" for s in STATUSES)
-    print(f"\n{len(rows)} quantities: {counts}")
     print(f"\n{len(records)} errata and omissions (check fails on the printed form, passes on "
           "the corrected one):")
     for e in records:

@@ -765,45 +765,12 @@ def _eq22_yddot() -> Erratum:
     )
 
 
-def _quintic_powers_hold(powers) -> bool:
-    """Former E10's check: do the powers ``t^k`` of eq. (23) give eq. (24) from Table 1?
-
-    Table 1's boundary problem (F, F', F'' at t = 0 and 15 s, at rest, from the origin)
-    solved by least squares with the candidate powers must be met exactly (residual below
-    1e-9 m, m/s, m/s^2, round-off being ~1e-14 for these 6 x 6 systems) and must give the
-    printed coefficients of eq. (24): t^5, t^4, t^3 to the printed digits, every other power
-    contributing less than 1 nm at t = 15 s.
-    """
-    k = np.asarray(powers, dtype=float)
-    if k.ndim != 1 or k.size == 0 or np.any(k < 0) or len(set(k.tolist())) != k.size:
-        return False
-    T = paper.DURATION.value
-    rows = []
-    for tt in (0.0, T):  # F, F', F'' at both ends
-        rows.append(np.where(k >= 0, tt**k, 0.0))
-        rows.append(np.where(k >= 1, k * tt ** np.maximum(k - 1, 0), 0.0))
-        rows.append(np.where(k >= 2, k * (k - 1) * tt ** np.maximum(k - 2, 0), 0.0))
-    A = np.array(rows)
-    start, goal = paper.LEADER_START.value, paper.LEADER_GOAL.value
-    b = np.array([[p0, 0, 0, pf, 0, 0] for p0, pf in zip(start, goal, strict=True)]).T
-    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
-    if np.abs(A @ coef - b).max() > 1e-9:
-        return False
-    for axis, c in zip(("x", "y"), coef.T, strict=True):
-        by_power = dict(zip(k.tolist(), c, strict=True))
-        for power, printed in zip((5, 4, 3), paper.EQ24[axis].value, strict=True):
-            got = by_power.pop(float(power), 0.0)
-            if float(f"{got:.{_digits(printed)}g}") != printed:
-                return False
-        if any(abs(v) * T**p > 1e-9 for p, v in by_power.items()):
-            return False
-    return True
-
-
 def _eq23_check() -> Check:
     """Former E10: k = 1..5 is right for Table 1's start at the origin."""
-    ok = _quintic_powers_hold((1, 2, 3, 4, 5)) and _quintic_powers_hold((0, 1, 2, 3, 4, 5))
-    wrong = not any(_quintic_powers_hold(p) for p in ((0, 1, 2, 3, 4, 6), (0, 1, 2, 5, 6, 7)))
+    ok = paper.quintic_powers_hold((1, 2, 3, 4, 5)) and paper.quintic_powers_hold(
+        (0, 1, 2, 3, 4, 5)
+    )
+    wrong = not any(paper.quintic_powers_hold(p) for p in ((0, 1, 2, 3, 4, 6), (0, 1, 2, 5, 6, 7)))
     return Check(
         "(23) powers",
         "F = sum_k a_k t^k with k = 1..5: with Table 1's start at the origin a_0 = 0, and the "

@@ -40,6 +40,7 @@ __all__ = [
     "table2_initial_poses",
     "table2_consistency",
     "table2_tolerances",
+    "quintic_powers_hold",
     "STATUSES",
     "path_heading",
     "OpenLoopFit",
@@ -577,6 +578,52 @@ def _significant_digits(printed: float) -> int:
     return max(len(mantissa), 1)
 
 
+def quintic_powers_hold(powers) -> bool:
+    """Do the powers ``t^k`` of eq. (23) give eq. (24) from Table 1's boundary conditions?
+
+    Table 1's boundary problem (F, F', F'' at t = 0 and 15 s, at rest, from the origin)
+    solved by least squares with the candidate powers must be met exactly (residual below
+    1e-9 m, m/s, m/s^2, round-off being ~1e-14 for these 6 x 6 systems) and must give the
+    printed coefficients of eq. (24): t^5, t^4, t^3 to the printed digits, every other power
+    contributing less than 1 nm at t = 15 s.
+
+    Parameters
+    ----------
+    powers : sequence of int
+        The exponents ``k`` of ``F = sum_k a_k t^k``.
+
+    Returns
+    -------
+    bool
+        ``(1, 2, 3, 4, 5)`` (the printed range) and ``(0, ..., 5)`` hold; a quartic, a
+        non-quintic set that meets the six conditions, or an underdetermined set does not.
+    """
+    k = np.asarray(powers, dtype=float)
+    if k.ndim != 1 or k.size == 0 or np.any(k < 0) or len(set(k.tolist())) != k.size:
+        return False
+    T = DURATION.value
+    rows = []
+    for tt in (0.0, T):  # F, F', F'' at both ends
+        rows.append(np.where(k >= 0, tt**k, 0.0))
+        rows.append(np.where(k >= 1, k * tt ** np.maximum(k - 1, 0), 0.0))
+        rows.append(np.where(k >= 2, k * (k - 1) * tt ** np.maximum(k - 2, 0), 0.0))
+    A = np.array(rows)
+    start, goal = LEADER_START.value, LEADER_GOAL.value
+    b = np.array([[p0, 0, 0, pf, 0, 0] for p0, pf in zip(start, goal, strict=True)]).T
+    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+    if np.abs(A @ coef - b).max() > 1e-9:
+        return False
+    for axis, c in zip(("x", "y"), coef.T, strict=True):
+        by_power = dict(zip(k.tolist(), c, strict=True))
+        for power, printed in zip((5, 4, 3), EQ24[axis].value, strict=True):
+            got = by_power.pop(float(power), 0.0)
+            if float(f"{got:.{_significant_digits(printed)}g}") != printed:
+                return False
+        if any(abs(v) * T**p > 1e-9 for p, v in by_power.items()):
+            return False
+    return True
+
+
 def _row(quantity, paper, flatlab, status, note="", **assumptions):
     if status not in STATUSES:
         raise ValueError(f"status must be one of {tuple(STATUSES)}, got {status!r}")
@@ -605,6 +652,24 @@ _FRAME = (
 )
 
 
+def _slot(lead, distance: float, bearing: float, heading: float) -> np.ndarray:
+    """Eq. (10): the slot at ``distance`` and ``bearing`` behind ``lead`` for ``heading``."""
+    a = bearing + heading
+    return np.asarray(lead, dtype=float) - distance * np.array([math.cos(a), math.sin(a)])
+
+
+def _guards() -> str:
+    """The law's guards and clips at their defaults (:class:`ControllerConfig`), as text."""
+    c = ControllerConfig()
+    return (
+        f"1/v bounded below v_floor = {c.v_floor:g} m/s; omega clipped at omega_max = "
+        f"{c.omega_max:g} rad/s; start-up direction guard "
+        f"{'on' if c.keep_direction else 'off'} (k_v = {c.startup_rate:g} 1/s, k_h = "
+        f"{c.turn_gain:g}); wheel saturation {'on' if c.saturate_wheels else 'off'} "
+        "(none of these is in the paper)"
+    )
+
+
 def _poles(gains) -> tuple:
     """Error poles of one :class:`Gains`, from python-control (``control.poles``)."""
     import control as ct
@@ -631,7 +696,7 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
         One row per reported quantity, with the keys above.
     """
     from .metrics import error_dynamics_residual, settling_time
-    from .simulate import open_loop_formation, simulate_formation
+    from .simulate import open_loop_formation, simulate_formation, simulate_tracking
 
     rows = []
     traj = leader_trajectory()
@@ -662,6 +727,18 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
             (DURATION.value, LEADER_GOAL.value),
             (float(traj.tf), _r(end, 6)),
             "agrees" if np.allclose(end, LEADER_GOAL.value, atol=1e-9) else "erratum",
+            plan=_PLAN,
+        )
+    )
+    rows.append(
+        _row(
+            "eq. (23): powers k = 1..5 with Table 1's boundary conditions give eq. (24)",
+            "F = sum_{k=1}^{5} a_k t^k; six terminal conditions",
+            quintic_powers_hold((1, 2, 3, 4, 5)),
+            "agrees" if quintic_powers_hold((1, 2, 3, 4, 5)) else "erratum",
+            "Table 1 starts at the origin, so a_0 = 0 and k = 1..5 (or 0..5) is met exactly and "
+            "reproduces eq. (24) (quintic_powers_hold; former E10, withdrawn); a start off the "
+            "origin would need k = 0",
             plan=_PLAN,
         )
     )
@@ -699,21 +776,57 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
             )
         )
 
-    # Table 2
+    tt = np.linspace(traj.t0, traj.tf, 3001)
+    flag = traj.flag(tt, 2)  # (n, 2, 3): F, F', F''
+    d1, d2 = flag[..., 1].T, flag[..., 2].T
+    span = np.subtract(LEADER_GOAL.value, LEADER_START.value)
+    rows.append(
+        _row(
+            "Fig. 2: the leader's flat outputs, velocities and accelerations "
+            "(peak |F1'|, |F2'| m/s; peak |F1''|, |F2''| m/s^2)",
+            "curves only (no values in the text)",
+            (_r(np.abs(d1).max(axis=1)), _r(np.abs(d2).max(axis=1))),
+            "unverifiable",
+            "flatlab's curves are those of eq. (24): peak speed 15 (F_f - F_0) / (8 T) = "
+            f"{_r(15 * span / (8 * DURATION.value))} m/s at t = 7.5 s; the figure's values "
+            "cannot be read from the paper's text",
+            plan=_PLAN,
+        )
+    )
+
+    # Table 2, within the rounding of its printed digits (table2_tolerances)
     cons = table2_consistency()
+
+    def fits(r) -> bool:
+        tol = table2_tolerances(r["robot"])
+        off = math.remainder(r["implied_bearing"] - TABLE2[r["robot"]].value["bearing"], math.tau)
+        return r["distance_consistent"] and abs(off) <= tol["bearing"]
+
     for row in cons:
         twin = next(
             r
             for r in cons
             if r["robot"] == row["robot"] and r["end"] == row["end"] and r is not row
         )
-        if row["consistent"]:
+        tol = table2_tolerances(row["robot"])
+        if fits(row):
             status, note = "agrees", ""
-        elif twin["consistent"]:
+        elif fits(twin):
             status = "assumption"
             note = f"consistent only with the leader at {twin['leader_heading']}; "
+        elif row["distance_consistent"]:
+            status = "assumption"
+            note = (
+                "the distance fits, and the bearing fits a heading of "
+                f"{row['implied_heading']:.4f} rad, neither Table 1's 0 nor the plan's: eq. (10) "
+                "uses the follower's own heading, which the paper never gives (former E13); "
+            )
         else:
-            status, note = "erratum", "inconsistent under both leader headings; "
+            status = "erratum"
+            note = (
+                f"the distance is off by more than the rounding ({tol['distance']:.4f} m) "
+                "whatever the heading (errata, Table 2 record); "
+            )
         rows.append(
             _row(
                 f"Table 2 {row['robot']} {row['end']} position vs its l, phi "
@@ -724,9 +837,61 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
                 note + f"the printed position implies l = {row['implied_distance']:.4f} m, "
                 f"phi = {row['implied_bearing']:.4f} rad",
                 leader_heading=f"{row['theta']:.4f} rad ({row['leader_heading']})",
-                consistent="within 0.01 m and 0.01 rad of the printed distance and bearing",
+                consistent=(
+                    f"within {tol['distance']:.4f} m and {tol['bearing']:.4f} rad of the printed "
+                    "distance and bearing: the rounding of the printed digits"
+                ),
             )
         )
+
+    slots = {n: TABLE2[n].value for n in ("follower1", "follower2")}
+    rows.append(
+        _row(
+            "eq. (9): the distance d^ref is the l^ref of eq. (10) (m, follower1, follower2)",
+            "d^ref in (9), Table 2 and Sect. 4B; l^ref in Sect. 2C, (10)-(12), (30)-(31)",
+            tuple(
+                round(
+                    float(
+                        np.hypot(
+                            *(
+                                np.asarray(LEADER_START.value)
+                                - _slot(LEADER_START.value, sp["distance"], sp["bearing"], 0.0)
+                            )
+                        )
+                    ),
+                    6,
+                )
+                for sp in slots.values()
+            ),
+            "agrees",
+            "two names for one distance: (9)'s formula at the slot of (10) returns Table 2's "
+            "distance (and sympy shows it for any l, errata.checked_correct '(9) distance'); a "
+            "notation slip, no value depends on it (former E7, withdrawn)",
+        )
+    )
+    fm0 = formation()
+    ref_ends = fm0.planned_jets(np.array([traj.t0, traj.tf]), 1)[:, :, :, 0]  # (2, robots, 2)
+    offsets = {
+        end: tuple(
+            round(float(np.hypot(*(ref_ends[k, i] - np.asarray(slots[n][end])))), 4)
+            for i, n in enumerate(slots, start=1)
+        )
+        for k, end in enumerate(("initial", "final"))
+    }
+    rows.append(
+        _row(
+            "Fig. 5: the followers' references meet Table 2's terminal positions "
+            "(distance from them, m, follower1, follower2)",
+            "references 'such that ... the desired terminal conditions in Table 2 are met'",
+            offsets,
+            "assumption",
+            "flatlab builds the references from Table 2's distance and bearing columns around the "
+            f"plan's heading ({ph:.4f} rad); they cannot meet the printed positions, which do not "
+            "match those columns (Table 2 rows); the figure's curves cannot be read from the text",
+            plan=_PLAN,
+            **{"bearing frame": _FRAME, "references": "planned"},
+        )
+    )
 
     # gains: "all the roots of (29) in the left half-plane"
     for robot in GAINS:
@@ -745,6 +910,20 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
             )
         )
 
+    p = RobotParams()
+    rows.append(
+        _row(
+            "robot parameters and plant (m, I, r, b, d; integration)",
+            "not given: 'three similar robots', MATLAB/Simulink, no parameter or solver stated",
+            {"m (kg)": p.m, "I (kg m^2)": p.I, "r (m)": p.r, "b (m)": p.b, "d (m)": p.d},
+            "assumption",
+            "flatlab's RobotParams defaults. The closed-loop rows drive the kinematic plant and do "
+            "not depend on them; the Fig. 3 fitted family does (the fitted right/left radius "
+            "difference is proportional to b), and so would any torque-driven run",
+            **sim,
+        )
+    )
+
     # closed loop: Figs. 4, 9, 10, eqs. (29), (35)
     fm = formation()
     init = table2_initial_poses()
@@ -755,6 +934,7 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
         "references": "planned",
         **sim,
         "plan": _PLAN,
+        "law guards": _guards(),
     }
     rows.append(
         _row(
@@ -770,27 +950,39 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
         )
     )
     lead_max = float(res.max_error[0])
+    fitted_heading = fit_open_loop(dt=dt).initial_heading
+    other = simulate_tracking(traj, fm.leader_gains, initial=[0.0, 0.0, fitted_heading], dt=dt)
+    worst = {
+        "theta0 = 0 (Table 1)": f"{1e3 * lead_max:.3g} mm",
+        f"theta0 = {fitted_heading:.4f} (Fig. 3's equal-radii member)": (
+            f"{1e3 * float(other.max_error):.3g} mm"
+        ),
+    }
+    resolution = 0.5 * 10.0 ** -max(_decimals(c) for k in ("x", "y") for c in TABLE1[k].value)
     tx, ty = settling_time(fm.leader_gains.x), settling_time(fm.leader_gains.y)
     rows.append(
         _row(
-            "Fig. 4: the leader 'reaches the desired trajectory in about 0 s'",
+            "Fig. 4: the leader 'reaches the desired trajectory in about 0 s' "
+            "(largest position error over 0-15 s)",
             "about 0 s",
-            f"largest position error {1e3 * lead_max:.3g} mm over 0-15 s",
-            "assumption",
-            "true only because the leader starts at its planned position (the 0.32 "
-            "rad heading offset of theta0 = 0 barely moves it at v = 0); from an "
-            "initial error see the next row",
-            **closed,
+            worst,
+            "agrees" if max(lead_max, float(other.max_error)) < resolution else "erratum",
+            "the leader starts at its planned position, at rest, so its error stays far below "
+            f"the {1e3 * resolution:.3g} mm to which Table 1 prints positions from either start "
+            "heading (former E18, withdrawn); from an initial position error the gains would "
+            "take longer (next row), a case the paper does not report",
+            **{**closed, "start": "the leader at Table 1's (0, 0), at rest, both headings named"},
         )
     )
     rows.append(
         _row(
-            "Fig. 4: time to reach the trajectory from an initial error (s, x and y)",
-            "about 0 s",
+            "eq. (29) with the leader's gains: 2 % settling time from e(0) = 1, e'(0) = 0 "
+            "(s, x and y; not a claim of the paper)",
+            "not reported",
             (round(tx, 2), round(ty, 2)),
-            "erratum",
-            "2 % settling time of eq. (29) with the leader's gains from e(0) = 1, "
-            "e'(0) = 0 (errata.settling_time); the x poles -0.5 +- 1.32j decay slowly",
+            "unverifiable",
+            "closed-form settling time (errata.settling_time); the x poles -0.5 +- 1.32j decay "
+            "slowly. The paper's runs start on the plan, so it reports no such time",
             gains="leader, Sect. 4A",
         )
     )
@@ -835,6 +1027,25 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
         )
     )
 
+    # Sect. 3C: "asymptotically stable for all disturbances"
+    steady = {
+        f"{robot} {axis}": round(-1.0 / getattr(gains(robot), axis).rho0, 4)
+        for robot in GAINS
+        for axis in ("x", "y")
+    }
+    rows.append(
+        _row(
+            "Sect. 3C: the error is 'asymptotically stable for all disturbances' (steady error "
+            "per unit constant acceleration disturbance, m per m/s^2)",
+            "asymptotically stable for all disturbances",
+            steady,
+            "erratum",
+            "a constant disturbance w gives e'' + rho1 e' + rho0 e = -w, so e -> -w/rho0, not 0 "
+            "(dcgain of Gains.error_system; errata E21)",
+            gains="[rho0, rho1] per flat output as printed in Sect. 4",
+        )
+    )
+
     # v = 0: eq. (20) needs v != 0, the plan starts and ends at rest
     det = tuple(float(state[k, 3]) for k in (0, 1))  # det of eq. (20)'s matrix is v
     guard = float(res.guarded[:, 0].mean() * DURATION.value)
@@ -867,7 +1078,8 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
             nominal,
             "unverifiable",
             "the paper does not say what makes its open loop drift; the exact robot "
-            "reaches neither (0.78, 1.25) nor anything near it",
+            "reaches neither (0.78, 1.25) nor anything near it. A cause fitted to the end point "
+            "reaches it by construction, so it cannot be checked (former E20, withdrawn)",
             **ref_l,
         )
     )
@@ -935,21 +1147,24 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
         )
     for i, name in enumerate(fm.names[1:], start=1):
         fig = "Fig. 7" if i == 1 else "Fig. 8"
-        errs = {k: _r((r.distance_error[-1, i], r.bearing_error[-1, i])) for k, r in runs.items()}
-        big = {k: max(abs(v[0]), abs(v[1])) > 1e-2 for k, v in errs.items()}
+        errs = {
+            k: {
+                "t = 0": _r((r.distance_error[0, i], r.bearing_error[0, i])),
+                "t = 15 s": _r((r.distance_error[-1, i], r.bearing_error[-1, i])),
+            }
+            for k, r in runs.items()
+        }
         rows.append(
             _row(
                 f"{fig}: {name} distance / bearing errors do not converge (open loop, m, rad)",
                 "do not converge to zero; out of formation",
                 errs,
-                "agrees" if all(big.values()) else "assumption",
-                "identical robots move rigidly together, so the errors stay at their start values: "
-                + (
-                    "above 1 cm or 10 mrad under both perturbations"
-                    if all(big.values())
-                    else "'significant' only under some perturbations (below 1 cm and 10 mrad "
-                    "with the nominal robots at theta0 = 0)"
-                ),
+                "assumption",
+                "the same perturbation on identical robots moves the formation rigidly, so the "
+                "errors keep the values Table 2's start positions give them (for follower 1 the "
+                "distance of its initial row is off its d_ref, see the Table 2 rows); whether "
+                "they grow, as the paper's figures suggest, depends on how its followers were "
+                "perturbed, which the paper does not say",
                 **open_,
             )
         )
