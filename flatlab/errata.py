@@ -538,7 +538,9 @@ def _state_list() -> Erratum:
 
     x = sp.Symbol("x", real=True)
     y, theta, v, w = (physical[k] for k in (x2, x3, x4, x5))
+    F1, F2 = sp.symbols("F_1 F_2", real=True)  # eq. (17): the flat outputs are x and y
     rate = {x: v * sp.cos(theta), y: v * sp.sin(theta), theta: w}  # eq. (1)
+    rate |= {F1: rate[x], F2: rate[y]}
 
     def holds(form) -> bool:
         if set(form) != set(pap.state):
@@ -569,11 +571,55 @@ def _geometry_symbols():
     return sp, der, fg, g["x_j"], g["y_j"], g["x_i"], g["y_i"], g["theta"], g["l"], g["phi"]
 
 
+def _nonzero_somewhere(sp, expr) -> bool:
+    """``expr`` is visibly nonzero at one of three fixed points (a proof it is not identically 0).
+
+    The free symbols get fixed values in (0.3, 1.7); a value above 1e-9 (far above the ~1e-15
+    of a 15-digit evaluation of these O(1) trig expressions) at any point settles the question
+    without sympy's slow failing simplification. A zero everywhere tried proves nothing: the
+    caller then asks sympy.
+    """
+    expr = sp.sympify(expr)
+    free = sorted(expr.free_symbols, key=str)
+    f = sp.lambdify(free, expr, "numpy")
+    points = 0.3 + 1.4 * ((np.arange(3)[:, None] * 5 + np.arange(len(free))[None, :] * 3) % 11) / 10
+    with np.errstate(all="ignore"):
+        values = [complex(f(*p)) for p in points]
+    return any(abs(v) > 1e-9 for v in values)
+
+
+def _cos_sin(sp, angle):
+    """cos and sin of ``angle``, with one ``+-atan2(Y, X)`` term written as ``(X, Y) / r``.
+
+    ``r = sqrt(X^2 + Y^2)`` is simplified on its own (``sin^2 = 1 - cos^2`` in the
+    radicand), which spares sympy the slow search through the expanded angle sums.
+    """
+    terms = sp.Add.make_args(angle)
+    arcs = [(c, z) for z in terms for c in (1, -1) if isinstance(c * z, sp.atan2)]
+    if len(arcs) != 1:
+        return sp.expand_trig(sp.cos(angle)), sp.expand_trig(sp.sin(angle))
+    c, z = arcs[0]
+    Y, X = (c * z).args
+    rest = angle - z
+    r2 = sp.expand(X**2 + Y**2).replace(  # sin^2 = 1 - cos^2, then expand: l^2 for a slot
+        lambda e: e.is_Pow and e.exp == 2 and isinstance(e.base, sp.sin),
+        lambda e: 1 - sp.cos(e.base.args[0]) ** 2,
+    )
+    r = sp.sqrt(sp.expand(r2))
+    ca, sa = X / r, c * Y / r  # cos and sin of z = c atan2(Y, X)
+    return (
+        sp.expand_trig(ca * sp.cos(rest) - sa * sp.sin(rest)),
+        sp.expand_trig(sa * sp.cos(rest) + ca * sp.sin(rest)),
+    )
+
+
 def _returns_phi(sp, der, bearing, phi) -> bool:
     """cos and sin of ``bearing`` equal those of ``phi`` identically."""
-    return der.is_zero(sp.expand_trig(sp.cos(bearing)) - sp.cos(phi)) and der.is_zero(
-        sp.expand_trig(sp.sin(bearing)) - sp.sin(phi)
-    )
+    dc, ds = _cos_sin(sp, bearing)
+    dc, ds = dc - sp.cos(phi), ds - sp.sin(phi)
+    if _nonzero_somewhere(sp, dc) or _nonzero_somewhere(sp, ds):
+        return False
+    return der.is_zero(dc) and der.is_zero(ds)
 
 
 def _eq9_bearing() -> Erratum:

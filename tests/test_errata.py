@@ -66,6 +66,7 @@ def test_table_rows_of_records():
     c = er.Check("(2)", "s", "v", False, (2,))
     rows = er.table([_toy(), c])
     assert rows[0] == {
+        "id": "",
         "where": "(1)",
         "paper": "p",
         "correct": "c",
@@ -179,34 +180,29 @@ def records():
     return er.errata(), er.checked_correct()
 
 
-ERRATA = [
-    "(6), (7)",
-    "(4) expanded",
-    "(5), (6) state list",
-    "(9) bearing",
-    "(9), (10) heading",
-    "(31) follower 2 heading",
-    "(9) distance symbol",
-    "(21) theta",
-    "(22) F2''",
-    "(23) and its text",
-    "Table 1 theta",
-    "Table 2 follower1 initial",
-    "Table 2 follower1 final",
-    "Table 2 follower2 final",
-    "(32)",
-    "(33), (34)",
-    "Sect. 3C, error of [1]",
-    "Sect. 4A text on Fig. 4",
-    "(20), (21) and Table 1: v = 0",
-    "Sect. 4A on Fig. 3: the open-loop drift",
-]
+ERRATA = {
+    "E1": "(6), (7)",
+    "E2": "(4) expanded",
+    "E3": "(5), (6) state list",
+    "E4": "(9) bearing",
+    "E5": "(9), (10) heading",
+    "E6": "(31) follower 2 heading",
+    "E8": "(21) theta",
+    "E9": "(22) F2''",
+    "E11": "Table 1 theta",
+    "E12": "Table 2 follower1 initial",
+    "E14": "Table 2 follower2 final",
+    "E15": "(32)",
+    "E16": "(33), (34)",
+    "E17": "Sect. 3C, error of [1]",
+    "E19": "(20), (21) and Table 1: v = 0",
+    "E21": "Sect. 3C: 'asymptotically stable for all disturbances'",
+}
 
 
 def test_errata_list(records):
     errs, oks = records
-    assert [r.where for r in errs] == ERRATA
-    assert len(errs) >= 14
+    assert [(r.id, r.where) for r in errs] == list(ERRATA.items())
     for r in errs:
         assert isinstance(r, er.Erratum)
         assert r.paper and r.correct and r.evidence
@@ -216,23 +212,31 @@ def test_errata_list(records):
     assert {r.level for r in errs} == {"equation", "table", "text", "omission"}
     for r in oks:
         assert isinstance(r, er.Check) and r.verified is True, r.equation
-    assert "Table 2 follower2 initial" in [r.equation for r in oks]
+    names = [r.equation for r in oks]
+    assert "Table 2 follower2 initial" in names
     # (20) and (11)-(12) are printed right: they are checks, not errata
-    assert "(20)" in [r.equation for r in oks] and "(11), (12)" in [r.equation for r in oks]
+    assert "(20)" in names and "(11), (12)" in names
+    # the withdrawn E7 and E10 are checks now
+    assert "(9) distance" in names and "(23) powers" in names
 
 
-@pytest.mark.parametrize("where", ERRATA)
-def test_each_check_fails_on_the_printed_form_and_passes_on_the_correct_one(records, where):
-    (r,) = [e for e in records[0] if e.where == where]
-    assert r.holds(r.paper_form) is False
-    assert r.holds(r.correct_form) is True
+def test_ids_are_never_reused():
+    ids = set(er.IDS.values())
+    gone = {w["id"] for w in er.withdrawn()}
+    assert gone == {"E7", "E10", "E13", "E18", "E20"}
+    assert not ids & gone
+    assert ids | gone == {f"E{n}" for n in range(1, 22)}  # E1..E21, every number once
+    for w in er.withdrawn():
+        assert w["status"] in {"correct", *paper.STATUSES} and w["reason"] and w["now"]
+        assert w["where"] not in er.IDS
 
 
 def test_errata_json(records):
     doc = json.loads(json.dumps([r.to_json() for r in records[0]]))
-    assert len(doc) == len(ERRATA)
+    assert [e["id"] for e in doc] == list(ERRATA)
     for e in doc:
         assert set(e) == {
+            "id",
             "where",
             "paper",
             "correct",
@@ -249,86 +253,197 @@ def _by(records, where):
     return next(r for r in records[0] if r.where == where)
 
 
-def test_heading_record_accepts_both_consistent_readings(records):
-    """(9)/(10): theta_j in both (flatlab's default) or theta_i in both are right."""
+def _candidates(records, rid):
+    """(wrong, right) forms for erratum ``rid``: plausible misreadings the check must reject
+    besides the printed form, and two equivalent correct forms it must accept."""
     import sympy as sp
 
+    from flatlab import derivations as der
+
+    r = _by(records, ERRATA[rid])
+    if rid == "E1":
+        s = der.lagrange_dalembert_dynamics().symbols
+        m, inertia, rr, b, d = s["m"], s["I"], s["r"], s["b"], s["d"]
+        v, w, tr, tl = s["v"], s["omega"], s["tau_r"], s["tau_l"]
+        vdot = d * w**2 + (tr + tl) / (rr * m)
+        wdot = (b * (tr - tl) / rr - m * d * v * w) / (inertia + m * d**2)
+        wrong = [
+            (vdot, -wdot),  # only v' fixed
+            (vdot, (b * (tr - tl) / rr - m * d * v * w) / inertia),  # parallel-axis term lost
+            (-d * w**2 + (tr + tl) / (rr * m), wdot),  # centripetal sign
+        ]
+        right = [
+            (vdot, wdot),
+            (
+                (rr * m * d * w**2 + tr + tl) / (rr * m),
+                (b * (tr - tl) - rr * m * d * v * w) / (rr * (inertia + m * d**2)),
+            ),
+        ]
+    elif rid == "E2":
+        terms, lam = r.correct_form
+        printed_terms, printed_lam = r.paper_form
+        wrong = [(terms, printed_lam), (printed_terms, lam), ((terms[0],), lam)]
+        right = [r.correct_form, ((terms[0] + terms[1],), lam)]
+    elif rid == "E3":
+        c = r.correct_form
+        x1, x2, x3, x4, x5 = list(c)
+        F1, F2 = sp.symbols("F_1 F_2", real=True)
+        wrong = [
+            {**c, x1: c[x2], x2: c[x1]},  # x and y swapped
+            {**c, x1: c[x3], x3: c[x1]},  # x and theta swapped
+            {**c, x4: c[x5], x5: c[x4]},  # v and omega swapped
+        ]
+        right = [c, {**c, x1: F1, x2: F2}]  # eq. (17): F1 = x, F2 = y
+    elif rid == "E4":
+        g = der.formation_geometry().symbols
+        xj, yj, xi, yi, th = g["x_j"], g["y_j"], g["x_i"], g["y_i"], g["theta"]
+        wrong = [
+            sp.atan2(yi - yj, xi - xj) - th,  # arguments reversed: off by pi
+            sp.atan2(yj - yi, xj - xi) + th,  # heading added
+            sp.pi - sp.atan2(yj - yi, xj - xi) - th,
+        ]
+        right = [
+            sp.atan2(yj - yi, xj - xi) - th,
+            sp.pi + sp.atan2(yi - yj, xi - xj) - th + 2 * sp.pi,
+        ]
+    elif rid == "E5":
+        th_i, th_j, th_1 = sp.symbols("theta_i theta_j theta_i1", real=True)
+        wrong = [(th_i, th_j), (th_j, th_1), (th_j, sp.Integer(0))]
+        right = [(th_j, th_j), (th_i, th_i)]
+    elif rid == "E6":
+        th_j, th_1, th_2 = sp.symbols("theta_j theta_i1 theta_i2", real=True)
+        wrong = [sp.Integer(0), -th_j, th_1 + th_2]
+        right = [th_j, th_2]
+    elif rid == "E8":
+        wrong = [
+            lambda d1, d2: np.arctan(d2 / d1),  # quadrant lost for F1' < 0
+            lambda d1, d2: np.arctan2(d1, d2),  # arguments swapped
+            lambda d1, d2: np.arccos(d1 / np.hypot(d1, d2)),  # sign of theta lost
+        ]
+        right = [
+            lambda d1, d2: np.arctan2(d2, d1),
+            lambda d1, d2: 2.0 * np.arctan(d2 / (np.hypot(d1, d2) + d1)),  # half-angle form
+        ]
+    elif rid == "E9":
+        s = der.flat_maps().symbols
+        th, v, ub, w = s["theta"], s["v"], s["ubar"], s["omega"]
+        wrong = [
+            ub * sp.cos(th) - v * w * sp.sin(th),  # F1'' written for F2''
+            ub * sp.sin(th) + w * sp.cos(th),  # v dropped
+            ub * sp.sin(th) - v * w * sp.sin(th),
+        ]
+        right = [ub * sp.sin(th) + v * w * sp.cos(th), sp.cos(th) * (ub * sp.tan(th) + v * w)]
+    elif rid == "E11":
+        h = math.atan2(0.5, 1.5)
+        wrong = [(0.0, h), (math.atan2(1.5, 0.5),) * 2, (h, h + math.pi)]
+        right = [(h, h), (h + 2 * math.pi, h - 2 * math.pi)]
+    elif rid in ("E12", "E14"):
+        name = "follower1" if rid == "E12" else "follower2"
+        spec = paper.TABLE2[name].value
+        lead = np.array(paper.LEADER_START.value if rid == "E12" else paper.LEADER_GOAL.value)
+
+        def slot(heading, sign=1.0, bearing=spec["bearing"]):
+            a = bearing + heading
+            return lead - sign * spec["distance"] * np.array([math.cos(a), math.sin(a)])
+
+        wrong = [slot(0.0, sign=-1.0), slot(0.0, bearing=-spec["bearing"]), slot(0.6)]
+        right = [slot(0.0), slot(paper.path_heading())]
+    elif rid == "E15":
+        wrong = [lambda ref, a: a - ref, lambda ref, a: 0.0 * ref, lambda ref, a: ref - ref]
+        right = [lambda ref, a: ref - a, lambda ref, a: -(a - ref)]
+    elif rid == "E16":
+        f = er._eq33_34_forms()
+        wrong = [
+            f["reference_vs_leader"],
+            f["leader_feedforward"],
+            (f["correct"][0], f["correct"][0]),
+        ]
+        right = [f["correct"], f["correct_eq12"]]
+    elif rid == "E17":
+        e, F_d = sp.symbols("e_s F_L^d", real=True)
+        wrong = [e - F_d, F_d, 2 * F_d - e]
+        right = [F_d - e, -(e - F_d)]
+    elif rid == "E19":
+        t = np.linspace(0.0, 15.0, 1501)
+        wrong = [t[:-1], t[1:], np.array([7.5, 15.0])]  # from t = 0; up to t = 15 s; the goal
+        right = [t[1:-1], np.arange(1, 1500) * 0.01]
+    elif rid == "E21":
+        w, r0, r1 = sp.symbols("w rho_0 rho_1", positive=True)
+        wrong = [w / r0, -w / r1, -w]  # sign; the damping gain; no gain
+        right = [-w / r0, -w * r1 / (r0 * r1)]
+    else:  # pragma: no cover
+        raise KeyError(rid)
+    return r, wrong, right
+
+
+@pytest.mark.parametrize("rid", list(ERRATA))
+def test_each_check_rejects_the_printed_form_and_misreadings_and_accepts_correct_ones(records, rid):
+    r, wrong, right = _candidates(records, rid)
+    assert r.holds(r.paper_form) is False
+    assert r.holds(r.correct_form) is True
+    assert len(wrong) >= 2 and len(right) >= 2
+    for k, form in enumerate(wrong):
+        assert r.holds(form) is False, (rid, "wrong", k)
+    for k, form in enumerate(right):
+        assert r.holds(form) is True, (rid, "right", k)
+
+
+def test_heading_record_states_both_readings(records):
     r = _by(records, "(9), (10) heading")
-    th_i, th_j = sp.symbols("theta_i theta_j", real=True)
-    assert r.paper_form == (th_j, th_i)
-    assert r.holds((th_j, th_j)) and r.holds((th_i, th_i))
-    assert not r.holds((th_i, th_j))
     assert "bearing_frame='leader'" in r.correct and "bearing_frame='follower'" in r.correct
     assert "theta_i = theta_j" in r.evidence
     assert "converge" not in r.evidence  # evidence about the paper, not a simulation outcome
-    eq31 = _by(records, "(31) follower 2 heading")
-    assert eq31.holds(sp.Symbol("theta_i2", real=True))  # follower 2's own heading
-    assert eq31.holds(sp.Symbol("theta_j", real=True))
-    assert not eq31.holds(sp.Symbol("theta_i1", real=True))
 
 
-def test_bearing_and_state_records_reject_other_wrong_forms(records):
-    import sympy as sp
-
-    from flatlab import derivations
-
-    g = derivations.formation_geometry().symbols
-    r = _by(records, "(9) bearing")
-    # the sign of atan2's arguments matters: atan2(y_i - y_j, x_i - x_j) - theta is off by pi
-    assert not r.holds(sp.atan2(g["y_i"] - g["y_j"], g["x_i"] - g["x_j"]) - g["theta"])
-    st = _by(records, "(5), (6) state list")
-    swapped = dict(st.correct_form)
-    x1, x2 = list(st.correct_form)[:2]
-    swapped[x1], swapped[x2] = st.correct_form[x2], st.correct_form[x1]
-    assert not st.holds(swapped)
+def test_quintic_powers_hold_only_for_the_quintic_of_eq24():
+    assert paper.quintic_powers_hold((1, 2, 3, 4, 5)) and paper.quintic_powers_hold(range(6))
+    for wrong in [(0, 1, 2, 3, 4, 6), (0, 1, 2, 5, 6, 7), (0, 1, 2, 3, 4), (1, 2, 3, 4, 5, 6)]:
+        assert not paper.quintic_powers_hold(wrong), wrong
 
 
-def test_numeric_records_reject_other_wrong_forms(records):
-    theta = _by(records, "(21) theta")
-    assert not theta.holds(lambda d1, d2: np.arctan(d2 / d1))  # quadrant lost for F1' < 0
-    e32 = _by(records, "(32)")
-    assert not e32.holds(lambda ref, actual: actual - ref)  # wrong sign: diverges
-    assert not e32.holds(lambda ref, actual: 0.0 * ref)
-    assert e32.holds(lambda ref, actual: ref - actual)
-    k = _by(records, "(23) and its text")
-    assert not k.holds((0, 1, 2, 3, 4))  # a quartic cannot meet six conditions
-    assert not k.holds((0, 1, 2, 3, 4, 5, 6))  # a septic is not fixed by them
-    zero = _by(records, "Sect. 4A text on Fig. 4")
-    assert not zero.holds(1.9)  # the y axis' settling time is not the answer
-    assert zero.correct_form > 7.0
-    v0 = _by(records, "(20), (21) and Table 1: v = 0")
-    assert not v0.holds(v0.correct_form[:1].tolist() + [0.0])  # one sample at rest is enough
-    assert v0.holds(v0.correct_form[len(v0.correct_form) // 2 :][:10])
-    cause = _by(records, "Sect. 4A on Fig. 3: the open-loop drift")
-    for member in (
-        paper.fit_open_loop_at(paper.path_heading()),
-        paper.fit_open_loop_at(0.0, axle_length=0.2),
-    ):  # other family members
-        assert cause.holds((member.initial_heading, member.wheel_scale, member.axle_length))
-    assert not cause.holds((0.0, (1.0, 1.0), 0.15))
+def test_plan_speed_is_the_quintics():
+    traj = paper.leader_trajectory()
+    t = np.linspace(0.0, 15.0, 151)
+    state, _ = traj.state(t)
+    np.testing.assert_allclose(er._plan_speed(t), state[:, 3], atol=1e-12)
+    assert er._plan_speed(np.array([0.0, 15.0])).tolist() == [0.0, 0.0]
+
+
+def test_disturbance_record_matches_python_control(records):
+    import control as ct
+
+    for robot in paper.GAINS:
+        for g in (paper.gains(robot).x, paper.gains(robot).y):
+            assert float(np.real(ct.dcgain(g.error_system()))) == pytest.approx(-1.0 / g.rho0)
 
 
 def test_table1_theta_erratum_states_the_path_heading(records):
     rec = _by(records, "Table 1 theta")
     assert f"{math.atan2(0.5, 1.5):.4f}" in rec.correct
     assert rec.level == "table"
-    assert not rec.holds((0.0, 0.3218))
 
 
 def test_table2_records_agree_with_the_consistency_check(records):
     errs, _ = records
-    bad = {(r["robot"], r["end"]) for r in paper.table2_consistency()}
-    good = {(r["robot"], r["end"]) for r in paper.table2_consistency() if r["consistent"]}
+    cons = paper.table2_consistency()
+    wrong_distance = {(r["robot"], r["end"]) for r in cons if not r["distance_consistent"]}
     flagged = {tuple(r.where.split()[2:4]) for r in errs if r.where.startswith("Table 2")}
-    assert flagged == bad - good
+    assert flagged == wrong_distance == {("follower1", "initial"), ("follower2", "final")}
+    # follower 1's final row fits a heading of its own (0.100 rad): no erratum
+    (f1,) = {
+        r["implied_heading"] for r in cons if r["robot"] == "follower1" and r["end"] == "final"
+    }
+    assert f1 == pytest.approx(0.1001, abs=1e-4)
 
 
-def test_about_zero_seconds_reports_three_significant_digits(records):
-    rec = _by(records, "Sect. 4A text on Fig. 4")
-    run = er._paper_run("leader")
-    lead_max_mm = 1e3 * float(run.max_error[0])
-    assert f"below {lead_max_mm:.3g} mm" in rec.correct
-    assert lead_max_mm > 0.5 and "below 0.5 mm" not in rec.correct
+def test_table2_tolerances_come_from_the_printed_digits():
+    tol = paper.table2_tolerances("follower1")
+    # positions to 0.01 m: half-diagonal 0.005 sqrt(2); distance 0.52 to 0.01 m
+    assert tol["position"] == pytest.approx(0.005 * math.sqrt(2))
+    assert tol["distance"] == pytest.approx(0.005 * math.sqrt(2) + 0.005)
+    assert paper.table2_tolerances("follower2")["distance"] == pytest.approx(
+        0.005 * math.sqrt(2) + 0.0005
+    )
 
 
 def test_coverage_of_every_equation(records):
@@ -337,16 +452,17 @@ def test_coverage_of_every_equation(records):
     status = {r["equation"]: r["status"] for r in rows}
     assert "not checked" not in status.values()
     assert status["(6)"] == "erratum" and status["(32)"] == "erratum"
-    assert status["(35)"] == "correct"
+    assert status["(35)"] == "correct" and status["(23)"] == "correct"
+    assert status["(30)"] == "correct" and status["(31)"] == "erratum"  # E6 is about (31) only
     assert status["(20)"] == "erratum in part"  # right as printed, but v = 0 is left out
     assert status["(21)"] == "erratum in part" and status["(22)"] == "erratum in part"
 
 
 def test_table_of_errata_renders(records):
     errs, _ = records
-    md = er.markdown_table(er.table(errs), ["where", "paper", "correct", "check", "passed"])
+    md = er.markdown_table(er.table(errs), ["id", "where", "paper", "correct", "check", "passed"])
     assert md.count("\n") == len(errs) + 1
-    assert "| (32) |" in md
+    assert "| E15 | (32) |" in md
 
 
 @pytest.mark.parametrize("pair", [(2.0, 1.0), (9.0, 6.0), (8.0, 5.0), (1.0, 3.0)])
