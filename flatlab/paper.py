@@ -971,7 +971,11 @@ def reproduction_table(*, dt: float = 0.01) -> list[dict]:
             f"the {1e3 * resolution:.3g} mm to which Table 1 prints positions from either start "
             "heading (former E18, withdrawn); from an initial position error the gains would "
             "take longer (next row), a case the paper does not report",
-            **{**closed, "start": "the leader at Table 1's (0, 0), at rest, both headings named"},
+            **{
+                **closed,
+                "start": "the leader at Table 1's (0, 0), at rest, at theta0 = 0 rad (Table 1) "
+                f"and, named apart, at Fig. 3's fitted {fitted_heading:.4f} rad",
+            },
         )
     )
     rows.append(

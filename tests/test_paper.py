@@ -352,7 +352,12 @@ def test_reproduction_table_table2_statuses(table):
     assert rows["Table 2 follower2 initial position vs its l, phi (quintic heading)"] == (
         "assumption"
     )
-    assert sum(s == "erratum" for s in rows.values()) == 6
+    # follower 1's final row: the distance fits within rounding, the bearing only a heading of
+    # its own (0.100 rad) that the paper never gives
+    for label in ("Table 1 theta = 0", "quintic heading"):
+        assert rows[f"Table 2 follower1 final position vs its l, phi ({label})"] == "assumption"
+    errs = sorted(q for q, s in rows.items() if s == "erratum")
+    assert len(errs) == 4 and all("follower1 initial" in q or "follower2 final" in q for q in errs)
 
 
 def test_reproduction_table_open_loop_rows_are_fitted_not_agreeing(table):
@@ -409,17 +414,25 @@ def test_reproduction_table_gains_claim_is_checked(table):
 
 def test_reproduction_table_qualitative_claims(table):
     (zero,) = _row(table, "Fig. 4: the leader 'reaches the desired trajectory in about 0 s'")
-    assert zero["status"] == "assumption"
-    assert "0.517 mm" in zero["flatlab"]  # three significant digits, not 'below 0.5 mm'
-    (settle,) = _row(table, "Fig. 4: time to reach the trajectory from an initial error")
-    assert settle["status"] == "erratum" and settle["flatlab"][0] > 7.0
+    assert zero["status"] == "agrees"  # the former E18: true from the paper's start
+    (at0, fitted) = zero["flatlab"].values()  # both start headings, named
+    assert at0 == "0.517 mm" and fitted.endswith(" mm") and float(fitted.split()[0]) > 1.0
+    assert "theta0 = 0" in list(zero["flatlab"])[0] and "1.0129" in list(zero["flatlab"])[1]
+    (settle,) = _row(table, "eq. (29) with the leader's gains: 2 % settling time")
+    assert settle["status"] == "unverifiable" and settle["flatlab"][0] > 7.0
+    assert "not a claim of the paper" in settle["quantity"]
     fail = _row(table, "Fig. 6:")
     assert len(fail) == 2 and all(r["status"] == "agrees" for r in fail)
     assert all(min(r["flatlab"].values()) > 0.05 for r in fail)
     f7, f8 = _row(table, "Fig. 7:") + _row(table, "Fig. 8:")
-    assert f7["status"] == "agrees"
-    assert f8["status"] == "assumption"  # below 1 mm with the nominal robots at theta0 = 0
-    assert "nominal robots" in f8["note"]
+    assert f7["status"] == f8["status"] == "assumption"  # one mechanism, one status
+    assert f7["note"] == f8["note"]
+    for r in (f7, f8):  # rigid motion: the errors at 15 s are those at the start
+        for run in r["flatlab"].values():
+            np.testing.assert_allclose(run["t = 15 s"], run["t = 0"], atol=2e-4)
+    # follower 1's open-loop distance error is its Table 2 initial row's inconsistency
+    d1 = f7["flatlab"]["nominal robots, theta0 = 0"]["t = 0"][0]
+    assert d1 == pytest.approx(math.hypot(0.49, 0.11) - 0.52, abs=1e-4)
     (cost,) = _row(table, "Sects. 1, 5")
     assert cost["status"] == "unverifiable"
     (v0,) = _row(table, "eq. (20)")
@@ -438,6 +451,33 @@ def test_reproduction_table_closed_loop_errors_agree(table):
         assert abs(r["flatlab"][0]) < 1e-3 and abs(r["flatlab"][1]) < 1e-3
     (dyn,) = _row(table, "eqs. (29), (35)")
     assert dyn["status"] == "agrees" and max(dyn["flatlab"]) < 1e-3
+
+
+def test_reproduction_table_rows_the_review_found_missing(table):
+    (params,) = _row(table, "robot parameters and plant")
+    assert params["status"] == "assumption" and set(params["flatlab"]) >= {"m (kg)", "b (m)"}
+    (dist,) = _row(table, "Sect. 3C: the error is 'asymptotically stable for all disturbances'")
+    assert dist["status"] == "erratum"
+    assert dist["flatlab"]["leader x"] == pytest.approx(-0.5)  # -1 / rho0
+    (fig2,) = _row(table, "Fig. 2:")
+    assert fig2["status"] == "unverifiable"
+    # peak speed of a rest-to-rest quintic: 15 / 8 of the mean speed
+    assert fig2["flatlab"][0] == pytest.approx((15 / 8 * 1.5 / 15, 15 / 8 * 0.5 / 15), abs=1e-4)
+    (fig5,) = _row(table, "Fig. 5:")
+    assert fig5["status"] == "assumption"
+    assert fig5["flatlab"]["initial"] == pytest.approx((0.168, 0.338), abs=1e-3)
+    (eq23,) = _row(table, "eq. (23)")
+    assert eq23["status"] == "agrees" and eq23["flatlab"] is True
+    (eq9,) = _row(table, "eq. (9): the distance d^ref")
+    assert eq9["status"] == "agrees" and eq9["flatlab"] == (0.52, 1.054)
+
+
+def test_closed_loop_rows_list_the_guards(table):
+    closed = [r for r in table if "law guards" in r["assumptions"]]
+    assert len(closed) >= 6
+    for r in closed:
+        g = r["assumptions"]["law guards"]
+        assert "v_floor = 0.01" in g and "omega_max = 5" in g and "direction guard" in g
 
 
 def test_row_rejects_an_unknown_status():
