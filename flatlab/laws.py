@@ -593,14 +593,27 @@ class DesaiLaw:
     ``d |theta - theta_parent|``. The speed loop ``u_bar = dv_cmd/dt + k_v (v_cmd - v)``
     has the parent's acceleration as feedforward,
     ``dv_cmd/dt ~ u_parent cos(theta_parent - theta)`` (exact in formation on a straight
-    line). Followers only; the leader keeps its tracking law. No ``v = 0`` singularity:
+    line), or with ``exact_ff = 1`` the derivative of ``v_cmd`` along the two loops::
+
+        dv_cmd/dt = q'' . e(theta) + d omega^2
+        q''  = u_p e(theta_p) + v_p omega_p e_perp(theta_p) - r''_d
+        r''_d = (-a_1 R - l W^2) u + (2 R W - l a_2 P) u_perp
+
+    with ``R = a_1 (l_d - l)``, ``P = a_2 wrap(psi_d - psi)``, ``W = P + omega_p`` and the
+    parent's turn-rate derivative (not measured) taken as 0: exact whenever the parent turns
+    at a constant rate. Followers only; the leader keeps its tracking law. No ``v = 0`` singularity:
     the decoupling matrix has determinant ``d``; ``guarded`` is never set.
 
     Options (``[controller.desai]``; defaults matched to the flatness gains):
 
     - ``a1``, ``a2`` (1/s): ``omega_n`` of the follower's flatness gains;
     - ``d`` (m): off-axis distance, 0.1;
-    - ``kv`` (1/s): ``4 omega_n``.
+    - ``kv`` (1/s): ``4 omega_n``;
+    - ``exact_ff``: 0 (the parent's acceleration) or 1 (exact, above); default 0.
+
+    The law regulates the off-axis point, so where the follower's heading differs from its
+    parent's (a turning formation) its axle midpoint sits ``2 d sin(|theta - theta_p| / 2)``
+    from the slot even with ``l = l_d``, ``psi = psi_d``.
 
     Parameters
     ----------
@@ -615,6 +628,7 @@ class DesaiLaw:
         "a2": ("bearing-loop rate a_2, 1/s", 0.0, False),
         "d": ("off-axis point distance d ahead of the axle, m", 0.0, False),
         "kv": ("speed-loop gain k_v, 1/s", 0.0, False),
+        "exact_ff": ("speed-loop feedforward: 0 the parent's acceleration, 1 exact", 0.0, True),
     }
     registered_name = "desai"
 
@@ -626,6 +640,9 @@ class DesaiLaw:
         self.a2 = self.options.get("a2", wn)
         self.d = self.options.get("d", 0.1)
         self.kv = self.options.get("kv", SPEED_LOOP_RATIO * wn)
+        self.exact_ff = self.options.get("exact_ff", 0.0)
+        if self.exact_ff not in (0.0, 1.0):
+            raise LawOptionError("exact_ff", f"must be 0 or 1, got {self.exact_ff!r}")
         dist = np.nan_to_num(np.asarray(distance, dtype=float))
         bear = np.nan_to_num(np.asarray(bearing, dtype=float))
         wx, wy = dist * np.cos(bear) - self.d, dist * np.sin(bear)
@@ -650,6 +667,51 @@ class DesaiLaw:
         ry = parent[..., 1] - follower[..., 1] - self.d * np.sin(th)
         return np.hypot(rx, ry), _wrap(np.arctan2(ry, rx) - parent[..., 2])
 
+    def commands(self, follower, parent, parent_inputs, robots=None):
+        """The speed loop's ``v_cmd``, its feedforward ``dv_cmd/dt`` and ``omega``.
+
+        Parameters are those of :meth:`__call__`.
+
+        Returns
+        -------
+        v_cmd, dv_cmd, omega : ndarray, shape (..., n)
+            m/s, m/s^2 (the option ``exact_ff`` chooses which), rad/s.
+        """
+        follower = np.asarray(follower, dtype=float)
+        parent = np.asarray(parent, dtype=float)
+        pin = np.asarray(parent_inputs, dtype=float)
+        th = follower[..., 2]
+        thp, vp = parent[..., 2], parent[..., 3]
+        wp = parent[..., 4] if parent.shape[-1] > 4 else pin[..., 1]
+        sep, psi = self.separation(follower, parent)
+        a1, a2, l_d, psi_d = (
+            _per_robot(k, robots) for k in (self.a1, self.a2, self.l_d, self.psi_d)
+        )
+        ang = psi + thp
+        ux, uy = np.cos(ang), np.sin(ang)
+        radial = a1 * (l_d - sep)
+        tangential = sep * (a2 * _wrap(psi_d - psi) + wp)
+        qx = vp * np.cos(thp) - (radial * ux - tangential * uy)
+        qy = vp * np.sin(thp) - (radial * uy + tangential * ux)
+        c, s = np.cos(th), np.sin(th)
+        v_cmd = qx * c + qy * s
+        omega = (qy * c - qx * s) / self.d
+        up = pin[..., 0]
+        if not self.exact_ff:
+            return v_cmd, up * np.cos(thp - th), omega
+        # exact dv_cmd/dt along the loops l' = a1 (l_d - l), psi' = a2 wrap(psi_d - psi):
+        # d/dt (q' . e(theta)) = q'' . e(theta) + d omega^2 (q' . e_perp = d omega), with
+        # q'' = u_p e(theta_p) + v_p omega_p e_perp(theta_p) - r''_d and
+        # r''_d = (-a1 R - l W^2) u + (2 R W - l a2 P) u_perp  (R = l', P = psi', W = P + omega_p;
+        # the parent's turn-rate derivative is not measured and taken as 0)
+        P = a2 * _wrap(psi_d - psi)
+        W = P + wp
+        along = -a1 * radial - sep * W**2
+        across = 2.0 * radial * W - sep * a2 * P
+        qdx = up * np.cos(thp) - vp * wp * np.sin(thp) - (along * ux - across * uy)
+        qdy = up * np.sin(thp) + vp * wp * np.cos(thp) - (along * uy + across * ux)
+        return v_cmd, qdx * c + qdy * s + self.d * omega**2, omega
+
     def __call__(self, follower, parent, parent_inputs, robots=None) -> LawOutput:
         """``[u_bar, omega]`` of the followers ``robots`` from their parents' measurements.
 
@@ -669,26 +731,9 @@ class DesaiLaw:
         inputs, guarded, clipped
             As :data:`flatlab.engine.LawOutput`.
         """
-        follower = np.asarray(follower, dtype=float)
-        parent = np.asarray(parent, dtype=float)
-        pin = np.asarray(parent_inputs, dtype=float)
-        th, v = follower[..., 2], follower[..., 3]
-        thp, vp = parent[..., 2], parent[..., 3]
-        wp = parent[..., 4] if parent.shape[-1] > 4 else pin[..., 1]
-        sep, psi = self.separation(follower, parent)
-        a1, a2, kv, l_d, psi_d = (
-            _per_robot(k, robots) for k in (self.a1, self.a2, self.kv, self.l_d, self.psi_d)
-        )
-        ang = psi + thp
-        ux, uy = np.cos(ang), np.sin(ang)
-        radial = a1 * (l_d - sep)
-        tangential = sep * (a2 * _wrap(psi_d - psi) + wp)
-        qx = vp * np.cos(thp) - (radial * ux - tangential * uy)
-        qy = vp * np.sin(thp) - (radial * uy + tangential * ux)
-        c, s = np.cos(th), np.sin(th)
-        v_cmd = qx * c + qy * s
-        omega = (qy * c - qx * s) / self.d
-        u_bar = pin[..., 0] * np.cos(thp - th) + kv * (v_cmd - v)
+        v = np.asarray(follower, dtype=float)[..., 3]
+        v_cmd, dv_cmd, omega = self.commands(follower, parent, parent_inputs, robots)
+        u_bar = dv_cmd + _per_robot(self.kv, robots) * (v_cmd - v)
         u_bar, omega, clipped = _limits(u_bar, omega, v, self.config, self.model)
         return np.stack([u_bar, omega], -1), np.zeros(np.shape(v), dtype=bool), clipped
 

@@ -67,7 +67,7 @@ def test_unknown_and_out_of_range_options_name_the_key():
         make_law("dfl_qp", _ctx({"v_eps": 0.0}))
     with pytest.raises(laws.LawOptionError, match="zeta"):
         make_law("linearized", _ctx({"zeta": float("nan")}))
-    assert set(laws.law_options("desai")) == {"a1", "a2", "d", "kv"}
+    assert set(laws.law_options("desai")) == {"a1", "a2", "d", "kv", "exact_ff"}
 
 
 # --- the reference posture ---------------------------------------------------------------
@@ -259,6 +259,48 @@ def test_desai_regulates_separation_and_bearing_first_order():
         dpsi = (psi2 - psi + np.pi) % (2 * np.pi) - np.pi
         want = 0.7 * ((law.psi_d[1] - psi + np.pi) % (2 * np.pi) - np.pi)
         np.testing.assert_allclose(dpsi / h, want, atol=1e-4)
+
+
+def test_desai_exact_feedforward_is_the_derivative_of_v_cmd():
+    """exact_ff = 1: dv_cmd/dt equals the finite-difference rate of v_cmd along the loops
+    (follower at v_cmd, parent at a constant acceleration and turn rate); the default, the
+    parent's acceleration only, misses it while the formation turns."""
+    ctx = LawContext(
+        np.array([[2.0, 9.0], [3.0, 8.0]]),
+        np.array([[1.0, 6.0], [2.0, 5.0]]),
+        ControllerConfig(omega_max=np.inf),
+        options={"a1": 1.3, "a2": 0.7, "exact_ff": 1},
+    )
+    law = laws.DesaiLaw(ctx, [np.nan, 0.5], [np.nan, 0.4])
+    approx = laws.DesaiLaw(
+        LawContext(ctx.rho0, ctx.rho1, ctx.config, options={"a1": 1.3, "a2": 0.7}),
+        [np.nan, 0.5],
+        [np.nan, 0.4],
+    )
+    rng = np.random.default_rng(11)
+    h = 1e-5
+    misses = []
+    for _ in range(10):
+        par = np.array([*rng.normal(size=2), rng.uniform(-3, 3), rng.uniform(0.05, 0.4)])
+        up, wp = rng.normal(scale=0.2), rng.normal(scale=0.5)
+        fol = np.array([*(par[:2] + rng.normal(scale=0.4, size=2)), rng.uniform(-3, 3), 0.0])
+
+        def step(fol, par, sign, up=up, wp=wp):  # central differences: both moved by +-h
+            v_cmd, _, w = law.commands(fol, par, np.array([up, wp]), 1)
+            f = fol + sign * h * np.array([v_cmd * np.cos(fol[2]), v_cmd * np.sin(fol[2]), w, 0.0])
+            p = par + sign * h * np.array(
+                [par[3] * np.cos(par[2]), par[3] * np.sin(par[2]), wp, up]
+            )
+            return law.commands(f, p, np.array([up, wp]), 1)[0]
+
+        rate = (step(fol, par, 1.0) - step(fol, par, -1.0)) / (2 * h)
+        _, dv, _ = law.commands(fol, par, np.array([up, wp]), 1)
+        # central differences of O(1) functions with h = 1e-5: error ~h^2 + 1e-16 / h
+        np.testing.assert_allclose(dv, rate, atol=1e-6)
+        misses.append(abs(approx.commands(fol, par, np.array([up, wp]), 1)[1] - rate))
+    assert max(misses) > 1e-2
+    with pytest.raises(laws.LawOptionError, match="0 or 1"):
+        laws.DesaiLaw(LawContext(ctx.rho0, ctx.rho1, options={"exact_ff": 0.5}), [0, 1], [0, 1])
 
 
 def test_desai_target_puts_the_axle_on_the_slot():
