@@ -263,8 +263,8 @@ def _paper(args) -> int:
           "the corrected one):")
     for e in records:
         mark = "passed" if e["passed"] else "FAILED"
-        print("\n".join(textwrap.wrap(f"{mark:<7}{e['check']:<9}{e['where']}: {e['correct']}",
-                                      width, subsequent_indent=" " * 16)))
+        text = f"{mark:<7}{e['id']:<4}{e['check']:<9}{e['where']}: {e['correct']}"
+        print("\n".join(textwrap.wrap(text, width, subsequent_indent=" " * 20)))
     print("\nstatus:")
     for k, v in STATUSES.items():
         print("\n".join(textwrap.wrap(f"{k:<13}{v}", width, subsequent_indent=" " * 13)))
