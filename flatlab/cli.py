@@ -51,6 +51,9 @@ def _parser() -> argparse.ArgumentParser:
                    "default $DASK_SCHEDULER_ADDRESS, else here); needs the dask extra")
     pp = sub.add_parser("paper", help="the paper's reported values against flatlab's")
     pp.add_argument("--json", action="store_true", help="print the table as JSON")
+    pp.add_argument("--quiet", action="store_true",
+                    help="no progress lines on stderr (printed only to a terminal, or with "
+                    "FLATLAB_PROGRESS=1)")
     r = sub.add_parser("report", help="execute the notebooks and render HTML")
     r.add_argument("--out", metavar="DIR", default="reports", help="output folder (reports)")
     r.add_argument("--notebooks", metavar="DIR", help="notebook folder (./notebooks)")
@@ -305,14 +308,24 @@ def _paper(args) -> int:
     import textwrap
 
     from .paper import STATUSES, reproduction_table
+    from .progress import Progress, progress_wanted
 
+    show = progress_wanted(quiet=args.quiet)
     try:
         from .errata import errata
 
-        records = [r.to_json() for r in errata()]
+        found = errata()
+        tell = Progress("paper: errata checks", len(found), "checks", enabled=show)
+        records = []
+        for k, record in enumerate(found, 1):
+            records.append(record.to_json())  # each check runs here (sympy, simulations)
+            tell(k)
     except ImportError as exc:  # sympy is an extra
         return _fail(f"paper: the errata checks need sympy ({exc}); install it with "
                      "pip install 'flatlab[notebooks]'")
+    if show:
+        print("flatlab: paper: the reproduction record (its simulations take about a minute)",
+              file=sys.stderr, flush=True)
     rows = reproduction_table()
     if args.json:
         print(json.dumps({"rows": rows, "errata": records}, indent=2, default=str, allow_nan=False))

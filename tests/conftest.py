@@ -33,3 +33,10 @@ def paper_formation_run():
     from flatlab.simulate import simulate_formation
 
     return simulate_formation(paper.formation(), initial=paper.table2_initial_poses(), dt=0.05)
+
+
+@pytest.fixture(autouse=True)
+def _no_forced_progress(monkeypatch):
+    """The suite's own environment decides nothing: a test that wants progress lines sets
+    FLATLAB_PROGRESS itself (a developer's FLATLAB_PROGRESS=1 would add lines to stderr)."""
+    monkeypatch.delenv("FLATLAB_PROGRESS", raising=False)

@@ -226,9 +226,14 @@ def cached_table(monkeypatch, table_rows):
     return table_rows
 
 
-def test_paper_prints_the_table(capsys, cached_table):
+def test_paper_prints_the_table(capsys, cached_table, monkeypatch):
+    monkeypatch.setenv("FLATLAB_PROGRESS", "1")  # the progress lines, as on a terminal
     rc, out, err = run(capsys, "paper")
-    assert rc == 0 and err == ""
+    assert rc == 0
+    progress = err.splitlines()
+    assert progress[-2].startswith("flatlab: paper: errata checks: ") and " (100%)" in progress[-2]
+    assert progress[-1].startswith("flatlab: paper: the reproduction record")
+    assert all(line.startswith("flatlab: paper: ") for line in progress)
     lines = out.splitlines()
     for row in cached_table:
         assert any(ln.startswith(row["status"]) and row["quantity"][:40] in ln for ln in lines)
@@ -240,8 +245,8 @@ def test_paper_prints_the_table(capsys, cached_table):
 
 
 def test_paper_json_is_valid_json_with_rows(capsys, cached_table):
-    rc, out, _ = run(capsys, "paper", "--json")
-    assert rc == 0
+    rc, out, err = run(capsys, "paper", "--json")
+    assert rc == 0 and err == ""  # no progress lines where stderr is not a terminal
     doc = one_json(out)
     assert set(doc) == {"rows", "errata"}
     assert len(doc["rows"]) == len(cached_table)
