@@ -54,7 +54,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _fail(message: str) -> int:
-    print(f"flatlab: error: {message}", file=sys.stderr)
+    from .errors import escape_controls  # one line, whatever a name or path holds
+
+    print(f"flatlab: error: {escape_controls(message)}", file=sys.stderr)
     return 2
 
 
