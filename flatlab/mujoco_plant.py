@@ -60,6 +60,8 @@ from .robust import monte_carlo as _monte_carlo
 
 __all__ = [
     "CASTERS",
+    "MIN_TIMESTEP",
+    "MAX_SUBSTEPS",
     "MujocoOptions",
     "MujocoSetup",
     "MujocoPlant",
@@ -79,6 +81,14 @@ __all__ = [
 CASTERS: tuple[str, ...] = ("ball", "slider")
 #: Time the robots settle onto their wheels (zero torque) before the run starts, s.
 SETTLE_TIME = 0.2
+#: Smallest accepted ``[plant.mujoco] timestep``, s: a hundred times below the default, and
+#: still 20,000 MuJoCo steps to settle the robots (:data:`SETTLE_TIME`).
+MIN_TIMESTEP = 1e-5
+#: Most MuJoCo steps in one control period ``dt`` (``dt / timestep``): the default is 10.
+MAX_SUBSTEPS = 1000
+#: MuJoCo steps per call into MuJoCo: Python handles signals (Ctrl-C, SIGTERM) between calls,
+#: so a run stops within this many steps of one.
+STEP_CHUNK = 50
 
 _EXTRA_HINT = (
     "the MuJoCo plant needs the optional dependency 'mujoco': install it with "
@@ -133,8 +143,9 @@ class MujocoOptions:
     Parameters
     ----------
     timestep : float, default 0.001
-        MuJoCo's integration step, s, in (0, 0.01]; the control period (the scenario's
-        ``dt``) must be a whole number of steps.
+        MuJoCo's integration step, s, in [:data:`MIN_TIMESTEP`, 0.01]; the control period
+        (the scenario's ``dt``) must be a whole number of steps, at most
+        :data:`MAX_SUBSTEPS` of them.
     friction : (float, float, float), default (1.0, 0.0, 0.0)
         Wheel-ground contact friction ``[sliding, torsional, rolling]``: the sliding
         coefficient (dimensionless) in (0, 10], torsional and rolling (m) in [0, 1].
@@ -163,7 +174,9 @@ class MujocoOptions:
     def __post_init__(self) -> None:
         key = "plant.mujoco."
         object.__setattr__(
-            self, "timestep", _number(key + "timestep", self.timestep, 0.0, 0.01, unit="s")
+            self,
+            "timestep",
+            _number(key + "timestep", self.timestep, MIN_TIMESTEP, 0.01, lo_open=False, unit="s"),
         )
         fr = self.friction
         if isinstance(fr, str | bytes) or not hasattr(fr, "__len__") or len(fr) != 3:
@@ -509,6 +522,12 @@ def robot_inertia(model, data, k: int) -> dict:
 # --- the plant -----------------------------------------------------------------------------
 
 
+def _chunked_steps(mj, model, data, n: int) -> None:
+    """``n`` MuJoCo steps in calls of at most :data:`STEP_CHUNK` (signals are handled between)."""
+    for done in range(0, n, STEP_CHUNK):
+        mj.mj_step(model, data, nstep=min(STEP_CHUNK, n - done))
+
+
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
@@ -612,7 +631,7 @@ class MujocoPlant:
         self._wheel_dofs = np.asarray(m.jnt_dofadr[np.asarray(hinges)])  # (n, 2)
         mj.mj_forward(m, self.data)
         with self._quiet():
-            mj.mj_step(m, self.data, nstep=max(1, int(round(SETTLE_TIME / m.opt.timestep))))
+            _chunked_steps(mj, m, self.data, max(1, int(round(SETTLE_TIME / m.opt.timestep))))
         self._check()
         q = self.data.qpos[self._qpos]  # settled height, roll, pitch
         yaw0 = self._yaw(q[:, 3:])
@@ -702,7 +721,7 @@ class MujocoPlant:
             m.opt.timestep = h / n
         tau_f = np.zeros(self.shape + (2,))
         with self._quiet():
-            mj.mj_step(m, d, nstep=n)
+            _chunked_steps(mj, m, d, n)
         if self._friction:  # read once per period: reading MuJoCo's constraints is not cheap
             tau_f = self._hinge_friction().reshape(self.shape + (2,))
         if stretch:

@@ -310,7 +310,7 @@ def test_mujoco_scenario_with_uncertainty_and_monte_carlo_runs():
 
 
 BAD = [
-    ("[plant.mujoco]\ntimestep = -0.001\n", "plant.mujoco.timestep", "(0, 0.01]"),
+    ("[plant.mujoco]\ntimestep = -0.001\n", "plant.mujoco.timestep", "[1e-05, 0.01]"),
     ("[plant.mujoco]\ntimestep = 0.003\n", "plant.mujoco.timestep", "divide"),
     ("[plant.mujoco]\ntimestep = 'fast'\n", "plant.mujoco.timestep", "number"),
     ("[plant.mujoco]\nfriction = [1.0, 0.0]\n", "plant.mujoco.friction", "3 numbers"),
