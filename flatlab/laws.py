@@ -221,23 +221,34 @@ def matched_frequency(rho0, rho1) -> tuple[np.ndarray, np.ndarray]:
 # --- options --------------------------------------------------------------------------
 
 
+#: Largest value of a law option unless its spec says otherwise: a rate of 1e6 1/s or a
+#: length of 1e6 m is past any robot; beyond, products and squares of gains overflow.
+MAX_OPTION = 1e6
+
+
 def read_options(law: str, options: dict, spec: dict) -> dict:
-    """Validate ``options`` against ``spec`` = ``{key: (description, lo, lo_closed)}``."""
+    """Validate ``options`` against ``spec`` = ``{key: (description, lo, lo_closed[, hi])}``.
+
+    Each value must be a finite number above ``lo`` (or equal to it when ``lo_closed``) and
+    at most ``hi`` (default :data:`MAX_OPTION`).
+    """
     out = {}
     for key, value in dict(options).items():
         if key not in spec:
             raise LawOptionError(
                 key, f"law {law!r} takes no option {key!r} (accepted: {', '.join(spec)})"
             )
-        desc, lo, lo_closed = spec[key]
+        desc, lo, lo_closed, *rest = spec[key]
+        hi = rest[0] if rest else MAX_OPTION
         ok = (
             isinstance(value, int | float | np.integer | np.floating)
             and not isinstance(value, bool)
             and math.isfinite(value)
             and (value >= lo if lo_closed else value > lo)
+            and value <= hi
         )
         if not ok:
-            rng = f"[{lo:g}, inf)" if lo_closed else f"({lo:g}, inf)"
+            rng = f"[{lo:g}, {hi:g}]" if lo_closed else f"({lo:g}, {hi:g}]"
             raise LawOptionError(key, f"must be a number in {rng} ({desc}), got {value!r}")
         out[key] = float(value)
     return out
@@ -314,7 +325,7 @@ class _SpeedLaw(_OptionLaw):
     #: The speed loop's options, shared by every such law (last in its ``OPTIONS``).
     SPEED_OPTIONS = {
         "kv": ("speed-loop gain k_v, 1/s", 0.0, False),
-        "speed": ("reference speed the default gains are matched at, m/s", 0.0, False),
+        "speed": ("reference speed the default gains are matched at, m/s", 0.0, False, 1e3),
     }
 
     def __init__(self, ctx: LawContext) -> None:
@@ -532,7 +543,8 @@ class DflQpLaw(_OptionLaw):
     ctx : LawContext
     """
 
-    OPTIONS = {"v_eps": ("slack price speed v_eps (eps = v_eps^2), m/s", 0.0, False)}
+    # v_eps^2 must neither underflow nor overflow: the bounds of controller.v_floor
+    OPTIONS = {"v_eps": ("slack price speed v_eps (eps = v_eps^2), m/s", 1e-6, True, 1e3)}
 
     def __init__(self, ctx: LawContext) -> None:
         super().__init__(ctx)

@@ -382,7 +382,7 @@ def _error(text):
         ),
         (
             '[controller]\nlaw = "dfl_qp"\n[controller.dfl_qp]\nv_eps = -1',
-            "x.toml: controller.dfl_qp.v_eps: must be a number in (0, inf)",
+            "x.toml: controller.dfl_qp.v_eps: must be a number in [1e-06, 1000]",
         ),
         (
             '[controller]\nlaw = "kanayama"\n[controller.linearized]\nzeta = 1.0',
