@@ -66,6 +66,7 @@ from .params import RobotParams, check_finite, check_positive
 
 __all__ = [
     "FlatPath",
+    "PathError",
     "SegmentedPath",
     "CurvePath",
     "WaypointPath",
@@ -78,6 +79,22 @@ __all__ = [
     "guard_direction",
     "path_feasibility",
 ]
+
+
+class PathError(ValueError):
+    """An argument of a path that cannot be planned; ``key`` names it (``"times[2]"``).
+
+    Parameters
+    ----------
+    key : str
+        The argument, with its index.
+    message : str
+        What is wrong (the string of the error).
+    """
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(message)
+        self.key = key
 
 
 @runtime_checkable
@@ -341,11 +358,34 @@ class CurvePath(SegmentedPath):
         )
 
 
+#: Largest coordinate or length a path accepts, m (:data:`flatlab.limits.MAX_COORDINATE`):
+#: beyond, squared distances lose all precision and the spline fits become singular.
+MAX_COORDINATE = 1e6
+#: Largest magnitude of a heading or start angle, rad (:data:`flatlab.limits.MAX_ANGLE`).
+MAX_ANGLE = 1e3
+
+
 def _check_point(value, name: str) -> tuple[float, float]:
     p = np.asarray(value, dtype=float)
     if p.shape != (2,) or not np.all(np.isfinite(p)):
         raise ValueError(f"{name} must be [x, y] with finite numbers (m), got {value!r}")
+    if np.any(np.abs(p) > MAX_COORDINATE):
+        raise ValueError(f"{name} must be [x, y] within +-{MAX_COORDINATE:g} m, got {value!r}")
     return float(p[0]), float(p[1])
+
+
+def _check_length(name: str, value: float) -> float:
+    x = check_positive(name, value)
+    if x > MAX_COORDINATE:
+        raise ValueError(f"{name} must be in (0, {MAX_COORDINATE:g}], got {x!r}")
+    return x
+
+
+def _check_angle(name: str, value: float) -> float:
+    x = check_finite(name, value)
+    if abs(x) > MAX_ANGLE:
+        raise ValueError(f"{name} must be within +-{MAX_ANGLE:g} rad, got {x!r}")
+    return x
 
 
 def circle(
@@ -399,10 +439,10 @@ def circle(
            [ 0. , -0.5]])
     """
     center = _check_point(center, "center")
-    r = check_positive("radius (m)", radius)
+    r = _check_length("radius (m)", radius)
     n = check_positive("laps", laps)
     T = check_positive("duration (s)", duration)
-    a0 = check_finite("start_angle (rad)", start_angle)
+    a0 = _check_angle("start_angle (rad)", start_angle)
     if direction not in ("ccw", "cw"):
         raise ValueError(f"direction must be 'ccw' or 'cw', got {direction!r}")
     sweep = (1.0 if direction == "ccw" else -1.0) * 2.0 * math.pi * n
@@ -447,7 +487,7 @@ def lemniscate(
         If an argument is out of range (the message names it).
     """
     center = _check_point(center, "center")
-    A = check_positive("size (m)", size)
+    A = _check_length("size (m)", size)
     n = check_positive("laps", laps)
     T = check_positive("duration (s)", duration)
     return CurvePath("lemniscate", center, A, 0.0, 2.0 * math.pi * n, float(t0), float(t0) + T)
@@ -621,6 +661,10 @@ def waypoints(
         raise ValueError(
             f"points must be a list of [x, y] pairs of finite numbers (m), got {points!r}"
         )
+    if np.any(np.abs(P) > MAX_COORDINATE):
+        i = int(np.argmax(np.any(np.abs(P) > MAX_COORDINATE, axis=1)))
+        raise ValueError(f"points[{i}] must be [x, y] within +-{MAX_COORDINATE:g} m, got "
+                         f"{P[i].tolist()}")
     n = len(P)
     if n < 2:
         raise ValueError(f"points must hold at least 2 waypoints, got {n}")
@@ -688,9 +732,9 @@ def waypoints(
         prev_dir = _end_direction(base, tk[b], end=True)
     start_dir = goal_dir = None
     if start_heading is not None:
-        start_dir = unit(check_finite("start_heading (rad)", start_heading))
+        start_dir = unit(_check_angle("start_heading (rad)", start_heading))
     if goal_heading is not None:  # the heading: the direction of motion turned on a reversed leg
-        goal_dir = signs[-1] * unit(check_finite("goal_heading (rad)", goal_heading))
+        goal_dir = signs[-1] * unit(_check_angle("goal_heading (rad)", goal_heading))
     legs = _route_legs(P, tk, rests, signs, start_dir, goal_dir)
     bounds = tk[rests]
     return WaypointPath(
@@ -946,6 +990,14 @@ def _route_legs(points, times, rests, signs, start_dir=None, goal_dir=None) -> t
             frac = smooth_step((tk[a : b + 1] - tk[a]) / (tk[b] - tk[a]), 0)[..., 0]
             u[a - first : b - first + 1] = ua + (ub - ua) * frac
             u[b - first] = ub
+        crowded = np.flatnonzero(np.diff(u) <= 1e-9 * max(u[-1], 1e-300))
+        if crowded.size:  # the timing law puts two points at one place of the curve
+            k = int(idx[crowded[0]]) + 1
+            raise PathError(f"times[{k}]", f"times[{k}] = {tk[k] - tk[0]:.9g} s is too close to "
+                            f"times[{k - 1}] = {tk[k - 1] - tk[0]:.9g} s for the leg's timing "
+                            "law to reach the two points at distinct places (their arrival "
+                            "times must differ by a share of the leg's time comparable to their "
+                            "share of its length)")
         goal = goal_dir if hi == len(signs) else None
         curve = make_interp_spline(u, P[idx], k=_CURVE_DEGREE, bc_type=(ends(start), ends(goal)))
         for a, b in zip(rests[lo:hi], rests[lo + 1 : hi + 1], strict=True):
