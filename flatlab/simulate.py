@@ -72,7 +72,8 @@ def time_grid(duration: float, dt: float, t0: float = 0.0) -> np.ndarray:
     """Grid from ``t0`` to ``t0 + duration`` with step ``dt``.
 
     When ``duration`` is not a whole number of steps the last step is shorter.
-    Raises ``ValueError`` unless ``duration > 0`` and ``0 < dt <= duration``.
+    Raises ``ValueError`` unless ``duration > 0``, ``0 < dt <= duration`` and the grid has
+    at most 2**31 steps.
 
     Parameters
     ----------
@@ -91,6 +92,9 @@ def time_grid(duration: float, dt: float, t0: float = 0.0) -> np.ndarray:
     h = check_positive("dt", dt)
     if h > T:
         raise ValueError(f"dt must be in (0, duration] = (0, {T}], got {h}")
+    if T / h > 2**31:  # the grid alone would be 16 GiB; numpy's own error names no argument
+        raise ValueError(f"duration / dt = {T / h:.3g} steps, more than 2**31 (duration = {T:g} "
+                         f"s, dt = {h:g} s): use a shorter duration or a larger dt")
     n = int(np.ceil(T / h - 1e-9))
     t = t0 + h * np.arange(n + 1)
     t[-1] = t0 + T
