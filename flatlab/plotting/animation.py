@@ -20,7 +20,7 @@ from matplotlib.collections import PolyCollection
 
 from ..params import RobotParams
 
-__all__ = ["animate_formation", "animation_html", "robot_colors", "save_gif"]
+__all__ = ["animate_formation", "animation_html", "robot_colors", "save_gif", "MAX_LEGEND_ROBOTS"]
 
 # the jshtml player's Font Awesome icons would need the network: plain characters instead
 _ICONS = {
@@ -58,6 +58,24 @@ def _outline(params: RobotParams, scale: float) -> np.ndarray:
     back, front, half = -0.6 * b, d + 0.6 * b, 0.75 * b
     nose = front - 0.3 * b
     return np.array([(back, half), (back, -half), (nose, -half), (front, 0.0), (nose, half)])
+
+
+#: Above this many robots an animation draws all paths as one artist and its legend has two
+#: entries (the leader, "N followers"): a 301-entry legend took minutes to draw per frame.
+MAX_LEGEND_ROBOTS = 12
+#: Longest robot name shown in a legend, characters (longer ones end in "...").
+MAX_LABEL = 24
+
+
+def _short(name: str) -> str:
+    return name if len(name) <= MAX_LABEL else name[: MAX_LABEL - 3] + "..."
+
+
+def _joined(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Paths ``xy`` (n, robots, 2) as one polyline with a NaN gap between robots."""
+    gap = np.full((1,) + xy.shape[1:], np.nan)
+    pts = np.concatenate([xy, gap]).transpose(1, 0, 2).reshape(-1, 2)
+    return pts[:, 0], pts[:, 1]
 
 
 def _bodies(poses: np.ndarray, outline: np.ndarray) -> np.ndarray:
@@ -101,6 +119,9 @@ def animate_formation(
         larger side of the area driven.
     spread : bool, optional
         Draw the positions of every trial as a cloud; default: when there are several trials.
+        Above :data:`MAX_LEGEND_ROBOTS` robots the paths, references and clouds are drawn as
+        one artist each (in grey, the leader's colour in the legend) and the legend reads
+        "leader, N followers"; names longer than 24 characters are shortened in legends.
     show_reference : bool, default True
         Dashed planned paths and the follower slots with their links.
     title : str
@@ -162,12 +183,24 @@ def animate_formation(
     ax.set_ylabel("y (m)")
     ax.set_title(title)
     Xj, Rj = X[:, trial], R[:, trial]
-    if show_reference:
-        for i in range(robots):
-            ax.plot(Rj[:, i, 0, 0], Rj[:, i, 1, 0], "--", color=colors[i], lw=0.8, alpha=0.6)
-    traces = [ax.plot([], [], color=colors[i], lw=1.4, label=names[i])[0] for i in range(robots)]
+    compact = robots > MAX_LEGEND_ROBOTS
+    if compact:  # one artist for all traces and one for all references; a two-entry legend
+        if show_reference:
+            ax.plot(*_joined(Rj[..., 0]), "--", color="0.5", lw=0.6, alpha=0.6)
+        ax.plot([], [], color=colors[0], lw=1.4, label=_short(names[0]))
+        followers_line = ax.plot([], [], color="0.35", lw=0.8,
+                                 label=f"{robots - 1} followers")[0]  # fmt: skip
+        traces = [followers_line]
+    else:
+        if show_reference:
+            for i in range(robots):
+                ax.plot(Rj[:, i, 0, 0], Rj[:, i, 1, 0], "--", color=colors[i], lw=0.8, alpha=0.6)
+        traces = [ax.plot([], [], color=colors[i], lw=1.4, label=_short(names[i]))[0]
+                  for i in range(robots)]  # fmt: skip
     clouds = []
-    if spread:
+    if spread and compact:
+        clouds = [ax.plot([], [], ".", color="0.3", ms=2, alpha=0.35, zorder=2)[0]]
+    elif spread:
         clouds = [
             ax.plot([], [], ".", color=colors[i], ms=2, alpha=0.35, zorder=2)[0]
             for i in range(robots)
@@ -186,10 +219,16 @@ def animate_formation(
 
     def draw(k: int):
         pose = Xj[k, :, :3]
-        for i, line in enumerate(traces):
-            line.set_data(Xj[: k + 1, i, 0], Xj[: k + 1, i, 1])
-        for i, cloud in enumerate(clouds):
-            cloud.set_data(X[k, :, i, 0], X[k, :, i, 1])
+        if compact:
+            traces[0].set_data(*_joined(Xj[: k + 1, :, :2]))
+        else:
+            for i, line in enumerate(traces):
+                line.set_data(Xj[: k + 1, i, 0], Xj[: k + 1, i, 1])
+        if compact and clouds:
+            clouds[0].set_data(X[k, ..., 0].ravel(), X[k, ..., 1].ravel())
+        else:
+            for i, cloud in enumerate(clouds):
+                cloud.set_data(X[k, :, i, 0], X[k, :, i, 1])
         bodies.set_verts(_bodies(pose, outline))
         if show_reference and followers.size:
             par, slot = pose[parent[followers], :2], Rj[k, followers, :, 0]
