@@ -39,12 +39,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import paths as _paths
+
 __all__ = [
     "MEMORY_ENV",
     "DEFAULT_MEMORY_LIMIT",
     "MAX_COORDINATE",
     "MAX_DURATION",
     "MAX_V_FLOOR",
+    "MIN_SPEED",
+    "MAX_ANGLE",
+    "MAX_LAPS",
+    "MAX_NAME",
     "DIVERGENCE_FACTOR",
     "MemoryEstimate",
     "parse_bytes",
@@ -60,18 +66,34 @@ __all__ = [
     "max_stable_gain",
     "scene_size",
     "divergence",
+    "MAX_TURN_PER_STEP",
+    "scenario_box",
+    "check_plan",
 ]
 
 #: Environment variable that raises (or lowers) the memory limit, e.g. ``FLATLAB_MAX_MEMORY=8GiB``.
 MEMORY_ENV = "FLATLAB_MAX_MEMORY"
 #: Default memory limit of one run: 4 GiB (a sixth of a 24 GiB machine).
 DEFAULT_MEMORY_LIMIT = 4 << 30
-#: Largest accepted position coordinate or distance, m (beyond it squares lose all precision).
-MAX_COORDINATE = 1e6
+#: Largest accepted position coordinate or distance, m (beyond it squares lose all precision;
+#: :mod:`flatlab.paths` refuses the same).
+MAX_COORDINATE = _paths.MAX_COORDINATE
 #: Largest accepted ``duration`` and ``settle``, s (about 11.6 days).
 MAX_DURATION = 1e6
 #: Largest accepted ``controller.v_floor``, m/s.
 MAX_V_FLOOR = 1e3
+#: Smallest accepted speed scale (``controller.v_floor``, ``dfl_qp``'s ``v_eps``), m/s: its
+#: square (1e-12) stays a normal double far above underflow, and below it the regularised
+#: ``1/v`` near rest asks for turn rates no robot has.
+MIN_SPEED = 1e-6
+#: Largest accepted magnitude of an angle (headings, ``bearing``, ``start_angle``), rad: at
+#: 1e3 rad doubles are 1.1e-13 rad apart, so adding a heading to it keeps the heading; at
+#: 1e17 rad they are 16 rad apart and the heading is lost.
+MAX_ANGLE = _paths.MAX_ANGLE
+#: Largest accepted ``laps`` of a circle or figure-eight.
+MAX_LAPS = 1e6
+#: Longest accepted robot name, characters (names label plots, tables and legends).
+MAX_NAME = 64
 #: A run has diverged when a tracking error exceeds this many times the scene size.
 DIVERGENCE_FACTOR = 10.0
 
@@ -352,7 +374,8 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
     """Raise :class:`~flatlab.scenario.ScenarioError` if ``sc`` would need too much memory.
 
     The message names the keys behind the largest part, the estimate, the limit
-    and how to go lower (or raise the limit with ``FLATLAB_MAX_MEMORY``).
+    and how to go lower (or raise the limit with ``FLATLAB_MAX_MEMORY``). Within the
+    limit, the plan is checked too (:func:`check_plan`, once per scenario object).
 
     Parameters
     ----------
@@ -369,8 +392,8 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
     Raises
     ------
     flatlab.scenario.ScenarioError
-        If the estimate exceeds :func:`memory_limit`, or ``FLATLAB_MAX_MEMORY``
-        is not a valid size.
+        If the estimate exceeds :func:`memory_limit`, ``FLATLAB_MAX_MEMORY``
+        is not a valid size, or the plan fails :func:`check_plan`.
     """
     from .errors import ScenarioError
 
@@ -381,6 +404,9 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
     est = memory_estimate(sc, out=out)
     total = est.total
     if total <= limit:
+        if not sc.__dict__.get("_plan_checked"):  # once per scenario (the CLI, then the run)
+            check_plan(sc)
+            object.__setattr__(sc, "_plan_checked", True)
         return est
     what, size, keys, hint = est.largest()
     steps = f"{est.steps:.3g} steps" if math.isfinite(est.steps) else "an unbounded number of steps"
@@ -650,3 +676,270 @@ def divergence(result) -> dict | None:
         "error": e if math.isfinite(e) else None,
         "scene": scene,
     }
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+#: Largest turn of a robot's planned direction of travel in one step ``dt`` while it moves,
+#: rad. The tracking law sees its reference once per step; a reference turning by more
+#: than this between two samples (or flipping by pi where a route turns back without
+#: stopping) is a jump to it, not a motion it can follow. The examples turn by at most
+#: 0.023 rad per step, twenty times less.
+MAX_TURN_PER_STEP = 0.5
+#: :func:`check_plan` does not judge turns where the leader, within this share of a leg's
+#: time from a planned rest, is slower than :data:`REST_SPEEDS` times ``v_floor``: there the
+#: regularised heading near rest, not the motion, sets the slots' directions, and they move
+#: by next to nothing (the quintic timing law's speed at a tenth of a leg from its rest is
+#: 0.26 of its peak, so a leg's middle is always judged).
+REST_WINDOW = 0.1
+REST_SPEEDS = 3.0
+#: At most this many robot-samples are evaluated by :func:`check_plan` (beyond, the grid is
+#: coarser than ``dt`` and the turn rates are judged from the derivatives).
+PLAN_SAMPLES = 2_000_000
+
+
+def scenario_box(sc) -> tuple[np.ndarray, np.ndarray]:
+    """Box (lower and upper corner, m) of the geometry a scenario states, before any plan.
+
+    The leader's ``start``/``goal``, ``points``, the circle (``center +- radius``) or the
+    figure-eight (``center +- size``), every ``initial`` position, widened by the longest
+    chain of follower ``distance`` values (a slot is at most that far from the leader).
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        The lower and upper corners, shape (2,) each.
+    """
+    ld = sc.leader
+    pts = [p for p in (ld.start, ld.goal) if p is not None] + list(ld.points or ())
+    if ld.center is not None:
+        r = ld.radius if ld.path == "circle" else ld.size
+        pts += [(ld.center[0] - r, ld.center[1] - r), (ld.center[0] + r, ld.center[1] + r)]
+    pts += [p[:2] for p in [ld.initial] + [f.initial for f in sc.followers] if p is not None]
+    reach = {ld.name: 0.0}
+    for i in sc.topological_order():
+        f = sc.followers[i]
+        reach[f.name] = reach[f.leader] + f.distance
+    pad = max(reach.values())
+    box = np.asarray(pts, dtype=float).reshape(-1, 2)
+    return box.min(0) - pad, box.max(0) + pad
+
+
+def _fastest_leg(sc) -> int:
+    """Index ``k`` of the waypoint ``times[k]`` whose leg is the fastest for its length."""
+    pts = np.asarray(sc.leader.points, dtype=float)
+    chords = np.hypot(*np.diff(pts, axis=0).T)
+    share = np.diff(np.asarray(sc.leader.times, dtype=float)) / sc.duration
+    return int(np.argmax(chords / (chords.sum() * share))) + 1
+
+
+def _plan_key(sc, fm, robot: int) -> tuple[str, str]:
+    """The key to blame for a bad plan of ``fm.names[robot]``, and what to do instead."""
+    ld = sc.leader
+    if robot:
+        name = fm.names[robot]
+        index = next(i for i, f in enumerate(sc.followers) if f.name == name)
+        if sc.followers[index].__dict__.get("_shape"):
+            return ("formation.shape.spacing", "use a smaller spacing or count, or a slower or "
+                    "wider leader path")
+        depth = int(fm.depth[robot])
+        chain = f" (link {depth} of a chain)" if depth > 1 else ""
+        return (f"followers[{index}].distance", f"use a shorter distance{chain}, fewer links, or a "
+                "slower or wider leader path")
+    if ld.path == "waypoints":
+        pts = np.asarray(ld.points, dtype=float)
+        legs = np.diff(pts, axis=0)
+
+        def against(heading, leg):
+            return float(np.dot((math.cos(heading), math.sin(heading)), leg)) < 0
+
+        if ld.start_heading is not None and against(ld.start_heading, legs[0]):
+            return "leader.start_heading", "use a start_heading along the first leg, or none"
+        if ld.goal_heading is not None and against(ld.goal_heading, legs[-1]):
+            return "leader.goal_heading", "use a goal_heading along the last leg, or none"
+        for j in range(1, len(pts) - 1):
+            if j not in (ld.stop_at or ()) and float(np.dot(legs[j - 1], legs[j])) < 0:
+                return ("leader.stop_at", f"add {j} to stop_at (the leader then stops at "
+                        f"points[{j}] and backs up, a cusp), or points that do not turn back")
+        if ld.times is not None:
+            return (f"leader.times[{_fastest_leg(sc)}]", "use times that give each leg time in "
+                    "proportion to its length, or no times (by arc length)")
+        return "leader.points", "use points further apart, or a longer duration"
+    if ld.path == "rest_to_rest":
+        for key in ("start_heading", "goal_heading"):
+            if getattr(ld, key) is not None:
+                return f"leader.{key}", "use headings closer to the direction from start to goal"
+    return "duration", "use a longer duration or fewer laps"
+
+
+def check_plan(sc, fm=None) -> None:
+    """Refuse a scenario whose plan leaves its geometry or asks a robot to jump.
+
+    Two checks on the planned references of every robot, before the run:
+
+    * the leader's plan stays within the scenario's own box (:func:`scenario_box`) widened by
+      its diagonal (at least 1 m): a plan beyond is one that flew off (e.g. waypoint
+      ``times`` crowding two points into a microsecond), not the route written;
+    * no robot's planned direction of travel turns by more than :data:`MAX_TURN_PER_STEP`
+      rad in one step ``dt`` while it moves: not where a route turns back without a stop
+      (the direction flips), nor where a slot on a chain too deep for the path's curvature
+      swings round.
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+    fm : flatlab.formation.Formation, optional
+        The scenario's formation (built here when not given).
+
+    Raises
+    ------
+    flatlab.scenario.ScenarioError
+        Naming the key to change (``leader.times[i]``, ``leader.stop_at``,
+        ``leader.start_heading``, ``followers[i].distance``, ``formation.shape.spacing``,
+        ...), what the plan does and what is accepted.
+    """
+    from .errors import ScenarioError
+    from .paths import path_direction
+
+    if fm is None:
+        fm = _formation(sc)
+    tr = fm.trajectory
+    dt = scenario_dt(sc)
+    T = float(tr.tf - tr.t0)
+    lo, hi = scenario_box(sc)
+    margin = max(float(np.hypot(*(hi - lo))), 1.0)
+    t = np.linspace(tr.t0, tr.tf, 4001)
+    extra = getattr(tr, "times", None)
+    if extra is not None:
+        t = np.unique(np.concatenate([t, np.asarray(extra, dtype=float)]))
+    with np.errstate(all="ignore"):
+        p = tr.flag(t, 0)[..., 0]
+        out = np.max(np.maximum(lo - margin - p, p - hi - margin), axis=-1)
+    bad = ~np.isfinite(out) | (out > 0)
+    if bad.any():
+        k = int(np.argmax(bad))
+        key, fix = _plan_key(sc, fm, 0)
+        where = (f"[{p[k, 0]:.3g}, {p[k, 1]:.3g}] m" if np.all(np.isfinite(p[k]))
+                 else "a non-finite position")
+        raise ScenarioError(sc.source, key, f"the leader's plan reaches {where} at t = "
+                            f"{t[k] - tr.t0:.4g} s, outside the scenario's geometry "
+                            f"(x {lo[0]:.3g} .. {hi[0]:.3g}, y {lo[1]:.3g} .. {hi[1]:.3g} m, "
+                            f"with a margin of {margin:.3g} m): the plan flies off; "
+                            f"accepted: a plan within that box; {fix}")
+    n = int(min(max(round(T / dt), 1), max(PLAN_SAMPLES // fm.n_robots, 200)))
+    h = T / n
+    t = tr.t0 + h * np.arange(n + 1)
+    worst = np.zeros(fm.n_robots)  # largest turn per step of each robot, and when
+    when = np.zeros(fm.n_robots)
+    peak = np.zeros(fm.n_robots)
+    rests = np.asarray(getattr(tr, "rest_times", (tr.t0, tr.tf)), dtype=float)
+    parents = np.isin(np.arange(fm.n_robots), fm.parent)
+    legs = np.diff(rests)
+    for tb, cols, d1, d2 in _planned_derivatives(fm, t):
+        # Coming to (or leaving) a planned rest, once the leader is slower than a few v_floor,
+        # the law's regularised 1/v sets the headings, not the motion: a slot there barely
+        # moves, and a turn of its direction moves nothing, unless the robot is followed (its
+        # followers' slots swing round with its heading). Mid-leg nothing is excused.
+        j = np.clip(np.searchsorted(rests, tb) - 1, 0, len(legs) - 1)
+        gap = np.minimum(tb - rests[j], rests[j + 1] - tb)
+        lead = np.hypot(*np.moveaxis(tr.flag(tb, 1)[..., 1], -1, 0))
+        resting = (gap < REST_WINDOW * legs[j]) & (lead < REST_SPEEDS * fm.v_floor)
+        away = ~resting[:, None] | parents[None, cols]
+        away = away[1:] & away[:-1]
+        with np.errstate(all="ignore"):
+            sign = path_direction(tr, tb)[:, None, None]
+            d1, d2 = d1 * sign, d2 * sign
+            speed = np.hypot(d1[..., 0], d1[..., 1])
+            peak[cols] = np.fmax(peak[cols], np.nanmax(speed, axis=0))
+            cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+            omega = np.abs(cross) / np.maximum(speed**2, fm.v_floor**2)
+            u = d1 / np.maximum(speed, 1e-300)[..., None]
+            cosang = np.clip(np.sum(u[1:] * u[:-1], axis=-1), -1.0, 1.0)
+            turn = np.arccos(cosang)  # (m - 1, robots) between neighbouring samples
+            moving = (speed[1:] > 1e-9 * peak[cols]) & (speed[:-1] > 1e-9 * peak[cols])
+            rate = np.maximum(omega[1:], omega[:-1])
+            if h <= dt * (1 + 1e-9):
+                per_step = turn * (dt / h)
+            else:  # a coarse grid: the derivatives, and turns they do not explain (a flip)
+                jump = (turn > np.pi / 2) & (turn > 2 * rate * h)
+                per_step = np.where(jump, np.pi, rate * dt)
+            per_step = np.where(moving & away, per_step, 0.0)
+            per_step[~np.isfinite(per_step)] = np.pi
+        k = np.argmax(per_step, axis=0)
+        top = per_step[k, np.arange(per_step.shape[1])]
+        idx = np.arange(fm.n_robots)[cols]
+        better = top > worst[idx]
+        worst[idx[better]], when[idx[better]] = top[better], tb[k[better]] - tr.t0
+    over = np.flatnonzero(worst > MAX_TURN_PER_STEP)
+    if not over.size:
+        return
+    robot = int(over[np.argmin(fm.depth[over])])  # the first link that fails: the rest follow it
+    turn, t_bad = float(worst[robot]), float(when[robot])
+    name = fm.names[robot]
+    children = np.flatnonzero(fm.parent == robot)
+    swings = ""
+    if robot and children.size:  # its followers' slots swing round with it: blame the next link
+        swings = f", and the slot of {fm.names[children[0]]!r} with it"
+        robot = int(children[0])
+    key, fix = _plan_key(sc, fm, robot)
+    what = ("flips round (the route turns back without stopping)" if turn > 3.0 else
+            f"turns by {turn:.3g} rad")
+    raise ScenarioError(sc.source, key, f"the planned reference of {name!r} {what} in one step "
+                        f"of dt = {_fmt_s(dt)} s at t = {t_bad:.4g} s{swings}: the robot would be "
+                        f"asked to jump; accepted: at most {MAX_TURN_PER_STEP:g} rad per step; "
+                        f"{fix}")
+
+
+def _planned_derivatives(fm, t, size: int = 200_000):
+    """``(t_block, robots, F', F'')`` over ``t`` in blocks of about ``size`` robot-samples.
+
+    Blocks of time (neighbouring blocks share a sample) with every robot; for many slots on
+    the leader (depth 1), blocks of robots over all of ``t`` from the leader's basis
+    (:meth:`flatlab.formation.Formation._slot_basis`: each slot's flag is affine in it).
+    """
+    if fm.n_robots > 64 and np.max(fm.depth) <= 1:
+        P, CS = fm._slot_basis(t, 2)  # (n, 2, 3) each
+        dist = np.nan_to_num(fm.distances)
+        bear = np.nan_to_num(fm.bearings)
+        a, b = dist * np.cos(bear), dist * np.sin(bear)
+        step = max(1, size // len(t))
+        for lo in range(0, fm.n_robots, step):
+            ra, rb = a[None, lo:lo + step], b[None, lo:lo + step]
+            d = []
+            for m in (1, 2):
+                x = P[:, 0, m, None] - ra * CS[:, 0, m, None] + rb * CS[:, 1, m, None]
+                y = P[:, 1, m, None] - rb * CS[:, 0, m, None] - ra * CS[:, 1, m, None]
+                d.append(np.stack([x, y], -1))
+            yield t, slice(lo, lo + step), d[0], d[1]
+        return
+    block = max(2, size // fm.n_robots)
+    for lo in range(0, len(t) - 1, block - 1):
+        tb = t[lo:lo + block]
+        jets = fm.planned_jets(tb, 2)  # (m, robots, 2, 3)
+        yield tb, slice(None), jets[..., 1], jets[..., 2]
+
+
+def _fmt_s(x: float) -> str:
+    return f"{x:g}"
+
+
+def _formation(sc):
+    """The scenario's formation, as :func:`flatlab.run.scenario_formation` builds it."""
+    from .formation import Follower, Formation
+    from .tracking import FlatGains
+
+    def gains(g):
+        return FlatGains.from_pairs(g.x, g.y)
+
+    return Formation(
+        sc.leader.trajectory(sc.duration), gains(sc.leader.gains),
+        [Follower(f.name, f.distance, f.bearing, gains(f.gains), leader=f.leader)
+         for f in sc.followers],
+        bearing_frame=sc.formation.bearing_frame, reference=sc.formation.reference,
+        leader_name=sc.leader.name, v_floor=sc.controller.v_floor,
+        follower_frame_law="complete" if sc.plant.model == "kinematic" else "frozen")

@@ -67,6 +67,7 @@ __all__ = [
     "NoiseSpec",
     "MonteCarloSpec",
     "Scenario",
+    "follower_key",
     "load_scenario",
     "loads_scenario",
     "parse_scenario",
@@ -288,17 +289,19 @@ class LeaderSpec:
         for key in _LEADER_REQUIRED[kind]:
             if getattr(self, key) is None:
                 _fail(key, f"missing required key for path = {kind!r} ({_LEADER_KEYS[key][1]})")
+        from .limits import MAX_COORDINATE, MAX_LAPS
+
         for key in ("start", "goal", "center"):
             if getattr(self, key) is not None:
-                object.__setattr__(self, key, _vector(getattr(self, key), key, ("x", "y"),
-                                                      ("m", "m")))
+                object.__setattr__(self, key, _coordinate_pair(getattr(self, key), key))
         for key in ("start_heading", "goal_heading", "start_angle"):
             if getattr(self, key) is not None:
-                object.__setattr__(self, key, _real(getattr(self, key), key, unit="rad"))
-        for key, unit in (("radius", "m"), ("size", "m"), ("laps", "")):
+                object.__setattr__(self, key, _angle(getattr(self, key), key))
+        for key, unit, hi in (("radius", "m", MAX_COORDINATE), ("size", "m", MAX_COORDINATE),
+                              ("laps", "laps", MAX_LAPS)):
             if getattr(self, key) is not None:
-                object.__setattr__(self, key, _real(getattr(self, key), key, lo=0.0,
-                                                    unit=unit or "laps"))
+                object.__setattr__(self, key, _real(getattr(self, key), key, lo=0.0, hi=hi,
+                                                    hi_closed=True, unit=unit))
         if self.direction is not None:
             _choice(self.direction, "direction", ("ccw", "cw"))
         if self.points is not None:
@@ -321,6 +324,8 @@ class LeaderSpec:
             object.__setattr__(self, "times", times)
         if self.stop_at is not None:
             object.__setattr__(self, "stop_at", _stops(self.stop_at, len(self.points)))
+        if kind == "rest_to_rest" and self.start == self.goal:
+            _check_turn_in_place(self.start_heading, self.goal_heading)
 
     def trajectory(self, duration: float):
         """The planned path over ``duration`` s (a polynomial or a :mod:`flatlab.paths` path)."""
@@ -343,11 +348,25 @@ class LeaderSpec:
         return paths.lemniscate(self.center, self.size, duration, laps=laps)
 
 
+def _check_turn_in_place(start_heading: float | None, goal_heading: float | None) -> None:
+    """``start = goal``: the robot stays put, so it cannot turn to another ``goal_heading``."""
+    if goal_heading is None:
+        return
+    start = 0.0 if start_heading is None else start_heading
+    turn = math.remainder(goal_heading - start, 2 * math.pi)
+    if abs(turn) > 1e-9:  # a heading set to the same direction, up to rounding, is kept
+        _fail("goal_heading", f"start = goal: the robot does not move, and a unicycle at rest "
+              f"cannot turn (the flat plan defines no heading change without motion), so "
+              f"goal_heading must equal the start heading {_fmt(start)} rad (mod 2 pi), got "
+              f"{_fmt(goal_heading)}; accepted: remove goal_heading, or a goal away from the "
+              f"start")
+
+
 def _points(value: Any, key: str) -> tuple[tuple[float, float], ...]:
     """At least 2 ``[x, y]`` waypoints, consecutive ones distinct."""
     if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
         _fail(key, f"must be an array of [x, y] points in m, got {_describe(value)}")
-    pts = tuple(_vector(p, f"{key}[{i}]", ("x", "y"), ("m", "m")) for i, p in enumerate(value))
+    pts = tuple(_coordinate_pair(p, f"{key}[{i}]") for i, p in enumerate(value))
     if len(pts) < 2:
         _fail(key, f"must hold at least 2 points [x, y], got {len(pts)}")
     for i in range(1, len(pts)):
@@ -417,7 +436,7 @@ class FollowerSpec:
         object.__setattr__(self, "name", name)
         object.__setattr__(self, "leader", _name(self.leader, "leader"))
         object.__setattr__(self, "distance", _real(self.distance, "distance", lo=0.0, unit="m"))
-        object.__setattr__(self, "bearing", _real(self.bearing, "bearing", unit="rad"))
+        object.__setattr__(self, "bearing", _angle(self.bearing, "bearing"))
         _instance(self.gains, GainSpec, "gains")
         object.__setattr__(self, "initial", _pose(self.initial, "initial"))
 
@@ -494,7 +513,13 @@ class ControllerSpec:
     desai_options: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "v_floor", _real(self.v_floor, "v_floor", lo=0.0, unit="m/s"))
+        from .limits import MAX_V_FLOOR, MIN_SPEED
+
+        v_floor = _real(self.v_floor, "v_floor", lo=0.0, unit="m/s")
+        if not MIN_SPEED <= v_floor <= MAX_V_FLOOR:
+            _fail("v_floor", f"must be a number in [{MIN_SPEED:g}, {MAX_V_FLOOR:g}] m/s (its "
+                  f"square divides the turn rate near rest), got {_fmt(v_floor)}")
+        object.__setattr__(self, "v_floor", v_floor)
         omega = _real(self.omega_max, "omega_max", lo=0.0, hi_closed=True, unit="rad/s")
         object.__setattr__(self, "omega_max", omega)
         _boolean(self.saturate_wheels, "saturate_wheels")
@@ -801,7 +826,7 @@ class Scenario:
                           'model = "dynamic" or remove the key')
         if self.controller.variant == "pid":
             gains = [("leader.gains", self.leader.gains)] + [
-                (f"followers[{i}].gains", f.gains) for i, f in enumerate(self.followers)]
+                (follower_key(f, i, "gains"), f.gains) for i, f in enumerate(self.followers)]
             for path, g in gains:
                 for i, (axis, pair) in enumerate((("x", g.x), ("y", g.y))):
                     ki = self.controller.integral[i]
@@ -816,7 +841,6 @@ class Scenario:
         from .limits import (
             MAX_COORDINATE,
             MAX_DURATION,
-            MAX_V_FLOOR,
             error_loop_radius,
             first_order_radius,
             max_stable_dt,
@@ -838,9 +862,6 @@ class Scenario:
             if f.distance > MAX_COORDINATE:
                 _fail(f"followers[{i}].distance",
                       f"must be in (0, {MAX_COORDINATE:g}] m, got {_fmt(f.distance)}")
-        if self.controller.v_floor > MAX_V_FLOOR:
-            _fail("controller.v_floor",
-                  f"must be in (0, {MAX_V_FLOOR:g}] m/s, got {_fmt(self.controller.v_floor)}")
         run = self.duration + self.settle
         if self.plant.delay >= run:
             _fail("plant.delay", f"must be shorter than the run (duration + settle = "
@@ -849,13 +870,17 @@ class Scenario:
             dt = _DEFAULT_DT if self.formation.bearing_frame == "leader" else _FOLLOWER_FRAME_DT
         else:
             dt = _DEFAULT_DT
+        if self.dt is None and self.duration < dt:
+            _fail("duration", f"{_fmt(self.duration)} s is shorter than one step of the default "
+                  f"dt = {_fmt(dt)} s (no dt is given); accepted: duration >= {_fmt(dt)} s, or "
+                  f"a dt in (0, duration]")
         dt = dt if self.dt is None else self.dt
         model = self.plant.model
         nd = round(self.plant.delay / dt) if self.plant.delay else 0
         how = ("RK4 with the law in every stage" if model == "kinematic" else
                "the law sampled every dt and held" + (f", {nd} steps late" if nd else ""))
         gains = [("leader.gains", self.leader.gains)] + [
-            (f"followers[{i}].gains", f.gains) for i, f in enumerate(self.followers)]
+            (follower_key(f, i, "gains"), f.gains) for i, f in enumerate(self.followers)]
         for path, g in gains:
             for axis, (rho0, rho1) in (("x", g.x), ("y", g.y)):
                 radius = error_loop_radius(rho0, rho1, dt, model, nd)
@@ -881,6 +906,7 @@ class Scenario:
                       f"|s| = {fast:.3g} rad/s, |s| dt = {fast * dt:.3g}, growth factor "
                       f"{_growth(radius)} > 1 per step ({how}); accepted: dt < {bound:.3g} s for "
                       f"these gains, or slower gains")
+        _check_law_rates(self, dt, model)
         if model != "kinematic" and self.plant.actuation == "computed_torque":
             a = self.plant.omega_bandwidth * dt
             if first_order_radius(a, nd) > 1.0:
@@ -1203,7 +1229,7 @@ def _parse_leader(data: Any, duration: Any = None) -> LeaderSpec:
             try:
                 spec.trajectory(float(duration))
             except ValueError as err:  # what the planner itself rejects
-                _fail("path", f"cannot be planned: {err}")
+                _fail(getattr(err, "key", "path"), f"cannot be planned: {err}")
         return spec
 
 
@@ -1352,6 +1378,31 @@ def _real(
     return x
 
 
+def _within(x: float, key: str, limit: float, unit: str, why: str) -> float:
+    """``x`` if ``|x| <= limit``; else the error naming ``key`` and the range."""
+    if abs(x) > limit:
+        _fail(key, f"must be within +-{limit:g} {unit} ({why}), got {_fmt(x)}")
+    return x
+
+
+def _angle(value: Any, key: str) -> float:
+    """A finite angle within +-MAX_ANGLE rad (beyond, the sum with a heading loses it)."""
+    from .limits import MAX_ANGLE
+
+    return _within(_real(value, key, unit="rad"), key, MAX_ANGLE, "rad",
+                   "an angle; larger values lose the heading added to them")
+
+
+def _coordinate_pair(value: Any, key: str) -> tuple[float, float]:
+    """``[x, y]`` within +-MAX_COORDINATE m."""
+    from .limits import MAX_COORDINATE
+
+    xy = _vector(value, key, ("x", "y"), ("m", "m"))
+    for j, v in enumerate(xy):
+        _within(v, f"{key}[{j}]", MAX_COORDINATE, "m", "a coordinate")
+    return xy
+
+
 def _vector(value: Any, key: str, labels: Sequence[str], units: Sequence[str]) -> tuple[float, ...]:
     """Return an array of ``len(labels)`` finite numbers as a tuple of floats."""
     n = len(labels)
@@ -1379,14 +1430,29 @@ def _vector_in(value: Any, key: str, labels: Sequence[str], units: Sequence[str]
 
 
 def _pose(value: Any, key: str) -> tuple[float, float, float] | None:
+    from .limits import MAX_ANGLE
+
     if value is None:
         return None
-    return _vector(value, key, ("x", "y", "theta"), ("m", "m", "rad"))
+    pose = _vector(value, key, ("x", "y", "theta"), ("m", "m", "rad"))
+    _within(pose[2], f"{key}[2]", MAX_ANGLE, "rad", "an angle; larger values lose the heading")
+    return pose
 
 
 def _name(value: Any, key: str) -> str:
+    """A robot name: non-empty, at most MAX_NAME characters, no control characters."""
+    from .errors import control_characters
+    from .limits import MAX_NAME
+
     if not isinstance(value, str) or not value.strip():
         _fail(key, f"must be a non-empty string, got {_describe(value)}")
+    if len(value) > MAX_NAME:
+        _fail(key, f"must be a name of at most {MAX_NAME} characters, got {len(value)} "
+                   f"characters ({value[:20]!r}...)")
+    bad = control_characters(value)
+    if bad:
+        _fail(key, f"must hold no control characters (newlines, tabs, NUL, ...), got "
+                   f"{value!r} with {value[bad[0]]!r} at position {bad[0]}")
     return value
 
 
@@ -1522,8 +1588,15 @@ def _mujoco_options(model: str, options: Any):
 
 
 def _check_mujoco_step(options, dt: float) -> None:
-    """MuJoCo's step must divide the control period ``dt``."""
+    """MuJoCo's step must divide the control period ``dt``, in at most MAX_SUBSTEPS steps."""
+    from .mujoco_plant import MAX_SUBSTEPS
+
     n = dt / options.timestep
+    if n > MAX_SUBSTEPS * (1 + 1e-9):
+        _fail("plant.mujoco.timestep", f"{_fmt(options.timestep)} s makes {n:.4g} MuJoCo steps "
+              f"per control period dt = {_fmt(dt)} s, more than {MAX_SUBSTEPS}; accepted: a "
+              f"timestep of at least dt / {MAX_SUBSTEPS} = {_fmt(dt / MAX_SUBSTEPS)} s, or a "
+              f"smaller dt")
     if options.timestep > dt or abs(n - round(n)) > 1e-6 * n:
         _fail("plant.mujoco.timestep", f"must divide the control period dt = {_fmt(dt)} s into "
               f"whole MuJoCo steps (accepted: dt / n for an integer n >= 1, e.g. "
@@ -1596,9 +1669,91 @@ def _check_law_options(spec: ControllerSpec) -> None:
 _FLAT_SPACE_LAWS = ("flatness", "dfl_qp")
 
 
+#: How each baseline-law option sets a rate of its error loop (1/s): directly, times the
+#: reference speed (1/m), or its square root times the speed (1/m^2).
+_RATE_OPTIONS = {"kx": 0, "kv": 0, "a1": 0, "a2": 0, "ktheta": 1, "ky": 2, "g": 2}
+
+
+def _check_law_rates(sc: Scenario, dt: float, model: str) -> None:
+    """Each gain of ``[controller.NAME]`` / ``[controller.desai]`` against the step ``dt``.
+
+    Each of these gains is the rate ``k`` of a first-order mode ``e' = -k e`` of its law's
+    error loop (Kanayama's ``k_x``, the speed loops' ``k_v``, Desai's ``a_1``, ``a_2``) or
+    sets one with the reference speed ``V`` (``k_theta V``, ``sqrt(k_y) V``, ``sqrt(g) V``).
+    Such a mode decays under RK4 only while ``k dt < 2.785`` (the real-axis end of RK4's
+    stability region) and, sampled and held, while ``k dt < 2``: a necessary condition,
+    checked like the flatness gains so that the message names the gain, not ``dt``.
+    """
+    from .laws import DEFAULT_SPEED
+
+    bound = 2.785 if model == "kinematic" else 2.0
+    how = "RK4 with the law in every stage" if model == "kinematic" else "sampled and held"
+    c = sc.controller
+    dt_src = "dt" if sc.dt is not None else "dt (default)"
+    for label, opts in ((c.law, c.law_options), ("desai", c.desai_options)):
+        speed = opts.get("speed", DEFAULT_SPEED)
+        for key, value in opts.items():
+            power = _RATE_OPTIONS.get(key)
+            if power is None:
+                continue
+            rate = value if power == 0 else (value if power == 1 else math.sqrt(value)) * speed
+            if rate * dt < bound:
+                continue
+            unit = ("1/s", "1/m", "1/m^2")[power]
+            limit = bound / dt if power == 0 else (
+                bound / (dt * speed) if power == 1 else (bound / (dt * speed)) ** 2)
+            via = "" if power == 0 else f" (rate {rate:.3g} 1/s at speed = {_fmt(speed)} m/s)"
+            _fail(f"controller.{label}.{key}", f"{_fmt(value)} {unit}{via} with {dt_src} = "
+                  f"{_fmt(dt)} s is faster than the discrete loop can follow ({how}: rate x dt "
+                  f"= {rate * dt:.3g}, stable only below {bound:g}); accepted: {key} < "
+                  f"{limit:.3g} {unit} at this dt, or a smaller dt")
+
+
+def follower_key(spec: FollowerSpec, index: int, key: str) -> str:
+    """The key path a message about ``key`` of follower ``index`` names.
+
+    ``followers[index].key`` for a follower of the file; for one generated by
+    ``[formation.shape]`` (not in the file), the shape's key that sets it:
+    ``formation.shape.gains``, ``formation.shape.spacing`` (distance) or
+    ``formation.shape.kind`` (bearing).
+
+    Parameters
+    ----------
+    spec : FollowerSpec
+    index : int
+        Its index in :attr:`Scenario.followers`.
+    key : str
+        ``"gains"``, ``"distance"``, ``"bearing"``, ... (may have a tail: ``"gains.x"``).
+
+    Returns
+    -------
+    str
+    """
+    if not spec.__dict__.get("_shape"):
+        return join_key(f"followers[{index}]", key)
+    head, _, tail = key.partition(".")
+    shape_key = {"distance": "spacing", "bearing": "kind", "name": "count"}.get(head, head)
+    return join_key(f"formation.shape.{shape_key}", tail)
+
+
 def _validate_laws(sc: Scenario) -> None:
     """The tracking and follower laws fit the rest of the scenario."""
     c, f = sc.controller, sc.formation
+    if f.bearing_frame == "follower" and sc.plant.model == "kinematic":
+        from .tracking import FOLLOWER_FRAME_MIN_COS
+
+        for i, spec in enumerate(sc.followers):
+            cos = abs(math.cos(spec.bearing))
+            if cos >= FOLLOWER_FRAME_MIN_COS:
+                continue
+            shape = spec.__dict__.get("_shape")
+            who = (f"[formation.shape] kind = {shape!r} puts {spec.name} at bearing "
+                   f"{_fmt(spec.bearing)} rad" if shape else f"bearing {_fmt(spec.bearing)} rad")
+            _fail(follower_key(spec, i, "bearing"), f"{who}: |cos(bearing)| = {cos:.3g} < "
+                  f"{FOLLOWER_FRAME_MIN_COS:g}, where the complete follower-frame law "
+                  f"(bearing_frame = 'follower') is singular (its matrix has determinant "
+                  f"l cos(bearing)); accepted: |cos(bearing)| >= {FOLLOWER_FRAME_MIN_COS:g} "
+                  f"(within about 84 degrees of 0 or pi), or bearing_frame = 'leader'")
     if c.variant == "pid" and c.law in ("kanayama", "linearized"):
         _fail("controller.variant", f"'pid' adds integral action to the flat-space input: "
               f"it needs law = 'flatness' or 'dfl_qp', got law = {c.law!r}")
@@ -1682,7 +1837,7 @@ def _with_shape(top: Mapping[str, Any], leader: LeaderSpec,
     for name, d, b in zip(generated, distance.tolist(), bearing.tolist(), strict=True):
         spec = object.__new__(FollowerSpec)  # values validated above, once for all
         spec.__dict__.update(name=name, leader=parent, distance=d, bearing=b, gains=gains,
-                             initial=None)
+                             initial=None, _shape=kind)
         out.append(spec)
     return followers + tuple(out), rest
 

@@ -168,7 +168,7 @@ SIZES = {
     "v_floor 1e300": (
         BASE + "[controller]\nv_floor = 1e300\n",
         "controller.v_floor: ",
-        ["(0, 1000] m/s"],
+        ["[1e-06, 1000] m/s"],
     ),
     "initial 1e300": (
         edited(GOAL, GOAL + "\ninitial = [1e300, 0, 0]"),

@@ -95,15 +95,19 @@ def test_each_path_kind_builds_its_path():
             "one time per point",
         ),
         ('path = "waypoints"', "leader.points", "missing required"),
-        ('path = "circle"\ncenter = [0, 0]\nradius = 0', "leader.radius", r"\(0, inf\)"),
-        ('path = "circle"\ncenter = [0, 0]\nradius = 1\nlaps = -1', "leader.laps", "inf"),
+        ('path = "circle"\ncenter = [0, 0]\nradius = 0', "leader.radius", r"\(0, 1e\+06\] m"),
+        (
+            'path = "circle"\ncenter = [0, 0]\nradius = 1\nlaps = -1',
+            "leader.laps",
+            r"\(0, 1e\+06\] laps",
+        ),
         ('path = "circle"\nradius = 1', "leader.center", "missing required"),
         (
             'path = "circle"\ncenter = [0, 0]\nradius = 1\ndirection = "up"',
             "leader.direction",
             "'ccw', 'cw'",
         ),
-        ('path = "lemniscate"\ncenter = [0, 0]\nsize = -0.2', "leader.size", "inf"),
+        ('path = "lemniscate"\ncenter = [0, 0]\nsize = -0.2', "leader.size", r"\(0, 1e\+06\] m"),
         (
             'path = "circle"\ncenter = [0, 0]\nradius = 1\npoints = [[0, 0], [1, 1]]',
             "leader.points",
