@@ -831,7 +831,7 @@ def check_plan(sc, fm=None) -> None:
                             f"(x {lo[0]:.3g} .. {hi[0]:.3g}, y {lo[1]:.3g} .. {hi[1]:.3g} m, "
                             f"with a margin of {margin:.3g} m): the plan flies off; "
                             f"accepted: a plan within that box; {fix}")
-    n = int(min(max(round(T / dt), 1), max(PLAN_SAMPLES // fm.n_robots, 200)))
+    n = int(min(max(math.ceil(T / dt - 1e-9), 1), max(PLAN_SAMPLES // fm.n_robots, 200)))
     h = T / n
     t = tr.t0 + h * np.arange(n + 1)
     worst = np.zeros(fm.n_robots)  # largest turn per step of each robot, and when
@@ -865,9 +865,11 @@ def check_plan(sc, fm=None) -> None:
             rate = np.maximum(omega[1:], omega[:-1])
             if h <= dt * (1 + 1e-9):
                 per_step = turn * (dt / h)
-            else:  # a coarse grid: the derivatives, and turns they do not explain (a flip)
+            else:  # a coarse grid: the derivatives, the mean rate between samples (at most
+                # the peak rate) and turns the derivatives do not explain (a flip); a turn
+                # shorter than the grid's spacing may pass unseen
                 jump = (turn > np.pi / 2) & (turn > 2 * rate * h)
-                per_step = np.where(jump, np.pi, rate * dt)
+                per_step = np.where(jump, np.pi, np.maximum(rate, turn / h) * dt)
             per_step = np.where(moving & away, per_step, 0.0)
             per_step[~np.isfinite(per_step)] = np.pi
         k = np.argmax(per_step, axis=0)

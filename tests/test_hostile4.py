@@ -583,3 +583,17 @@ def test_fuzzed_mujoco_options_are_refused_by_key_or_consistent(timestep, fricti
         assert MIN_TIMESTEP <= opt.timestep <= 0.01 and round(steps) <= MAX_SUBSTEPS
         assert abs(steps - round(steps)) < 1e-6 * steps
         assert 0 < opt.wheel_mass < math.inf and all(math.isfinite(f) for f in opt.friction)
+
+
+def test_on_a_grid_coarser_than_dt_flips_and_fast_turns_are_still_found(monkeypatch):
+    # past PLAN_SAMPLES robot-samples the plan is sampled more coarsely than dt: a flip is then
+    # a turn of more than pi/2 that the derivatives do not explain, a fast turn its rate x dt
+    monkeypatch.setattr(flatlab.limits, "PLAN_SAMPLES", 400)  # 200 samples over 10 s: h = 5 dt
+    with pytest.raises(ScenarioError, match="flips round") as err:
+        check_plan(loads_scenario(waypoints("[[0, 0], [1, 0], [0.3, 0]]")))
+    assert err.value.key == "leader.stop_at"
+    check_plan(loads_scenario(waypoints("[[0, 0], [1, 0], [0.3, 0]]", "stop_at = [1]")))
+    fast = 'path = "circle"\ncenter = [0, 0]\nradius = 2.0\nlaps = 50'  # 0.59 rad per step
+    with pytest.raises(ScenarioError, match="turns by") as err:
+        check_plan(loads_scenario("dt = 0.01\n" + route(fast, 10.0, " ")))
+    assert err.value.key == "duration"
