@@ -384,11 +384,8 @@ def _digest(path: Path) -> str | None:
     """SHA-256 of a regular file's bytes (``None`` for anything else)."""
     if path.is_symlink() or not path.is_file():
         return None
-    h = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _umask() -> int:
