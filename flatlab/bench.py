@@ -39,8 +39,8 @@ import numpy as np
 
 from .flatness import UnicycleFlatSystem, flat_to_state, state_to_flat
 from .formation import Follower, Formation
-from .kernel import CHUNK, SlotReferences, fused_rk4
 from .models import extended_nlsys, extended_rhs
+from .sim.fused import CHUNK, SlotReferences, fused_rk4
 from .simulate import (
     closed_loop_rhs,
     formation_initial_state,
@@ -822,7 +822,7 @@ def _kernel_seconds(fm: Formation, x0: np.ndarray, t: np.ndarray, workers: int, 
     buf = np.empty((len(t), len(agents), 4))
     buf[...] = 0.0  # touched once: no page faults while timed
     r0, r1 = fm.rho0[robot], fm.rho1[robot]
-    from .kernel import kernel_backend
+    from .sim.fused import kernel_backend
 
     backend = kernel_backend()  # numba when installed, whatever the size (kernel only)
     secs, _ = _timed(lambda: fused_rk4(agents, t, refs, r0, r1, config, workers=workers,
@@ -904,7 +904,7 @@ def scaling_case(robots=(1, 10, 100, 1000, 10000), *, batches=((1, 10000), (100,
         secs = _kernel_seconds(fm, x0, t, cores, repeat)
         batch_rows.append({"trials": B, "robots": R,
                            "kernel_all_cores": secs / (B * R * steps) * 1e9})
-    from .kernel import kernel_backend
+    from .sim.fused import kernel_backend
 
     return {"case": "scaling", "steps": steps, "dt": dt, "cores": cores, "rows": rows,
             "batches": batch_rows, "backend": kernel_backend()}
@@ -1013,7 +1013,7 @@ def end_to_end_case(robots: int = 100, large: int = 10000, *, steps: int = 1500,
 
     import control as ct
 
-    from .loop import simulate_formation_streamed
+    from .sim.loop import simulate_formation_streamed
 
     duration = steps * dt
     out = {"case": "end to end", "steps": steps, "dt": dt, "robots": robots, "large": large}

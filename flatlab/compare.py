@@ -219,7 +219,7 @@ def run_case(
     seconds : float
         Wall time of the simulation.
     """
-    from .loop import Setup, run
+    from .sim.loop import Setup, run
 
     fm = case.formation
     config = ControllerConfig(v_floor=fm.v_floor)

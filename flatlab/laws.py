@@ -63,8 +63,8 @@ import math
 
 import numpy as np
 
-from .engine import LawContext, LawOutput, lookup, make_law, register_law
 from .params import RobotParams
+from .sim.parts import LawContext, LawOutput, lookup, make_law, register_law
 from .tracking import ControllerConfig, direction_guard, flat_feedback
 
 __all__ = [

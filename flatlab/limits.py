@@ -297,7 +297,7 @@ def streams(sc) -> bool:
     -------
     bool
     """
-    from .kernel import fusable, kernel_backend
+    from .sim.fused import fusable, kernel_backend
 
     c = sc.controller
     default = c.law == "flatness" and not c.law_options and sc.formation.follower_law == "slot"

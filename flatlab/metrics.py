@@ -55,7 +55,7 @@ def robot_summaries(result, trial: int | None = None) -> list[dict]:
         (s during which the ``1/v`` guard was active) and ``max_wheel_speed`` (rad/s,
         the largest ``|wheel speed|`` of either wheel).
     """
-    from .summary import robot_rows
+    from .sim.summary import robot_rows
 
     metrics, pose = result.metrics, result.state[-1]
     if trial is not None:

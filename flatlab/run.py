@@ -194,7 +194,7 @@ def build_setup(sc):
         ``dt``, ``duration + settle`` and the seed of ``[monte_carlo]`` (0 without it):
         the single run is trial 0 of the sweep.
     """
-    from .loop import Setup
+    from .sim.loop import Setup
 
     fm = scenario_formation(sc)
     seed = 0 if sc.monte_carlo is None else sc.monte_carlo.seed
@@ -202,7 +202,7 @@ def build_setup(sc):
     if sc.plant.model != "kinematic":
         sampled = robust_setup(sc, fm)
         if sc.plant.model == "mujoco":
-            from .mujoco_plant import MujocoSetup
+            from .sim.mujoco import MujocoSetup
 
             sampled = MujocoSetup.from_setup(sampled, sc.plant.mujoco)
     return Setup(fm, plant=sc.plant.model, robot=sc.robot, config=_config(sc), dt=sc.dt,
@@ -237,7 +237,7 @@ def run_scenario(sc) -> tuple[Formation, FormationResult]:
         (:func:`flatlab.limits.check_resources`).
     """
     from .limits import check_resources, output_every
-    from .loop import run
+    from .sim.loop import run
 
     check_resources(sc)
     setup = build_setup(sc)
@@ -273,7 +273,7 @@ def run_monte_carlo(sc, client=None, progress=None):
         If the sweep would exceed the memory limit.
     """
     from .limits import check_resources
-    from .loop import sweep
+    from .sim.loop import sweep
 
     if sc.monte_carlo is None:
         raise ValueError("the scenario has no [monte_carlo] table")

@@ -576,7 +576,7 @@ class PlantSpec:
     def __post_init__(self) -> None:
         if self.model not in PLANT_MODELS:  # a plug-in sampled plant, or a misspelt name
             try:
-                from .engine import lookup
+                from .sim.parts import lookup
 
                 lookup("plant", self.model)
             except ValueError as exc:
@@ -1558,7 +1558,7 @@ def _parse_plant(data: Any) -> PlantSpec:
 
 def _parse_mujoco(data: Any):
     """``[plant.mujoco]`` as :class:`flatlab.mujoco_plant.MujocoOptions` (errors name the key)."""
-    from .mujoco_plant import MujocoOptions
+    from .sim.mujoco import MujocoOptions
 
     table = _table(data, "plant.mujoco", _MUJOCO_KEYS)
     try:
@@ -1574,7 +1574,7 @@ def _mujoco_options(model: str, options: Any):
         if options is not None:
             _fail("mujoco", 'applies only to the MuJoCo plant: set [plant] model = "mujoco"')
         return None
-    from .mujoco_plant import MujocoOptions, MujocoUnavailable, require_mujoco
+    from .sim.mujoco import MujocoOptions, MujocoUnavailable, require_mujoco
 
     try:
         require_mujoco()
@@ -1589,7 +1589,7 @@ def _mujoco_options(model: str, options: Any):
 
 def _check_mujoco_step(options, dt: float) -> None:
     """MuJoCo's step must divide the control period ``dt``, in at most MAX_SUBSTEPS steps."""
-    from .mujoco_plant import MAX_SUBSTEPS
+    from .sim.mujoco import MAX_SUBSTEPS
 
     n = dt / options.timestep
     if n > MAX_SUBSTEPS * (1 + 1e-9):
@@ -1608,7 +1608,7 @@ def _check_mujoco_step(options, dt: float) -> None:
 
 def _law_tables() -> tuple[str, ...]:
     """Names a ``[controller.NAME]`` gains table may have: the registered laws and desai."""
-    from .engine import law_names
+    from .sim.parts import law_names
 
     return (*law_names(), "desai")
 
@@ -1639,8 +1639,8 @@ def _parse_controller(data: Any) -> ControllerSpec:
 
 def _check_law_options(spec: ControllerSpec) -> None:
     """``controller.law`` is registered and takes the gains given (``controller.NAME.KEY``)."""
-    from .engine import law_names, lookup
     from .laws import DesaiLaw, LawOptionError, read_options
+    from .sim.parts import law_names, lookup
 
     try:
         law_class = lookup("law", spec.law)  # a registered law, or a plug-in loaded now

@@ -26,13 +26,15 @@ from flatlab.engine import (
 )
 from flatlab.params import RobotParams
 from flatlab.robust import DynamicPlant, RobustResult, RobustSetup, simulate_robust
+from flatlab.sim.loop import Setup, run
+from flatlab.sim.parts import Recorder
 from flatlab.simulate import (
     FormationResult,
     Plant,
     simulate_formation,
     simulate_tracking,
 )
-from flatlab.summary import summarize
+from flatlab.summary import Summary, summarize
 from flatlab.tracking import ControllerConfig
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
@@ -53,7 +55,7 @@ def clean_registry():
 
 
 def test_worked_example_runs_and_prints_what_the_page_says(clean_registry):
-    (code,) = _blocks("python")
+    code = _blocks("python")[0]
     out = io.StringIO()
     scope: dict = {"__name__": "worked_example"}
     with contextlib.redirect_stdout(out):
@@ -67,6 +69,48 @@ def test_worked_example_runs_and_prints_what_the_page_says(clean_registry):
     assert np.all(bounded.final_error < 1e-3)
     assert np.abs(bounded.inputs[..., 0]).max() <= 0.2 + 1e-12
     assert np.abs(scope["paper_law"].inputs[..., 0]).max() > 1.0  # the bound was active
+
+
+def test_recorder_example_runs_and_matches_the_histories():
+    """The recorder of docs/architecture.md prints what the page says, and its settling times
+    are those computed from the full histories of the same runs (every step kept)."""
+    code = _blocks("python")[1]
+    out = io.StringIO()
+    scope: dict = {"__name__": "recorder_example"}
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, str(DOC), "exec"), scope)
+    printed = [b for b in _blocks("text") if "settled within 1 cm" in b]
+    assert printed, "the page shows the example's output"
+    assert out.getvalue().strip() == printed[0].strip()
+    fm, start = scope["fm"], scope["start"]
+    for plant in ("kinematic", "dynamic"):
+        rec = scope["SettleRecorder"](band=0.01)
+        res = run(Setup(fm, plant=plant), initial=start, recorders=[rec])
+        err = np.hypot(res.error[..., 0], res.error[..., 1])  # (n, robots), every step
+        for i in range(fm.n_robots):
+            out_idx = np.flatnonzero(err[:, i] > 0.01)
+            expect = 0.0 if out_idx.size == 0 else res.t[min(out_idx[-1] + 1, len(res.t) - 1)]
+            assert np.squeeze(rec.last_out)[i] == expect, (plant, i)
+        assert np.squeeze(rec.last_out)[1:].min() > 0.5  # the followers start off their slots
+
+
+def test_summary_is_a_recorder_of_every_step_whatever_is_kept():
+    """Summary fed through run(recorders=) equals the run's metrics, on both schedules, also
+    when only every 25th sample is kept."""
+    fm = paper.formation()
+    start = paper.table2_initial_poses()
+    for plant in ("kinematic", "dynamic"):
+        setup = Setup(fm, plant=plant)
+        full = run(setup, initial=start)
+        shape = full.guarded.shape[1:]
+        rec = Summary(shape)
+        thinned = run(setup, initial=start, every=25, recorders=[rec])
+        assert len(thinned.t) < len(full.t) / 20
+        for key, value in rec.metrics().items():
+            # the same sums over the same steps in the same order: equal to the last bit
+            np.testing.assert_array_equal(value, full.metrics[key], err_msg=f"{plant} {key}")
+            np.testing.assert_array_equal(value, thinned.metrics[key], err_msg=f"{plant} {key}")
+    assert isinstance(Summary((1,)), Recorder)
 
 
 def test_builtin_parts_satisfy_their_protocols():

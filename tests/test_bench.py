@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-import flatlab.simulate as sim
+import flatlab.sim.continuous as sim  # the continuous schedule, where the fused kernel is chosen
 from flatlab import bench, cli, paper
 from flatlab.flatness import state_to_flat
 from flatlab.formation import Follower, Formation

@@ -110,9 +110,33 @@ def test_no_private_names_imported_across_modules():
 
 
 def test_the_loop_sits_above_its_parts():
-    """flatlab.loop imports the schedules; none of them imports the loop or the scenario glue."""
-    _, edges, _ = _graph()
-    for low in ("flatlab.kernel", "flatlab.simulate", "flatlab.robust", "flatlab.summary",
-                "flatlab.engine"):
-        assert not edges[low] & {"flatlab.loop", "flatlab.run", "flatlab.cli"}, low
-    assert {"flatlab.kernel", "flatlab.simulate", "flatlab.robust"} <= edges["flatlab.loop"]
+    """flatlab.sim is a layer: its modules import nothing above it (the public wrappers, the
+    scenario glue, the command); the loop imports the schedules, and the public entry points
+    of flatlab.simulate and flatlab.robust are built on the loop."""
+    mods, edges, _ = _graph()
+    inside = {m for m in mods if m.startswith("flatlab.sim.")}
+    assert {"flatlab.sim.loop", "flatlab.sim.continuous", "flatlab.sim.fused",
+            "flatlab.sim.sampled", "flatlab.sim.summary", "flatlab.sim.parts"} <= inside
+    above = {"flatlab.simulate", "flatlab.robust", "flatlab.openloop", "flatlab.run",
+             "flatlab.cli", "flatlab.scenario", "flatlab.limits", "flatlab.compare",
+             "flatlab.bench", "flatlab.paper", "flatlab.errata", "flatlab.report",
+             "flatlab.kernel", "flatlab.loop", "flatlab.summary", "flatlab.engine",
+             "flatlab.mujoco_plant"}
+    for low in sorted(inside):
+        assert not edges[low] & above, (low, edges[low] & above)
+    for schedule in ("continuous", "fused", "sampled"):
+        assert not edges[f"flatlab.sim.{schedule}"] & {"flatlab.sim.loop"}, schedule
+    assert {"flatlab.sim.continuous", "flatlab.sim.fused", "flatlab.sim.sampled"} <= \
+        edges["flatlab.sim.loop"]
+    for wrapper in ("flatlab.simulate", "flatlab.robust"):
+        assert "flatlab.sim.loop" in edges[wrapper], wrapper
+
+
+def test_old_module_paths_are_the_moved_modules():
+    """The modules moved into flatlab.sim keep their old import paths for one release."""
+    import importlib
+
+    for old, new in (("kernel", "fused"), ("loop", "loop"), ("summary", "summary"),
+                     ("engine", "parts"), ("mujoco_plant", "mujoco")):
+        assert importlib.import_module(f"flatlab.{old}") is \
+            importlib.import_module(f"flatlab.sim.{new}"), old
