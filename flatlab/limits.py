@@ -49,6 +49,7 @@ __all__ = [
     "MAX_V_FLOOR",
     "MIN_SPEED",
     "MAX_ANGLE",
+    "ANGLE_SLACK",
     "MAX_LAPS",
     "MAX_NAME",
     "DIVERGENCE_FACTOR",
@@ -86,10 +87,16 @@ MAX_V_FLOOR = 1e3
 #: square (1e-12) stays a normal double far above underflow, and below it the regularised
 #: ``1/v`` near rest asks for turn rates no robot has.
 MIN_SPEED = 1e-6
-#: Largest accepted magnitude of an angle (headings, ``bearing``, ``start_angle``), rad: at
-#: 1e3 rad doubles are 1.1e-13 rad apart, so adding a heading to it keeps the heading; at
-#: 1e17 rad they are 16 rad apart and the heading is lost.
+#: Largest accepted magnitude of an angle given to :mod:`flatlab.paths` (``start_heading``,
+#: ``goal_heading``, ``start_angle``), rad: at 1e3 rad doubles are 1.1e-13 rad apart, so adding
+#: a heading to it keeps the heading; at 1e17 rad they are 16 rad apart and the heading is
+#: lost. A scenario's directions are narrower still: [-pi, pi] (:data:`ANGLE_SLACK`).
 MAX_ANGLE = _paths.MAX_ANGLE
+#: A scenario's directions (``bearing``, ``start_heading``, ``goal_heading``, ``start_angle``,
+#: every ``initial`` heading, ``formation.shape.start_offset[2]``) lie in [-pi, pi] rad, or
+#: at most this much beyond, so that pi written to 4 or 3 decimals (3.1416, 3.142) is
+#: accepted; a larger value is almost always degrees typed by mistake (``bearing = 30``).
+ANGLE_SLACK = 5e-4
 #: Largest accepted ``laps`` of a circle or figure-eight.
 MAX_LAPS = 1e6
 #: Longest accepted robot name, characters (names label plots, tables and legends).

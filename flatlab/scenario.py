@@ -225,12 +225,12 @@ class LeaderSpec:
     gains : GainSpec
         Tracking gains.
     initial : tuple of 3 floats or None
-        Actual start pose ``[x, y, theta]`` (m, m, rad); ``None`` starts the robot
-        on its reference.
+        Actual start pose ``[x, y, theta]`` (m, m, rad, ``theta`` in [-pi, pi]);
+        ``None`` starts the robot on its reference.
     start, goal : tuple of 2 floats
         rest_to_rest: start and goal positions ``[x, y]``, m (required).
     start_heading, goal_heading : float or None
-        rest_to_rest and waypoints: headings (rad) at the rest ends. For
+        rest_to_rest and waypoints: headings (rad, in [-pi, pi]) at the rest ends. For
         rest_to_rest, without them the trajectory is the straight-line quintic
         of the paper's eq. (23); with either, a degree-7 polynomial that
         leaves/arrives along the given heading
@@ -251,7 +251,8 @@ class LeaderSpec:
     laps : float or None
         circle, lemniscate: > 0, default 1.
     start_angle : float or None
-        circle: where on the circle the leader starts, rad, default -pi/2 (the bottom).
+        circle: where on the circle the leader starts, rad in [-pi, pi], default -pi/2
+        (the bottom).
     direction : str or None
         circle: ``"ccw"`` (default) or ``"cw"``.
     """
@@ -411,11 +412,13 @@ class FollowerSpec:
     distance : float
         Desired separation ``l_ref``, m, in (0, inf).
     bearing : float
-        Desired bearing ``phi_ref``, rad, any finite value.
+        Desired bearing ``phi_ref``, rad, in [-pi, pi] (a larger value is refused as
+        probably degrees; see :data:`flatlab.limits.ANGLE_SLACK`).
     gains : GainSpec
         Tracking gains.
     initial : tuple of 3 floats or None, optional
-        Actual start pose ``[x, y, theta]``; ``None`` starts it on its reference.
+        Actual start pose ``[x, y, theta]`` (m, m, rad, ``theta`` in [-pi, pi]); ``None``
+        starts it on its reference.
     """
 
     name: str
@@ -1130,7 +1133,7 @@ _TOP_KEYS: _Schema = {
     "monte_carlo": (False, "the [monte_carlo] table"),
 }
 _GAIN_TEXT = "a table { x = [rho0, rho1], y = [rho0, rho1] } with all gains > 0"
-_POSE_TEXT = "an array of 3 numbers [x, y, theta] in m, m, rad"
+_POSE_TEXT = "an array of 3 numbers [x, y, theta] in m, m, rad, theta in [-pi, pi]"
 _LEADER_KEYS: _Schema = {
     "name": (False, "a non-empty string"),
     "path": (False, "one of 'rest_to_rest' (default), 'waypoints', 'circle', 'lemniscate'"),
@@ -1138,8 +1141,8 @@ _LEADER_KEYS: _Schema = {
     "goal": (False, "an array of 2 numbers [x, y] in m"),
     "gains": (True, _GAIN_TEXT),
     "initial": (False, _POSE_TEXT),
-    "start_heading": (False, "a number in rad (heading when leaving start at rest)"),
-    "goal_heading": (False, "a number in rad (heading when arriving at goal at rest)"),
+    "start_heading": (False, "a number in [-pi, pi] rad (heading when leaving start at rest)"),
+    "goal_heading": (False, "a number in [-pi, pi] rad (heading when arriving at goal at rest)"),
     "points": (False, "an array of at least 2 points [x, y] in m"),
     "times": (False, "one time per point in s, strictly increasing from 0 to duration"),
     "stop_at": (False, "an array of interior point indices where the leader rests"),
@@ -1147,14 +1150,14 @@ _LEADER_KEYS: _Schema = {
     "radius": (False, "a number in (0, inf) m"),
     "size": (False, "a number in (0, inf) m (half-width along x)"),
     "laps": (False, "a number in (0, inf)"),
-    "start_angle": (False, "a number in rad (where on the circle the path starts)"),
+    "start_angle": (False, "a number in [-pi, pi] rad (where on the circle the path starts)"),
     "direction": (False, "'ccw' or 'cw'"),
 }
 _FOLLOWER_KEYS: _Schema = {
     "name": (True, "a non-empty string, unique among the robots"),
     "leader": (False, "the name of the robot followed (default the leader)"),
     "distance": (True, "l_ref, a number in (0, inf) m"),
-    "bearing": (True, "phi_ref, a finite number in rad"),
+    "bearing": (True, "phi_ref, a number in [-pi, pi] rad"),
     "gains": (True, _GAIN_TEXT),
     "initial": (False, _POSE_TEXT),
 }
@@ -1386,11 +1389,31 @@ def _within(x: float, key: str, limit: float, unit: str, why: str) -> float:
 
 
 def _angle(value: Any, key: str) -> float:
-    """A finite angle within +-MAX_ANGLE rad (beyond, the sum with a heading loses it)."""
+    """A direction (a heading, a bearing, a place on a circle) in [-pi, pi] rad.
+
+    Up to :data:`flatlab.limits.ANGLE_SLACK` beyond is accepted (pi written as 3.1416);
+    a larger value is refused with a hint, since it is most often degrees typed by
+    mistake. The value is kept as given (not wrapped).
+    """
+    from .limits import ANGLE_SLACK
+
+    x = _real(value, key, unit="rad")
+    if abs(x) > math.pi + ANGLE_SLACK:
+        _fail(key, f"{_fmt(x)} is outside [-pi, pi] rad; {_radians_hint(x)}")
+    return x
+
+
+def _radians_hint(x: float) -> str:
+    """What an angle ``x`` outside [-pi, pi] probably meant: degrees, or a direction to wrap."""
     from .limits import MAX_ANGLE
 
-    return _within(_real(value, key, unit="rad"), key, MAX_ANGLE, "rad",
-                   "an angle; larger values lose the heading added to them")
+    wrapped = f"{_fmt(x)} rad wrapped into [-pi, pi] is {math.remainder(x, math.tau):.4f} rad"
+    if abs(x) <= 360:
+        return (f"angles are in radians ({_fmt(x)} degrees is {math.radians(x):.4f} rad; "
+                f"{wrapped})")
+    if abs(x) <= MAX_ANGLE:
+        return f"angles are in radians ({wrapped})"
+    return "angles are in radians; give the direction within [-pi, pi]"
 
 
 def _coordinate_pair(value: Any, key: str) -> tuple[float, float]:
@@ -1430,12 +1453,11 @@ def _vector_in(value: Any, key: str, labels: Sequence[str], units: Sequence[str]
 
 
 def _pose(value: Any, key: str) -> tuple[float, float, float] | None:
-    from .limits import MAX_ANGLE
-
+    """``[x, y, theta]``: ``theta`` a heading in [-pi, pi] rad (:func:`_angle`)."""
     if value is None:
         return None
     pose = _vector(value, key, ("x", "y", "theta"), ("m", "m", "rad"))
-    _within(pose[2], f"{key}[2]", MAX_ANGLE, "rad", "an angle; larger values lose the heading")
+    _angle(pose[2], f"{key}[2]")
     return pose
 
 

@@ -17,7 +17,6 @@ import flatlab.run
 from flatlab.cli import main
 from flatlab.errors import ScenarioError, control_characters, escape_controls
 from flatlab.limits import (
-    MAX_ANGLE,
     MAX_COORDINATE,
     MAX_NAME,
     MAX_TURN_PER_STEP,
@@ -185,8 +184,8 @@ def test_start_equal_to_goal_with_another_heading_is_refused(capsys, tmp_path, n
         "goal = [0.0, 0.0]", "goal = [0.0, 0.0]\ngoal_heading = 1"
     )
     refused(capsys, tmp_path, text, "leader.goal_heading", "start = goal", "cannot turn")
-    same = text.replace("goal_heading = 1", f"goal_heading = {2 * math.pi}")
-    loads_scenario(same)  # the same heading, a turn later: nothing to do
+    same = text.replace("goal_heading = 1", f"start_heading = {math.pi}\ngoal_heading = {-math.pi}")
+    loads_scenario(same)  # the same heading, at the other end of [-pi, pi]: nothing to do
 
 
 # --- geometric keys within the documented limits --------------------------------------------
@@ -199,13 +198,13 @@ GEOMETRY = [
     (
         'path = "circle"\ncenter = [0, 0]\nradius = 1\nstart_angle = 1e17',
         "leader.start_angle",
-        "+-1000 rad",
+        "outside [-pi, pi] rad",
     ),
     ('path = "waypoints"\npoints = [[0, 0], [1e8, 0]]', "leader.points[1][0]", "+-1e+06 m"),
     (
         'path = "waypoints"\npoints = [[0, 0], [1, 0]]\ngoal_heading = -2e3',
         "leader.goal_heading",
-        "+-1000 rad",
+        "outside [-pi, pi] rad",
     ),
     ("start = [0, 0]\ngoal = [1, 0]\nstart_heading = 1.26e17", "leader.start_heading", "rad"),
 ]
@@ -218,10 +217,13 @@ def test_geometric_keys_are_bounded(capsys, tmp_path, no_run, body, key, fragmen
 
 def test_bearing_and_initial_heading_are_bounded(capsys, tmp_path, no_run):
     text = ONE_FOLLOWER.replace("bearing = 0.2276", "bearing = 1.26e17")
-    refused(capsys, tmp_path, text, "followers[0].bearing", f"+-{MAX_ANGLE:g} rad", "1.26e+17")
+    refused(capsys, tmp_path, text, "followers[0].bearing", "[-pi, pi] rad", "1.26e+17")
     text = ONE_FOLLOWER.replace("bearing = 0.2276", "bearing = 0.2276\ninitial = [0, 0, 1e9]")
-    refused(capsys, tmp_path, text, "followers[0].initial[2]", "+-1000 rad")
-    assert loads_scenario(ONE_FOLLOWER.replace("0.2276", "-999.5")).followers[0].bearing == -999.5
+    refused(capsys, tmp_path, text, "followers[0].initial[2]", "[-pi, pi] rad")
+    # directions are in [-pi, pi] (tests/test_ergonomics.py); -999.5 rad was accepted before
+    text = ONE_FOLLOWER.replace("0.2276", "-999.5")
+    refused(capsys, tmp_path, text, "followers[0].bearing", "[-pi, pi] rad", "-999.5")
+    assert loads_scenario(ONE_FOLLOWER.replace("0.2276", "-3.1416")).followers[0].bearing == -3.1416
 
 
 def test_paths_refuse_far_points_with_a_value_error():
