@@ -929,8 +929,11 @@ class Scenario:
                     "robot names must be unique",
                 )
             owner[f.name] = f"followers[{i}]"
+        # (a leader named "leader" needs no renaming; replace() would also drop what
+        # [formation.shape] notes on its followers, and re-validate each of them)
+        rename = self.leader.name != _LEADER_ALIAS
         resolved = tuple(
-            replace(f, leader=self.leader.name) if f.leader == _LEADER_ALIAS else f
+            replace(f, leader=self.leader.name) if rename and f.leader == _LEADER_ALIAS else f
             for f in self.followers
         )
         object.__setattr__(self, "followers", resolved)
