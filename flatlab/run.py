@@ -167,12 +167,24 @@ def _laws(sc, fm: Formation) -> dict:
 
 
 def _initial(sc, fm: Formation, n_states: int = 4) -> np.ndarray:
+    """Start states ``(robots, n_states)``: on the plan, at a given pose, or off the slot.
+
+    A robot with an ``initial`` pose starts there at rest; a follower of
+    ``[formation.shape]`` with a start offset (:func:`flatlab.scenario.start_offset`)
+    starts with its slot's state shifted by the offset (pose only, its speeds kept);
+    the others on their planned references.
+    """
+    from .scenario import start_offset
+
     x0 = formation_initial_state(fm, None, n_states)
     given = {sc.leader.name: sc.leader.initial} | {f.name: f.initial for f in sc.followers}
+    shifted = {f.name: off for f in sc.followers if (off := start_offset(f)) is not None}
     for i, name in enumerate(fm.names):
         if given.get(name) is not None:
             x0[i, :3] = given[name]
             x0[i, 3:] = 0.0  # a robot placed by hand starts at rest
+        elif name in shifted:
+            x0[i, :3] += shifted[name]
     return x0
 
 

@@ -68,6 +68,7 @@ __all__ = [
     "MonteCarloSpec",
     "Scenario",
     "follower_key",
+    "start_offset",
     "load_scenario",
     "loads_scenario",
     "parse_scenario",
@@ -1804,6 +1805,14 @@ _SHAPE_KEYS: _Schema = {
     "spacing": (True, "the distance between neighbouring slots, a number in (0, inf) m"),
     "gains": (True, _GAIN_TEXT),
     "leader": (False, "the name of the robot the shape is built around (default the leader)"),
+    "start_offset": (False, "[dx, dy, dtheta] in m, m, rad: every generated follower starts "
+                     "this far from its slot"),
+    "jitter": (False, "a table { std = [sx, sy, stheta], seed = 0 }: seeded random start "
+               "offsets"),
+}
+_JITTER_KEYS: _Schema = {
+    "std": (True, "[sx, sy, stheta] standard deviations in m, m, rad, each >= 0"),
+    "seed": (False, "an integer >= 0 (default 0)"),
 }
 
 
@@ -1858,13 +1867,76 @@ def _with_shape(top: Mapping[str, Any], leader: LeaderSpec,
     if not np.all(np.isfinite(distance)) or distance.max() > MAX_COORDINATE:
         _fail(f"{path}.spacing", f"puts slots up to {_fmt(float(distance.max()))} m away, more "
               f"than {MAX_COORDINATE:g} m; use a smaller spacing or count")
+    offsets = _shape_offsets(table, count, path)
     out = []
-    for name, d, b in zip(generated, distance.tolist(), bearing.tolist(), strict=True):
+    for i, (name, d, b) in enumerate(zip(generated, distance.tolist(), bearing.tolist(),
+                                         strict=True)):
         spec = object.__new__(FollowerSpec)  # values validated above, once for all
         spec.__dict__.update(name=name, leader=parent, distance=d, bearing=b, gains=gains,
                              initial=None, _shape=kind)
+        if offsets is not None:
+            spec.__dict__["_start_offset"] = offsets[i]
         out.append(spec)
     return followers + tuple(out), rest
+
+
+def _shape_offsets(table: Mapping[str, Any], count: int,
+                   path: str) -> list[tuple[float, float, float]] | None:
+    """Per generated follower, its start pose minus its slot's: ``start_offset`` + ``jitter``.
+
+    ``None`` without either key (every follower starts on its slot). The jitter of follower
+    ``fi`` is row ``i - 1`` of ``numpy.random.default_rng(seed).standard_normal((count, 3))``
+    times ``std``, so a seed gives the same offsets on every machine and run.
+    """
+    import numpy as np
+
+    from .limits import MAX_COORDINATE
+
+    if "start_offset" not in table and "jitter" not in table:
+        return None
+    base = np.zeros(3)
+    if "start_offset" in table:
+        key = f"{path}.start_offset"
+        off = _vector(table["start_offset"], key, ("dx", "dy", "dtheta"), ("m", "m", "rad"))
+        for j in (0, 1):
+            _within(off[j], f"{key}[{j}]", MAX_COORDINATE, "m", "a coordinate")
+        _angle(off[2], f"{key}[2]")
+        base = np.array(off)
+    offsets = np.broadcast_to(base, (count, 3))
+    if "jitter" in table:
+        key = f"{path}.jitter"
+        jitter = _table(table["jitter"], key, _JITTER_KEYS)
+        std = _vector_in(jitter["std"], f"{key}.std", ("sx", "sy", "stheta"), ("m", "m", "rad"),
+                         what="a standard deviation")
+        for j in (0, 1):
+            _within(std[j], f"{key}.std[{j}]", MAX_COORDINATE, "m", "a standard deviation")
+        if std[2] > math.pi:
+            _fail(f"{key}.std[2]", f"must be a standard deviation in [0, pi] rad, got "
+                  f"{_fmt(std[2])}; angles are in radians")
+        seed = jitter.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+            _fail(f"{key}.seed", f"must be an integer >= 0, got {_describe(seed)}")
+        draws = np.random.default_rng(int(seed)).standard_normal((count, 3))
+        offsets = offsets + draws * np.array(std)
+    return [tuple(row) for row in offsets.tolist()]
+
+
+def start_offset(spec: FollowerSpec) -> tuple[float, float, float] | None:
+    """How far follower ``spec`` starts from its slot, ``(dx, dy, dtheta)`` in m, m, rad.
+
+    Set for the followers ``[formation.shape]`` generates when it has ``start_offset`` or
+    ``jitter`` (docs/scenario.md); ``None`` otherwise (the follower starts on its slot, or
+    at its ``initial`` pose). ``dx, dy`` are in the world frame.
+
+    Parameters
+    ----------
+    spec : FollowerSpec
+
+    Returns
+    -------
+    tuple of 3 floats or None
+    """
+    return spec.__dict__.get("_start_offset")
 
 
 def _check_shape_gains(top: Mapping[str, Any], formation: Mapping[str, Any], gains: GainSpec,

@@ -3,14 +3,18 @@ mistake), and start offsets for the followers of ``[formation.shape]``."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 from scenarios import ONE_FOLLOWER, follower, leader
 
 from flatlab.cli import main
 from flatlab.scenario import ScenarioError, loads_scenario
 
+ROOT = Path(__file__).resolve().parents[1]
 GAINS = "gains = { x = [2.0, 1.0], y = [9.0, 6.0] }\n"
 
 
@@ -138,3 +142,120 @@ def test_python_specs_check_the_same_range():
     assert FollowerSpec("f", "leader", 0.5, math.pi, g).bearing == math.pi
     with pytest.raises(ScenarioError, match=r"bearing: 30 is outside \[-pi, pi\] rad"):
         FollowerSpec("f", "leader", 0.5, 30, g)
+
+
+# --- start offsets of [formation.shape] -----------------------------------------------------
+
+SHAPE = """
+[formation.shape]
+kind = "wedge"
+count = {count}
+spacing = 0.3
+gains = {{ x = [4.0, 4.0], y = [4.0, 4.0] }}
+"""
+
+
+def shaped(extra: str = "", count: int = 6, duration: float = 10.0) -> str:
+    return "dt = 0.01\n" + leader(duration, goal=(2.0, 1.0)) + SHAPE.format(count=count) + extra
+
+
+def starts(text: str):
+    """(scenario, start states, the slots' start states) of a scenario."""
+    from flatlab.run import _initial, scenario_formation
+    from flatlab.simulate import formation_initial_state
+
+    sc = loads_scenario(text)
+    fm = scenario_formation(sc)
+    return sc, _initial(sc, fm), formation_initial_state(fm, None, 4)
+
+
+def test_without_offsets_the_followers_start_on_their_slots():
+    sc, x0, slots = starts(shaped())
+    np.testing.assert_array_equal(x0, slots)
+    from flatlab.scenario import start_offset
+
+    assert all(start_offset(f) is None for f in sc.followers)
+
+
+def test_the_start_offset_is_applied_exactly():
+    sc, x0, slots = starts(shaped("start_offset = [0.05, -0.03, 0.1]\n"))
+    np.testing.assert_array_equal(x0[0], slots[0])  # the leader is not moved
+    np.testing.assert_allclose(x0[1:] - slots[1:], np.tile([0.05, -0.03, 0.1, 0.0], (6, 1)),
+                               rtol=0, atol=1e-15)
+
+
+def test_jitter_is_reproducible_and_depends_on_the_seed():
+    jitter = "jitter = {{ std = [0.02, 0.03, 0.05], seed = {seed} }}\n"
+    _, a, slots = starts(shaped(jitter.format(seed=7)))
+    _, b, _ = starts(shaped(jitter.format(seed=7)))
+    _, c, _ = starts(shaped(jitter.format(seed=8)))
+    np.testing.assert_array_equal(a, b)
+    assert np.all(a[1:, :3] != c[1:, :3])
+    draws = np.random.default_rng(7).standard_normal((6, 3)) * [0.02, 0.03, 0.05]
+    np.testing.assert_allclose(a[1:, :3] - slots[1:, :3], draws, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(a[1:, 3], slots[1:, 3])
+    # the default seed is 0, and jitter adds to start_offset
+    _, d, _ = starts(shaped("start_offset = [0.1, 0.0, 0.0]\n"
+                            "jitter = { std = [0.02, 0.03, 0.05] }\n"))
+    zero = np.random.default_rng(0).standard_normal((6, 3)) * [0.02, 0.03, 0.05]
+    np.testing.assert_allclose(d[1:, :3] - slots[1:, :3], zero + [0.1, 0.0, 0.0], atol=1e-15)
+
+
+def test_listed_followers_keep_their_initial_pose():
+    extra = follower("scout", distance=0.5, bearing=0.0).replace(
+        "gains", "initial = [-0.6, 0.1, 0.2]\ngains")
+    text = "dt = 0.01\n" + leader(10.0, goal=(2.0, 1.0)) + extra + SHAPE.format(count=3) + (
+        "start_offset = [0.05, 0.0, 0.0]\n")
+    sc, x0, slots = starts(text)
+    assert sc.robot_names == ("leader", "scout", "f1", "f2", "f3")
+    np.testing.assert_array_equal(x0[1], [-0.6, 0.1, 0.2, 0.0])
+    np.testing.assert_allclose(x0[2:, 0] - slots[2:, 0], 0.05, atol=1e-15)
+
+
+def test_a_formation_with_offsets_forms_and_converges(capsys, tmp_path):
+    text = shaped("start_offset = [-0.05, 0.02, 0.05]\n"
+                  "jitter = { std = [0.04, 0.04, 0.08], seed = 1 }\n", count=8, duration=12.0)
+    rc, out, err, out_dir = simulate(capsys, tmp_path, text, "--json")
+    assert rc == 0, err
+    robots = json.loads(out)["robots"]
+    followers = robots[1:]
+    assert len(followers) == 8
+    assert min(r["max_tracking_error"] for r in followers) > 0.01  # they start off the slots
+    assert max(r["final_tracking_error"] for r in followers) < 1e-6  # and reach them
+    assert robots[0]["max_tracking_error"] < 1e-9  # the leader starts on its plan
+
+
+BAD_OFFSETS = [
+    ("start_offset = [0.1, 0.0]", "formation.shape.start_offset",
+     "must be an array of 3 numbers [dx, dy, dtheta] in m, m, rad, got an array of 2 items"),
+    ('start_offset = [0.1, "a", 0.0]', "formation.shape.start_offset[1]",
+     "must be a number in m (dy), got string 'a'"),
+    ("start_offset = [nan, 0.0, 0.0]", "formation.shape.start_offset[0]", "finite"),
+    ("start_offset = [2e6, 0.0, 0.0]", "formation.shape.start_offset[0]", "+-1e+06 m"),
+    ("start_offset = [0.0, 0.0, 10]", "formation.shape.start_offset[2]",
+     "10 is outside [-pi, pi] rad; angles are in radians (10 degrees is 0.1745 rad"),
+    ("jitter = [0.1, 0.1, 0.1]", "formation.shape.jitter", "must be a table"),
+    ("jitter = { seed = 1 }", "formation.shape.jitter.std", "missing required key"),
+    ("jitter = { std = [0.1, 0.1, 0.1], sed = 1 }", "formation.shape.jitter.sed",
+     "did you mean 'seed'?"),
+    ("jitter = { std = [0.1, -0.1, 0.1] }", "formation.shape.jitter.std[1]",
+     "must be a standard deviation in [0, inf), got -0.1"),
+    ("jitter = { std = [0.1, 0.1, inf] }", "formation.shape.jitter.std[2]", "finite"),
+    ("jitter = { std = [0.1, 3e6, 0.1] }", "formation.shape.jitter.std[1]", "+-1e+06 m"),
+    ("jitter = { std = [0.1, 0.1, 5] }", "formation.shape.jitter.std[2]",
+     "must be a standard deviation in [0, pi] rad, got 5"),
+    ("jitter = { std = [0.1, 0.1, 0.1], seed = -1 }", "formation.shape.jitter.seed",
+     "must be an integer >= 0, got -1"),
+    ("jitter = { std = [0.1, 0.1, 0.1], seed = 1.5 }", "formation.shape.jitter.seed",
+     "must be an integer >= 0, got 1.5"),
+    ("jitter = { std = [0.1, 0.1, 0.1], seed = true }", "formation.shape.jitter.seed",
+     "got boolean true"),
+]
+
+
+@pytest.mark.parametrize(("extra", "key", "fragment"), BAD_OFFSETS)
+def test_bad_offsets_are_refused_naming_the_key(capsys, tmp_path, extra, key, fragment):
+    text = shaped(extra + "\n")
+    msg = message(text)
+    assert msg.startswith(f"s.toml: {key}: ") and fragment in msg, msg
+    refused(capsys, tmp_path, text, key, fragment)
