@@ -225,6 +225,16 @@ def test_a_formation_with_offsets_forms_and_converges(capsys, tmp_path):
     assert robots[0]["max_tracking_error"] < 1e-9  # the leader starts on its plan
 
 
+def test_the_example_forms_from_start_offsets():
+    from flatlab.run import run_scenario
+
+    sc = loads_scenario((ROOT / "examples" / "wedge_shape.toml").read_text())
+    _, res = run_scenario(sc)
+    e = res.tracking_error
+    assert e[0, 1:].min() > 0.005 and e[0, 1:].max() < 0.25  # a few cm off at the start
+    assert e[-1].max() < 1e-9
+
+
 BAD_OFFSETS = [
     ("start_offset = [0.1, 0.0]", "formation.shape.start_offset",
      "must be an array of 3 numbers [dx, dy, dtheta] in m, m, rad, got an array of 2 items"),
