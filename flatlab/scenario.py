@@ -1886,7 +1886,7 @@ def _shape_offsets(table: Mapping[str, Any], count: int,
 
     ``None`` without either key (every follower starts on its slot). The jitter of follower
     ``fi`` is row ``i - 1`` of ``numpy.random.default_rng(seed).standard_normal((count, 3))``
-    times ``std``, so a seed gives the same offsets on every machine and run.
+    times ``std``, so a seed gives the same offsets on every run (with the same NumPy).
     """
     import numpy as np
 
