@@ -68,6 +68,7 @@ __all__ = [
     "MonteCarloSpec",
     "Scenario",
     "follower_key",
+    "start_offset",
     "load_scenario",
     "loads_scenario",
     "parse_scenario",
@@ -225,12 +226,12 @@ class LeaderSpec:
     gains : GainSpec
         Tracking gains.
     initial : tuple of 3 floats or None
-        Actual start pose ``[x, y, theta]`` (m, m, rad); ``None`` starts the robot
-        on its reference.
+        Actual start pose ``[x, y, theta]`` (m, m, rad, ``theta`` in [-pi, pi]);
+        ``None`` starts the robot on its reference.
     start, goal : tuple of 2 floats
         rest_to_rest: start and goal positions ``[x, y]``, m (required).
     start_heading, goal_heading : float or None
-        rest_to_rest and waypoints: headings (rad) at the rest ends. For
+        rest_to_rest and waypoints: headings (rad, in [-pi, pi]) at the rest ends. For
         rest_to_rest, without them the trajectory is the straight-line quintic
         of the paper's eq. (23); with either, a degree-7 polynomial that
         leaves/arrives along the given heading
@@ -251,7 +252,8 @@ class LeaderSpec:
     laps : float or None
         circle, lemniscate: > 0, default 1.
     start_angle : float or None
-        circle: where on the circle the leader starts, rad, default -pi/2 (the bottom).
+        circle: where on the circle the leader starts, rad in [-pi, pi], default -pi/2
+        (the bottom).
     direction : str or None
         circle: ``"ccw"`` (default) or ``"cw"``.
     """
@@ -411,11 +413,13 @@ class FollowerSpec:
     distance : float
         Desired separation ``l_ref``, m, in (0, inf).
     bearing : float
-        Desired bearing ``phi_ref``, rad, any finite value.
+        Desired bearing ``phi_ref``, rad, in [-pi, pi] (a larger value is refused as
+        probably degrees; see :data:`flatlab.limits.ANGLE_SLACK`).
     gains : GainSpec
         Tracking gains.
     initial : tuple of 3 floats or None, optional
-        Actual start pose ``[x, y, theta]``; ``None`` starts it on its reference.
+        Actual start pose ``[x, y, theta]`` (m, m, rad, ``theta`` in [-pi, pi]); ``None``
+        starts it on its reference.
     """
 
     name: str
@@ -926,8 +930,11 @@ class Scenario:
                     "robot names must be unique",
                 )
             owner[f.name] = f"followers[{i}]"
+        # (a leader named "leader" needs no renaming; replace() would also drop what
+        # [formation.shape] notes on its followers, and re-validate each of them)
+        rename = self.leader.name != _LEADER_ALIAS
         resolved = tuple(
-            replace(f, leader=self.leader.name) if f.leader == _LEADER_ALIAS else f
+            replace(f, leader=self.leader.name) if rename and f.leader == _LEADER_ALIAS else f
             for f in self.followers
         )
         object.__setattr__(self, "followers", resolved)
@@ -1130,7 +1137,7 @@ _TOP_KEYS: _Schema = {
     "monte_carlo": (False, "the [monte_carlo] table"),
 }
 _GAIN_TEXT = "a table { x = [rho0, rho1], y = [rho0, rho1] } with all gains > 0"
-_POSE_TEXT = "an array of 3 numbers [x, y, theta] in m, m, rad"
+_POSE_TEXT = "an array of 3 numbers [x, y, theta] in m, m, rad, theta in [-pi, pi]"
 _LEADER_KEYS: _Schema = {
     "name": (False, "a non-empty string"),
     "path": (False, "one of 'rest_to_rest' (default), 'waypoints', 'circle', 'lemniscate'"),
@@ -1138,8 +1145,8 @@ _LEADER_KEYS: _Schema = {
     "goal": (False, "an array of 2 numbers [x, y] in m"),
     "gains": (True, _GAIN_TEXT),
     "initial": (False, _POSE_TEXT),
-    "start_heading": (False, "a number in rad (heading when leaving start at rest)"),
-    "goal_heading": (False, "a number in rad (heading when arriving at goal at rest)"),
+    "start_heading": (False, "a number in [-pi, pi] rad (heading when leaving start at rest)"),
+    "goal_heading": (False, "a number in [-pi, pi] rad (heading when arriving at goal at rest)"),
     "points": (False, "an array of at least 2 points [x, y] in m"),
     "times": (False, "one time per point in s, strictly increasing from 0 to duration"),
     "stop_at": (False, "an array of interior point indices where the leader rests"),
@@ -1147,14 +1154,14 @@ _LEADER_KEYS: _Schema = {
     "radius": (False, "a number in (0, inf) m"),
     "size": (False, "a number in (0, inf) m (half-width along x)"),
     "laps": (False, "a number in (0, inf)"),
-    "start_angle": (False, "a number in rad (where on the circle the path starts)"),
+    "start_angle": (False, "a number in [-pi, pi] rad (where on the circle the path starts)"),
     "direction": (False, "'ccw' or 'cw'"),
 }
 _FOLLOWER_KEYS: _Schema = {
     "name": (True, "a non-empty string, unique among the robots"),
     "leader": (False, "the name of the robot followed (default the leader)"),
     "distance": (True, "l_ref, a number in (0, inf) m"),
-    "bearing": (True, "phi_ref, a finite number in rad"),
+    "bearing": (True, "phi_ref, a number in [-pi, pi] rad"),
     "gains": (True, _GAIN_TEXT),
     "initial": (False, _POSE_TEXT),
 }
@@ -1386,11 +1393,31 @@ def _within(x: float, key: str, limit: float, unit: str, why: str) -> float:
 
 
 def _angle(value: Any, key: str) -> float:
-    """A finite angle within +-MAX_ANGLE rad (beyond, the sum with a heading loses it)."""
+    """A direction (a heading, a bearing, a place on a circle) in [-pi, pi] rad.
+
+    Up to :data:`flatlab.limits.ANGLE_SLACK` beyond is accepted (pi written as 3.1416);
+    a larger value is refused with a hint, since it is most often degrees typed by
+    mistake. The value is kept as given (not wrapped).
+    """
+    from .limits import ANGLE_SLACK
+
+    x = _real(value, key, unit="rad")
+    if abs(x) > math.pi + ANGLE_SLACK:
+        _fail(key, f"{_fmt(x)} is outside [-pi, pi] rad; {_radians_hint(x)}")
+    return x
+
+
+def _radians_hint(x: float) -> str:
+    """What an angle ``x`` outside [-pi, pi] probably meant: degrees, or a direction to wrap."""
     from .limits import MAX_ANGLE
 
-    return _within(_real(value, key, unit="rad"), key, MAX_ANGLE, "rad",
-                   "an angle; larger values lose the heading added to them")
+    wrapped = f"{_fmt(x)} rad wrapped into [-pi, pi] is {math.remainder(x, math.tau):.4f} rad"
+    if abs(x) <= 360:
+        return (f"angles are in radians ({_fmt(x)} degrees is {math.radians(x):.4f} rad; "
+                f"{wrapped})")
+    if abs(x) <= MAX_ANGLE:
+        return f"angles are in radians ({wrapped})"
+    return "angles are in radians; give the direction within [-pi, pi]"
 
 
 def _coordinate_pair(value: Any, key: str) -> tuple[float, float]:
@@ -1430,12 +1457,11 @@ def _vector_in(value: Any, key: str, labels: Sequence[str], units: Sequence[str]
 
 
 def _pose(value: Any, key: str) -> tuple[float, float, float] | None:
-    from .limits import MAX_ANGLE
-
+    """``[x, y, theta]``: ``theta`` a heading in [-pi, pi] rad (:func:`_angle`)."""
     if value is None:
         return None
     pose = _vector(value, key, ("x", "y", "theta"), ("m", "m", "rad"))
-    _within(pose[2], f"{key}[2]", MAX_ANGLE, "rad", "an angle; larger values lose the heading")
+    _angle(pose[2], f"{key}[2]")
     return pose
 
 
@@ -1779,6 +1805,14 @@ _SHAPE_KEYS: _Schema = {
     "spacing": (True, "the distance between neighbouring slots, a number in (0, inf) m"),
     "gains": (True, _GAIN_TEXT),
     "leader": (False, "the name of the robot the shape is built around (default the leader)"),
+    "start_offset": (False, "[dx, dy, dtheta] in m, m, rad: every generated follower starts "
+                     "this far from its slot"),
+    "jitter": (False, "a table { std = [sx, sy, stheta], seed = 0 }: seeded random start "
+               "offsets"),
+}
+_JITTER_KEYS: _Schema = {
+    "std": (True, "[sx, sy, stheta] standard deviations in m, m, rad, each >= 0"),
+    "seed": (False, "an integer >= 0 (default 0)"),
 }
 
 
@@ -1833,13 +1867,76 @@ def _with_shape(top: Mapping[str, Any], leader: LeaderSpec,
     if not np.all(np.isfinite(distance)) or distance.max() > MAX_COORDINATE:
         _fail(f"{path}.spacing", f"puts slots up to {_fmt(float(distance.max()))} m away, more "
               f"than {MAX_COORDINATE:g} m; use a smaller spacing or count")
+    offsets = _shape_offsets(table, count, path)
     out = []
-    for name, d, b in zip(generated, distance.tolist(), bearing.tolist(), strict=True):
+    for i, (name, d, b) in enumerate(zip(generated, distance.tolist(), bearing.tolist(),
+                                         strict=True)):
         spec = object.__new__(FollowerSpec)  # values validated above, once for all
         spec.__dict__.update(name=name, leader=parent, distance=d, bearing=b, gains=gains,
                              initial=None, _shape=kind)
+        if offsets is not None:
+            spec.__dict__["_start_offset"] = offsets[i]
         out.append(spec)
     return followers + tuple(out), rest
+
+
+def _shape_offsets(table: Mapping[str, Any], count: int,
+                   path: str) -> list[tuple[float, float, float]] | None:
+    """Per generated follower, its start pose minus its slot's: ``start_offset`` + ``jitter``.
+
+    ``None`` without either key (every follower starts on its slot). The jitter of follower
+    ``fi`` is row ``i - 1`` of ``numpy.random.default_rng(seed).standard_normal((count, 3))``
+    times ``std``, so a seed gives the same offsets on every run (with the same NumPy).
+    """
+    import numpy as np
+
+    from .limits import MAX_COORDINATE
+
+    if "start_offset" not in table and "jitter" not in table:
+        return None
+    base = np.zeros(3)
+    if "start_offset" in table:
+        key = f"{path}.start_offset"
+        off = _vector(table["start_offset"], key, ("dx", "dy", "dtheta"), ("m", "m", "rad"))
+        for j in (0, 1):
+            _within(off[j], f"{key}[{j}]", MAX_COORDINATE, "m", "a coordinate")
+        _angle(off[2], f"{key}[2]")
+        base = np.array(off)
+    offsets = np.broadcast_to(base, (count, 3))
+    if "jitter" in table:
+        key = f"{path}.jitter"
+        jitter = _table(table["jitter"], key, _JITTER_KEYS)
+        std = _vector_in(jitter["std"], f"{key}.std", ("sx", "sy", "stheta"), ("m", "m", "rad"),
+                         what="a standard deviation")
+        for j in (0, 1):
+            _within(std[j], f"{key}.std[{j}]", MAX_COORDINATE, "m", "a standard deviation")
+        if std[2] > math.pi:
+            _fail(f"{key}.std[2]", f"must be a standard deviation in [0, pi] rad, got "
+                  f"{_fmt(std[2])}; angles are in radians")
+        seed = jitter.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+            _fail(f"{key}.seed", f"must be an integer >= 0, got {_describe(seed)}")
+        draws = np.random.default_rng(int(seed)).standard_normal((count, 3))
+        offsets = offsets + draws * np.array(std)
+    return [tuple(row) for row in offsets.tolist()]
+
+
+def start_offset(spec: FollowerSpec) -> tuple[float, float, float] | None:
+    """How far follower ``spec`` starts from its slot, ``(dx, dy, dtheta)`` in m, m, rad.
+
+    Set for the followers ``[formation.shape]`` generates when it has ``start_offset`` or
+    ``jitter`` (docs/scenario.md); ``None`` otherwise (the follower starts on its slot, or
+    at its ``initial`` pose). ``dx, dy`` are in the world frame.
+
+    Parameters
+    ----------
+    spec : FollowerSpec
+
+    Returns
+    -------
+    tuple of 3 floats or None
+    """
+    return spec.__dict__.get("_start_offset")
 
 
 def _check_shape_gains(top: Mapping[str, Any], formation: Mapping[str, Any], gains: GainSpec,
