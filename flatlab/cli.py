@@ -59,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--notebooks", metavar="DIR", help="notebook folder (./notebooks)")
     r.add_argument("--timeout", metavar="SECONDS", type=int, default=600,
                    help="seconds allowed per cell (600)")
+    r.add_argument("--quiet", action="store_true",
+                   help="no line per notebook on stderr (errors and the final line still print)")
     b = sub.add_parser("bench", help="time planning and simulation against python-control/scipy")
     b.add_argument("--json", action="store_true", help="print the results as one JSON document")
     b.add_argument("--quick", action="store_true", help="fewer robots and repeats (< 2 min)")
@@ -386,6 +388,7 @@ def _report(args) -> int:
         return _fail(f"--timeout: must be a whole number of seconds > 0, got {args.timeout}")
     argv = ["--out", args.out, "--timeout", str(args.timeout)]
     argv += ["--notebooks", args.notebooks] if args.notebooks else []
+    argv += ["--quiet"] if args.quiet else []
     try:
         return report_main(argv)
     except OSError as exc:

@@ -1010,6 +1010,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--notebooks", default=None, metavar="DIR", help="notebooks folder")
     parser.add_argument("--timeout", type=_seconds, default=600, metavar="SECONDS",
                         help="seconds allowed per cell (600)")  # fmt: skip
+    parser.add_argument("--quiet", action="store_true",
+                        help="no line per notebook on stderr (errors and the final line print)")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     try:
@@ -1017,7 +1019,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.notebooks,
             args.out,
             timeout=args.timeout,
-            progress=lambda msg: print(f"report: {msg}", file=sys.stderr, flush=True),
+            progress=None if args.quiet else (
+                lambda msg: print(f"report: {msg}", file=sys.stderr, flush=True)),
         )
     except ReportError as exc:
         print(f"report: error: {exc}", file=sys.stderr)

@@ -428,6 +428,22 @@ def test_main_prints_the_total_time(tmp_path, stored, capsys):
     assert re.search(r"report: \[1/1\] 01-a\.ipynb: \d+\.\d s", err)
 
 
+def test_quiet_report_prints_only_the_final_line(tmp_path, stored, capsys):
+    from flatlab.cli import main as cli_main
+
+    nb_dir = tmp_path / "nbs"
+    _write(nb_dir / "01-a.ipynb", new_md("# A"))
+    _write(nb_dir / "02-b.ipynb", new_md("# B"))
+    argv = ["report", "--notebooks", str(nb_dir), "--out", str(tmp_path / "site")]
+    assert cli_main([*argv, "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""  # no line per notebook
+    assert re.fullmatch(r"wrote 2 notebook page\(s\) and .*index\.html in \d+\.\d s\n", out)
+    assert cli_main(argv) == 0  # without --quiet: a line per notebook and the total
+    err = capsys.readouterr().err
+    assert len(re.findall(r"^report: \[\d/2\] .*: \d+\.\d s", err, re.M)) == 2
+
+
 def test_report_replaces_only_its_own_files(tmp_path, stored, capsys):
     nb_dir, out = tmp_path / "nbs", tmp_path / "site"
     _site(nb_dir)
