@@ -41,6 +41,9 @@ $(STAMP): pyproject.toml $(CONSTRAINTS) | $(PY)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install -c $(CONSTRAINTS) -e '.[$(EXTRAS)]'
 	$(PY) -m pip install -c $(CONSTRAINTS) -e '.[mujoco]' || echo "could not install the mujoco extra: its tests and notebook 15 will be skipped or fail" >&2
+	# byte-code written once: an editable install writes none, and where PYTHONDONTWRITEBYTECODE is set
+	# every command would compile flatlab's modules again (0.4-0.6 s of each start-up)
+	$(PY) -m compileall -q flatlab
 	touch $@
 
 venv: $(STAMP)
