@@ -109,6 +109,7 @@ def _simulate(args) -> int:
         check_resources(sc, out=args.out is not None)
     except ScenarioError as exc:
         return _fail(str(exc))
+    _signal_check()
     address = args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
     if args.scheduler is not None and sc.monte_carlo is None:
         return _fail(f"--scheduler: {args.scenario} has no [monte_carlo] table: there is no "
@@ -172,9 +173,11 @@ def _run_and_report(args, sc, stage) -> int:
     )
 
     source = args.scenario
+    _signal_check()  # the imports above compile modules: a signal there may have been lost
     try:
         with np.errstate(all="ignore"):
             fm, result = run_scenario(sc)
+            _signal_check()
             mc = None
             if sc.monte_carlo is not None:
                 progress = Progress("Monte Carlo", sc.monte_carlo.trials, "trials",
@@ -199,9 +202,11 @@ def _run_and_report(args, sc, stage) -> int:
         if args.json:
             _print_json(doc)
         return _fail(f"{source}: {keys}: {message}; nothing written")
+    _signal_check()
     if stage is not None:
         try:
             written = write_files(sc, result, stage.tmp, mc, doc, animate=args.animate)
+            _signal_check()  # before the commit: a signal in write_files' imports
             doc["files"] = [str(f) for f in stage.commit()]
             if "trajectories.npz" in written:
                 print("flatlab: note: wrote trajectories.npz; install h5netcdf (pip install "
@@ -436,6 +441,27 @@ class Terminated(BaseException):
     """Raised in the main process on SIGTERM (a BaseException, like KeyboardInterrupt)."""
 
 
+#: Signals whose handler ran in this process but whose exception has not reached main().
+#: CPython can lose an exception raised by a signal handler: ``compile()`` (an import of a
+#: module without its ``.pyc``, e.g. under ``PYTHONDONTWRITEBYTECODE``) runs the handler and
+#: then drops what it raised, and the import goes on. :func:`_signal_check` raises it again.
+_received: list[int] = []
+
+
+def _signal_exception(signum: int) -> BaseException:
+    return KeyboardInterrupt() if signum == signal.SIGINT else Terminated()
+
+
+def _signal_check() -> None:
+    """Raise the exception of a signal that arrived but whose exception was lost on the way.
+
+    Called at points of the command where, had the exception been raised, control could
+    not be (after the lazy imports, after the run, before the outputs are committed).
+    """
+    if _received:
+        raise _signal_exception(_received[-1])
+
+
 @contextmanager
 def _signals() -> Iterator[None]:
     """SIGINT and SIGTERM raise in this process; a forked child leaves quietly.
@@ -450,9 +476,8 @@ def _signals() -> Iterator[None]:
     def handler(signum, frame):
         if os.getpid() != main_pid:
             os._exit(128 + signum)
-        if signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        raise Terminated
+        _received.append(signum)
+        raise _signal_exception(signum)
 
     try:
         old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -464,6 +489,7 @@ def _signals() -> Iterator[None]:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        _received.clear()
 
 
 def _silence_stdout() -> None:
@@ -482,6 +508,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     0: done; 1: a notebook failed (``report``); 2: bad input, including a
     scenario whose run diverged (one line on stderr); 130 / 143: interrupted by
     SIGINT / SIGTERM. A closed stdout (``flatlab ... | head -1``) is not an error.
+    Called without ``argv`` (the console script), a signal ends the process as soon
+    as its line is printed (:func:`os._exit`, no interpreter shutdown).
 
     Parameters
     ----------
@@ -501,7 +529,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     with _signals():  # first: a signal at any moment after this ends with one line
         try:
             args = _parser().parse_args(argv)
-            return handlers[args.command](args)
+            status = handlers[args.command](args)
+            _signal_check()  # a signal whose exception was lost: still 130 / 143, one line
+            return status
         except (KeyboardInterrupt, Terminated) as exc:
             sigint = isinstance(exc, KeyboardInterrupt)
             stage = getattr(args, "stage", None)
@@ -509,10 +539,30 @@ def main(argv: Sequence[str] | None = None) -> int:
                     if stage is not None and stage.committed else "nothing written")
             word = "interrupted (SIGINT)" if sigint else "terminated (SIGTERM)"
             print(f"flatlab: {word}; {tail}", file=sys.stderr)
-            return 130 if sigint else 143
+            status = 130 if sigint else 143
+            if argv is None and _received:  # the console script, a real signal: leave now
+                _exit_now(status)
+            return status
         except BrokenPipeError:
             _silence_stdout()
             return 0
+
+
+def _exit_now(status: int) -> None:
+    """End the process at once after a signal: flush the streams, then ``os._exit``.
+
+    Everything that must happen has happened: the command's ``finally`` clauses have
+    removed the staged ``--out`` folder (or the outputs were committed whole) and closed
+    a Dask client, and the one line is printed. What is skipped is the interpreter's
+    shutdown (atexit handlers, module teardown, freeing every array), which a signal
+    asking the process to stop has no use for.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more to say there
+            pass
+    os._exit(status)
 
 
 if __name__ == "__main__":

@@ -755,17 +755,35 @@ class OutputError(OSError):
 
 @contextlib.contextmanager
 def _signals_held():
-    """Defer SIGINT and SIGTERM (delivered on exit) where the platform allows it."""
+    """Defer SIGINT and SIGTERM to the end of the block (then delivered) where possible.
+
+    The Python handlers are swapped for one that only notes the signal, and the notes are
+    raised again (:func:`signal.raise_signal`) once the old handlers are back. Blocking
+    the signals with ``pthread_sigmask`` alone is not enough: the mask is the calling
+    thread's, and with another thread running (numpy's BLAS, numba's workers) the kernel
+    delivers the signal there and the main thread runs the handler inside the block.
+    Outside the main thread (where handlers cannot be set) the signals are only masked.
+    """
     import signal
 
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    held = (signal.SIGINT, signal.SIGTERM)
+    noted: list[int] = []
+    try:
+        old = {s: signal.signal(s, lambda signum, frame: noted.append(signum)) for s in held}
+    except ValueError:  # not the main thread
+        old = None
+    mask = (signal.pthread_sigmask(signal.SIG_BLOCK, set(held))
+            if old is None and hasattr(signal, "pthread_sigmask") else None)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if old is not None:
+            for s, h in old.items():
+                signal.signal(s, h if h is not None else signal.SIG_DFL)
+            for s in dict.fromkeys(noted):
+                signal.raise_signal(s)
 
 
 def _umask() -> int:

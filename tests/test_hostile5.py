@@ -1,0 +1,196 @@
+"""Hostile input, round 4: how fast a signal ends a run, signals held while outputs move in.
+
+The signal tests run the console script in a subprocess (a real SIGTERM or SIGINT, the real
+interpreter's exit); the rest are in-process and refused before any simulation.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+import flatlab.limits
+import flatlab.run
+from flatlab.cli import Terminated, main
+
+ROOT = Path(__file__).resolve().parents[1]
+EXE = Path(sys.executable).with_name("flatlab")
+
+
+def run(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def one_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+# --- a signal's exit ----------------------------------------------------------------------------
+
+
+def interpreter_start() -> float:
+    """Seconds for ``python -c pass`` here and now: the machine's load, measured."""
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, "-c", "pass"], check=True, timeout=60)
+    return time.monotonic() - t0
+
+
+@pytest.mark.parametrize(
+    "sig, status, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")]
+)
+@pytest.mark.parametrize("out", [False, True])
+def test_a_signal_during_a_sweep_ends_the_process_within_a_second(tmp_path, sig, status, word,
+                                                                  out):
+    # The Monte Carlo example runs for about 30 s; the signal comes once the sweep reports
+    # its first progress line (FLATLAB_PROGRESS=1), so the handlers are in place, numpy and
+    # the plant are loaded and, with --out, the output is staged.
+    out_dir = tmp_path / "run"
+    argv = [str(EXE), "simulate", "examples/monte_carlo.toml", "--json"]
+    argv += ["--out", str(out_dir)] if out else []
+    env = dict(os.environ, FLATLAB_PROGRESS="1")
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=env)
+    lines: list[str] = []
+    started = threading.Event()
+
+    def read():
+        for line in proc.stderr:
+            lines.append(line)
+            if "Monte Carlo" in line:
+                started.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert started.wait(120), ("the sweep never reported", lines)
+        assert proc.poll() is None, lines
+        startup = interpreter_start()
+        t0 = time.monotonic()
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+        elapsed = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(10)
+    stdout = proc.stdout.read()
+    proc.stdout.close()
+    assert proc.returncode == status, lines
+    assert lines[-1] == f"flatlab: {word} ({sig.name}); nothing written\n", lines
+    assert stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no run/, no .flatlab-* folder
+    # The promise is one second from the signal to the process's end; on an idle machine it
+    # takes about 0.01 s (the handler runs between two numpy calls of a chunk, the staged
+    # folder is removed, the line printed, os._exit). A loaded machine slows every process
+    # alike, so the bound adds the time the same machine needed just now to start and stop
+    # a bare interpreter (about 0.02 s idle, 0.1-0.3 s at a load of 4-6).
+    assert elapsed < 1.0 + startup, (elapsed, startup)
+
+
+def test_a_lost_signal_exception_still_ends_the_run(capsys, tmp_path, monkeypatch):
+    # CPython can drop an exception raised by a signal handler: compile() (a module
+    # imported without its .pyc) runs the handler and discards what it raised. Here a check
+    # swallows it the same way; the command must still end with the signal's line and
+    # status before the run.
+    def swallowing(sc, **kw):
+        try:
+            signal.raise_signal(signal.SIGTERM)
+            for _ in range(1000):  # the handler runs between bytecodes
+                pass
+        except Terminated:
+            pass
+
+    def never(*a, **k):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(flatlab.limits, "check_resources", swallowing)
+    monkeypatch.setattr(flatlab.run, "run_scenario", never)
+    path = tmp_path / "paper.toml"
+    path.write_text((ROOT / "examples" / "paper.toml").read_text())
+    rc, out, err = run(capsys, "simulate", path, "--json", "--out", tmp_path / "run")
+    assert rc == 143 and out == ""
+    assert one_line(err) == "flatlab: terminated (SIGTERM); nothing written"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["paper.toml"]
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # main() put the handler back
+
+
+def test_signals_are_held_while_another_thread_runs():
+    # pthread_sigmask is per thread: with another thread alive (numpy's BLAS threads, numba's
+    # workers) a SIGTERM sent while the main thread masks it is delivered to that thread, and
+    # Python then runs the handler in the main thread, inside the block. The block must
+    # still see no handler; the signal is delivered right after it.
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    seen: list[str] = []
+    phase = ["inside"]
+
+    def handler(signum, frame):
+        seen.append(phase[0])
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        with flatlab.run._signals_held():
+            os.kill(os.getpid(), signal.SIGTERM)
+            deadline = time.monotonic() + 0.3
+            while time.monotonic() < deadline:  # bytecodes: room for a handler to run
+                pass
+            assert seen == []
+            phase[0] = "after"
+        for _ in range(1000):
+            pass
+        assert seen == ["after"]
+        assert signal.getsignal(signal.SIGTERM) is handler
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        stop.set()
+        other.join()
+
+
+def test_a_signal_during_the_commit_leaves_a_complete_folder(capsys, tmp_path, monkeypatch):
+    # A SIGTERM while the files are being moved into --out: the set moves in whole, then
+    # the signal ends the command (143, "the outputs ... are complete").
+    path = tmp_path / "small.toml"
+    path.write_text((ROOT / "examples" / "paper.toml").read_text()
+                    .replace("duration = 15.0", "duration = 4.0\ndt = 0.05"))
+    out_dir = tmp_path / "run"
+    rc, _, _ = run(capsys, "simulate", path, "--out", out_dir)
+    assert rc == 0
+    first = {p.name for p in out_dir.iterdir()}
+    real = os.replace
+    calls = []
+
+    def replace(src, dst, *a, **k):
+        if not calls:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):
+                pass
+        calls.append(dst)
+        return real(src, dst, *a, **k)
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    monkeypatch.setattr(flatlab.run.os, "replace", replace)
+    try:
+        rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
+    finally:
+        stop.set()
+        other.join()
+    assert rc == 143
+    assert one_line(err) == f"flatlab: terminated (SIGTERM); the outputs in {out_dir} are complete"
+    assert len(calls) == len(first)  # every file moved in, the record last
+    assert {p.name for p in out_dir.iterdir()} == first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "small.toml"]
