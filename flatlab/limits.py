@@ -52,6 +52,8 @@ __all__ = [
     "MAX_LAPS",
     "MAX_NAME",
     "DIVERGENCE_FACTOR",
+    "MAX_MUJOCO_ROBOT_STEPS",
+    "MUJOCO_ROBOT_STEP_SECONDS",
     "MemoryEstimate",
     "parse_bytes",
     "format_bytes",
@@ -96,6 +98,13 @@ MAX_LAPS = 1e6
 MAX_NAME = 64
 #: A run has diverged when a tracking error exceeds this many times the scene size.
 DIVERGENCE_FACTOR = 10.0
+#: Most MuJoCo robot-steps of one scenario: robots x runs (the nominal run and each Monte
+#: Carlo trial) x MuJoCo steps per robot (``(duration + settle) / timestep`` and the
+#: settling). One model holds every robot of a run, so a step costs in proportion to them:
+#: about :data:`MUJOCO_ROBOT_STEP_SECONDS` per robot-step (3 robots with contacts, measured
+#: on a 2-core machine), which puts this bound near 4 hours.
+MAX_MUJOCO_ROBOT_STEPS = 1e9
+MUJOCO_ROBOT_STEP_SECONDS = 13e-6
 
 # Bytes per sample (time grids, references shared by the robots), per robot and sample, and
 # fixed, from tracemalloc peaks of runs with 2-8 robots and 1e3-4e3 samples (kinematic fused

@@ -818,6 +818,7 @@ class Scenario:
                   "(delays are whole control periods of dt)")
         if self.plant.model == "mujoco":
             _check_mujoco_step(self.plant.mujoco, dt)
+            _check_mujoco_total(self, dt)
         if self.plant.model == "kinematic":
             defaults = PlantSpec()
             for key in ("actuation", "omega_bandwidth", "wheel_pi"):
@@ -1601,6 +1602,47 @@ def _check_mujoco_step(options, dt: float) -> None:
         _fail("plant.mujoco.timestep", f"must divide the control period dt = {_fmt(dt)} s into "
               f"whole MuJoCo steps (accepted: dt / n for an integer n >= 1, e.g. "
               f"{_fmt(dt / max(1, math.ceil(n)))} s), got {_fmt(options.timestep)}")
+
+
+def _check_mujoco_total(sc, dt: float) -> None:
+    """Refuse a MuJoCo run of more than ``MAX_MUJOCO_ROBOT_STEPS`` robot-steps in all.
+
+    One MuJoCo model holds every robot of a run (and of a Monte Carlo chunk), so a step
+    costs in proportion to the robots in it: the run's cost is robots x runs (the nominal
+    run and each trial) x MuJoCo steps per robot (the settling, then ``round(dt /
+    timestep)`` per control period of ``duration + settle``).
+    """
+    from .limits import MAX_MUJOCO_ROBOT_STEPS, MUJOCO_ROBOT_STEP_SECONDS
+    from .mujoco_plant import SETTLE_TIME
+
+    ts = sc.plant.mujoco.timestep
+    robots = 1 + len(sc.followers)
+    runs = 1 + (sc.monte_carlo.trials if sc.monte_carlo is not None else 0)
+    per_period = max(1, round(dt / ts))
+    settling = max(1, round(SETTLE_TIME / ts))
+    periods = math.ceil((sc.duration + sc.settle) / dt - 1e-9)  # dt >= timestep >= 1e-5 s
+    total = float(robots) * runs * (settling + float(periods) * per_period)
+    if total <= MAX_MUJOCO_ROBOT_STEPS:
+        return
+    keys = "duration, plant.mujoco.timestep" + (", monte_carlo.trials" if runs > 1 else "")
+    who = f"{robots} robots x {runs} runs (the nominal run and monte_carlo.trials)" if runs > 1 \
+        else f"{robots} robots"
+    room = MAX_MUJOCO_ROBOT_STEPS / (robots * runs) - settling  # steps per robot left to run
+    longest = math.floor(room / per_period) * dt - sc.settle
+    if longest > 0:
+        fix = (f"a duration of at most {longest:.6g} s at this timestep and dt"
+               + (f" (with settle = {_fmt(sc.settle)} s)" if sc.settle else "")
+               + ", or a larger timestep" + (", fewer trials" if runs > 1 else "")
+               + " or fewer robots")
+    else:
+        fix = ("no duration fits at this timestep: use a larger timestep"
+               + (", fewer trials" if runs > 1 else "") + " or fewer robots")
+    hours = MAX_MUJOCO_ROBOT_STEPS * MUJOCO_ROBOT_STEP_SECONDS / 3600
+    _fail(keys, f"{who} x {_fmt(settling + float(periods) * per_period)} MuJoCo steps each "
+          f"(duration + settle = {_fmt(sc.duration + sc.settle)} s at timestep = {_fmt(ts)} s) "
+          f"make {total:.3g} robot-steps, more than {MAX_MUJOCO_ROBOT_STEPS:.3g} (about "
+          f"{hours:.0f} hours at {MUJOCO_ROBOT_STEP_SECONDS * 1e6:g} us per robot-step); "
+          f"accepted: {fix}")
 
 
 # --------------------------------------------------------------------------- tracking laws

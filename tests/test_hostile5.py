@@ -19,6 +19,8 @@ import pytest
 import flatlab.limits
 import flatlab.run
 from flatlab.cli import Terminated, main
+from flatlab.errors import ScenarioError
+from flatlab.scenario import loads_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.executable).with_name("flatlab")
@@ -194,3 +196,67 @@ def test_a_signal_during_the_commit_leaves_a_complete_folder(capsys, tmp_path, m
     assert len(calls) == len(first)  # every file moved in, the record last
     assert {p.name for p in out_dir.iterdir()} == first
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "small.toml"]
+
+
+# --- the total of a MuJoCo run's steps --------------------------------------------------------
+
+
+@pytest.fixture
+def fake_mujoco(monkeypatch):
+    """Accept ``model = "mujoco"`` whether or not MuJoCo is installed: the check comes first."""
+    import flatlab.mujoco_plant
+
+    monkeypatch.setattr(flatlab.mujoco_plant, "require_mujoco", lambda: None)
+
+    def never(*a, **k):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(flatlab.run, "run_scenario", never)
+
+
+def mujoco_scenario(duration: float, timestep: float, trials: int = 0, settle: float = 0.0):
+    text = (ROOT / "examples" / "paper_mujoco.toml").read_text()
+    text = text.replace("duration = 15.0 ", f"duration = {duration!r}\nsettle = {settle!r} ")
+    text = text.replace("timestep = 0.001 ", f"timestep = {timestep!r} ")
+    if trials:
+        text += f"\n[monte_carlo]\ntrials = {trials}\n"
+    return text
+
+
+def test_a_mujoco_run_of_too_many_steps_is_refused_with_the_longest_duration(
+        capsys, tmp_path, fake_mujoco):
+    from flatlab.limits import MAX_MUJOCO_ROBOT_STEPS
+    from flatlab.mujoco_plant import SETTLE_TIME
+
+    # 3 robots at timestep 1e-5 s: 1e9 robot-steps are 3,333.33 s of simulated time each,
+    # less the 0.2 s of settling; in whole control periods of dt = 0.01 s, 3333.13 s
+    path = tmp_path / "long.toml"
+    path.write_text(mujoco_scenario(4000.0, 1e-5))
+    rc, out, err = run(capsys, "simulate", path, "--json", "--out", tmp_path / "run")
+    assert rc == 2 and out == ""
+    line = one_line(err)
+    assert line.startswith(f"flatlab: error: {path}: duration, plant.mujoco.timestep: "), line
+    assert "1.2e+09 robot-steps, more than 1e+09" in line
+    assert "a duration of at most 3333.13 s" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.toml"]
+    longest = 3333.13
+    assert 3 * (longest + SETTLE_TIME) / 1e-5 <= MAX_MUJOCO_ROBOT_STEPS
+    assert 3 * (longest + 0.01 + SETTLE_TIME) / 1e-5 > MAX_MUJOCO_ROBOT_STEPS
+    loads_scenario(mujoco_scenario(longest, 1e-5))  # the bound named is accepted
+    with pytest.raises(ScenarioError, match="at most 3333.13 s"):
+        loads_scenario(mujoco_scenario(longest + 0.01, 1e-5))
+
+
+def test_the_mujoco_bound_counts_trials_and_settle(fake_mujoco):
+    # 1000 trials and the nominal run: 3 x 1001 robot-runs x 20.2 s / 1e-4 s = 6.07e8, fine.
+    # 100 trials at 1e-5 s: 1e9 / 303 = 3.30e6 steps per robot-run, 2e4 of them settling, in
+    # whole periods of 1000 steps 32.80 s, less settle = 5 s: a duration of at most 27.8 s
+    loads_scenario(mujoco_scenario(15.0, 1e-4, trials=1000, settle=5.0))
+    loads_scenario(mujoco_scenario(27.8, 1e-5, trials=100, settle=5.0))
+    with pytest.raises(ScenarioError) as err:
+        loads_scenario(mujoco_scenario(27.81, 1e-5, trials=100, settle=5.0))
+    assert err.value.key == "duration, plant.mujoco.timestep, monte_carlo.trials"
+    assert "3 robots x 101 runs" in str(err.value)
+    assert "a duration of at most 27.8 s" in str(err.value) and "settle = 5 s" in str(err.value)
+    with pytest.raises(ScenarioError, match="no duration fits at this timestep"):
+        loads_scenario(mujoco_scenario(1.0, 1e-5, trials=50_000))
