@@ -69,6 +69,8 @@ __all__ = [
     "scene_size",
     "divergence",
     "MAX_TURN_PER_STEP",
+    "linearized_radius",
+    "check_linearized",
     "scenario_box",
     "check_plan",
 ]
@@ -414,7 +416,9 @@ def check_resources(sc, *, out: bool = False) -> MemoryEstimate:
     total = est.total
     if total <= limit:
         if not sc.__dict__.get("_plan_checked"):  # once per scenario (the CLI, then the run)
-            check_plan(sc)
+            fm = _formation(sc)
+            check_plan(sc, fm)
+            check_linearized(sc, fm)
             object.__setattr__(sc, "_plan_checked", True)
         return est
     what, size, keys, hint = est.largest()
@@ -954,3 +958,218 @@ def _formation(sc):
         bearing_frame=sc.formation.bearing_frame, reference=sc.formation.reference,
         leader_name=sc.leader.name, v_floor=sc.controller.v_floor,
         follower_frame_law="complete" if sc.plant.model == "kinematic" else "frozen")
+
+
+# --------------------------------------------------------------------------- the linearised law
+
+
+def _speed_block_radius(k1: float, kv: float, h: float, delay_steps: int = 0) -> float:
+    """Spectral radius of the linearised law's ``e_1`` and speed loop, sampled and held.
+
+    With ``z = v_cmd - v``: ``e_1' = -k_1 e_1 + z`` and, the acceleration ``u_bar =
+    v_cmd' + k_v z`` evaluated at the samples and held (``delay_steps`` late),
+    ``z' = k_1 e_1'(t) - k_1 e_1'(t_k) - k_v z(t_k)``. Within a step ``x = (e_1, z)``
+    obeys ``x' = M x + c`` with ``M = [[-k_1, 1], [-k_1^2, k_1]]`` nilpotent (``M^2 = 0``),
+    so the step is exact: ``x+ = (I + M h) x + (h I + M h^2 / 2) (0, k_1^2 e_1 - (k_1 +
+    k_v) z)`` at the (delayed) sample. Stable for ``k_1 h, k_v h`` each below 2 only
+    while they are not both large: the two modes couple.
+    """
+    d = int(delay_steps)
+    n = 2 * (d + 1)
+    A = np.zeros((n, n))
+    M = np.array([[-k1, 1.0], [-k1 * k1, k1]])
+    A[:2, :2] = np.eye(2) + M * h
+    Q = h * np.eye(2) + M * (h * h / 2)
+    B = np.array([[0.0, 0.0], [k1 * k1, -(k1 + kv)]])
+    A[:2, n - 2:] += Q @ B
+    for i in range(1, d + 1):  # the delay line of past samples
+        A[2 * i:2 * i + 2, 2 * i - 2:2 * i] = np.eye(2)
+    with np.errstate(all="ignore"):
+        if not np.all(np.isfinite(A)):
+            return math.inf
+        r = float(np.max(np.abs(np.linalg.eigvals(A))))
+    return r if math.isfinite(r) else math.inf
+
+
+@functools.lru_cache(maxsize=65536)
+def linearized_radius(zeta: float, a: float, kv: float, dt: float, plant: str = "kinematic",
+                      delay_steps: int = 0) -> float:
+    """Stability measure of the linearised law's frozen error loop at step ``dt`` (< 1: stable).
+
+    :class:`flatlab.laws.LinearizedLaw` places the poles of the frozen error dynamics
+    (constant ``v_r``, ``omega_r``) at ``-2 zeta a`` and the roots of ``s^2 + 2 zeta a s +
+    a^2``, ``a = sqrt(omega_r^2 + g v_r^2)``; its speed loop adds ``-k_v``. On the kinematic
+    plant the law runs in every RK4 stage, so each mode is multiplied by RK4's factor
+    (:func:`rk4_factor`; exact for the frozen linear system). On the dynamic plant the law
+    is sampled and held: the pair is the held double integrator of the flatness gains
+    ``(a^2, 2 zeta a)`` (``e_2'' = v_r e_3'``, exact for ``omega_r = 0``), and ``e_1`` with
+    the speed loop the block of :func:`_speed_block_radius`.
+
+    Parameters
+    ----------
+    zeta, a, kv : float
+        Damping (1), scheduled frequency (rad/s) and speed-loop gain (1/s).
+    dt : float
+        Step, s.
+    plant : {"kinematic", "dynamic"}
+    delay_steps : int
+        Whole steps of input delay (dynamic plant), >= 0.
+
+    Returns
+    -------
+    float
+    """
+    k = 2.0 * zeta * a
+    if plant == "kinematic":
+        first = max(abs(rk4_factor(-k * dt)), abs(rk4_factor(-kv * dt)))
+        pair = error_loop_radius(a * a, k, dt, "kinematic") if a > 0 else 1.0
+    else:
+        first = _speed_block_radius(k, kv, dt, min(delay_steps, EXACT_DELAY_STEPS))
+        pair = error_loop_radius(a * a, k, dt, plant, delay_steps) if a > 0 else 1.0
+    r = max(first, pair)
+    return r if math.isfinite(r) else math.inf
+
+
+def _stable_zetas(a: float, kv: float, dt: float, plant: str, nd: int):
+    """``(lo, hi)``: the interval of damping the frozen loop is stable in at ``dt``, or None."""
+    def ok(z):
+        return linearized_radius(z, a, kv, dt, plant, nd) <= 1.0
+
+    grid = np.geomspace(1e-4, 1e4, 161)
+    good = [bool(ok(float(z))) for z in grid]
+    if not any(good):
+        return None
+    i = good.index(True)
+    j = len(good) - 1 - good[::-1].index(True)
+
+    def edge(inside, outside):
+        for _ in range(60):
+            mid = math.sqrt(inside * outside)
+            inside, outside = (mid, outside) if ok(mid) else (inside, mid)
+        return inside
+
+    lo = edge(float(grid[i]), float(grid[i - 1])) if i > 0 else 0.0
+    hi = edge(float(grid[j]), float(grid[j + 1])) if j < len(grid) - 1 else math.inf
+    return lo, hi
+
+
+def check_linearized(sc, fm=None) -> None:
+    """Refuse ``[controller] law = "linearized"`` whose error loop the step ``dt`` cannot follow.
+
+    The law's gains are scheduled along each robot's reference, ``a = sqrt(omega_r^2 + g
+    v_r^2)``: the largest ``a`` of every robot's planned reference (where it moves faster
+    than ``controller.v_floor``: slower, the law is guarded) sets the fastest modes, and
+    :func:`linearized_radius` judges them with the law's ``zeta``, ``g`` and ``kv``, given
+    or default (``zeta`` of the robot's slower flat output, ``g = omega_n^2 / speed^2``,
+    ``kv = 4 omega_n``).
+
+    Parameters
+    ----------
+    sc : flatlab.scenario.Scenario
+    fm : flatlab.formation.Formation, optional
+
+    Raises
+    ------
+    flatlab.scenario.ScenarioError
+        Naming ``controller.linearized.zeta`` (or ``g``, ``kv``) when the scenario sets it,
+        else the robot's gains that set the default; with the damping accepted at this
+        ``dt`` and the largest stable ``dt``.
+    """
+    if sc.controller.law != "linearized":
+        return
+    from .errors import ScenarioError
+    from .laws import DEFAULT_SPEED, SPEED_LOOP_RATIO, matched_frequency
+
+    if fm is None:
+        fm = _formation(sc)
+    opts = dict(sc.controller.law_options)
+    dt = scenario_dt(sc)
+    plant = "kinematic" if sc.plant.model == "kinematic" else "dynamic"
+    nd = round(sc.plant.delay / dt) if sc.plant.delay else 0
+    wn, zeta0 = matched_frequency(fm.rho0, fm.rho1)
+    speed = opts.get("speed", DEFAULT_SPEED)
+    zeta = np.broadcast_to(opts.get("zeta", zeta0), wn.shape)
+    g = np.broadcast_to(opts.get("g", wn**2 / speed**2), wn.shape)
+    kv = np.broadcast_to(opts.get("kv", SPEED_LOOP_RATIO * wn), wn.shape)
+    tr = fm.trajectory
+    T = float(tr.tf - tr.t0)
+    n = int(min(max(math.ceil(T / dt - 1e-9), 1), max(PLAN_SAMPLES // fm.n_robots, 200)))
+    t = tr.t0 + (T / n) * np.arange(n + 1)
+    a_max = np.zeros(fm.n_robots)
+    for _, cols, d1, d2 in _planned_derivatives(fm, t):
+        with np.errstate(all="ignore"):
+            v2 = d1[..., 0] ** 2 + d1[..., 1] ** 2
+            cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+            w = np.abs(cross) / np.maximum(v2, fm.v_floor**2)
+            a = np.sqrt(w * w + g[cols] * v2)
+            a = np.where(v2 > fm.v_floor**2, a, 0.0)
+        a_max[cols] = np.fmax(a_max[cols], np.nanmax(a, axis=0))
+    radii = [linearized_radius(float(zeta[r]), float(a_max[r]), float(kv[r]), dt, plant, nd)
+             for r in range(fm.n_robots)]
+    failing = [r for r in range(fm.n_robots) if radii[r] > 1.0]
+    if not failing:
+        return
+    spans = {r: _stable_zetas(float(a_max[r]), float(kv[r]), dt, plant, nd) for r in failing}
+    # one zeta serves every robot: the damping accepted is the intersection of theirs, and the
+    # robot named the one whose range ends lowest
+    r = min(failing, key=lambda q: (spans[q] is not None, spans[q][1] if spans[q] else 0.0))
+    z, a, k, radius = float(zeta[r]), float(a_max[r]), float(kv[r]), radii[r]
+    known = [spans[q] for q in failing if spans[q] is not None]
+    span = None if len(known) < len(failing) else (max(q[0] for q in known),
+                                                    min(q[1] for q in known))
+    if span is not None and not span[0] < span[1]:
+        span = None
+    name = fm.names[r]
+    index = {f.name: i for i, f in enumerate(sc.followers)}
+    gains = "leader.gains" if r == 0 else _follower_gains_key(sc, index[name])
+    if plant == "kinematic":
+        kv_bad, kv_limit = abs(rk4_factor(-k * dt)) > 1.0, 2.785 / dt
+    else:
+        kv_bad, kv_limit = first_order_radius(k * dt, nd) > 1.0, max_stable_gain(nd) / dt
+    if kv_bad:  # the speed loop alone: no damping helps
+        key = "controller.linearized.kv" if "kv" in opts else gains
+    else:
+        written = [q for q in ("zeta", "g", "speed") if q in opts]  # what sets zeta and a
+        key = f"controller.linearized.{written[0]}" if written else gains
+
+    def stable_dt():
+        worst = [(float(zeta[q]), float(a_max[q]), float(kv[q])) for q in failing]
+        lo, hi = 0.0, 4.0 / max(max(2.0 * z_ * a_, a_, k_) for z_, a_, k_ in worst)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            n_mid = round(sc.plant.delay / mid) if sc.plant.delay else 0
+            ok = all(linearized_radius(z_, a_, k_, mid, plant, n_mid) <= 1.0
+                     for z_, a_, k_ in worst)
+            lo, hi = (mid, hi) if ok else (lo, mid)
+        return lo
+
+    given = "" if "zeta" in opts else " (default: that of the robot's slower flat output)"
+    how = ("RK4 with the law in every stage" if plant == "kinematic" else
+           "the law sampled every dt and held" + (f", {nd} steps late" if nd else ""))
+    if kv_bad:
+        accepted = (f"kv < {kv_limit:.3g} 1/s at this dt (by default 4 omega_n, from the "
+                    f"robot's gains), or dt < {stable_dt():.3g} s")
+    elif span is None:
+        accepted = f"no zeta at this dt; dt < {stable_dt():.3g} s"
+    else:
+        lo_txt = f"{span[0]:.3g} < " if span[0] > 0 else "0 < "
+        hi_txt = f" < {span[1]:.3g}" if math.isfinite(span[1]) else ""
+        accepted = f"{lo_txt}zeta{hi_txt} at this dt, or dt < {stable_dt():.3g} s"
+    dt_src = "dt" if sc.dt is not None else "dt (default)"
+    raise ScenarioError(
+        sc.source, key,
+        f"law 'linearized' with zeta = {z:.4g}{given}, g = {float(g[r]):.4g} 1/m^2 and kv = "
+        f"{k:.4g} 1/s: the frozen error loop of {name!r} (poles -2 zeta a, s^2 + 2 zeta a s "
+        f"+ a^2 and -kv, with a up to {a:.4g} rad/s along its plan) with {dt_src} = "
+        f"{_fmt_s(dt)} s grows by {_growth_factor(radius)} per step ({how}); accepted: "
+        f"{accepted}")
+
+
+def _growth_factor(r: float) -> str:
+    return f"{r:.4g}" if math.isfinite(r) else "an unbounded factor"
+
+
+def _follower_gains_key(sc, i: int) -> str:
+    from .scenario import follower_key
+
+    return follower_key(sc.followers[i], i, "gains")

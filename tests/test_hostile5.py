@@ -260,3 +260,56 @@ def test_the_mujoco_bound_counts_trials_and_settle(fake_mujoco):
     assert "a duration of at most 27.8 s" in str(err.value) and "settle = 5 s" in str(err.value)
     with pytest.raises(ScenarioError, match="no duration fits at this timestep"):
         loads_scenario(mujoco_scenario(1.0, 1e-5, trials=50_000))
+
+
+# --- the linearised law's damping and default gains against dt ----------------------------------
+
+
+def linearized(zeta: float | None = None, plant: str = "", table: str = "") -> str:
+    text = (ROOT / "examples" / "paper.toml").read_text()
+    law = '[controller]\nlaw = "linearized"\n'
+    if zeta is not None or table:
+        law += "[controller.linearized]\n" + (f"zeta = {zeta!r}\n" if zeta is not None else "")
+        law += table
+    return text.replace("[formation]", law + plant + "\n[formation]")
+
+
+def test_the_linearized_zeta_is_checked_against_dt_and_the_bound_is_sharp():
+    import numpy as np
+
+    from flatlab.limits import check_resources, divergence
+
+    # RK4 at the default dt = 0.01 s: follower1's slot reference reaches a = sqrt(omega_r^2
+    # + g v_r^2) = 1.712 rad/s (g = 75 1/m^2 from its gains), so the real pole -2 zeta a
+    # leaves RK4's stability region (2 zeta a dt < 2.785) above zeta = 81.4
+    with pytest.raises(ScenarioError) as err:
+        check_resources(loads_scenario(linearized(82.0), "lin.toml"))
+    assert err.value.key == "controller.linearized.zeta"
+    line = str(err.value)
+    assert "'follower1'" in line and "a up to 1.712 rad/s" in line
+    assert "accepted: 0 < zeta < 81.4 at this dt" in line and "\n" not in line
+    sc = loads_scenario(linearized(81.0), "lin.toml")
+    check_resources(sc)
+    with np.errstate(all="ignore"):
+        _, res = flatlab.run.run_scenario(sc)
+    assert divergence(res) is None and np.nanmax(res.tracking_error) < 0.5
+
+
+def test_the_linearized_bound_on_the_dynamic_plant_and_its_defaults():
+    from flatlab.limits import check_resources
+
+    dynamic = '[plant]\nmodel = "dynamic"\n'
+    check_resources(loads_scenario(linearized(55.0, dynamic), "lin.toml"))
+    with pytest.raises(ScenarioError, match=r"accepted: 0\.00428 < zeta < 56\.4 at this dt"):
+        check_resources(loads_scenario(linearized(57.0, dynamic), "lin.toml"))
+    # the defaults (zeta of the slower flat output, g = omega_n^2 / speed^2, kv = 4 omega_n)
+    # of fast gains: [400, 40] makes kv = 80 1/s, past RK4's 2.785 / dt = 55.7 1/s at dt = 0.05
+    # (the flatness gains themselves are fine up to dt = 0.139 s)
+    fast = linearized().replace("gains = { x = [2.0, 1.0], y = [9.0, 6.0] }",
+                                "gains = { x = [400.0, 40.0], y = [400.0, 40.0] }", 1)
+    fast = fast.replace("duration = 15.0 ", "duration = 15.0\ndt = 0.05 ", 1)
+    with pytest.raises(ScenarioError) as err:
+        check_resources(loads_scenario(fast, "lin.toml"))
+    assert err.value.key == "leader.gains"
+    assert "kv < 55.7 1/s at this dt (by default 4 omega_n" in str(err.value)
+    check_resources(loads_scenario(linearized(), "lin.toml"))  # the paper's gains: fine
