@@ -67,6 +67,7 @@ __all__ = [
     "first_order_radius",
     "max_stable_gain",
     "scene_size",
+    "planned_scene_size",
     "divergence",
     "MAX_TURN_PER_STEP",
     "linearized_radius",
@@ -653,7 +654,38 @@ def scene_size(result) -> float:
     return max(scene, 1.0) if math.isfinite(scene) else 1.0
 
 
-def divergence(result) -> dict | None:
+def planned_scene_size(fm, result) -> float:
+    """:func:`scene_size` from every robot's *planned* reference (and start position).
+
+    For runs whose references are built from the measured robots (``reference =
+    "measured"``): their recorded references move with the robots, so a box of them grows
+    with a divergence and hides it. At most about :data:`PLAN_SAMPLES` robot-samples of the
+    plan are evaluated (every sample of ``result.t`` for ordinary runs).
+
+    Parameters
+    ----------
+    fm : flatlab.formation.Formation
+        The run's formation.
+    result : flatlab.simulate.FormationResult
+        A finished run (its times and start positions).
+
+    Returns
+    -------
+    float
+        The diagonal, m, at least 1.
+    """
+    t = np.asarray(result.t, dtype=float)
+    every = max(1, math.ceil(len(t) * fm.n_robots / PLAN_SAMPLES))
+    ts = np.unique(np.concatenate([t[::every], t[-1:]]))
+    with np.errstate(all="ignore"):
+        ref = fm.planned_jets(ts, 0)[..., 0]  # (m, robots, 2)
+        pts = np.concatenate([ref.reshape(-1, 2), result.state[0, ..., :2].reshape(-1, 2)])
+        box = pts[np.all(np.isfinite(pts), axis=1)]
+        scene = float(np.hypot(*(box.max(0) - box.min(0)))) if len(box) else 0.0
+    return max(scene, 1.0) if math.isfinite(scene) else 1.0
+
+
+def divergence(result, scene: float | None = None) -> dict | None:
     """Whether a finished run diverged: ``None`` if not, else where and how.
 
     A run has diverged when a state is non-finite, or when some robot's
@@ -665,6 +697,10 @@ def divergence(result) -> dict | None:
     ----------
     result : flatlab.simulate.FormationResult
         A finished run.
+    scene : float, optional
+        The scene size, m, to judge against (:func:`planned_scene_size` for a run
+        whose references are built from the measured robots); default
+        :func:`scene_size` of ``result``.
 
     Returns
     -------
@@ -674,7 +710,7 @@ def divergence(result) -> dict | None:
         error in m (``None`` if not finite), "scene": scene size in m}``.
     """
     err = result.tracking_error  # (n, robots)
-    scene = scene_size(result)
+    scene = scene_size(result) if scene is None else float(scene)
     with np.errstate(all="ignore"):
         bad = ~np.isfinite(err) | (err > DIVERGENCE_FACTOR * scene)
         bad |= ~np.all(np.isfinite(result.state), axis=-1)

@@ -408,9 +408,14 @@ def run_divergence(sc, result: FormationResult) -> tuple[str, str] | None:
         and the diverging robot's gains) and a one-line message naming the
         robot, the error, the time and the remedy.
     """
-    from .limits import DIVERGENCE_FACTOR, divergence
+    from .limits import DIVERGENCE_FACTOR, divergence, planned_scene_size
 
-    d = divergence(result)
+    # With reference = "measured" the recorded references are built from the robots as
+    # measured and move with a diverging one (and the box of them with it): judge against
+    # the plan's scene instead.
+    scene = (planned_scene_size(scenario_formation(sc), result)
+             if sc.formation.reference == "measured" else None)
+    d = divergence(result, scene)
     if d is None:
         return None
     size = "a non-finite value" if d["error"] is None else f"{d['error']:.3g} m"
@@ -442,10 +447,12 @@ def monte_carlo_divergence(sc, mc, result: FormationResult) -> tuple[str, str] |
         ``None`` if no trial diverged; else the keys to change and a one-line
         message with the count of diverged trials and the remedy.
     """
-    from .limits import DIVERGENCE_FACTOR, scene_size
+    from .limits import DIVERGENCE_FACTOR, planned_scene_size, scene_size
 
     err = mc.metrics["max_tracking_error"]  # (trials, robots)
-    bound = DIVERGENCE_FACTOR * scene_size(result)
+    scene = (planned_scene_size(scenario_formation(sc), result)  # as in run_divergence
+             if sc.formation.reference == "measured" else scene_size(result))
+    bound = DIVERGENCE_FACTOR * scene
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(err) | (err > bound)
     count = int(np.any(bad, axis=1).sum())

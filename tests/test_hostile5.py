@@ -313,3 +313,36 @@ def test_the_linearized_bound_on_the_dynamic_plant_and_its_defaults():
     assert err.value.key == "leader.gains"
     assert "kv < 55.7 1/s at this dt (by default 4 omega_n" in str(err.value)
     check_resources(loads_scenario(linearized(), "lin.toml"))  # the paper's gains: fine
+
+
+# --- divergence of runs whose references are built from the measured robots ---------------------
+
+
+def test_a_measured_reference_run_is_judged_against_the_plans_scene():
+    import dataclasses
+
+    import numpy as np
+
+    from flatlab.limits import divergence
+
+    text = (ROOT / "examples" / "paper.toml").read_text()
+    text = text.replace('reference = "planned"', 'reference = "measured"')
+    text = text.replace("duration = 15.0 ", "duration = 4.0\ndt = 0.05 ")
+    sc = loads_scenario(text, "measured.toml")
+    _, res = flatlab.run.run_scenario(sc)
+    assert flatlab.run.run_divergence(sc, res) is None  # the run itself is fine
+    # A leader that runs away by 1 km drags its followers and, with measured references,
+    # their references with it: their tracking errors stay small, and the box of the
+    # recorded references grows with the leader, so against it nothing looks wrong.
+    drift = np.linspace(0.0, 1000.0, len(res.t))
+    state, ref, error = res.state.copy(), res.reference.copy(), res.error.copy()
+    state[:, :, 0] += drift[:, None]
+    ref[:, 1:, 0, 0] += drift[:, None]
+    error[:, 0, 0] -= drift
+    fled = dataclasses.replace(res, state=state, reference=ref, error=error)
+    assert divergence(fled) is None  # the scene of the recorded references hides it
+    keys, message = flatlab.run.run_divergence(sc, fled)
+    assert keys == "dt, leader.gains" and "'leader'" in message
+    # the plan's scene (the rest-to-rest line and the slots, 2.73 m): flagged as the leader
+    # passes 27 m, at the third sample
+    assert "scene size of 2.73 m" in message and "at t = 0.15 s" in message
