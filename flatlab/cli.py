@@ -508,8 +508,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     0: done; 1: a notebook failed (``report``); 2: bad input, including a
     scenario whose run diverged (one line on stderr); 130 / 143: interrupted by
     SIGINT / SIGTERM. A closed stdout (``flatlab ... | head -1``) is not an error.
-    Called without ``argv`` (the console script), a signal ends the process as soon
-    as its line is printed (:func:`os._exit`, no interpreter shutdown).
+    Called without ``argv`` (the console script), a signal during ``simulate`` ends
+    the process as soon as its line is printed (:func:`os._exit`, no interpreter
+    shutdown; not with ``--scheduler``).
 
     Parameters
     ----------
@@ -540,12 +541,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             word = "interrupted (SIGINT)" if sigint else "terminated (SIGTERM)"
             print(f"flatlab: {word}; {tail}", file=sys.stderr)
             status = 130 if sigint else 143
-            if argv is None and _received:  # the console script, a real signal: leave now
+            if argv is None and _received and _nothing_left(args):  # leave now
                 _exit_now(status)
             return status
         except BrokenPipeError:
             _silence_stdout()
             return 0
+
+
+def _nothing_left(args) -> bool:
+    """Whether nothing but the interpreter's shutdown is left after a signal's line.
+
+    ``simulate`` without a Dask client: its ``finally`` clauses have run. ``report``
+    (notebook kernels), a Dask cluster's client and the other commands keep the
+    ordinary shutdown, whose atexit handlers may still have work to do.
+    """
+    return getattr(args, "command", None) == "simulate" and getattr(args, "client", None) is None
 
 
 def _exit_now(status: int) -> None:
