@@ -534,19 +534,30 @@ def main(argv: Sequence[str] | None = None) -> int:
             _signal_check()  # a signal whose exception was lost: still 130 / 143, one line
             return status
         except (KeyboardInterrupt, Terminated) as exc:
-            sigint = isinstance(exc, KeyboardInterrupt)
-            stage = getattr(args, "stage", None)
-            tail = (f"the outputs in {stage.out} are complete"
-                    if stage is not None and stage.committed else "nothing written")
-            word = "interrupted (SIGINT)" if sigint else "terminated (SIGTERM)"
-            print(f"flatlab: {word}; {tail}", file=sys.stderr)
-            status = 130 if sigint else 143
-            if argv is None and _received and _nothing_left(args):  # leave now
-                _exit_now(status)
-            return status
+            return _interrupted(args, isinstance(exc, KeyboardInterrupt), argv)
         except BrokenPipeError:
             _silence_stdout()
             return 0
+        except Exception:
+            # C code that imports or calls Python can turn the exception of a signal into
+            # its own (numpy's import: "PyCapsule_Import could not import module
+            # 'datetime'"): after a signal, any error is the signal's
+            if not _received:
+                raise
+            return _interrupted(args, _received[-1] == signal.SIGINT, argv)
+
+
+def _interrupted(args, sigint: bool, argv) -> int:
+    """The signal's one line; its status, or the end of the process (the console script)."""
+    stage = getattr(args, "stage", None)
+    tail = (f"the outputs in {stage.out} are complete"
+            if stage is not None and stage.committed else "nothing written")
+    word = "interrupted (SIGINT)" if sigint else "terminated (SIGTERM)"
+    print(f"flatlab: {word}; {tail}", file=sys.stderr)
+    status = 130 if sigint else 143
+    if argv is None and _received and _nothing_left(args):  # leave now
+        _exit_now(status)
+    return status
 
 
 def _nothing_left(args) -> bool:

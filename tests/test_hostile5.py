@@ -101,18 +101,21 @@ def test_a_signal_during_a_sweep_ends_the_process_within_a_second(tmp_path, sig,
     assert elapsed < 1.0 + startup, (elapsed, startup)
 
 
-def test_a_lost_signal_exception_still_ends_the_run(capsys, tmp_path, monkeypatch):
+@pytest.mark.parametrize("fate", ["dropped", "converted"])
+def test_a_lost_signal_exception_still_ends_the_run(capsys, tmp_path, monkeypatch, fate):
     # CPython can drop an exception raised by a signal handler: compile() (a module
-    # imported without its .pyc) runs the handler and discards what it raised. Here a check
-    # swallows it the same way; the command must still end with the signal's line and
-    # status before the run.
+    # imported without its .pyc) runs the handler and discards what it raised; and C code
+    # can turn it into its own (numpy's import, interrupted in PyCapsule_Import, raises an
+    # ImportError). Here a check does the same; the command must still end with the
+    # signal's line and status before the run.
     def swallowing(sc, **kw):
         try:
             signal.raise_signal(signal.SIGTERM)
             for _ in range(1000):  # the handler runs between bytecodes
                 pass
-        except Terminated:
-            pass
+        except Terminated as exc:
+            if fate == "converted":
+                raise ImportError('PyCapsule_Import could not import module "datetime"') from exc
 
     def never(*a, **k):
         raise AssertionError("the run started")
