@@ -1142,7 +1142,7 @@ def check_linearized(sc, fm=None) -> None:
         a_max[cols] = np.fmax(a_max[cols], np.nanmax(a, axis=0))
     radii = [linearized_radius(float(zeta[r]), float(a_max[r]), float(kv[r]), dt, plant, nd)
              for r in range(fm.n_robots)]
-    failing = [r for r in range(fm.n_robots) if radii[r] > 1.0]
+    failing = [r for r in range(fm.n_robots) if radii[r] > 1.0 + 1e-12]  # 1: rounding, at rest
     if not failing:
         return
     spans = {r: _stable_zetas(float(a_max[r]), float(kv[r]), dt, plant, nd) for r in failing}
