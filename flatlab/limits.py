@@ -1206,6 +1206,6 @@ def _growth_factor(r: float) -> str:
 
 
 def _follower_gains_key(sc, i: int) -> str:
-    from .scenario import follower_key
-
-    return follower_key(sc.followers[i], i, "gains")
+    """``followers[i].gains``, or ``formation.shape.gains`` for a follower the shape made."""
+    return ("formation.shape.gains" if sc.followers[i].__dict__.get("_shape")
+            else f"followers[{i}].gains")
