@@ -420,9 +420,14 @@ def run_divergence(sc, result: FormationResult) -> tuple[str, str] | None:
         and the diverging robot's gains) and a one-line message naming the
         robot, the error, the time and the remedy.
     """
-    from .limits import DIVERGENCE_FACTOR, divergence
+    from .limits import DIVERGENCE_FACTOR, divergence, planned_scene_size
 
-    d = divergence(result)
+    # With reference = "measured" the recorded references are built from the robots as
+    # measured and move with a diverging one (and the box of them with it): judge against
+    # the plan's scene instead.
+    scene = (planned_scene_size(scenario_formation(sc), result)
+             if sc.formation.reference == "measured" else None)
+    d = divergence(result, scene)
     if d is None:
         return None
     size = "a non-finite value" if d["error"] is None else f"{d['error']:.3g} m"
@@ -454,10 +459,12 @@ def monte_carlo_divergence(sc, mc, result: FormationResult) -> tuple[str, str] |
         ``None`` if no trial diverged; else the keys to change and a one-line
         message with the count of diverged trials and the remedy.
     """
-    from .limits import DIVERGENCE_FACTOR, scene_size
+    from .limits import DIVERGENCE_FACTOR, planned_scene_size, scene_size
 
     err = mc.metrics["max_tracking_error"]  # (trials, robots)
-    bound = DIVERGENCE_FACTOR * scene_size(result)
+    scene = (planned_scene_size(scenario_formation(sc), result)  # as in run_divergence
+             if sc.formation.reference == "measured" else scene_size(result))
+    bound = DIVERGENCE_FACTOR * scene
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(err) | (err > bound)
     count = int(np.any(bad, axis=1).sum())
@@ -767,17 +774,35 @@ class OutputError(OSError):
 
 @contextlib.contextmanager
 def _signals_held():
-    """Defer SIGINT and SIGTERM (delivered on exit) where the platform allows it."""
+    """Defer SIGINT and SIGTERM to the end of the block (then delivered) where possible.
+
+    The Python handlers are swapped for one that only notes the signal, and the notes are
+    raised again (:func:`signal.raise_signal`) once the old handlers are back. Blocking
+    the signals with ``pthread_sigmask`` alone is not enough: the mask is the calling
+    thread's, and with another thread running (numpy's BLAS, numba's workers) the kernel
+    delivers the signal there and the main thread runs the handler inside the block.
+    Outside the main thread (where handlers cannot be set) the signals are only masked.
+    """
     import signal
 
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    held = (signal.SIGINT, signal.SIGTERM)
+    noted: list[int] = []
+    try:
+        old = {s: signal.signal(s, lambda signum, frame: noted.append(signum)) for s in held}
+    except ValueError:  # not the main thread
+        old = None
+    mask = (signal.pthread_sigmask(signal.SIG_BLOCK, set(held))
+            if old is None and hasattr(signal, "pthread_sigmask") else None)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if old is not None:
+            for s, h in old.items():
+                signal.signal(s, h if h is not None else signal.SIG_DFL)
+            for s in dict.fromkeys(noted):
+                signal.raise_signal(s)
 
 
 def _umask() -> int:
