@@ -1639,7 +1639,7 @@ def _check_mujoco_total(sc, dt: float) -> None:
     timestep)`` per control period of ``duration + settle``).
     """
     from .limits import MAX_MUJOCO_ROBOT_STEPS, MUJOCO_ROBOT_STEP_SECONDS
-    from .mujoco_plant import SETTLE_TIME
+    from .sim.mujoco import SETTLE_TIME
 
     ts = sc.plant.mujoco.timestep
     robots = 1 + len(sc.followers)
