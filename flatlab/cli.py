@@ -87,7 +87,7 @@ def _num(v, width: int) -> str:
 
 
 def _print_json(doc: dict) -> None:
-    from .run import strict_json
+    from .outputs import strict_json
 
     doc, bad = strict_json(doc)
     if bad:
@@ -99,7 +99,7 @@ def _print_json(doc: dict) -> None:
 
 def _simulate(args) -> int:
     from .limits import check_resources
-    from .run import OutputError, OutputStage
+    from .outputs import OutputError, OutputStage
     from .scenario import ScenarioError, load_scenario
 
     if args.animate and args.out is None:
@@ -161,9 +161,9 @@ def _dask_client(address: str | None):
 def _run_and_report(args, sc, stage) -> int:
     import numpy as np
 
+    from .outputs import OutputError, write_files
     from .progress import Progress, progress_wanted
     from .run import (
-        OutputError,
         diverged_summary,
         monte_carlo_divergence,
         remedy,
@@ -171,7 +171,6 @@ def _run_and_report(args, sc, stage) -> int:
         run_monte_carlo,
         run_scenario,
         summary,
-        write_files,
     )
 
     source = args.scenario

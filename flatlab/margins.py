@@ -952,7 +952,7 @@ def scenario_margins(sc, *, simulate: bool = True) -> dict:
     dict
         ``{"scenario", "robots": [{"name", "outputs": [...], "simulated_delay_limit_s",
         ...}], "notes"}``; may hold ``inf``/``nan`` only where
-        :func:`flatlab.run.strict_json` would catch them (none by construction).
+        :func:`flatlab.outputs.strict_json` would catch them (none by construction).
     """
     from .run import robust_setup, scenario_formation
 

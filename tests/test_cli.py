@@ -16,7 +16,7 @@ from scenarios import FOLLOWER_KEYS, ONE_FOLLOWER, ROBOT_KEYS, follower, leader
 
 import flatlab.paper
 from flatlab.cli import main
-from flatlab.run import RECORD_NAME
+from flatlab.outputs import RECORD_NAME
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from scenarios import DYNAMIC, ONE_FOLLOWER, follower, leader
 
+import flatlab.outputs
 import flatlab.run
 from flatlab.cli import main
 from flatlab.limits import (
@@ -371,7 +372,7 @@ def test_delay_loops_long_and_short():
 
 
 def test_strict_json_replaces_non_finite_values():
-    doc, bad = flatlab.run.strict_json(
+    doc, bad = flatlab.outputs.strict_json(
         {
             "a": [1.0, math.nan],
             "b": {"c": math.inf},
@@ -509,7 +510,7 @@ def test_out_replaces_the_previous_set(capsys, tmp_path):
     first = {p.name for p in out_dir.iterdir()}
     assert "formation_errors.png" in first
     listed = json.loads((out_dir / "summary.json").read_text())["files"]
-    assert set(listed) == first - {"notes.txt", flatlab.run.RECORD_NAME}
+    assert set(listed) == first - {"notes.txt", flatlab.outputs.RECORD_NAME}
     alone = tmp_path / "alone.toml"
     alone.write_text(SMALL.split("[[followers]]")[0])
     rc, _, _ = run(capsys, "simulate", alone, "--out", out_dir)
@@ -518,7 +519,7 @@ def test_out_replaces_the_previous_set(capsys, tmp_path):
     assert "formation_errors.png" not in second  # the first run's, now stale
     assert (out_dir / "notes.txt").read_text() == "mine"
     assert second == set(json.loads((out_dir / "summary.json").read_text())["files"]) | {
-        "notes.txt", flatlab.run.RECORD_NAME
+        "notes.txt", flatlab.outputs.RECORD_NAME
     }
     assert no_leftovers(tmp_path)
 
@@ -554,7 +555,7 @@ def test_out_never_deletes_a_file_named_in_a_forged_record(capsys, tmp_path):
     path, out_dir = _first_run(capsys, tmp_path)
     (out_dir / "precious.txt").write_text("mine")
     (out_dir / "notes.md").write_text("also mine")
-    record = out_dir / flatlab.run.RECORD_NAME
+    record = out_dir / flatlab.outputs.RECORD_NAME
     rec = json.loads(record.read_text())
     rec["files"]["precious.txt"] = "0" * 64  # named, but not with the bytes it holds
     rec["files"]["notes.md"] = rec["files"]["summary.json"]  # another file's digest
@@ -597,14 +598,14 @@ def test_out_refuses_a_folder_of_an_output_name_before_writing(capsys, tmp_path)
 
 def test_out_rechecks_the_folder_before_moving_anything(capsys, tmp_path, monkeypatch):
     path, out_dir = _first_run(capsys, tmp_path)
-    real = flatlab.run.write_files
+    real = flatlab.outputs.write_files
 
     def meanwhile(sc, result, folder, *a, **k):  # a user's file appears during the run
         names = real(sc, result, folder, *a, **k)
         (out_dir / "paths.png").write_bytes(b"drawn by hand")
         return names
 
-    monkeypatch.setattr(flatlab.run, "write_files", meanwhile)
+    monkeypatch.setattr(flatlab.outputs, "write_files", meanwhile)
     before = _snapshot(out_dir)
     rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
     assert rc == 2 and "paths.png was not written there by flatlab" in one_line(err)
@@ -644,7 +645,7 @@ def test_a_failed_write_leaves_nothing(capsys, tmp_path, monkeypatch):
         (Path(folder) / "trajectories.csv").write_text("half")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(flatlab.run, "write_files", broken)
+    monkeypatch.setattr(flatlab.outputs, "write_files", broken)
     path = tmp_path / "small.toml"
     path.write_text(SMALL)
     out_dir = tmp_path / "deep" / "run"
@@ -654,9 +655,9 @@ def test_a_failed_write_leaves_nothing(capsys, tmp_path, monkeypatch):
 
 
 def test_large_runs_write_arrays_and_spread_figures(capsys, tmp_path, monkeypatch):
-    monkeypatch.setattr(flatlab.run, "netcdf_available", lambda: False)  # the npz fallback
+    monkeypatch.setattr(flatlab.outputs, "netcdf_available", lambda: False)  # the npz fallback
     rows = [SMALL.split("[[followers]]")[0]]
-    for i in range(flatlab.run.CSV_MAX_ROBOTS + 1):
+    for i in range(flatlab.outputs.CSV_MAX_ROBOTS + 1):
         rows.append(
             f'[[followers]]\nname = "f{i}"\ndistance = {0.5 + 0.01 * i}\n'
             f"bearing = 0.3\ngains = {{ x = [3.0, 2.0], y = [8.0, 5.0] }}\n"
@@ -670,7 +671,7 @@ def test_large_runs_write_arrays_and_spread_figures(capsys, tmp_path, monkeypatc
     assert "trajectories.npz" in names and "trajectories.csv" not in names
     assert {"paths.png", "tracking_errors.png", "formation_errors.png"} <= names
     data = np.load(out_dir / "trajectories.npz")
-    assert data["x"].shape == (len(data["t"]), flatlab.run.CSV_MAX_ROBOTS + 2)
+    assert data["x"].shape == (len(data["t"]), flatlab.outputs.CSV_MAX_ROBOTS + 2)
     assert list(data["names"][:2]) == ["leader", "f0"]
 
 

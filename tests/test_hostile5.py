@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 import flatlab.limits
+import flatlab.outputs
 import flatlab.run
 from flatlab.cli import Terminated, main
 from flatlab.errors import ScenarioError
@@ -147,7 +148,7 @@ def test_signals_are_held_while_another_thread_runs():
 
     old = signal.signal(signal.SIGTERM, handler)
     try:
-        with flatlab.run._signals_held():
+        with flatlab.outputs._signals_held():
             os.kill(os.getpid(), signal.SIGTERM)
             deadline = time.monotonic() + 0.3
             while time.monotonic() < deadline:  # bytecodes: room for a handler to run
@@ -188,7 +189,7 @@ def test_a_signal_during_the_commit_leaves_a_complete_folder(capsys, tmp_path, m
     stop = threading.Event()
     other = threading.Thread(target=stop.wait, daemon=True)
     other.start()
-    monkeypatch.setattr(flatlab.run.os, "replace", replace)
+    monkeypatch.setattr(flatlab.outputs.os, "replace", replace)
     try:
         rc, _, err = run(capsys, "simulate", path, "--out", out_dir)
     finally:

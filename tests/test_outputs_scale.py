@@ -5,9 +5,10 @@ import csv
 import numpy as np
 import pytest
 
-from flatlab import run as run_mod
+from flatlab import outputs as outputs_mod
 from flatlab.cli import main
-from flatlab.run import _COLUMNS, RECORD_NAME, run_scenario
+from flatlab.outputs import _COLUMNS, RECORD_NAME
+from flatlab.run import run_scenario
 from flatlab.scenario import loads_scenario
 
 TEXT = """
@@ -69,7 +70,7 @@ def f_parent(out):
 
 
 def test_without_the_extra_large_runs_write_npz_and_say_so(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(run_mod, "netcdf_available", lambda: False)
+    monkeypatch.setattr(outputs_mod, "netcdf_available", lambda: False)
     _, out = _run(tmp_path, 120)
     assert (out / "trajectories.npz").is_file() and not (out / "trajectories.nc").exists()
     err = capsys.readouterr().err
