@@ -65,6 +65,7 @@ from .continuous import (
     rk4_step,
     time_grid,
 )
+from .estimation import Estimation, PoseEstimator
 from .parts import TrackingLaw, register_plant
 from .summary import Samples, Summary, kept_formation
 
@@ -259,6 +260,10 @@ class RobustSetup:
     tolerance : (float, float)
         Formation kept when ``|distance error| <= tolerance[0]`` m and
         ``|bearing error| <= tolerance[1]`` rad at the final time.
+    estimation : Estimation, optional
+        Sensors (pose fixes, odometry, gyro) and an estimator whose output the law runs
+        on instead of the pose plus ``pose_noise`` (:mod:`flatlab.sim.estimation`; then
+        ``pose_noise`` must be zero); ``None``: :class:`EncoderSensor`.
     """
 
     formation: Formation
@@ -275,6 +280,7 @@ class RobustSetup:
     dt: float = 0.01
     duration: float | None = None
     tolerance: tuple[float, float] = (0.01, 0.02)
+    estimation: Estimation | None = None
 
     def __post_init__(self) -> None:
         if self.actuation not in ACTUATIONS:
@@ -297,6 +303,14 @@ class RobustSetup:
         if self.integral is not None:
             for name, g in zip(self.formation.names, self.formation.gains, strict=True):
                 self.integral.check(g, f"{name}: ")
+        if self.estimation is not None:
+            if not isinstance(self.estimation, Estimation):
+                raise ValueError(f"estimation must be an Estimation or None, got "
+                                 f"{self.estimation!r}")
+            self.estimation.fix_every(self.dt)  # the fix rate within the control rate
+            if any(noise):
+                raise ValueError(f"pose_noise must be (0, 0, 0) when estimation is set (the "
+                                 f"fixes' noise is estimation.fix_std), got {noise!r}")
 
     @property
     def true_params(self) -> RobotParams:
@@ -345,6 +359,14 @@ class RobustResult(FormationResult):
     friction : ndarray or None
         Wheel friction torques ``(n, trials, robots, 2)`` (N m) acting from sample
         ``k`` to ``k + 1``; ``None`` unless recorded.
+    estimate : ndarray or None
+        With ``RobustSetup.estimation``: the pose ``(n, trials, robots, 3)`` the law ran
+        on; ``None`` unless recorded.
+    nees : ndarray or None
+        With an ``"ekf"`` estimation: the normalised estimation error squared of the
+        pose ``(n, trials, robots)``; ``None`` unless recorded. With estimation the
+        metrics have ``rms/max_estimation_error`` (m) too, and ``mean_nees`` for the
+        filter (:meth:`flatlab.sim.estimation.PoseEstimator.metrics`).
     summary, dt
         As :class:`~flatlab.simulate.FormationResult` (set when thinned).
     extras : dict
@@ -355,6 +377,8 @@ class RobustResult(FormationResult):
     trials: np.ndarray
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
     friction: np.ndarray | None = None
+    estimate: np.ndarray | None = None
+    nees: np.ndarray | None = None
 
     def trial(self, j: int, parent: np.ndarray) -> FormationResult:
         """Histories of the ``j``-th trial of this run as a :class:`FormationResult`.
@@ -375,9 +399,15 @@ class RobustResult(FormationResult):
 
 
 def _trial_draws(setup: RobustSetup, trials: np.ndarray, seed: int, n: int, robots: int):
-    """Relative parameter errors and noise of each trial, from its own generator."""
+    """Relative parameter errors and noise of each trial, from its own generator.
+
+    With ``setup.estimation`` the trial's sensor noise follows from the same generator
+    (:meth:`flatlab.sim.estimation.Estimation.draw`, stacked on a trial axis), else ``None``.
+    """
     rel = {name: [] for name in PERTURBABLE}
     noise = np.zeros((n, len(trials), robots, 3)) if any(setup.pose_noise) else None
+    est = setup.estimation
+    sensed = []
     for j, i in enumerate(trials):
         rng = np.random.default_rng([int(seed), int(i)])
         draw = setup.uncertainty.sample(rng, robots)
@@ -385,7 +415,13 @@ def _trial_draws(setup: RobustSetup, trials: np.ndarray, seed: int, n: int, robo
             rel[name].append(draw[name])
         if noise is not None:
             noise[:, j] = rng.standard_normal((n, robots, 3)) * np.array(setup.pose_noise)
-    return {k: np.array(v) for k, v in rel.items()}, noise
+        if est is not None:
+            sensed.append(est.draw(rng, n, robots, est.fix_every(setup.dt)))
+    draws = None
+    if est is not None:  # the trial axis after the time axis: (n, trials, robots, ...)
+        draws = {k: np.stack([d[k] for d in sensed], axis=0 if k == "initial" else 1)
+                 for k in sensed[0]}
+    return {k: np.array(v) for k, v in rel.items()}, noise, draws
 
 
 def sampled_run(
@@ -434,7 +470,7 @@ def sampled_run(
     theta_dd = planned_heading_accel(jets, fm.v_floor, t >= fm.trajectory.tf)[:, None]
     # the plan's driving sign, for the law's start-up guard (flatlab.tracking.direction_guard)
     sigma = guard_direction(fm.trajectory, t)[:, None, None]
-    rel, noise = _trial_draws(setup, idx, seed, n, R)
+    rel, noise, sensed = _trial_draws(setup, idx, seed, n, R)
     nominal = setup.nominal
     # Right and left wheels of one robot may differ in radius: keep both radii,
     # and their mean as the robot's r.
@@ -447,6 +483,8 @@ def sampled_run(
     body = plant_class.from_setup(setup, true, r_wheels)
     state = body.start(x0)
     sensor = EncoderSensor(nominal, noise)
+    if setup.estimation is not None:  # the law runs on the estimate (flatlab.sim.estimation)
+        sensor = PoseEstimator(setup.estimation, nominal, sensed, x0, t, h, record)
     if setup.actuation == "computed_torque":
         actuator = ComputedTorque(nominal, setup.omega_bandwidth)
     else:
@@ -462,7 +500,8 @@ def sampled_run(
         if tick is not None and k % 64 == 0:
             tick(k / n)
         x = body.pose(state)
-        meas, wheels = sensor.measure(k, x, body.wheel_rates(state))
+        true_wheels = body.wheel_rates(state)
+        meas, wheels = sensor.measure(k, x, true_wheels)  # EncoderSensor: wheels is true_wheels
         extra = None if ki is None else ki * integ
         refs, inputs, guarded, clipped = stage(planned[k], theta_dd[k], meas, extra, sigma[k])
         if ki is not None:  # conditional integration + clamp (anti-windup)
@@ -482,10 +521,14 @@ def sampled_run(
             state, tau_f = body.step(state, tau, t[k + 1] - t[k])
         else:
             tau_f = np.zeros_like(tau)
-        acc.add(k, t, x, refs, tau, derr, berr, wheels, guarded, inputs, clipped, tau_f)
+        acc.add(k, t, x, refs, tau, derr, berr, true_wheels, guarded, inputs, clipped, tau_f)
     if not np.all(np.isfinite(body.pose(state))):
         raise FloatingPointError("robust simulation became non-finite; check gains and limits")
     res = acc.result(fm.names, idx, t, setup.tolerance, fm.parent)
+    if setup.estimation is not None:
+        res = replace(res, metrics=res.metrics | sensor.metrics(),
+                      estimate=sensor.estimate if record else None,
+                      nees=sensor.nees if record else None)
     extras = getattr(body, "extras", None)  # what the plant reports besides states, per trial
     return res if extras is None else replace(res, extras=extras())
 
