@@ -57,7 +57,11 @@ Estimators (``Estimation.kind``)
   *P0*: ``diag(initial_std^2)`` around a start estimate drawn from it.
 
   The gyro bias is not estimated: with ``gyro_bias != 0`` the filter is biased between
-  fixes and its NEES is larger than chi-square (the consistency test uses no bias).
+  fixes and its NEES is larger than chi-square (the consistency test uses no bias). Nor is
+  wheel slip: on the ``"mujoco"`` plant the wheels slip when the law, acting on noisy
+  poses near rest, asks for more torque than the grip passes; odometry then misreads ``v``
+  by a few cm/s, the filter trusts it, and its error and NEES grow until the fixes pull
+  it back (the law still tracks better on it than on the held fix).
 
 python-control's ``create_estimator_iosystem`` builds a continuous-time input/output
 system of a (linearised) Kalman filter for one system; the sampled loop advances many
