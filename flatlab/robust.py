@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from .sim.estimation import Estimation
 from .sim.loop import Setup, run, sweep
 from .sim.parts import TrackingLaw
 from .sim.sampled import (
@@ -35,6 +36,7 @@ __all__ = [
     "DISTRIBUTIONS",
     "Uncertainty",
     "Integral",
+    "Estimation",
     "RobustSetup",
     "RobustResult",
     "simulate_robust",

@@ -218,7 +218,7 @@ class MujocoSetup(RobustSetup):
     ----------
     formation, nominal, true, uncertainty, pose_noise, delay, actuation
         As in :class:`~flatlab.robust.RobustSetup`.
-    omega_bandwidth, wheel_pi, integral, config, dt, duration, tolerance
+    omega_bandwidth, wheel_pi, integral, config, dt, duration, tolerance, estimation
         As in :class:`~flatlab.robust.RobustSetup`.
     mujoco : MujocoOptions
         How the robots are modelled.
