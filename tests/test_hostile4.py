@@ -147,7 +147,7 @@ def test_the_examples_pass_the_plan_check():
 def test_the_plan_check_runs_once_per_scenario(monkeypatch):
     sc = loads_scenario(ONE_FOLLOWER)
     calls = []
-    monkeypatch.setattr(flatlab.limits, "check_plan", lambda s: calls.append(s))
+    monkeypatch.setattr(flatlab.limits, "check_plan", lambda s, *formation: calls.append(s))
     check_resources(sc)
     check_resources(sc)
     assert len(calls) == 1
