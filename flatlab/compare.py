@@ -42,8 +42,12 @@ __all__ = [
     "case_metrics",
     "compare_case",
     "comparison_table",
+    "Table",
+    "comparison_display",
+    "timing_display",
     "best_by",
     "winners",
+    "winners_display",
     "plot_comparison",
 ]
 
@@ -368,6 +372,127 @@ def comparison_table(rows: dict, columns=COLUMNS, timing: bool = False) -> str:
             cells.append(f"{row[key]:{w}.1f}" if timing else f"{row[key]:{w}.3g}")
         lines.append(label.ljust(width) + " ".join(cells))
     return "\n".join(lines)
+
+
+class Table:
+    """A table a notebook shows as HTML (and the report with it) and everything else as text.
+
+    ``repr`` is the fixed-width text (what a terminal, a doctest or nbval sees);
+    ``_repr_html_`` an HTML table with the column's smallest value in bold where asked.
+
+    Parameters
+    ----------
+    text : str
+        The fixed-width text form.
+    headings : sequence of str
+        Column headings, the label column's first.
+    cells : sequence of sequence of str
+        Formatted cells per row, the label first.
+    caption : str
+        Shown above the table.
+    best : sequence of int
+        Per row, the indices of its cells to show in bold (the winners of their column).
+    """
+
+    def __init__(self, text: str, headings, cells, caption: str = "", best=None) -> None:
+        self.text = text
+        self.headings = tuple(headings)
+        self.cells = tuple(tuple(r) for r in cells)
+        self.caption = caption
+        self.best = tuple(frozenset(b) for b in best) if best is not None else \
+            tuple(frozenset() for _ in self.cells)
+
+    def __repr__(self) -> str:
+        return (f"{self.caption}\n{self.text}" if self.caption else self.text)
+
+    def _repr_html_(self) -> str:
+        from html import escape
+
+        head = "".join(f"<th>{escape(h)}</th>" for h in self.headings)
+        body = []
+        for row, bold in zip(self.cells, self.best, strict=True):
+            tds = [f"<th style=\"text-align: left\">{escape(row[0])}</th>"]
+            for j, cell in enumerate(row[1:], start=1):
+                text = f"<b>{escape(cell)}</b>" if j in bold else escape(cell)
+                tds.append(f"<td style=\"text-align: right\">{text}</td>")
+            body.append("<tr>" + "".join(tds) + "</tr>")
+        cap = f"<caption>{escape(self.caption)}</caption>" if self.caption else ""
+        return (f"<table class=\"flatlab-table\">{cap}<thead><tr>{head}</tr></thead>"
+                f"<tbody>{''.join(body)}</tbody></table>")
+
+
+def comparison_display(rows: dict, caption: str = "", columns=COLUMNS) -> Table:
+    """:func:`comparison_table` as a :class:`Table`, each column's smallest value in bold.
+
+    Values are compared as shown (three significant digits), so equal-looking cells are
+    all bold or none.
+
+    Parameters
+    ----------
+    rows : dict of str to dict
+        As :func:`compare_case` returns them.
+    caption : str
+    columns : sequence of (key, heading)
+
+    Returns
+    -------
+    Table
+    """
+    cols = tuple(columns)
+    cells = [[label] + [f"{row[k]:.3g}" for k, _ in cols] for label, row in rows.items()]
+    shown = [[float(c) for c in r[1:]] for r in cells]  # what the reader sees: 3 digits
+    low = [min(col) for col in zip(*shown, strict=True)]
+    best = [{j + 1 for j, v in enumerate(r) if v == low[j]} for r in shown]
+    return Table(comparison_table(rows, cols), ["law"] + [h for _, h in cols], cells, caption,
+                 best)
+
+
+def timing_display(tables: dict) -> Table:
+    """Wall time per control step of every law (rows) in every table (columns), us.
+
+    Parameters
+    ----------
+    tables : dict of str to dict
+        ``{table name: rows}`` with rows as :func:`compare_case` returns them.
+
+    Returns
+    -------
+    Table
+    """
+    names = list(tables)
+    labels = list(next(iter(tables.values())))
+    cells = [[label] + [f"{tables[n][label]['us_per_step']:.0f}" for n in names]
+             for label in labels]
+    width = max(len(x) for x in labels) + 2
+    cols = [max(len(n), 9) for n in names]
+    text = "\n".join(["law".ljust(width) + " ".join(n.rjust(w) for n, w in zip(names, cols,
+                                                                              strict=True))]
+                     + [r[0].ljust(width) + " ".join(c.rjust(w) for c, w in zip(r[1:], cols,
+                                                                             strict=True))
+                        for r in cells])
+    return Table(text, ["law"] + names, cells,
+                 "wall time per control step, us (this machine, this run)")
+
+
+def winners_display(tables: dict, keys=None) -> Table:
+    """:func:`winners` as a :class:`Table`.
+
+    Parameters
+    ----------
+    tables : dict of str to dict
+        ``{table name: rows}``.
+    keys : sequence of str, optional
+        Metrics compared; default those of :func:`winners`.
+
+    Returns
+    -------
+    Table
+    """
+    keys = winners.__defaults__[0] if keys is None else tuple(keys)
+    heads = dict(COLUMNS)
+    cells = [[name] + [best_by(rows, k) for k in keys] for name, rows in tables.items()]
+    return Table(winners(tables, keys), ["case"] + [heads[k] for k in keys], cells,
+                 "the law with the smallest value of each metric")
 
 
 def best_by(rows: dict, key: str) -> str:

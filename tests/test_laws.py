@@ -531,6 +531,38 @@ def test_case_metrics_and_table():
     assert compare.best_by(rows, "effort") in rows
 
 
+def test_comparison_tables_as_html_and_text():
+    """The notebook's tables: HTML with each column's smallest value in bold, the same
+    numbers as the text table, names escaped; the timing table has one column per case."""
+    import html
+    import re
+
+    inf = float("inf")
+    rows = {
+        "flatness": {k: 1.0 for k, _ in compare.COLUMNS} | {"us_per_step": 12.3},
+        "a<b": {k: 2.0 for k, _ in compare.COLUMNS} | {"max_err": 0.5, "us_per_step": 45.6},
+    }
+    t = compare.comparison_display(rows, caption="kinematic plant")
+    assert repr(t) == "kinematic plant\n" + compare.comparison_table(rows)
+    page = t._repr_html_()
+    assert "<caption>kinematic plant</caption>" in page and "a&lt;b" in page and "a<b" not in page
+    body = page.split("<tbody>")[1]
+    cells = re.findall(r"<t[dh][^>]*>(.*?)</t[dh]>", body)
+    n = len(compare.COLUMNS) + 1
+    first, second = cells[:n], cells[n:2 * n]
+    assert second[1] == "<b>0.5</b>" and first[1] == "1"  # max_err: the other law wins
+    assert first[2] == "<b>1</b>" and second[2] == "2"  # rms_err: flatness wins
+    assert len(re.findall("<tr>", body)) == 2
+    tables = {"paper": rows, "circle": {k: dict(v, us_per_step=inf) for k, v in rows.items()}}
+    timing = compare.timing_display(tables)
+    assert timing.headings == ("law", "paper", "circle")
+    assert timing.cells[0][:2] == ("flatness", "12") and timing.cells[1][1] == "46"
+    assert "paper" in repr(timing).splitlines()[1]
+    win = compare.winners_display(tables)
+    assert repr(win).endswith(compare.winners(tables))
+    assert html.unescape(win._repr_html_()).count("a<b") == 2  # max err in both tables
+
+
 # --- limits and generated scenarios --------------------------------------------------------
 
 
