@@ -981,7 +981,7 @@ def end_to_end_case(robots: int = 100, large: int = 10000, *, steps: int = 1500,
     ``[formation.shape]`` grid and the same followers listed one by one, and the shape
     with ``--out``; start-up (``flatlab --help``: interpreter and imports) is measured
     and subtracted. The library: ``simulate_formation`` (every step recorded) and
-    ``flatlab.loop.simulate_formation_streamed`` (summaries streamed, every 16th
+    ``flatlab.sim.loop.simulate_formation_streamed`` (summaries streamed, every 16th
     step recorded) of the same formations, with tracemalloc's peak. python-control:
     ``input_output_response`` of :func:`python_control_formation` at its default
     tolerances on the ``robots``-robot formation (its build not timed).

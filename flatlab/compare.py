@@ -206,7 +206,7 @@ def run_case(
     ----------
     case : Case
     law : str
-        A registered tracking law (:func:`flatlab.engine.law_names`).
+        A registered tracking law (:func:`flatlab.sim.parts.law_names`).
     follower_law : {"slot", "desai"}
     plant : {"kinematic", "dynamic"}
         ``"dynamic"``: :func:`disturbed_setup`, trial 0 of ``seed``.

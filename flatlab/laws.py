@@ -1,6 +1,6 @@
 """Tracking and formation laws beside the flatness law, for comparing them on equal terms.
 
-Every law here takes the same inputs as :class:`flatlab.engine.FlatnessLaw` (the robot's
+Every law here takes the same inputs as :class:`flatlab.sim.parts.FlatnessLaw` (the robot's
 state and the desired flat flag ``(F_d, F_d', F_d'')``) and returns the same outputs
 (``[u_bar, omega]``, the acceleration along the heading and the turn rate, plus the
 guard and clip flags), so the engine runs any of them on any plant, path and
@@ -260,7 +260,7 @@ def law_options(name: str) -> dict[str, str]:
     Parameters
     ----------
     name : str
-        A registered law (:func:`flatlab.engine.law_names`) or ``"desai"``.
+        A registered law (:func:`flatlab.sim.parts.law_names`) or ``"desai"``.
 
     Returns
     -------
@@ -741,7 +741,7 @@ class DesaiLaw:
         Returns
         -------
         inputs, guarded, clipped
-            As :data:`flatlab.engine.LawOutput`.
+            As :data:`flatlab.sim.parts.LawOutput`.
         """
         v = np.asarray(follower, dtype=float)[..., 3]
         v_cmd, dv_cmd, omega = self.commands(follower, parent, parent_inputs, robots)
@@ -799,7 +799,7 @@ def formation_law(
     Parameters
     ----------
     name : str
-        A registered law (:func:`flatlab.engine.law_names`).
+        A registered law (:func:`flatlab.sim.parts.law_names`).
     formation : flatlab.formation.Formation
     config : ControllerConfig, optional
         Default ``ControllerConfig(v_floor=formation.v_floor)``.

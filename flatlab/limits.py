@@ -302,10 +302,10 @@ def output_every(sc) -> int:
 def streams(sc) -> bool:
     """Whether the run of ``sc`` records only every :func:`output_every`-th sample.
 
-    True when the compiled kernel runs it (:func:`flatlab.kernel.fusable`, the predicate
+    True when the compiled kernel runs it (:func:`flatlab.sim.fused.fusable`, the predicate
     the simulators use: kinematic plant, planned references in the leader's frame, no
     wheel saturation, the default flatness law and slot followers), numba is installed
-    and chosen (:func:`flatlab.kernel.kernel_backend`) and ``output_every(sc) > 1``;
+    and chosen (:func:`flatlab.sim.fused.kernel_backend`) and ``output_every(sc) > 1``;
     otherwise every step is recorded (and the outputs thinned afterwards).
 
     Parameters

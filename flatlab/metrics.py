@@ -37,8 +37,8 @@ def final_max_rms(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray,
 def robot_summaries(result, trial: int | None = None) -> list[dict]:
     """Per-robot summary, as in the ``flatlab simulate --json`` contract.
 
-    The rows of :func:`flatlab.summary.robot_rows` from ``result.metrics`` (the
-    summaries over every step, :mod:`flatlab.summary`).
+    The rows of :func:`flatlab.sim.summary.robot_rows` from ``result.metrics`` (the
+    summaries over every step, :mod:`flatlab.sim.summary`).
 
     Parameters
     ----------

@@ -88,12 +88,12 @@ def simulate_robust(
         Start states; default every robot on its planned reference.
     record : bool
         Keep the full histories (memory ``~ n * trials * robots * 80`` bytes).
-    law : flatlab.engine.TrackingLaw, optional
+    law : flatlab.sim.parts.TrackingLaw, optional
         Default the flatness law with the formation's gains and ``setup.config``.
     plant : str
-        A sampled-data plant (:func:`flatlab.engine.lookup`): ``"dynamic"``
+        A sampled-data plant (:func:`flatlab.sim.parts.lookup`): ``"dynamic"``
         (:class:`DynamicPlant`, the default), ``"mujoco"``, one added with
-        :func:`flatlab.engine.register_plant`, an entry point of ``flatlab.plants``
+        :func:`flatlab.sim.parts.register_plant`, an entry point of ``flatlab.plants``
         or a ``"package.module:Class"`` name.
     follower_law : callable, optional
         The followers' formation law (:func:`flatlab.sim.continuous.formation_stage`).

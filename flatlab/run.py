@@ -163,7 +163,7 @@ def _initial(sc, fm: Formation, n_states: int = 4) -> np.ndarray:
 
 
 def build_setup(sc):
-    """The :class:`flatlab.loop.Setup` of a scenario: the one place a scenario becomes a loop.
+    """The :class:`flatlab.sim.loop.Setup` of a scenario: the one place a scenario becomes a loop.
 
     Parameters
     ----------
@@ -172,7 +172,7 @@ def build_setup(sc):
 
     Returns
     -------
-    flatlab.loop.Setup
+    flatlab.sim.loop.Setup
         The formation (:func:`scenario_formation`), the plant (``[plant] model``; the
         kinematic plant on the continuous schedule, the others sampled with
         :func:`robust_setup`, and the ``[plant.mujoco]`` options on MuJoCo), the laws of

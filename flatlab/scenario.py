@@ -498,7 +498,7 @@ class ControllerSpec:
     integral_limit : float, default 2.0
         Clamp of each integrator state, m s, in (0, inf]; ``"pid"`` only.
     law : str, default "flatness"
-        The tracking law of every robot, a name of :func:`flatlab.engine.law_names`
+        The tracking law of every robot, a name of :func:`flatlab.sim.parts.law_names`
         (``"flatness"``, ``"kanayama"``, ``"linearized"``, ``"dfl_qp"``).
     law_options : mapping, default {}
         The law's gains (``[controller.NAME]``, :func:`flatlab.laws.law_options`).
@@ -564,9 +564,9 @@ class PlantSpec:
         in [0, inf) (``actuation = "wheel_pi"``).
     delay : float, default 0.0
         Actuation delay, s, in [0, inf); non-zero needs the dynamic plant.
-    mujoco : flatlab.mujoco_plant.MujocoOptions or None, default None
+    mujoco : flatlab.sim.mujoco.MujocoOptions or None, default None
         The ``[plant.mujoco]`` table of ``model = "mujoco"`` (the MuJoCo plant of
-        :mod:`flatlab.mujoco_plant`, driven like the dynamic plant); its defaults when
+        :mod:`flatlab.sim.mujoco`, driven like the dynamic plant); its defaults when
         the table is left out.
     """
 
@@ -1584,7 +1584,7 @@ def _parse_plant(data: Any) -> PlantSpec:
 
 
 def _parse_mujoco(data: Any):
-    """``[plant.mujoco]`` as :class:`flatlab.mujoco_plant.MujocoOptions` (errors name the key)."""
+    """``[plant.mujoco]`` as :class:`flatlab.sim.mujoco.MujocoOptions` (errors name the key)."""
     from .sim.mujoco import MujocoOptions
 
     table = _table(data, "plant.mujoco", _MUJOCO_KEYS)

@@ -85,8 +85,8 @@ def simulate_formation(
         runs independent trials in the same integration.
     plant : Plant or {"kinematic", "dynamic"}
     config : ControllerConfig, optional
-    law : flatlab.engine.TrackingLaw, optional
-        The tracking law of every robot (:func:`flatlab.engine.make_law`); default the
+    law : flatlab.sim.parts.TrackingLaw, optional
+        The tracking law of every robot (:func:`flatlab.sim.parts.make_law`); default the
         flatness law with the formation's gains (then the fused kernel is used where
         it applies).
     follower_law : callable, optional

@@ -308,8 +308,8 @@ def closed_loop_rhs(plant: Plant, refs: np.ndarray, rho0, rho1, config: Controll
     config : ControllerConfig
     direction : ndarray, optional
         The plan's driving sign on the half-step grid.
-    law : flatlab.engine.TrackingLaw, optional
-        Default the flatness law with ``rho0``, ``rho1`` (:class:`flatlab.engine.FlatnessLaw`).
+    law : flatlab.sim.parts.TrackingLaw, optional
+        Default the flatness law with ``rho0``, ``rho1`` (:class:`flatlab.sim.parts.FlatnessLaw`).
 
     Returns
     -------
@@ -429,7 +429,7 @@ def simulate_tracking(
         segment signs): the law's start-up guard keeps it
         (:func:`flatlab.tracking.direction_guard`; off with
         ``ControllerConfig(keep_direction=False)``).
-    law : flatlab.engine.TrackingLaw, optional
+    law : flatlab.sim.parts.TrackingLaw, optional
         Default the flatness law with ``gains`` (and the fused kernel where it applies).
 
     Returns
@@ -567,7 +567,7 @@ class FormationResult(TrackingResult):
     def metrics(self) -> dict[str, np.ndarray]:
         """Per-robot summary of the run over every step, each ``([batch,] robots)``.
 
-        :func:`flatlab.summary.summarize` (keys :data:`flatlab.summary.METRICS`: the
+        :func:`flatlab.sim.summary.summarize` (keys :data:`flatlab.sim.summary.METRICS`: the
         names of the JSON's ``robots[]`` and of the Monte Carlo statistics), or the
         summaries streamed over every step when only some steps are recorded.
         """
@@ -596,9 +596,9 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     plant : Plant
     config : ControllerConfig
     rho0, rho1 : ndarray, shape (robots, 2)
-    law : flatlab.engine.TrackingLaw, optional
+    law : flatlab.sim.parts.TrackingLaw, optional
         The law applied to every level; default the flatness law with ``rho0``,
-        ``rho1`` and ``config`` (:class:`flatlab.engine.FlatnessLaw`).
+        ``rho1`` and ``config`` (:class:`flatlab.sim.parts.FlatnessLaw`).
     follower_law : callable, optional
         A formation law for the followers, ``follower_law(x_i, x_parent, u_parent, level)
         -> (inputs, guarded, clipped)`` on their own and their parents' measured states

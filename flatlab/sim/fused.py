@@ -121,12 +121,12 @@ def default_law(law, follower_law, rho0, rho1, config: ControllerConfig) -> bool
     """Whether ``law`` / ``follower_law`` are the fused kernel's law: the flatness law.
 
     ``None`` (the simulators' default) or a law whose class declares ``fusable = True``
-    (:class:`flatlab.engine.FlatnessLaw`) with exactly the gains ``rho0, rho1`` and the
+    (:class:`flatlab.sim.parts.FlatnessLaw`) with exactly the gains ``rho0, rho1`` and the
     settings ``config`` of the loop; and no follower law (slot tracking).
 
     Parameters
     ----------
-    law : flatlab.engine.TrackingLaw or None
+    law : flatlab.sim.parts.TrackingLaw or None
     follower_law : callable or None
     rho0, rho1 : ndarray
         The loop's gains, ``(robots, 2)`` or ``(2,)``.
@@ -669,7 +669,7 @@ def _py_sample(
             for b in range(B):
                 RX[b] += q * Wpb[p, 0, b]
                 RY[b] += q * Wpb[p, 1, b]
-    dtk = t[k + 1] - t[k] if k < n - 1 else 0.0  # forward rectangles, as flatlab.summary
+    dtk = t[k + 1] - t[k] if k < n - 1 else 0.0  # forward rectangles, as flatlab.sim.summary
     vf2 = vf * vf
     PXb = np.empty((3, B))  # the followed robots' poses, gathered first
     for b in range(B):

@@ -17,9 +17,9 @@ How the steps are advanced is a backend's business:
 ============== =========================================================================
 
 ``backend="auto"`` takes the first that :meth:`~Backend.supports` the setup; whether the
-fused kernel applies is decided by one predicate, :func:`flatlab.kernel.fusable`, which
+fused kernel applies is decided by one predicate, :func:`flatlab.sim.fused.fusable`, which
 the memory estimate (:func:`flatlab.limits.streams`) asks too. Whatever the backend, the
-summaries are those of :mod:`flatlab.summary` over every step, and ``every`` changes only
+summaries are those of :mod:`flatlab.sim.summary` over every step, and ``every`` changes only
 which samples are kept.
 """
 
@@ -94,7 +94,7 @@ class Setup:
     plant : str or flatlab.simulate.Plant
         ``"kinematic"`` (default), ``"dynamic"``, ``"mujoco"`` or another sampled plant
         (registered, an entry point of ``flatlab.plants`` or ``"package.module:Class"``:
-        :func:`flatlab.engine.lookup`). On the continuous schedule a
+        :func:`flatlab.sim.parts.lookup`). On the continuous schedule a
         :class:`~flatlab.simulate.Plant` (with its own nominal model and turn-rate
         bandwidth) may be given instead: it becomes :attr:`continuous_plant`, and
         ``plant`` and ``robot`` its kind and parameters.
@@ -108,7 +108,7 @@ class Setup:
     config : ControllerConfig, optional
         Default ``ControllerConfig(v_floor=formation.v_floor)``; on the sampled schedule
         ``sampled.config``.
-    law : flatlab.engine.TrackingLaw, optional
+    law : flatlab.sim.parts.TrackingLaw, optional
         Every robot's tracking law; default the flatness law with the formation's gains.
     follower_law : callable, optional
         The followers' formation law (e.g. :class:`flatlab.laws.DesaiLaw`); default slots.
@@ -119,7 +119,7 @@ class Setup:
         Default the plan's duration; on the sampled schedule ``sampled.duration``.
     sampled : flatlab.robust.RobustSetup, optional
         The sampled loop's parts: nominal and true robots, uncertainty, pose noise, delay,
-        actuation, integral action (a :class:`flatlab.mujoco_plant.MujocoSetup` for
+        actuation, integral action (a :class:`flatlab.sim.mujoco.MujocoSetup` for
         MuJoCo). Default: ideal parts with ``robot``, ``config``, ``dt`` and ``duration``.
     seed : int
         Seed of the sampled loop's draws; a single run is trial 0 of it, as in
@@ -191,7 +191,7 @@ class Setup:
 
     @property
     def fusable(self) -> bool:
-        """Whether the fused kernel runs this setup (:func:`flatlab.kernel.fusable`)."""
+        """Whether the fused kernel runs this setup (:func:`flatlab.sim.fused.fusable`)."""
         fm = self.formation
         return self.schedule == "continuous" and fusable(
             plant=self.plant, reference=fm.reference, bearing_frame=fm.bearing_frame,
@@ -421,7 +421,7 @@ def simulate_formation_streamed(
     leader's frame, no wheel saturation) only the recorded samples are ever stored: the
     tracking, formation and wheel-speed summaries and the guard time are accumulated in
     the integration. Otherwise the run is :func:`flatlab.simulate.simulate_formation`,
-    summarised with :func:`flatlab.summary.summarize` and thinned with :func:`thin_result`.
+    summarised with :func:`flatlab.sim.summary.summarize` and thinned with :func:`thin_result`.
     Both give the same numbers to rounding.
 
     Parameters
@@ -435,7 +435,7 @@ def simulate_formation_streamed(
     Returns
     -------
     flatlab.simulate.FormationResult
-        At the recorded samples, its ``summary`` (:data:`flatlab.summary.CORE`) over
+        At the recorded samples, its ``summary`` (:data:`flatlab.sim.summary.CORE`) over
         every step and ``dt`` the integration step.
     """
     plant = Plant(plant) if isinstance(plant, str) else plant
@@ -530,7 +530,7 @@ def simulate_formation_streamed(
     recorded = recorded_law(X, inputs, raw, config)
     planned = formation.planned_jets(tk, 3)[..., :3]
     recorded = record_formation(formation, None, planned, None, X, plant, recorded, None)
-    summary = {  # the keys of flatlab.summary.CORE
+    summary = {  # the keys of flatlab.sim.summary.CORE
         "final_tracking_error": stats[:, 0],
         "max_tracking_error": stats[:, 1],
         "rms_tracking_error": np.sqrt(stats[:, 2] / n),

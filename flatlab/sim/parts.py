@@ -37,7 +37,7 @@ Adding a law
 Write a class with the :class:`TrackingLaw` call signature and a ``from_context``
 classmethod, and register it::
 
-    from flatlab.engine import register_law
+    from flatlab.sim.parts import register_law
 
     @register_law("my_law")
     class MyLaw:

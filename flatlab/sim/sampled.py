@@ -708,7 +708,7 @@ class DynamicPlant:
         """
         return cls(true, r_wheels, setup.config.saturate_wheels)
 
-    # start, pose and wheel_rates as :class:`flatlab.engine.SampledPlant` documents them:
+    # start, pose and wheel_rates as :class:`flatlab.sim.parts.SampledPlant` documents them:
     # the state is the array ``(trials, robots, 5)`` of true ``[x, y, theta, v, omega]``.
 
     def start(self, x0):
@@ -801,7 +801,7 @@ def _dynamic_rhs_wheels(s, tau, true, r_wheels):
 
 
 class SummaryRecorder:
-    """The sampled loop's recorder: a :class:`flatlab.summary.Summary` and the caller's
+    """The sampled loop's recorder: a :class:`flatlab.sim.summary.Summary` and the caller's
     recorders fed one :class:`~flatlab.sim.summary.Samples` at every sample, and the
     histories if asked.
 
