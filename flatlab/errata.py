@@ -55,6 +55,7 @@ __all__ = [
     "errata",
     "withdrawn",
     "IDS",
+    "TEX",
     "WITHDRAWN",
     "checked_correct",
     "coverage",
@@ -105,6 +106,16 @@ class Erratum:
     id : str
         The record's stable number, ``"E1"`` ... (:func:`errata` sets it; a
         number is never reused, see :func:`withdrawn`).
+    paper_tex, correct_tex : str
+        :attr:`paper` and :attr:`correct` typeset: the same text, symbol by
+        symbol, as Markdown with the maths in LaTeX between ``$...$`` (prose
+        stays prose; ``v'`` is ``\\dot v``). Written in the part of LaTeX that
+        both MathJax and matplotlib's mathtext parse, with no ``|`` (it would
+        end a Markdown table cell). :func:`errata` sets them from :data:`TEX`
+        where the text is fixed; records whose text carries computed numbers
+        (Table 2 rows, E19) set them where the text is made. Empty on records
+        built by hand; :func:`table` with ``tex=True`` falls back to the ASCII
+        text then.
     """
 
     where: str
@@ -118,6 +129,8 @@ class Erratum:
     equations: tuple = ()
     level: str = "equation"
     id: str = ""
+    paper_tex: str = ""
+    correct_tex: str = ""
 
     def __post_init__(self) -> None:
         if self.check not in ("symbolic", "numeric"):
@@ -263,17 +276,22 @@ def markdown_table(
     return "\n".join(lines)
 
 
-def table(records: Iterable | None = None) -> list[dict]:
+def table(records: Iterable | None = None, *, tex: bool = False) -> list[dict]:
     """Display rows of records: :class:`Erratum` and :class:`Check` (default :func:`errata`).
 
-    Errata give the keys of :meth:`Erratum.to_json` (``where, paper, correct,
-    check, passed, evidence, level, equations``); checks ``equation, statement,
-    verification, verified``.
+    Errata give the keys of :meth:`Erratum.to_json` (``id, where, paper,
+    correct, check, passed, evidence, level, equations``); checks ``equation,
+    statement, verification, verified``.
 
     Parameters
     ----------
     records : iterable of Erratum or Check, optional
         The records to show (default :func:`errata`); other objects are skipped.
+    tex : bool
+        If true, an erratum's ``paper`` and ``correct`` cells are its typeset
+        forms :attr:`Erratum.paper_tex` and :attr:`Erratum.correct_tex` (maths
+        between ``$...$``, for :func:`markdown_table` in a notebook), or the
+        ASCII text where a record has none. Default: the ASCII text.
 
     Returns
     -------
@@ -284,7 +302,11 @@ def table(records: Iterable | None = None) -> list[dict]:
     rows = []
     for r in records:
         if isinstance(r, Erratum):
-            rows.append(r.to_json())
+            row = r.to_json()
+            if tex:
+                row["paper"] = r.paper_tex or r.paper
+                row["correct"] = r.correct_tex or r.correct
+            rows.append(row)
         elif isinstance(r, Check):
             rows.append(
                 {
@@ -935,6 +957,14 @@ def _table2() -> tuple[list, list]:
                     how,
                     (),
                     "table",
+                    paper_tex=rf"$F_1, F_2 = {format_value(printed)}$ m with "
+                    rf"$d_{{\mathrm{{ref}}}} = {spec['distance']}$ m, "
+                    rf"$\phi_{{\mathrm{{ref}}}} = {spec['bearing']}$ rad",
+                    correct_tex=f"the printed position is {float(d0):.4f} m from the leader, not "
+                    f"{spec['distance']} m, whatever the heading: if the distance and bearing "
+                    f"columns are right, the slot of eq. (10) is ${format_value(slot0)}$ m "
+                    f"(leader heading 0) or ${format_value(_slot(lead, spec, ph))}$ m "
+                    f"(heading {ph:.4f} rad)",
                 )
             )
     return errs, checks
@@ -1136,6 +1166,14 @@ def _v_zero() -> Erratum:
         "positive in between: every time the candidate inverts (20) at must have v != 0",
         (20, 21),
         "omission",
+        paper_tex=r"after eq. (20): $\ddot F$ is linear in $(\bar u, \omega)$ 'only if $v$ not "
+        r"zero'; yet the plan (Table 1, eq. (24)) starts and ends at $v = 0$ and the law (21) "
+        r"runs from $t = 0$ to 15 s",
+        correct_tex=r"the inverse of (20) ($\omega = \delta_{\perp} / v$ in (21)) exists on the "
+        r"open interval $0 < t < 15$ s only: a rest-to-rest plan needs a rule at and near its "
+        r"ends, which the paper does not give (flatlab bounds $1/v$ below "
+        rf"$v_{{\mathrm{{floor}}}} = {floor:g}$ m/s, which the plan's speed stays under for "
+        f"the first and the last {slow:.2f} s)",
     )
 
 
@@ -1197,6 +1235,98 @@ IDS = {
     "Sect. 3C, error of [1]": "E17",
     "(20), (21) and Table 1: v = 0": "E19",
     "Sect. 3C: 'asymptotically stable for all disturbances'": "E21",
+}
+
+
+#: The typeset forms of the errata whose text is fixed: id -> (``paper_tex``, ``correct_tex``),
+#: each the record's ``paper`` and ``correct`` text symbol by symbol, with the maths in LaTeX
+#: between ``$...$`` (see :class:`Erratum`). E12, E14 and E19 carry computed numbers and are
+#: typeset where their text is made.
+TEX = {
+    "E1": (
+        r"$\dot v = d\omega^2 - (\tau_r + \tau_l)/(R m_o)$; "
+        r"$\dot\omega = (-d m_o v\omega - (b/R)(\tau_r - \tau_l))/(d^2 m_o + I_o)$; "
+        r"$B$ of (7) carries the same signs",
+        r"$\dot v = d\omega^2 + (\tau_r + \tau_l)/(r m)$; "
+        r"$\dot\omega = (b(\tau_r - \tau_l)/r - m d v\omega)/(I + m d^2)$; "
+        r"$B$ of (7) with the opposite sign ($R$ is the wheel radius $r$)",
+    ),
+    "E2": (
+        r"$M\ddot q + V + V\dot q = E\tau - [\sin, -\cos, 0]^T [\lambda_1, \lambda_2, \lambda_3]^T$; "
+        r"'$A^T(q) \in \mathbb{R}^{m \times n}$'",
+        r"$M\ddot q + V\dot q = E\tau - A^T(q)\lambda$: $V$ once, and one constraint (3), so a "
+        r"scalar $\lambda$ with $A^T = [\sin, -\cos, 0]^T$ ($3 \times 1$); "
+        r"$A(q) \in \mathbb{R}^{m \times n}$",
+    ),
+    "E3": (
+        r"state variables $x_2 = y$, $x_3 = \theta$, $x_4 = v$, $x_5 = \omega$",
+        r"$x_1 = x$, $x_2 = y$, $x_3 = \theta$, $x_4 = v$, $x_5 = \omega$",
+    ),
+    "E4": (
+        r"$\phi_{\mathrm{ref}} = \pi - \operatorname{atan2}(y_i - y_j, x_i - x_j) - \theta_j$",
+        r"$\phi_{\mathrm{ref}} = \operatorname{atan2}(y_j - y_i, x_j - x_i) - \theta"
+        r"\ (\mathrm{mod}\ 2\pi)$, $\theta$ the heading of (10)",
+    ),
+    "E5": (
+        r"(9) measures $\phi_{\mathrm{ref}}$ from the leader's heading $\theta_j$, (10)-(12) "
+        r"place the reference with the follower's $\theta_i$ (and set "
+        r"$\theta_{\mathrm{ref}} = \theta_i$)",
+        r"one heading in both. Both readings are implementable: the leader's $\theta_j$ in (9) "
+        r"and (10) (flatlab's default, `bearing_frame='leader'`) or the follower's $\theta_i$ "
+        r"in both (`bearing_frame='follower'`)",
+    ),
+    "E6": (
+        r"$F_{\mathrm{ref}}^{f2} = F - l^{\mathrm{ref}2} (\cos(\phi^{\mathrm{ref}2} + \theta_{i1}), "
+        r"\sin(\phi^{\mathrm{ref}2} + \theta_{i1}))$: follower 2's reference turns with "
+        r"follower 1's heading",
+        r"$\theta_j$, the leader's heading (flatlab's default), or $\theta_{i2}$, follower 2's "
+        r"own (eq. (10) read literally, `bearing_frame='follower'`); never $\theta_{i1}$",
+    ),
+    "E8": (
+        r"$\theta = \tan^{-1}(\dot F_1 / \dot F_2)$",
+        r"$\theta = \operatorname{atan2}(\dot F_2, \dot F_1)$ (forward motion, $v > 0$)",
+    ),
+    "E9": (
+        r"$\ddot y = \bar u \sin\theta - v\omega\cos\theta$",
+        r"$\ddot y = \bar u \sin\theta + v\omega\cos\theta$",
+    ),
+    "E11": (
+        r"$\theta = 0$ rad at $t = 0$ and at $t = 15$ s",
+        r"$\theta = \operatorname{atan2}(0.5, 1.5) = 0.3218$ rad at both ends (the quintic is a "
+        r"straight line); a degree-7 plan, `paper.leader_trajectory(heading0=0, headingf=0)`, "
+        r"meets $\theta = 0$",
+    ),
+    "E15": (
+        r"$e_1^{f1} = F_1^{f1} - F_1^{f1}$, $e_2^{f1} = F_2^{f1} - F_2^{f1}$ (and the same for "
+        r"$f2$): the same symbol twice, so every error is identically zero",
+        r"$e^{fs} = F_{\mathrm{ref}}^{fs} - F^{fs}$: the reference of (30)-(31) minus the "
+        r"follower's actual flat output, as in eq. (25)",
+    ),
+    "E16": (
+        r"'let $\ddot F^{fs} = \delta^{fs}$'; "
+        r"$\delta^{fs} = \ddot F^{fs} + \rho_1 \dot e + \rho_0 e$ (33); "
+        r"$\ddot F^{fs} - \delta^{fs} = \ddot F^{fs} - \ddot F_1 = \ddot e^{fs}$ (34): the "
+        r"follower's realised acceleration and its reference's share the symbol "
+        r"$\ddot F^{fs}$, and (34) subtracts $\ddot F_1$, the leader's symbol",
+        r"$\delta^{fs} = \ddot F_{\mathrm{ref}}^{fs} + \rho_1^{fs} \dot e^{fs} + \rho_0^{fs} e^{fs}$; "
+        r"$\ddot F_{\mathrm{ref}}^{fs} - \delta^{fs} = \ddot F_{\mathrm{ref}}^{fs} - \ddot F^{fs} "
+        r"= \ddot e^{fs}$, $\ddot F^{fs}$ the follower's own acceleration ($= \delta^{fs}$)",
+    ),
+    "E17": (
+        r"$e_s = F_L^d - F_f$, and "
+        r"$\dot e_s = f_d(e_s + F_L^d, u(e_s + F_L^d)) - f(F_L^d, u(t))$",
+        r"with $e_s = F_L^d - F_f$ the follower's state is $F_L^d - e_s$: "
+        r"$\dot e_s = f_d(F_L^d - e_s, u(F_L^d - e_s)) - f(F_L^d, u(t))$ up to the sign "
+        r"convention of $e_s$",
+    ),
+    "E21": (
+        r"the error of the tracking law 'is asymptotically stable for all disturbances': the "
+        r"error goes to zero whatever the disturbance",
+        r"not for a persistent one: a constant acceleration disturbance $w$ gives "
+        r"$\ddot e + \rho_1 \dot e + \rho_0 e = -w$ and $e(t) \to -w / \rho_0$, a steady error; "
+        r"the law rejects decaying disturbances and initial errors, not constant ones (that "
+        r"would need integral action)",
+    ),
 }
 
 #: Former errata, withdrawn on review: id -> (former ``where``, status now, where it is now, why).
@@ -1278,7 +1408,12 @@ def _errata() -> tuple:
         + t2
         + [_eq32(), _eq33_34(), _error_sign(), _v_zero(), _disturbance()]
     )
-    return tuple(replace(r, id=IDS[r.where]) for r in records)
+    out = []
+    for r in records:
+        rid = IDS[r.where]
+        paper_tex, correct_tex = TEX.get(rid, (r.paper_tex, r.correct_tex))
+        out.append(replace(r, id=rid, paper_tex=paper_tex, correct_tex=correct_tex))
+    return tuple(out)
 
 
 def errata() -> list[Erratum]:

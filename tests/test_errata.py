@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -463,6 +464,126 @@ def test_table_of_errata_renders(records):
     md = er.markdown_table(er.table(errs), ["id", "where", "paper", "correct", "check", "passed"])
     assert md.count("\n") == len(errs) + 1
     assert "| E15 | (32) |" in md
+
+
+# --- the typeset forms ----------------------------------------------------------------------
+
+
+def _math(text):
+    """The ``$...$`` pieces of a typeset cell (the odd-numbered parts between dollars)."""
+    assert text.count("$") % 2 == 0, text
+    return text.split("$")[1::2]
+
+
+def _outside_math_words(text):
+    return set(re.findall(r"[A-Za-z]+", text))
+
+
+def _ascii_for_comparison(text):
+    """The ASCII text with its two spellings the typeset form writes differently: ``->``, ``x``."""
+    text = text.replace("->", r"\to")
+    return re.sub(r"(?<=\w) x (?=\w)", r" \\times ", text)
+
+
+def _forms(r):
+    return (("paper", r.paper, r.paper_tex), ("correct", r.correct, r.correct_tex))
+
+
+def test_every_erratum_has_both_typeset_forms(records):
+    errs, _ = records
+    rows = er.table(errs, tex=True)
+    assert [row["id"] for row in rows] == list(ERRATA)  # every id of the table, none left out
+    for r, row in zip(errs, rows, strict=True):
+        assert r.paper_tex and r.correct_tex, r.id
+        assert (row["paper"], row["correct"]) == (r.paper_tex, r.correct_tex)
+        # the JSON (flatlab paper --json) keeps the ASCII text
+        assert (r.to_json()["paper"], r.to_json()["correct"]) == (r.paper, r.correct)
+        assert "$" not in r.paper + r.correct
+    assert set(er.TEX) <= set(ERRATA)
+    # the fixed-text records take theirs from TEX; the three with computed numbers make their own
+    assert set(ERRATA) - set(er.TEX) == {"E12", "E14", "E19"}
+    for rid, (p, c) in er.TEX.items():
+        r = next(x for x in errs if x.id == rid)
+        assert (r.paper_tex, r.correct_tex) == (p, c)
+
+
+def test_typeset_forms_parse_as_mathtext(records):
+    from matplotlib.mathtext import MathTextParser
+
+    parser = MathTextParser("path")
+    errs, _ = records
+    pieces = 0
+    for r in errs:
+        for name, _, tex in _forms(r):
+            for piece in _math(tex):
+                assert piece.strip(), (r.id, name)
+                assert piece.count("{") == piece.count("}"), (r.id, name, piece)
+                depth = 0
+                for ch in piece:
+                    depth += {"{": 1, "}": -1}.get(ch, 0)
+                    assert depth >= 0, (r.id, name, piece)
+                assert piece.count(r"\left") == piece.count(r"\right"), (r.id, name, piece)
+                parser.parse(f"${piece}$")  # raises ValueError on what mathtext cannot typeset
+                pieces += 1
+    assert pieces > 60
+
+
+def test_typeset_forms_are_safe_in_a_markdown_table(records):
+    errs, _ = records
+    for r in errs:
+        for name, _, tex in _forms(r):
+            assert "|" not in tex, (r.id, name)  # would end the cell (escaped, \| is a norm in TeX)
+            assert "\n" not in tex and "\\\\" not in tex, (r.id, name)
+            assert "$$" not in tex, (r.id, name)  # inline maths only
+            for piece in _math(tex):
+                assert piece == piece.strip(), (r.id, name, piece)  # "$ x$" is not maths
+    md = er.markdown_table(er.table(errs, tex=True), ["id", "where", "paper", "correct"])
+    lines = md.splitlines()
+    assert len(lines) == len(errs) + 2
+    for line, r in zip(lines[2:], errs, strict=True):
+        # the only unescaped pipes are the 5 column borders
+        assert len(re.findall(r"(?<!\\)\|", line)) == 5, r.id
+        assert line.startswith(f"| {r.id} |")
+        assert r.correct_tex in line
+
+
+def test_typeset_forms_say_what_the_ascii_says(records):
+    """Symbol by symbol: the same numbers in order, the same signs, the same words, derivatives."""
+    errs, _ = records
+    for r in errs:
+        for name, ascii_, tex in _forms(r):
+            a = _ascii_for_comparison(ascii_)
+            numbers = r"\d+(?:\.\d+)?"
+            assert re.findall(numbers, a) == re.findall(numbers, tex), (r.id, name)
+            for sign in "+-=/<>":
+                assert a.count(sign) == tex.count(sign), (r.id, name, sign)
+            assert _outside_math_words(a) <= _outside_math_words(tex), (r.id, name)
+            # a time derivative keeps its order: x'' is \ddot x, x' is \dot x
+            second = ascii_.count("''")
+            first = len(re.findall(r"\b(?:v|omega|q|F1|F2|e|e_s)'(?!')", ascii_))
+            assert tex.count(r"\ddot") == second, (r.id, name)
+            assert tex.count(r"\dot") == first, (r.id, name)  # (\ddot is not counted)
+
+
+def test_typeset_e1_keeps_the_torque_signs(records):
+    e1 = next(r for r in records[0] if r.id == "E1")
+    assert "- (tau_r + tau_l)/(R m_o)" in e1.paper and "+ (tau_r + tau_l)/(r m)" in e1.correct
+    assert r"$\dot v = d\omega^2 - (\tau_r + \tau_l)/(R m_o)$" in e1.paper_tex
+    assert r"$\dot v = d\omega^2 + (\tau_r + \tau_l)/(r m)$" in e1.correct_tex
+    # omega': the printed minus before (b/R)(tau_r - tau_l), the corrected plus before b(...)/r
+    assert r"(-d m_o v\omega - (b/R)(\tau_r - \tau_l))/(d^2 m_o + I_o)" in e1.paper_tex
+    assert r"(b(\tau_r - \tau_l)/r - m d v\omega)/(I + m d^2)" in e1.correct_tex
+    e9 = next(r for r in records[0] if r.id == "E9")
+    assert e9.paper_tex.endswith(r"- v\omega\cos\theta$") and "- v omega" in e9.paper
+    assert e9.correct_tex.endswith(r"+ v\omega\cos\theta$") and "+ v omega" in e9.correct
+
+
+def test_table_tex_falls_back_to_ascii():
+    rows = er.table([_toy()], tex=True)
+    assert (rows[0]["paper"], rows[0]["correct"]) == ("p", "c")
+    rows = er.table([_toy(paper_tex="$p$", correct_tex="$c$")], tex=True)
+    assert (rows[0]["paper"], rows[0]["correct"]) == ("$p$", "$c$")
+    assert er.table([_toy(paper_tex="$p$")])[0]["paper"] == "p"  # default: the ASCII text
 
 
 @pytest.mark.parametrize("pair", [(2.0, 1.0), (9.0, 6.0), (8.0, 5.0), (1.0, 3.0)])
