@@ -1263,8 +1263,8 @@ TEX = {
         r"$x_1 = x$, $x_2 = y$, $x_3 = \theta$, $x_4 = v$, $x_5 = \omega$",
     ),
     "E4": (
-        r"$\phi_{\mathrm{ref}} = \pi - \operatorname{atan2}(y_i - y_j, x_i - x_j) - \theta_j$",
-        r"$\phi_{\mathrm{ref}} = \operatorname{atan2}(y_j - y_i, x_j - x_i) - \theta"
+        r"$\phi_{\mathrm{ref}} = \pi - \mathrm{atan2}(y_i - y_j, x_i - x_j) - \theta_j$",
+        r"$\phi_{\mathrm{ref}} = \mathrm{atan2}(y_j - y_i, x_j - x_i) - \theta"
         r"\ (\mathrm{mod}\ 2\pi)$, $\theta$ the heading of (10)",
     ),
     "E5": (
@@ -1284,7 +1284,7 @@ TEX = {
     ),
     "E8": (
         r"$\theta = \tan^{-1}(\dot F_1 / \dot F_2)$",
-        r"$\theta = \operatorname{atan2}(\dot F_2, \dot F_1)$ (forward motion, $v > 0$)",
+        r"$\theta = \mathrm{atan2}(\dot F_2, \dot F_1)$ (forward motion, $v > 0$)",
     ),
     "E9": (
         r"$\ddot y = \bar u \sin\theta - v\omega\cos\theta$",
@@ -1292,7 +1292,7 @@ TEX = {
     ),
     "E11": (
         r"$\theta = 0$ rad at $t = 0$ and at $t = 15$ s",
-        r"$\theta = \operatorname{atan2}(0.5, 1.5) = 0.3218$ rad at both ends (the quintic is a "
+        r"$\theta = \mathrm{atan2}(0.5, 1.5) = 0.3218$ rad at both ends (the quintic is a "
         r"straight line); a degree-7 plan, `paper.leader_trajectory(heading0=0, headingf=0)`, "
         r"meets $\theta = 0$",
     ),
