@@ -1252,7 +1252,8 @@ TEX = {
         r"$B$ of (7) with the opposite sign ($R$ is the wheel radius $r$)",
     ),
     "E2": (
-        r"$M\ddot q + V + V\dot q = E\tau - [\sin, -\cos, 0]^T [\lambda_1, \lambda_2, \lambda_3]^T$; "
+        r"$M\ddot q + V + V\dot q = E\tau - [\sin, -\cos, 0]^T "
+        r"[\lambda_1, \lambda_2, \lambda_3]^T$; "
         r"'$A^T(q) \in \mathbb{R}^{m \times n}$'",
         r"$M\ddot q + V\dot q = E\tau - A^T(q)\lambda$: $V$ once, and one constraint (3), so a "
         r"scalar $\lambda$ with $A^T = [\sin, -\cos, 0]^T$ ($3 \times 1$); "
@@ -1276,7 +1277,8 @@ TEX = {
         r"in both (`bearing_frame='follower'`)",
     ),
     "E6": (
-        r"$F_{\mathrm{ref}}^{f2} = F - l^{\mathrm{ref}2} (\cos(\phi^{\mathrm{ref}2} + \theta_{i1}), "
+        r"$F_{\mathrm{ref}}^{f2} = F - l^{\mathrm{ref}2} "
+        r"(\cos(\phi^{\mathrm{ref}2} + \theta_{i1}), "
         r"\sin(\phi^{\mathrm{ref}2} + \theta_{i1}))$: follower 2's reference turns with "
         r"follower 1's heading",
         r"$\theta_j$, the leader's heading (flatlab's default), or $\theta_{i2}$, follower 2's "
@@ -1308,7 +1310,8 @@ TEX = {
         r"$\ddot F^{fs} - \delta^{fs} = \ddot F^{fs} - \ddot F_1 = \ddot e^{fs}$ (34): the "
         r"follower's realised acceleration and its reference's share the symbol "
         r"$\ddot F^{fs}$, and (34) subtracts $\ddot F_1$, the leader's symbol",
-        r"$\delta^{fs} = \ddot F_{\mathrm{ref}}^{fs} + \rho_1^{fs} \dot e^{fs} + \rho_0^{fs} e^{fs}$; "
+        r"$\delta^{fs} = \ddot F_{\mathrm{ref}}^{fs} + \rho_1^{fs} \dot e^{fs} "
+        r"+ \rho_0^{fs} e^{fs}$; "
         r"$\ddot F_{\mathrm{ref}}^{fs} - \delta^{fs} = \ddot F_{\mathrm{ref}}^{fs} - \ddot F^{fs} "
         r"= \ddot e^{fs}$, $\ddot F^{fs}$ the follower's own acceleration ($= \delta^{fs}$)",
     ),
