@@ -251,9 +251,15 @@ def write_files(sc, result: FormationResult, folder: str | os.PathLike, mc=None,
         save_figure(draw(), folder / name)
         names.append(name)
     if animate:
-        from .plotting.animation import animate_formation, save_gif
+        from .plotting.animation import GIF_FPS, animate_formation, gif_timing, save_gif
 
-        save_gif(animate_formation(result, title=f"Formation ({label})"), folder / "formation.gif")
+        # real time where it fits GIF_MAX_FRAMES (else faster, said in the title), and at the
+        # width of the other figures (800 px)
+        frames, speedup = gif_timing(float(result.t[-1] - result.t[0]), len(result.names))
+        pace = "real time" if speedup == 1.0 else f"played {speedup:.3g}x faster"
+        save_gif(animate_formation(result, title=f"Formation ({label}), {pace}", frames=frames,
+                                   fps=GIF_FPS, figsize=(8.0, 5.4), dpi=100),
+                 folder / "formation.gif")
         names.append("formation.gif")
     names.append("summary.json")
     doc = summary(sc, result, mc) if doc is None else doc

@@ -10,8 +10,13 @@ from PIL import Image
 from flatlab import paper
 from flatlab.plotting import plot_formation_errors, plot_paths, plot_tracking_errors
 from flatlab.plotting.animation import (
+    GIF_FPS,
+    GIF_MAX_FRAMES,
+    GIF_MAX_FRAMES_CROWD,
+    MAX_LEGEND_ROBOTS,
     animate_formation,
     animation_html,
+    gif_timing,
     robot_colors,
     save_gif,
 )
@@ -105,6 +110,17 @@ def test_one_colour_per_robot_in_every_figure(run):
     assert [to_hex(t.get_color()) for t in traces] == want
 
 
+def test_gif_timing_is_real_time_until_its_frame_bound():
+    assert gif_timing(15.0) == (int(15.0 * GIF_FPS) + 1, 1.0)
+    frames, speedup = gif_timing(1000.0)
+    assert frames == GIF_MAX_FRAMES
+    assert speedup == pytest.approx(1000.0 * GIF_FPS / (GIF_MAX_FRAMES - 1))
+    assert gif_timing(1000.0, robots=MAX_LEGEND_ROBOTS + 1)[0] == GIF_MAX_FRAMES_CROWD
+    assert gif_timing(0.0) == (2, 1.0)
+    with pytest.raises(ValueError, match="duration"):
+        gif_timing(float("nan"))
+
+
 def test_cli_animate_writes_gif(tmp_path, capsys):
     from pathlib import Path
 
@@ -114,7 +130,16 @@ def test_cli_animate_writes_gif(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["simulate", str(scenario), "--out", str(out), "--animate"]) == 0
     with Image.open(out / "formation.gif") as im:
-        assert im.n_frames == 40
+        # the 15 s run in real time at GIF_FPS (one frame more than the intervals), and at
+        # the width of the other figures
+        assert im.n_frames == 76 and im.size == (800, 540)
+        played = 0
+        for k in range(im.n_frames):
+            im.seek(k)
+            played += im.info["duration"]
+        assert abs(played / 1000 - 15.0) <= 1 / GIF_FPS + 1e-9
+    with Image.open(out / "paths.png") as png:  # the static figure it sits beside (tight box)
+        assert abs(png.size[0] - 800) <= 0.1 * png.size[0]
     assert f"wrote {out / 'formation.gif'}" in capsys.readouterr().out
     assert main(["simulate", str(scenario), "--animate"]) == 2
     err = capsys.readouterr().err

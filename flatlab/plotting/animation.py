@@ -20,7 +20,8 @@ from matplotlib.collections import PolyCollection
 
 from ..params import RobotParams
 
-__all__ = ["animate_formation", "animation_html", "robot_colors", "save_gif", "MAX_LEGEND_ROBOTS"]
+__all__ = ["animate_formation", "animation_html", "robot_colors", "save_gif", "gif_timing",
+           "MAX_LEGEND_ROBOTS", "GIF_FPS", "GIF_MAX_FRAMES", "GIF_MAX_FRAMES_CROWD"]
 
 # the jshtml player's Font Awesome icons would need the network: plain characters instead
 _ICONS = {
@@ -63,6 +64,60 @@ def _outline(params: RobotParams, scale: float) -> np.ndarray:
 #: Above this many robots an animation draws all paths as one artist and its legend has two
 #: entries (the leader, "N followers"): a 301-entry legend took minutes to draw per frame.
 MAX_LEGEND_ROBOTS = 12
+#: Frames per second of the animation ``flatlab simulate --animate`` writes.
+GIF_FPS = 5
+#: At most this many frames in that animation: a longer run plays faster than real time (its
+#: title says how much faster), so the file and the time to draw it stay bounded.
+GIF_MAX_FRAMES = 200
+#: The bound above :data:`MAX_LEGEND_ROBOTS` robots, where every frame draws hundreds of bodies.
+GIF_MAX_FRAMES_CROWD = 40
+
+
+def gif_timing(duration: float, robots: int = 1, *, fps: int = GIF_FPS,
+               max_frames: int = GIF_MAX_FRAMES):
+    """Frames and speed-up of an animation of a ``duration``-second run played at ``fps``.
+
+    Real time (one second of the run per second of playback) while that needs at most
+    ``max_frames`` frames (:data:`GIF_MAX_FRAMES_CROWD` above :data:`MAX_LEGEND_ROBOTS`
+    robots); beyond, that many frames and the run played faster.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time, s (>= 0).
+    robots : int
+        Robots drawn.
+    fps : int
+        Frames per second of playback, >= 1.
+    max_frames : int
+        >= 2.
+
+    Returns
+    -------
+    frames : int
+        Frames to draw, >= 2.
+    speedup : float
+        Simulated seconds per second of playback (1.0: real time).
+
+    Examples
+    --------
+    >>> gif_timing(15.0)
+    (76, 1.0)
+    >>> frames, speedup = gif_timing(60.0, fps=10)
+    >>> frames, round(speedup, 3)
+    (200, 3.015)
+    >>> gif_timing(15.0, robots=300)[0]
+    40
+    """
+    if not duration >= 0 or fps < 1 or max_frames < 2:
+        raise ValueError(f"duration must be >= 0, fps >= 1 and max_frames >= 2, got {duration!r}, "
+                         f"{fps!r}, {max_frames!r}")
+    if robots > MAX_LEGEND_ROBOTS:
+        max_frames = min(max_frames, GIF_MAX_FRAMES_CROWD)
+    frames = max(2, int(round(duration * fps)) + 1)
+    if frames <= max_frames:
+        return frames, 1.0
+    return max_frames, duration * fps / (max_frames - 1)
 #: Longest robot name shown in a legend, characters (longer ones end in "...").
 MAX_LABEL = 24
 
