@@ -481,16 +481,27 @@ def _signals() -> Iterator[None]:
         _received.append(signum)
         raise _signal_exception(signum)
 
+    def unraisable(info) -> None:
+        # The handler's exception raised inside a callback CPython cannot propagate from (a
+        # weakref callback of the import lock, a __del__): CPython would print "Exception
+        # ignored in ..." with a traceback. The signal is in _received, and _signal_check
+        # raises it again, so only the one line is printed.
+        if isinstance(info.exc_value, KeyboardInterrupt | Terminated) and _received:
+            return
+        previous_hook(info)
+
     try:
         old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:  # not the main thread: leave signals alone
         yield
         return
+    previous_hook, sys.unraisablehook = sys.unraisablehook, unraisable
     try:
         yield
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        sys.unraisablehook = previous_hook
         _received.clear()
 
 

@@ -122,3 +122,36 @@ def test_a_signal_during_start_up_ends_with_one_line(sig, status, word, delay):
     assert proc.returncode == status, err
     assert err == f"flatlab: {word} ({sig.name}); nothing written\n"
     assert out == ""
+
+
+def test_a_signal_exception_dropped_by_a_callback_prints_nothing(monkeypatch):
+    """A signal's exception raised inside a callback CPython cannot propagate from (the
+    import lock's weakref callback, a __del__) is recorded and raised again by the command;
+    CPython's "Exception ignored in ..." report of it is not printed. Other unraisable
+    errors still reach the hook that was there before."""
+    import sys
+    import types
+
+    from flatlab import cli
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)  # the hook before flatlab's
+
+    def report(exc):
+        return types.SimpleNamespace(exc_type=type(exc), exc_value=exc, exc_traceback=None,
+                                     err_msg="Exception ignored in", object=None)
+
+    with cli._signals():
+        assert sys.unraisablehook is not seen.append
+        sys.unraisablehook(report(cli.Terminated()))  # no signal recorded: passed on
+        assert len(seen) == 1
+        cli._received.append(signal.SIGTERM)  # what the handler does before raising
+        sys.unraisablehook(report(cli.Terminated()))
+        sys.unraisablehook(report(KeyboardInterrupt()))
+        assert len(seen) == 1  # both swallowed: the recorded signal is raised again below
+        sys.unraisablehook(report(ValueError("a real one")))
+        assert len(seen) == 2 and isinstance(seen[-1].exc_value, ValueError)
+        with pytest.raises(cli.Terminated):
+            cli._signal_check()
+    assert sys.unraisablehook == seen.append  # restored
+    assert cli._received == []
