@@ -54,15 +54,21 @@ def clean_registry():
     SAMPLED_PLANTS.update(plants)
 
 
-def test_worked_example_runs_and_prints_what_the_page_says(clean_registry):
-    code = _blocks("python")[0]
+def _run_example(index: int, marker: str) -> dict:
+    """Execute the page's ``index``-th python block; it must print the text block holding
+    ``marker``. Returns the block's names."""
     out = io.StringIO()
-    scope: dict = {"__name__": "worked_example"}
+    scope: dict = {"__name__": f"example_{index}"}
     with contextlib.redirect_stdout(out):
-        exec(compile(code, str(DOC), "exec"), scope)
-    printed = [b for b in _blocks("text") if "bounded_flatness:" in b]
+        exec(compile(_blocks("python")[index], str(DOC), "exec"), scope)
+    printed = [b for b in _blocks("text") if marker in b]
     assert printed, "the page shows the example's output"
     assert out.getvalue().strip() == printed[0].strip()
+    return scope
+
+
+def test_worked_example_runs_and_prints_what_the_page_says(clean_registry):
+    scope = _run_example(0, "bounded_flatness:")
     # the new law is registered, runs, converges and respects its bound
     assert "bounded_flatness" in LAWS
     bounded = scope["bounded"]
@@ -74,14 +80,7 @@ def test_worked_example_runs_and_prints_what_the_page_says(clean_registry):
 def test_recorder_example_runs_and_matches_the_histories():
     """The recorder of docs/architecture.md prints what the page says, and its settling times
     are those computed from the full histories of the same runs (every step kept)."""
-    code = _blocks("python")[1]
-    out = io.StringIO()
-    scope: dict = {"__name__": "recorder_example"}
-    with contextlib.redirect_stdout(out):
-        exec(compile(code, str(DOC), "exec"), scope)
-    printed = [b for b in _blocks("text") if "settled within 1 cm" in b]
-    assert printed, "the page shows the example's output"
-    assert out.getvalue().strip() == printed[0].strip()
+    scope = _run_example(1, "settled within 1 cm")
     fm, start = scope["fm"], scope["start"]
     for plant in ("kinematic", "dynamic"):
         rec = scope["SettleRecorder"](band=0.01)
