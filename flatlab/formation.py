@@ -362,7 +362,7 @@ class Formation:
             theta = heading_jet(
                 src[..., 0, :],
                 src[..., 1, :],
-                v_floor=self.v_floor,
+                v_floor=self.heading_floor,
                 stopping=stopping[..., None],
                 rest_tol=self._rest_tol,
                 rest_limits=self._chained,
@@ -399,6 +399,24 @@ class Formation:
         out, tc = out[:n], tc[:n]
         _extend_outside(out, t, tc)
         return out.reshape(shape + out.shape[1:]), headings
+
+    @property
+    def heading_floor(self) -> float:
+        """Speed (m/s) below which the planned headings' rates are regularised.
+
+        ``FEEDFORWARD_FLOOR**2 v_floor`` (1e-8 m/s by default). The tracking law keeps its
+        reference's turn rate as feed-forward down to ``FEEDFORWARD_FLOOR v_floor``
+        (:func:`flatlab.tracking.reference_turn_rate`), so a robot on its plan turns with
+        it until then, and the slots of the robots that follow it are built on that
+        heading. Where a heading is regularised, a slot's direction of travel swings to
+        its parent's (by ``atan(kappa l)`` on a curve of curvature ``kappa``): that
+        happens a thousand times slower than the followers' feed-forward floor, where
+        their law no longer follows their slot's turn rate, instead of asking them to
+        spin on the spot.
+        """
+        from .tracking import FEEDFORWARD_FLOOR
+
+        return FEEDFORWARD_FLOOR**2 * self.v_floor
 
     @property
     def _chained(self) -> bool:
@@ -498,7 +516,7 @@ class Formation:
         theta = heading_jet(
             lead[..., 0, :],
             lead[..., 1, :],
-            v_floor=self.v_floor,
+            v_floor=self.heading_floor,
             stopping=stopping,
             rest_tol=self._rest_tol,
             rest_limits=self._chained,

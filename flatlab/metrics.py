@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .tracking import FEEDFORWARD_FLOOR
+
 __all__ = [
     "final_max_rms",
     "error_dynamics_residual",
@@ -69,8 +71,9 @@ def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:
 
     From the planned flat flags (:meth:`flatlab.formation.Formation.planned_jets`)
     on ``samples`` instants over the leader's motion: ``v = |F'|``,
-    ``omega = (F1' F2'' - F2' F1'') / max(v^2, v_floor^2)`` (the turn rate the
-    law's regularised ``1/v`` would ask for near rest), and the larger wheel
+    ``omega = (F1' F2'' - F2' F1'') / max(v^2, floor^2)`` (the turn rate the law
+    keeps as feed-forward near rest, :func:`flatlab.tracking.reference_turn_rate`),
+    and the larger wheel
     ``(|v| + b |omega|) / r`` of :func:`flatlab.models.wheel_speeds`.
 
     Parameters
@@ -97,7 +100,7 @@ def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:
     d1, d2 = jets[..., 1], jets[..., 2]
     v2 = d1[..., 0] ** 2 + d1[..., 1] ** 2
     cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
-    omega = cross / np.maximum(v2, formation.v_floor**2)
+    omega = cross / np.maximum(v2, (FEEDFORWARD_FLOOR * formation.v_floor) ** 2)
     wheels = wheel_speeds(np.sqrt(v2), omega, params)
     return np.nan_to_num(np.abs(wheels), nan=np.inf).max(axis=(0, -1))
 
@@ -165,7 +168,7 @@ def _planned_wheel_speeds_of_slots(formation, params, t, block: int = 256) -> np
     c1, c2 = CS[:, 0, 1, None], CS[:, 0, 2, None]  # (n, 1)
     s1, s2 = CS[:, 1, 1, None], CS[:, 1, 2, None]
     px1, px2, py1, py2 = P[:, 0, 1, None], P[:, 0, 2, None], P[:, 1, 1, None], P[:, 1, 2, None]
-    vf2 = formation.v_floor**2
+    vf2 = (FEEDFORWARD_FLOOR * formation.v_floor) ** 2
     peak = np.empty(formation.n_robots)
     for lo in range(0, formation.n_robots, block):
         ra, rb = a[None, lo:lo + block], b[None, lo:lo + block]

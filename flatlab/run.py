@@ -119,6 +119,7 @@ def _config(sc) -> ControllerConfig:
         v_floor=sc.controller.v_floor,
         omega_max=sc.controller.omega_max,
         saturate_wheels=sc.controller.saturate_wheels,
+        rest_feedforward=sc.controller.rest_feedforward,
     )
 
 

@@ -488,6 +488,9 @@ class ControllerSpec:
         Turn-rate limit, rad/s, in (0, inf]; ``inf`` means unlimited.
     saturate_wheels : bool, default False
         Clip commanded wheel speeds to ``RobotParams.wheel_speed_max``.
+    rest_feedforward : bool, default True
+        Below ``v_floor`` the flatness law keeps its reference's turn rate as
+        feed-forward (:class:`flatlab.tracking.ControllerConfig`).
     variant : {"pd", "pid"}, default "pd"
         ``"pd"``: the paper's law, eq. (27); ``"pid"``: with integral action
         ``ki * integral(F_d - F) dt`` per flat output (dynamic plant only).
@@ -509,6 +512,7 @@ class ControllerSpec:
     v_floor: float = 0.01
     omega_max: float = 5.0
     saturate_wheels: bool = False
+    rest_feedforward: bool = True
     variant: Literal["pd", "pid"] = "pd"
     integral: tuple[float, float] = (1.0, 1.0)
     integral_limit: float = 2.0
@@ -527,6 +531,7 @@ class ControllerSpec:
         omega = _real(self.omega_max, "omega_max", lo=0.0, hi_closed=True, unit="rad/s")
         object.__setattr__(self, "omega_max", omega)
         _boolean(self.saturate_wheels, "saturate_wheels")
+        _boolean(self.rest_feedforward, "rest_feedforward")
         _choice(self.variant, "variant", VARIANTS)
         ki = _vector(self.integral, "integral", ("ki_x", "ki_y"), ("1/s^3", "1/s^3"))
         for i, k in enumerate(ki):
@@ -1180,6 +1185,7 @@ _CONTROLLER_KEYS: _Schema = {
     "v_floor": (False, "a number in (0, inf) m/s"),
     "omega_max": (False, "a number in (0, inf] rad/s"),
     "saturate_wheels": (False, "a boolean"),
+    "rest_feedforward": (False, "a boolean"),
     "variant": (False, f"one of {', '.join(map(repr, VARIANTS))}"),
     "integral": (False, "[ki_x, ki_y], numbers in (0, inf) 1/s^3"),
     "integral_limit": (False, "a number in (0, inf] m s"),

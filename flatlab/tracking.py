@@ -14,10 +14,35 @@ the end of every rest-to-rest motion) ``omega`` is undefined. flatlab replaces
 ``1 / v`` by the bounded, odd, continuous ``v / max(v^2, v_floor^2)``:
 
 - for ``|v| >= v_floor`` it is exactly ``1 / v`` (the linear error dynamics hold);
-- below it ``omega`` fades linearly to 0 at ``v = 0`` (the heading is frozen at a
-  standstill while ``u_bar`` accelerates the robot along its heading), and
-  ``|omega| <= |delta . e_perp| / v_floor``;
+- below it the feedback part of ``omega`` fades linearly to 0 at ``v = 0`` while
+  ``u_bar`` accelerates the robot along its heading, and the reference's own turn
+  rate is kept as feed-forward (next section);
 - ``omega`` is further clipped to ``[-omega_max, omega_max]``.
+
+Feed-forward at rest
+--------------------
+With zero tracking error, ``delta . e_perp = v omega_d``, where
+``omega_d = (F_d' x F_d'') / |F_d'|^2`` is the reference's heading rate. The
+regularised ``1/v`` alone would give ``omega = (v / v_floor)^2 omega_d`` below
+``v_floor``: a robot that tracks exactly lags its reference's heading while it
+comes to rest, and ends off its reference (on the circle example about 0.7 mm
+and 2 mrad, every stop on a curve). So below ``v_floor`` the law splits
+``omega`` into that feed-forward and the regularised feedback,
+
+    omega = omega_d + (delta . e_perp - v omega_d) v / v_floor^2
+
+(:func:`reference_turn_rate`; ``config.rest_feedforward``, on by default). At
+``|v| = v_floor`` it equals ``(delta . e_perp) / v``, so the law is continuous and
+unchanged above; with zero error it is exactly ``omega_d`` at every speed, so a
+robot on its reference stays on it through a rest. ``omega_d`` is itself
+regularised at ``FEEDFORWARD_FLOOR v_floor``: on a rest-to-rest plan
+``omega_d = v_d kappa`` vanishes with the speed (``kappa`` the path's
+curvature), and the heading the plan turns by below that speed is
+``kappa`` times the few micrometres it still drives.
+
+Followers on measured references (``reference = "measured"``) run without it
+(:func:`flatlab.sim.continuous.formation_stage`): their references are their
+parents' actual motion, which near rest swings round to the parent's heading.
 
 The controller's ``v`` is the state of the dynamic extension; it starts from
 the speed the plan has at the initial time (0 for rest-to-rest), never from a
@@ -43,6 +68,8 @@ __all__ = [
     "ControllerConfig",
     "flat_feedback",
     "endogenous_inputs",
+    "reference_turn_rate",
+    "FEEDFORWARD_FLOOR",
     "tracking_inputs",
     "direction_guard",
     "follower_frame_inputs",
@@ -262,6 +289,11 @@ class ControllerConfig:
     turn_gain : float
         ``k_h`` of the guard, rad/s per rad, > 0: the turn-in-place rate toward
         the direction the flat law wants to accelerate in.
+    rest_feedforward : bool
+        Below ``v_floor``, keep the reference's turn rate as feed-forward (see
+        the module docstring; default True). False gives the regularised law
+        alone: robots then lag their reference's heading while they come to
+        rest.
     """
 
     v_floor: float = 0.01
@@ -270,8 +302,12 @@ class ControllerConfig:
     keep_direction: bool = True
     startup_rate: float = 2.0
     turn_gain: float = 2.0
+    rest_feedforward: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.rest_feedforward, bool | np.bool_):
+            raise ValueError(
+                f"rest_feedforward must be True or False, got {self.rest_feedforward!r}")
         object.__setattr__(self, "v_floor", check_positive("v_floor", self.v_floor))
         if not isinstance(self.keep_direction, bool | np.bool_):
             raise ValueError(f"keep_direction must be True or False, got {self.keep_direction!r}")
@@ -311,6 +347,7 @@ def endogenous_inputs(
     state: np.ndarray,
     config: ControllerConfig | None = None,
     params: RobotParams | None = None,
+    ref: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Invert eq. (20): ``(u_bar, omega)`` that realise ``F'' = delta``, with the guards.
 
@@ -323,6 +360,10 @@ def endogenous_inputs(
         Default ``ControllerConfig()``.
     params : RobotParams, optional
         Needed only for ``config.saturate_wheels``.
+    ref : array_like, shape (..., 2, >=3), optional
+        The desired flat flag: below ``v_floor`` its turn rate is the law's
+        feed-forward (:func:`reference_turn_rate`, ``config.rest_feedforward``);
+        None leaves the regularised inversion alone.
 
     Returns
     -------
@@ -336,7 +377,8 @@ def endogenous_inputs(
     delta = np.asarray(delta, dtype=float)
     state = np.asarray(state, dtype=float)
     theta, v = state[..., 2], state[..., 3]
-    return _endogenous(delta, v, np.cos(theta), np.sin(theta), config, params)
+    ref = None if ref is None else np.asarray(ref, dtype=float)
+    return _endogenous(delta, v, np.cos(theta), np.sin(theta), config, params, ref=ref)
 
 
 #: With wheel saturation, the rate (1/s) at which a robot whose wanted turn does not fit
@@ -347,8 +389,49 @@ SATURATION_ROOM_RATE = 2.0
 SATURATION_TURN_SPEED = 0.5
 
 
-def _endogenous(delta, v, c, s, config, params, direction=None):
-    """:func:`endogenous_inputs` given ``cos`` and ``sin`` of the heading."""
+#: ``omega_d`` of :func:`reference_turn_rate` is regularised at this fraction of ``v_floor``.
+FEEDFORWARD_FLOOR = 1e-3
+
+
+def reference_turn_rate(velocity, acceleration, v_floor: float) -> np.ndarray:
+    """The reference's heading rate ``omega_d``, regularised at rest.
+
+    ``omega_d = (F_d' x F_d'') / max(|F_d'|^2, (FEEDFORWARD_FLOOR v_floor)^2)``: the
+    exact rate ``d/dt atan2(F_d')`` wherever the reference moves faster than
+    ``FEEDFORWARD_FLOOR v_floor``, 0 where it is at rest.
+
+    Parameters
+    ----------
+    velocity, acceleration : array_like, shape (..., 2)
+        ``F_d'`` and ``F_d''``.
+    v_floor : float
+        The law's guard speed, m/s.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        rad/s.
+
+    Examples
+    --------
+    >>> float(reference_turn_rate([0.5, 0.0], [0.0, 0.25], 0.01))  # v^2 kappa / v = 0.5
+    0.5
+    >>> float(reference_turn_rate([0.0, 0.0], [1.0, 0.0], 0.01))
+    0.0
+    """
+    d1 = np.asarray(velocity, dtype=float)
+    d2 = np.asarray(acceleration, dtype=float)
+    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+    speed2 = d1[..., 0] * d1[..., 0] + d1[..., 1] * d1[..., 1]
+    return cross / np.maximum(speed2, (FEEDFORWARD_FLOOR * v_floor) ** 2)
+
+
+def _endogenous(delta, v, c, s, config, params, direction=None, ref=None):
+    """:func:`endogenous_inputs` given ``cos`` and ``sin`` of the heading.
+
+    ``ref`` (..., 2, >=3), the desired flat flag, gives the feed-forward turn rate below
+    ``v_floor`` (``config.rest_feedforward``).
+    """
     config = ControllerConfig() if config is None else config
     u_bar = delta[..., 0] * c + delta[..., 1] * s
     perp = delta[..., 1] * c - delta[..., 0] * s
@@ -356,6 +439,10 @@ def _endogenous(delta, v, c, s, config, params, direction=None):
     v2 = v * v
     guarded = v2 < vf2
     omega_raw = perp * v / np.maximum(v2, vf2)
+    if ref is not None and config.rest_feedforward and np.any(guarded):
+        # below v_floor: the reference's turn rate plus the regularised rest (module docstring)
+        ff = reference_turn_rate(ref[..., 1], ref[..., 2], config.v_floor)
+        omega_raw = np.where(guarded, ff + (perp - v * ff) * v / vf2, omega_raw)
     if direction is not None and config.keep_direction:
         u_bar, omega_raw = direction_guard(u_bar, perp, omega_raw, v, direction, config)
     if config.saturate_wheels:
@@ -439,7 +526,7 @@ def tracking_with_velocity(state, ref, rho0, rho1, config=None, params=None, ext
     delta = ref[..., 2] + rho1 * (ref[..., 1] - vel) + rho0 * (ref[..., 0] - state[..., :2])
     if extra is not None:
         delta = delta + extra
-    return (*_endogenous(delta, v, c, s, config, params, direction), vel)
+    return (*_endogenous(delta, v, c, s, config, params, direction, ref), vel)
 
 
 #: |delta| (m/s^2) below which the start-up guard treats delta as round-off and stays off.

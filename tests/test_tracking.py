@@ -492,7 +492,8 @@ def test_tracking_inputs_extra_term_is_added_to_delta():
     extra = np.array([[0.05, -0.02], [0.3, 0.1]])
     got = tracking_inputs(state, ref, 2.0, 1.0, NO_CLIP, None, extra)
     actual = state_to_flat(state, np.zeros((2, 2)))[..., :2]
-    want = endogenous_inputs(flat_feedback(ref, actual, 2.0, 1.0) + extra, state, NO_CLIP)
+    want = endogenous_inputs(flat_feedback(ref, actual, 2.0, 1.0) + extra, state, NO_CLIP,
+                             ref=ref)
     for a, b in zip(got, want, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
     assert not np.allclose(got[0], tracking_inputs(state, ref, 2.0, 1.0, NO_CLIP)[0])

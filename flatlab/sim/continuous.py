@@ -15,7 +15,7 @@ recomputed after integration, vectorised over all samples at once.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -620,6 +620,15 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
     measured = formation.reference == "measured"
     own_frame = formation.bearing_frame == "follower"
     levels = formation.levels
+    # Measured references are the parents' actual motion, not a plan. Near rest a parent's
+    # turn fades with its speed, so its followers' slots swing round to its heading there;
+    # a follower whose law followed that turn rate would spin on the spot and carry its own
+    # followers' slots round with it. Followers on measured references therefore run the
+    # regularised law alone below v_floor (tracking.ControllerConfig.rest_feedforward).
+    slot_law = law
+    if measured and isinstance(law, FlatnessLaw) and law.config.rest_feedforward:
+        slot_law = FlatnessLaw(law.rho0, law.rho1,
+                               replace(law.config, rest_feedforward=False), law.model)
 
     def stage(planned, theta_dd, x, extra=None, direction=None):
         if measured or own_frame:  # written per level below: one copy per trial
@@ -659,8 +668,9 @@ def formation_stage(formation, plant: Plant, config: ControllerConfig, rho0, rho
                 u, g, cl = follower_law(x[..., level, :], x[..., par[level], :],
                                         inputs[..., par[level], :], level)
             else:
-                u, g, cl = law(x[..., level, :], refs[..., level, :, :], level, sig,
-                               None if extra is None else extra[..., level, :])
+                u, g, cl = (law if k == 0 else slot_law)(
+                    x[..., level, :], refs[..., level, :, :], level, sig,
+                    None if extra is None else extra[..., level, :])
             inputs[..., level, :], guarded[..., level], clipped[..., level] = u, g, cl
         return refs, inputs, guarded, clipped
 
@@ -724,7 +734,7 @@ def integrate_formation(
     sigma = guard_direction(tr, half_step_grid(t))
     # theta'' of the plan: only measured references in the leader frame use it
     if formation.reference == "measured" and formation.bearing_frame == "leader":
-        theta_dd = planned_heading_accel(jets, formation.v_floor, samples >= tr.tf)
+        theta_dd = planned_heading_accel(jets, formation.heading_floor, samples >= tr.tf)
     else:
         theta_dd = np.zeros(jets.shape[:2])
     planned = planned.reshape(planned.shape[:1] + (1,) * nb + planned.shape[1:])

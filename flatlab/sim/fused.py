@@ -5,7 +5,9 @@ The common case of :func:`flatlab.simulate.simulate_formation` and
 advance, no wheel saturation -- runs through one specialised RK4 loop instead of
 ``rk4(closed_loop_rhs(...))``. The reference enters only through
 ``K = F_d'' + rho1 F_d' + rho0 F_d``, the part of eq. (27) that does not depend on the
-state; the law is eqs. (27)-(28) with the ``1/v`` guard, the start-up direction guard
+state; the law is eqs. (27)-(28) with the ``1/v`` guard, the reference's turn rate as
+feed-forward below ``v_floor`` (:func:`flatlab.tracking.reference_turn_rate`, from the
+references' own ``F_d'`` and ``F_d''``), the start-up direction guard
 (:func:`flatlab.tracking.direction_guard`) and the ``omega_max`` clip, exactly as in
 :func:`flatlab.tracking.tracking_inputs`.
 
@@ -32,7 +34,7 @@ import os
 
 import numpy as np
 
-from ..tracking import DELTA_TOL, ControllerConfig, direction_guard
+from ..tracking import DELTA_TOL, FEEDFORWARD_FLOOR, ControllerConfig, direction_guard
 
 __all__ = [
     "BACKENDS",
@@ -175,6 +177,11 @@ def fusable(*, plant: str, reference: str = "planned", bearing_frame: str = "lea
             and bearing_frame == "leader" and not saturate_wheels)  # fmt: skip
 
 
+def _turn_floor2(config: ControllerConfig) -> float:
+    """Square of the speed at which the feed-forward turn rate is regularised; 0: off."""
+    return (FEEDFORWARD_FLOOR * config.v_floor) ** 2 if config.rest_feedforward else 0.0
+
+
 def _gain_weights(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
     """``(agents, 2, 3)`` weights of ``(F_d, F_d', F_d'')`` in ``K``: ``(rho0, rho1, 1)``."""
     return np.stack([r0, r1, np.ones_like(r0)], axis=-1)
@@ -195,6 +202,11 @@ class TableReferences:
         self.K = np.ascontiguousarray(np.einsum("mrok,rok->mor", refs, _gain_weights(r0, r1)))
         self.robot = robot
         self.positions = refs[..., 0] if keep_positions else None  # (m, robots, 2)
+        # F_d' x F_d'' and |F_d'|^2, for the feed-forward turn rate (tracking.reference_turn_rate)
+        d1, d2 = refs[..., 1], refs[..., 2]
+        self.turn = np.ascontiguousarray(np.stack([
+            d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0],
+            d1[..., 0] * d1[..., 0] + d1[..., 1] * d1[..., 1]], -1))  # (m, robots, 2)
 
     def chunk(self, lo: int, hi: int):
         idx = self.robot[lo:hi]
@@ -205,10 +217,25 @@ class TableReferences:
 
         return fill
 
+    def turn_rates(self, lo: int, hi: int, floor2: float):
+        """``rate(j)``: the feed-forward turn rate of agents ``lo:hi`` at half-step ``j``."""
+        idx = self.robot[lo:hi]
+        turn = self.turn
+
+        def rate(j: int) -> np.ndarray:
+            cs = turn[j, idx]
+            return cs[:, 0] / np.maximum(cs[:, 1], floor2)
+
+        return rate
+
     def compiled(self):
         """``(mode, Q, W, table)`` for the numba kernel: the table robot-major, (robots, m, 2)."""
         table = np.ascontiguousarray(self.K.transpose(2, 0, 1))
         return 0, np.zeros((1, 1)), np.zeros((1, 1, 2)), table
+
+    def compiled_turns(self):
+        """``(AB, turn)`` for the numba kernel's feed-forward: ``turn`` (robots, m, 2)."""
+        return np.zeros((1, 2)), np.ascontiguousarray(self.turn.transpose(1, 0, 2))
 
     def compiled_positions(self):
         """``(Wp, ptable)``: the planned positions, robot-major (robots, m, 2)."""
@@ -235,6 +262,7 @@ class SlotReferences:
         wy = np.concatenate([z, gy, -b[:, None] * gy, -a[:, None] * gy], -1)
         self.W = np.stack([wx, wy], axis=1).transpose(2, 1, 0)  # (12, 2, robots)
         self.robot = robot
+        self.AB = np.ascontiguousarray(np.stack([a, b], -1))  # (robots, 2)
         # the positions F_d: the same basis with the weights of order 0 only
         one, zero = np.ones_like(a), np.zeros_like(a)
         px = np.stack([one, zero, zero, zero, zero, zero, -a, zero, zero, b, zero, zero], -1)
@@ -250,6 +278,25 @@ class SlotReferences:
 
         return fill
 
+    def turn_rates(self, lo: int, hi: int, floor2: float):
+        """``rate(j)``: the feed-forward turn rate of agents ``lo:hi`` at half-step ``j``.
+
+        The slot's ``F_d'`` and ``F_d''`` from the basis (orders 1 and 2 of ``Q``).
+        """
+        ab = self.AB[self.robot[lo:hi]]
+        a, b = ab[:, 0], ab[:, 1]
+        Q = self.Q
+
+        def rate(j: int) -> np.ndarray:
+            q = Q[j]
+            d1x = (q[1] - a * q[7]) + b * q[10]
+            d1y = (q[4] - b * q[7]) - a * q[10]
+            d2x = (q[2] - a * q[8]) + b * q[11]
+            d2y = (q[5] - b * q[8]) - a * q[11]
+            return (d1x * d2y - d1y * d2x) / np.maximum(d1x * d1x + d1y * d1y, floor2)
+
+        return rate
+
     def compiled(self):
         """``(mode, Q, W, table)`` for the numba kernel: ``W`` robot-major, (robots, 12, 2)."""
         W = np.ascontiguousarray(self.W.transpose(2, 0, 1))
@@ -258,6 +305,10 @@ class SlotReferences:
     def compiled_positions(self):
         """``(Wp, ptable)``: weights of the planned positions in ``Q``, (robots, 12, 2)."""
         return self.Wp, np.zeros((1, 1, 2))
+
+    def compiled_turns(self):
+        """``(AB, turn)`` for the numba kernel's feed-forward: each robot's ``a``, ``b``."""
+        return self.AB, np.zeros((1, 1, 2))
 
 
 def fused_rk4(
@@ -319,6 +370,7 @@ def fused_rk4(
     inputs = np.empty((len(t), N, 2)) if record_inputs else None
     raw = np.empty((len(t), N)) if record_inputs else None
     guard = direction is not None and config.keep_direction and bool(np.any(direction))
+    floor2 = _turn_floor2(config)
     if kernel_backend(backend, N * (len(t) - 1)) == "numba":
         _numba_rk4(
             x0,
@@ -344,6 +396,7 @@ def fused_rk4(
                 x0[a:b],
                 t,
                 references.chunk(a, b),
+                references.turn_rates(a, b, floor2) if floor2 else None,
                 r0[a:b],
                 r1[a:b],
                 config,
@@ -365,10 +418,12 @@ def recorded_law(X, inputs, raw, config: ControllerConfig):
 
 
 def _fused_chunk(
-    x0, t, fill, r0, r1, config: ControllerConfig, out, inputs=None, raw=None, direction=None
+    x0, t, fill, rates, r0, r1, config: ControllerConfig, out, inputs=None, raw=None,
+    direction=None
 ) -> None:
     """Integrate one chunk of agents; ``out`` (n, agents, 4) receives the states.
 
+    ``rates(j)`` gives the feed-forward turn rates at half-step ``j`` (None: off).
     ``inputs`` (n, agents, 2), optional, receives the law's ``[u_bar, omega]`` at every
     sample (the first RK4 stage evaluates them there) and ``raw`` (n, agents) ``omega``
     before the clip.
@@ -396,7 +451,7 @@ def _fused_chunk(
         xy, th, v = src[:2], src[2], src[3]
         vxy, vx, vy, om, ub = dst[:2], dst[0], dst[1], dst[2], dst[3]
 
-        def rhs(K, raw=None, sig=None):
+        def rhs(K, j, raw=None, sig=None):
             # cos, sin from tau = tan(theta / 2): c = 2 / (1 + tau^2) - 1, s = tau (1 + c)
             mul(th, 0.5, out=t1)
             tan(t1, out=s)
@@ -419,10 +474,19 @@ def _fused_chunk(
             mul(dy, c, out=t2)
             mul(dx, s, out=t1)
             sub(t2, t1, out=t2)
-            mul(t2, v, out=t2)
             mul(v, v, out=t1)
+            slow = (t1 < vf2) if rates is not None else None
+            if slow is not None and slow.any():  # below v_floor: feed-forward + regularised
+                ff = rates(j)[slow]
+                vs = v[slow]
+                perp_s = t2[slow]
+            else:
+                slow = None
+            mul(t2, v, out=t2)
             np.maximum(t1, vf2, out=t1)
             div(t2, t1, out=om)
+            if slow is not None:
+                om[slow] = ff + (perp_s - vs * ff) * vs / vf2
             if sig is not None and np.any((sig != 0) & (sig * v < vf)):  # start-up guard
                 perp = dy * c - dx * s
                 ub_g, om_g = direction_guard(ub, perp, om, v, sig, config)
@@ -455,30 +519,30 @@ def _fused_chunk(
         h = float(t[k + 1] - t[k])
         fill(2 * k + 1, 2 * k + 3, Kb[1:3])
         if record:
-            first(K0, raw[k], sg(2 * k))
+            first(K0, 2 * k, raw[k], sg(2 * k))
             keep(k)
         else:
-            first(K0, None, sg(2 * k))
+            first(K0, 2 * k, None, sg(2 * k))
         mul(acc, 0.5 * h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K1, None, sg(2 * k + 1))
+        stage(K1, 2 * k + 1, None, sg(2 * k + 1))
         add(acc, kb, out=acc)
         add(acc, kb, out=acc)
         mul(kb, 0.5 * h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K1, None, sg(2 * k + 1))
+        stage(K1, 2 * k + 1, None, sg(2 * k + 1))
         add(acc, kb, out=acc)
         add(acc, kb, out=acc)
         mul(kb, h, out=Sst)
         add(Sst, S, out=Sst)
-        stage(K2, None, sg(2 * k + 2))
+        stage(K2, 2 * k + 2, None, sg(2 * k + 2))
         add(acc, kb, out=acc)
         mul(acc, h / 6.0, out=acc)
         add(S, acc, out=S)
         K0[...] = K2
         out[k + 1] = S.T
     if record:
-        first(K0, raw[-1], sg(2 * (len(t) - 1)))
+        first(K0, 2 * (len(t) - 1), raw[-1], sg(2 * (len(t) - 1)))
         keep(len(t) - 1)
 
 
@@ -539,11 +603,12 @@ def _py_sincos(a):
     return sign * sn, sign * cs
 
 
-def _py_stage(B, S, D, cc, kx, ky, R, sgrow, guard, vf, wmax, kv, kh, out, raw):
+def _py_stage(B, S, D, cc, kx, ky, ff, R, sgrow, guard, vf, wmax, kv, kh, out, raw):
     """One RK4 stage of a block: derivatives of ``S + cc D`` into ``out`` (4, B).
 
-    ``R`` (4, B) holds the gains ``rho0_x, rho0_y, rho1_x, rho1_y``; ``raw`` (B) receives
-    ``omega`` before the clip. Rows of ``out``: ``vx, vy, omega, u_bar``.
+    ``R`` (4, B) holds the gains ``rho0_x, rho0_y, rho1_x, rho1_y``, ``ff`` (B) the
+    feed-forward turn rates (zeros when off); ``raw`` (B) receives ``omega`` before the
+    clip. Rows of ``out``: ``vx, vy, omega, u_bar``.
     """
     vf2 = vf * vf
     near = 0
@@ -560,7 +625,8 @@ def _py_stage(B, S, D, cc, kx, ky, R, sgrow, guard, vf, wmax, kv, kh, out, raw):
         ub = dx * c + dy * s
         perp = dy * c - dx * s
         v2 = v * v
-        om = (perp * v) / (vf2 if v2 < vf2 else v2)  # numpy.maximum: a NaN stays NaN
+        # numpy.maximum: a NaN stays NaN; below v_floor the feed-forward (tracking._endogenous)
+        om = ff[b] + ((perp - v * ff[b]) * v) / vf2 if v2 < vf2 else (perp * v) / v2
         sig = sgrow[b]
         near += (sig != 0.0) & (sig * v < vf)
         out[0, b] = vx
@@ -606,6 +672,27 @@ def _py_references(mode, Q, Wb, table, robot, idx, lo, B, j, kx, ky):
         for b in range(B):
             kx[b] += q * Wb[p, 0, b]
             ky[b] += q * Wb[p, 1, b]
+
+
+def _py_turns(mode, Q, ABb, turn, robot, idx, lo, B, j, floor2, ff):
+    """The feed-forward turn rates of the block's agents at half-step ``j`` into ``ff``."""
+    if floor2 == 0.0:
+        return
+    if mode == 0:
+        for b in range(B):
+            r = robot[idx[lo + b]]
+            sp = turn[r, j, 1]
+            ff[b] = turn[r, j, 0] / (floor2 if sp < floor2 else sp)  # as numpy.maximum
+        return
+    for b in range(B):
+        a = ABb[0, b]
+        c = ABb[1, b]
+        d1x = (Q[j, 1] - a * Q[j, 7]) + c * Q[j, 10]
+        d1y = (Q[j, 4] - c * Q[j, 7]) - a * Q[j, 10]
+        d2x = (Q[j, 2] - a * Q[j, 8]) + c * Q[j, 11]
+        d2y = (Q[j, 5] - c * Q[j, 8]) - a * Q[j, 11]
+        sp = d1x * d1x + d1y * d1y
+        ff[b] = (d1x * d2y - d1y * d2x) / (floor2 if sp < floor2 else sp)
 
 
 def _py_sample(
@@ -782,6 +869,9 @@ def _py_kernel(
     wr,
     wb,
     stats,
+    AB,
+    turn,
+    floor2,
 ):
     """Integrate the agents ``idx`` over ``t``; see :func:`numba_run`.
 
@@ -804,6 +894,8 @@ def _py_kernel(
         D4 = np.empty((4, B))
         R = np.empty((4, B))
         K = np.empty((6, B))  # K at half-steps 2k (rows 0-1), 2k + 1 (2-3), 2k + 2 (4-5)
+        FF = np.zeros((3, B))  # feed-forward turn rates at the same half-steps
+        ABb = np.zeros((2, B))
         RAW = np.empty(B)
         SG = np.zeros((3, B))
         Wb = np.empty((W.shape[1], 2, B))
@@ -833,19 +925,25 @@ def _py_kernel(
                 for p in range(W.shape[1]):
                     Wb[p, 0, b] = W[robot[a], p, 0]
                     Wb[p, 1, b] = W[robot[a], p, 1]
+                if floor2 != 0.0:
+                    ABb[0, b] = AB[robot[a], 0]
+                    ABb[1, b] = AB[robot[a], 1]
         _references(mode, Q, Wb, table, robot, idx, lo, B, 0, K[0], K[1])
+        _turns(mode, Q, ABb, turn, robot, idx, lo, B, 0, floor2, FF[0])
         for k in range(n - 1):
             h = t[k + 1] - t[k]
             hh = 0.5 * h
             h6 = h / 6.0
             _references(mode, Q, Wb, table, robot, idx, lo, B, 2 * k + 1, K[2], K[3])
             _references(mode, Q, Wb, table, robot, idx, lo, B, 2 * k + 2, K[4], K[5])
+            _turns(mode, Q, ABb, turn, robot, idx, lo, B, 2 * k + 1, floor2, FF[1])
+            _turns(mode, Q, ABb, turn, robot, idx, lo, B, 2 * k + 2, floor2, FF[2])
             for b in range(B):
                 a = 0 if shared else idx[lo + b]
                 SG[0, b] = sig[a, 2 * k]
                 SG[1, b] = sig[a, 2 * k + 1]
                 SG[2, b] = sig[a, 2 * k + 2]
-            _stage(B, S, Z, 0.0, K[0], K[1], R, SG[0], guard, vf, wmax, kv, kh, D1, RAW)
+            _stage(B, S, Z, 0.0, K[0], K[1], FF[0], R, SG[0], guard, vf, wmax, kv, kh, D1, RAW)
             _sample(
                 k,
                 B,
@@ -882,9 +980,9 @@ def _py_kernel(
                     inputs[row, a, 0] = D1[3, b]
                     inputs[row, a, 1] = D1[2, b]
                     raw[row, a] = RAW[b]
-            _stage(B, S, D1, hh, K[2], K[3], R, SG[1], guard, vf, wmax, kv, kh, D2, RAW)
-            _stage(B, S, D2, hh, K[2], K[3], R, SG[1], guard, vf, wmax, kv, kh, D3, RAW)
-            _stage(B, S, D3, h, K[4], K[5], R, SG[2], guard, vf, wmax, kv, kh, D4, RAW)
+            _stage(B, S, D1, hh, K[2], K[3], FF[1], R, SG[1], guard, vf, wmax, kv, kh, D2, RAW)
+            _stage(B, S, D2, hh, K[2], K[3], FF[1], R, SG[1], guard, vf, wmax, kv, kh, D3, RAW)
+            _stage(B, S, D3, h, K[4], K[5], FF[2], R, SG[2], guard, vf, wmax, kv, kh, D4, RAW)
             for b in range(B):
                 for q in range(4):
                     S[q, b] = (
@@ -893,6 +991,7 @@ def _py_kernel(
                     )
                 K[0, b] = K[4, b]
                 K[1, b] = K[5, b]
+                FF[0, b] = FF[2, b]
             if (k + 1) % every == 0 or k + 1 == n - 1:
                 row = last if k + 1 == n - 1 else (k + 1) // every
                 for b in range(B):
@@ -908,7 +1007,7 @@ def _py_kernel(
             bad[idx[lo + b]] = first_bad[b]
         for b in range(B):
             SG[0, b] = sig[0 if shared else idx[lo + b], 2 * (n - 1)]
-        _stage(B, S, Z, 0.0, K[0], K[1], R, SG[0], guard, vf, wmax, kv, kh, D1, RAW)
+        _stage(B, S, Z, 0.0, K[0], K[1], FF[0], R, SG[0], guard, vf, wmax, kv, kh, D1, RAW)
         _sample(
             n - 1,
             B,
@@ -958,13 +1057,14 @@ _COMPILED = None
 
 def _compiled():
     """The numba kernel, compiled (or loaded from numba's cache) on first use."""
-    global _COMPILED, _sincos, _stage, _references, _prange, _sample
+    global _COMPILED, _sincos, _stage, _references, _prange, _sample, _turns
     if _COMPILED is None:
         import numba
 
         _sincos = numba.njit(cache=True, inline="always", error_model="numpy")(_py_sincos)
         _stage = numba.njit(cache=True, error_model="numpy")(_py_stage)
         _references = numba.njit(cache=True, inline="always", error_model="numpy")(_py_references)
+        _turns = numba.njit(cache=True, inline="always", error_model="numpy")(_py_turns)
         _sample = numba.njit(cache=True, error_model="numpy")(_py_sample)
         _prange = numba.prange
         _COMPILED = numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")(
@@ -976,6 +1076,7 @@ def _compiled():
 _sincos = _py_sincos
 _stage = _py_stage
 _references = _py_references
+_turns = _py_turns
 _sample = _py_sample
 _prange = range
 
@@ -1040,6 +1141,8 @@ def numba_run(
     kernel = _compiled()
     N = x0.shape[0]
     mode, Q, W, table = references.compiled()
+    AB, turn = references.compiled_turns()
+    floor2 = float(_turn_floor2(config))
     m = 2 * len(t) - 1
     if direction is None:
         sig, guard = np.zeros((1, m)), False
@@ -1110,6 +1213,9 @@ def numba_run(
                 float(wr),
                 float(wb),
                 stats,
+                AB,
+                turn,
+                floor2,
             )
     finally:
         numba.set_num_threads(before)

@@ -467,7 +467,7 @@ def sampled_run(
     planned = jets[..., :3][:, None]  # (n, 1, R, 2, 3): shared by all trials
     from .continuous import planned_heading_accel
 
-    theta_dd = planned_heading_accel(jets, fm.v_floor, t >= fm.trajectory.tf)[:, None]
+    theta_dd = planned_heading_accel(jets, fm.heading_floor, t >= fm.trajectory.tf)[:, None]
     # the plan's driving sign, for the law's start-up guard (flatlab.tracking.direction_guard)
     sigma = guard_direction(fm.trajectory, t)[:, None, None]
     rel, noise, sensed = _trial_draws(setup, idx, seed, n, R)
