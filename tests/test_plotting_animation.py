@@ -144,3 +144,38 @@ def test_cli_animate_writes_gif(tmp_path, capsys):
     assert main(["simulate", str(scenario), "--animate"]) == 2
     err = capsys.readouterr().err
     assert "--animate needs --out" in err and err.count("\n") == 1
+
+
+def _first_frame_size(html: str) -> tuple[int, int]:
+    """Pixel size of the first PNG frame embedded in an animation's HTML."""
+    import base64
+    import io
+    import re
+
+    m = re.search(r"data:image/png;base64,([A-Za-z0-9+/=\\n]+)", html)
+    assert m, "no embedded PNG frame"
+    data = base64.b64decode(m.group(1).replace("\\n", ""))
+    return Image.open(io.BytesIO(data)).size
+
+
+def test_animations_default_to_the_static_figures_width(run):
+    anim = animate_formation(run, frames=2)
+    # 8.0 x 5.4 in at 100 dpi: the width of --animate's GIF and about the report's figures
+    assert _first_frame_size(animation_html(anim)) == (800, 540)
+
+
+@pytest.mark.parametrize("page", ["00-quick-start", "07-formation-control"])
+def test_the_notebooks_animations_are_800_px_wide(page):
+    import json
+    from pathlib import Path
+
+    nb = json.loads((Path(__file__).resolve().parents[1] / "notebooks" / f"{page}.ipynb")
+                    .read_text())
+    sizes = []
+    for cell in nb["cells"]:
+        for out in cell.get("outputs", []):
+            html = "".join(out.get("data", {}).get("text/html", ""))
+            if 'class="animation"' in html or "anim-slider" in html:
+                sizes.append(_first_frame_size(html))
+    assert sizes, f"{page} has no animation output"
+    assert all(s == (800, 540) for s in sizes), sizes

@@ -151,8 +151,8 @@ def animate_formation(
     spread: bool | None = None,
     show_reference: bool = True,
     title: str = "Formation",
-    figsize: tuple[float, float] = (5.6, 3.8),
-    dpi: int = 72,
+    figsize: tuple[float, float] = (8.0, 5.4),
+    dpi: int = 100,
 ) -> FuncAnimation:
     """Animate a formation (or tracking) run.
 
@@ -182,7 +182,9 @@ def animate_formation(
     title : str
     figsize : (float, float)
     dpi : int
-        Keep small (figures are embedded frame by frame).
+        Default 800 x 540 px, the width of flatlab's static figures in the report (and
+        of ``--animate``'s GIF). Every frame is embedded: 30 frames of the paper's run
+        are about 1.4 MB of HTML (half that at 72 dpi and 5.6 x 3.8 in).
 
     Returns
     -------
@@ -318,7 +320,7 @@ def animation_html(anim: FuncAnimation, *, autoplay: bool = True) -> str:
         Show it in a notebook with ``IPython.display.HTML(...)``.
     """
     fps = getattr(anim, "flatlab_fps", None)
-    with plt.rc_context({"savefig.dpi": anim._fig.dpi}):  # frames at the figure's own (small) dpi
+    with plt.rc_context({"savefig.dpi": anim._fig.dpi}):  # frames at the figure's own dpi
         page = anim.to_jshtml(fps=fps, default_mode="loop")
     page = re.sub(r'<link rel="stylesheet"[^>]*font-awesome[^>]*>', "", page)
     for cls, text in _ICONS.items():
