@@ -273,6 +273,15 @@ def _print_summary(sc, doc: dict) -> None:
         print(f"{r['name'][:12]:<12} " + " ".join(cells))
     print("err: distance to the robot's own reference; dist/bear err: separation and bearing "
           "to the robot followed minus the slot's")
+    if shown and "rms_estimation_error" in shown[0]:  # the law ran on an estimate
+        nees = "mean_nees" in shown[0]
+        print(f"{'robot':<12} {'rms est err [m]':>15} {'max est err [m]':>15}"
+              + (f" {'mean NEES (3 = consistent)':>26}" if nees else ""))
+        for r in shown:
+            print(f"{r['name'][:12]:<12} {_num(r['rms_estimation_error'], 15)} "
+                  f"{_num(r['max_estimation_error'], 15)}"
+                  + (f" {_num(r['mean_nees'], 26)}" if nees else ""))
+        print("est err: distance from the pose estimate the law ran on to the true pose")
     if "monte_carlo" in doc:
         _print_monte_carlo(doc["monte_carlo"])
     for f in doc.get("files", []):
@@ -285,6 +294,8 @@ _MC_ROWS = (
     ("final_distance_error", "final dist err", "m"),
     ("final_bearing_error", "final bear err", "rad"),
     ("max_wheel_speed", "max wheel speed", "rad/s"),
+    ("rms_estimation_error", "rms estimation err", "m"),
+    ("mean_nees", "mean NEES", ""),
 )
 
 

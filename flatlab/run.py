@@ -111,7 +111,26 @@ def robust_setup(sc, fm: Formation | None = None):
         dt=DEFAULT_DT if sc.dt is None else sc.dt,
         duration=sc.duration + sc.settle,
         tolerance=(0.01, 0.02) if mc is None else mc.tolerance,
+        estimation=_estimation(sc),
     )
+
+
+def _estimation(sc):
+    """The :class:`flatlab.sim.estimation.Estimation` of ``[sensors]`` and ``[estimator]``.
+
+    None without ``[sensors]``; with sensors but no ``[estimator]`` the law reads the
+    latest fix as it is (``kind = "none"``).
+    """
+    s = sc.sensors
+    if s is None:
+        return None
+    from .sim.estimation import Estimation
+
+    est = sc.estimator
+    kind = "none" if est is None else est.kind
+    return Estimation(kind=kind, fix_rate=s.pose_rate, fix_std=s.pose_std,
+                      odometry_std=s.odometry_std, gyro_std=s.gyro_std, gyro_bias=s.gyro_bias,
+                      **({} if est is None else {"initial_std": est.initial_std}))
 
 
 def _config(sc) -> ControllerConfig:

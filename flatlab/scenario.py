@@ -65,6 +65,8 @@ __all__ = [
     "PlantSpec",
     "UncertaintySpec",
     "NoiseSpec",
+    "SensorsSpec",
+    "EstimatorSpec",
     "MonteCarloSpec",
     "Scenario",
     "follower_key",
@@ -89,6 +91,8 @@ _FOLLOWER_FRAME_DT = 0.002
 PLANT_MODELS: tuple[str, ...] = ("kinematic", "dynamic", "mujoco")
 ACTUATIONS: tuple[str, ...] = ("computed_torque", "wheel_pi")
 VARIANTS: tuple[str, ...] = ("pd", "pid")
+#: ``[estimator] kind``: an extended Kalman filter, or the latest fix held (flatlab.sim.estimation).
+ESTIMATORS: tuple[str, ...] = ("ekf", "none")
 
 _PYTHON = "<python>"  # source of errors raised by dataclasses built in Python
 _LEADER_ALIAS = "leader"  # a follower's ``leader`` key may always name the leader this way
@@ -659,6 +663,77 @@ class NoiseSpec:
 
 @_raises_scenario_error
 @dataclass(frozen=True)
+class SensorsSpec:
+    """The robots' sensors (``[sensors]``): pose fixes, wheel odometry and a gyro.
+
+    Written as ``pose = { rate = 10.0, std = [0.02, 0.02, 0.02] }``,
+    ``odometry = { std = 0.02 }``, ``gyro = { std = 0.01, bias = 0.0 }``; with them the
+    law runs on what ``[estimator]`` makes of the readings (:mod:`flatlab.sim.estimation`).
+
+    Parameters
+    ----------
+    pose_rate : float, default 10.0
+        Pose fixes per second, Hz, in (0, 1/dt].
+    pose_std : tuple of 3 float, default (0.02, 0.02, 0.02)
+        Standard deviations of the fixes' noise, m, m, rad, each in [0, inf)
+        ((0, inf) with the EKF).
+    odometry_std : float, default 0.02
+        Relative standard deviation of each wheel encoder's reading, in [0, 1).
+    gyro_std : float, default 0.01
+        Standard deviation of the gyro's noise, rad/s, in [0, inf).
+    gyro_bias : float, default 0.0
+        The gyro's constant bias, rad/s, finite (not estimated).
+    """
+
+    pose_rate: float = 10.0
+    pose_std: tuple[float, float, float] = (0.02, 0.02, 0.02)
+    odometry_std: float = 0.02
+    gyro_std: float = 0.01
+    gyro_bias: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pose_rate", _real(self.pose_rate, "pose.rate", lo=0.0,
+                                                    unit="Hz"))
+        object.__setattr__(self, "pose_std", _vector_in(
+            self.pose_std, "pose.std", ("x", "y", "theta"), ("m", "m", "rad"),
+            what="a standard deviation"))
+        object.__setattr__(self, "odometry_std", _real(
+            self.odometry_std, "odometry.std", lo=-1e-300, hi=1.0, unit="(relative)",
+            interval="[0, 1)"))
+        object.__setattr__(self, "gyro_std", _real(self.gyro_std, "gyro.std", lo=-1e-300,
+                                                   unit="rad/s", interval="[0, inf)"))
+        object.__setattr__(self, "gyro_bias", _real(self.gyro_bias, "gyro.bias", unit="rad/s"))
+
+
+@_raises_scenario_error
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """What the law runs on (``[estimator]``), from the readings of ``[sensors]``.
+
+    Parameters
+    ----------
+    kind : {"ekf", "none"}, default "ekf"
+        ``"ekf"``: an extended Kalman filter of each robot's pose fusing odometry and
+        gyro with the fixes; ``"none"``: the latest fix as it is, held between fixes.
+    initial_std : tuple of 3 float, default (0.02, 0.02, 0.02)
+        Standard deviations of the filter's start estimate around the true start pose,
+        m, m, rad, each in (0, inf) (``P0``; unused by ``"none"``).
+    """
+
+    kind: str = "ekf"
+    initial_std: tuple[float, float, float] = (0.02, 0.02, 0.02)
+
+    def __post_init__(self) -> None:
+        if self.kind == "ukf":
+            _fail("kind", "'ukf' is not available yet; accepted: 'ekf' or 'none'")
+        _choice(self.kind, "kind", ESTIMATORS)
+        object.__setattr__(self, "initial_std", _vector_in(
+            self.initial_std, "initial_std", ("x", "y", "theta"), ("m", "m", "rad"),
+            positive=True, what="a standard deviation"))
+
+
+@_raises_scenario_error
+@dataclass(frozen=True)
 class MonteCarloSpec:
     """A Monte Carlo sweep (``[monte_carlo]``): ``trials`` >= 1, integer ``seed``.
 
@@ -762,6 +837,8 @@ class Scenario:
     true_robot: RobotParams | None = None
     uncertainty: UncertaintySpec = field(default_factory=UncertaintySpec)
     noise: NoiseSpec = field(default_factory=NoiseSpec)
+    sensors: SensorsSpec | None = None
+    estimator: EstimatorSpec | None = None
     monte_carlo: MonteCarloSpec | None = None
     settle: float = 0.0
     source: str = _PYTHON
@@ -812,6 +889,8 @@ class Scenario:
             "true_robot": self.true_robot is not None,
             "uncertainty": self.uncertainty.active,
             "noise.pose": any(self.noise.pose),
+            "sensors": self.sensors is not None,
+            "estimator": self.estimator is not None,
             "plant.delay": self.plant.delay > 0,
             "monte_carlo": self.monte_carlo is not None,
             "controller.variant": self.controller.variant != "pd",
@@ -822,6 +901,7 @@ class Scenario:
                     _fail(key, 'needs the dynamic plant: set [plant] model = "dynamic" '
                           '(the kinematic plant has no torques, friction or sensors to perturb)')
         dt = _DEFAULT_DT if self.dt is None else self.dt
+        self._validate_sensing(dt)
         if 0 < self.plant.delay < dt / 2:
             _fail("plant.delay", f"must be 0 or at least dt/2 = {_fmt(dt / 2)} s "
                   "(delays are whole control periods of dt)")
@@ -845,6 +925,32 @@ class Scenario:
                               f"ki = {_fmt(ki)} makes the PID error dynamics of {path}.{axis} "
                               f"unstable (Hurwitz needs ki < rho1 * rho0 = "
                               f"{_fmt(pair[1] * pair[0])})")
+
+    def _validate_sensing(self, dt: float) -> None:
+        """``[sensors]`` and ``[estimator]`` against each other, ``[noise]`` and ``dt``."""
+        sensors, est = self.sensors, self.estimator
+        if sensors is None and est is None:
+            return
+        if sensors is None:
+            _fail("estimator", "needs the readings of [sensors] (pose fixes, odometry, gyro): "
+                  "add a [sensors] table, e.g. pose = { rate = 10.0, std = [0.02, 0.02, "
+                  "0.02] }")
+        _instance(sensors, SensorsSpec, "sensors")
+        if est is not None:
+            _instance(est, EstimatorSpec, "estimator")
+        if any(self.noise.pose):
+            _fail("noise.pose", "with [sensors] the pose fixes' noise is sensors.pose.std: "
+                  "remove [noise] (or set pose = [0, 0, 0])")
+        if sensors.pose_rate * dt > 1.0 + 1e-9:
+            _fail("sensors.pose.rate", f"must be a number in (0, 1/dt = {_fmt(1.0 / dt)}] Hz "
+                  f"(at most one fix per control period of dt = {_fmt(dt)} s), got "
+                  f"{_fmt(sensors.pose_rate)}")
+        if est is not None and est.kind == "ekf":
+            for i, sd in enumerate(sensors.pose_std):
+                if sd == 0:
+                    _fail(f"sensors.pose.std[{i}]", "must be a standard deviation in (0, inf) "
+                          "for estimator kind = 'ekf' (the filter divides by the fixes' "
+                          "covariance), got 0")
 
     def _validate_limits(self) -> None:
         """Magnitudes that would overflow, and gains the sampled loop cannot follow at ``dt``."""
@@ -1095,6 +1201,9 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
                       if "true_robot" in top else None)
         uncertainty = _parse_simple(top.get("uncertainty", {}), "uncertainty", UncertaintySpec)
         noise = _parse_simple(top.get("noise", {}), "noise", NoiseSpec)
+        sensors = _parse_sensors(top["sensors"]) if "sensors" in top else None
+        estimator = (_parse_simple(top["estimator"], "estimator", EstimatorSpec)
+                     if "estimator" in top else None)
         monte_carlo = (_parse_simple(top["monte_carlo"], "monte_carlo", MonteCarloSpec)
                        if "monte_carlo" in top else None)
     return Scenario(
@@ -1110,6 +1219,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<string>") -> Scenari
         true_robot=true_robot,
         uncertainty=uncertainty,
         noise=noise,
+        sensors=sensors,
+        estimator=estimator,
         monte_carlo=monte_carlo,
         source=source,
         name=top.get("name"),
@@ -1140,6 +1251,8 @@ _TOP_KEYS: _Schema = {
     "true_robot": (False, "the [true_robot] table (same keys as [robot])"),
     "uncertainty": (False, "the [uncertainty] table"),
     "noise": (False, "the [noise] table"),
+    "sensors": (False, "the [sensors] table (pose fixes, odometry, gyro)"),
+    "estimator": (False, "the [estimator] table (what the law runs on)"),
     "monte_carlo": (False, "the [monte_carlo] table"),
 }
 _GAIN_TEXT = "a table { x = [rho0, rho1], y = [rho0, rho1] } with all gains > 0"
@@ -1208,6 +1321,22 @@ _UNCERTAINTY_KEYS: _Schema = {
     "distribution": (False, f"one of {', '.join(map(repr, DISTRIBUTIONS))}"),
 }
 _NOISE_KEYS: _Schema = {"pose": (False, "[sx, sy, stheta] standard deviations in m, m, rad")}
+_SENSORS_KEYS: _Schema = {
+    "pose": (False, "a table { rate = Hz, std = [sx, sy, stheta] } of absolute pose fixes"),
+    "odometry": (False, "a table { std = relative noise of the wheel encoders }"),
+    "gyro": (False, "a table { std = rad/s, bias = rad/s }"),
+}
+_SENSOR_PARTS: dict[str, _Schema] = {
+    "pose": {"rate": (False, "fixes per second, a number in (0, 1/dt] Hz"),
+             "std": (False, "[sx, sy, stheta] standard deviations in m, m, rad")},
+    "odometry": {"std": (False, "relative noise of each wheel reading, a number in [0, 1)")},
+    "gyro": {"std": (False, "a standard deviation in [0, inf) rad/s"),
+             "bias": (False, "a constant bias in rad/s")},
+}
+_ESTIMATOR_KEYS: _Schema = {
+    "kind": (False, "'ekf' (default) or 'none'"),
+    "initial_std": (False, "[sx, sy, stheta] of the filter's start estimate, each > 0"),
+}
 _MONTE_CARLO_KEYS: _Schema = {
     "trials": (False, "an integer >= 1"),
     "seed": (False, "an integer >= 0"),
@@ -1224,6 +1353,7 @@ _SIMPLE_SCHEMAS: dict[type, _Schema] = {
     PlantSpec: _PLANT_KEYS,
     UncertaintySpec: _UNCERTAINTY_KEYS,
     NoiseSpec: _NOISE_KEYS,
+    EstimatorSpec: _ESTIMATOR_KEYS,
     MonteCarloSpec: _MONTE_CARLO_KEYS,
 }
 
@@ -1273,6 +1403,17 @@ def _parse_simple(data: Any, path: str, cls: type) -> Any:
     table = _table(data, path, _SIMPLE_SCHEMAS[cls])
     with _located(None, path):
         return cls(**table)
+
+
+def _parse_sensors(data: Any) -> SensorsSpec:
+    """``[sensors]``: its three sub-tables flattened into :class:`SensorsSpec`."""
+    table = _table(data, "sensors", _SENSORS_KEYS)
+    fields = {}
+    for part, schema in _SENSOR_PARTS.items():
+        sub = _table(table.get(part, {}), f"sensors.{part}", schema)
+        fields |= {f"{part}_{key}": value for key, value in sub.items()}
+    with _located(None, "sensors"):
+        return SensorsSpec(**fields)
 
 
 def _parse_robot(data: Any, path: str = "robot", base: RobotParams | None = None) -> RobotParams:

@@ -67,7 +67,7 @@ from .continuous import (
 )
 from .estimation import Estimation, PoseEstimator
 from .parts import TrackingLaw, register_plant
-from .summary import Samples, Summary, kept_formation
+from .summary import ESTIMATION_METRICS, Samples, Summary, kept_formation
 
 __all__ = [
     "ACTUATIONS",
@@ -388,7 +388,12 @@ class RobustResult(FormationResult):
         if self.state is None:
             raise ValueError("this run was not recorded (record=False)")
         ref = self.reference[:, j]
+        # with an estimator the run's summaries hold its metrics too, which the histories
+        # alone cannot give: keep them (they are over every step, as summarize's)
+        summary = ({k: v[j] for k, v in self.metrics.items() if k != "kept_formation"}
+                   if "rms_estimation_error" in self.metrics else None)
         return FormationResult(
+            summary=summary,
             extras={k: v[j] for k, v in self.extras.items()},
             t=self.t, state=self.state[:, j], inputs=self.inputs[:, j], reference=ref,
             error=ref[..., 0] - self.state[:, j, :, :2], wheel_speeds=self.wheel_speeds[:, j],
@@ -933,7 +938,7 @@ class MonteCarloResult:
         """The ``"monte_carlo"`` object of ``flatlab simulate --json``."""
         keys = ("final_tracking_error", "max_tracking_error", "final_distance_error",
                 "max_distance_error", "final_bearing_error", "max_bearing_error",
-                "max_wheel_speed")
+                "max_wheel_speed") + tuple(k for k in ESTIMATION_METRICS if k in self.metrics)
         robots = []
         for i, name in enumerate(self.names):
             row = {"name": name}

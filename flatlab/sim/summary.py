@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CORE", "METRICS", "Samples", "Summary", "blocks", "record", "summarize",
-           "kept_formation", "robot_rows"]
+__all__ = ["CORE", "METRICS", "ESTIMATION_METRICS", "Samples", "Summary", "blocks", "record",
+           "summarize", "kept_formation", "robot_rows"]
 
 #: The summaries every backend provides (the compiled kernel's streamed set).
 CORE = (
@@ -41,6 +41,9 @@ CORE = (
 )
 #: Every summary :class:`Summary` computes (``effort`` only where torques exist).
 METRICS = CORE + ("rms_distance_error", "rms_bearing_error", "input_effort", "effort")
+#: With an estimator (:mod:`flatlab.sim.estimation`): the pose estimate's RMS and largest
+#: position error (m) and, for the EKF, the mean NEES of the pose.
+ESTIMATION_METRICS = ("rms_estimation_error", "max_estimation_error", "mean_nees")
 
 
 @dataclass(frozen=True)
@@ -312,7 +315,8 @@ def robot_rows(names, parent, metrics: dict, final_pose) -> list[dict]:
         ``name``, ``role``, ``final_pose``, ``final/max/rms_tracking_error`` (m),
         ``guard_time`` (s), ``max_wheel_speed`` (rad/s); for followers also ``leader``,
         ``final_distance_error``, ``final_bearing_error`` (signed, m and rad),
-        ``max_distance_error`` and ``max_bearing_error``.
+        ``max_distance_error`` and ``max_bearing_error``; with an estimator the keys of
+        :data:`ESTIMATION_METRICS` it has.
     """
     cols = {k: np.asarray(v, dtype=float).tolist() for k, v in metrics.items()}
     pose = np.asarray(final_pose, dtype=float)[:, :3].tolist()
@@ -333,5 +337,6 @@ def robot_rows(names, parent, metrics: dict, final_pose) -> list[dict]:
         if parent[i] >= 0:
             row["leader"] = names[parent[i]]
             row |= {k: cols[k][i] for k in follower_keys if k in cols}
+        row |= {k: cols[k][i] for k in ESTIMATION_METRICS if k in cols}
         out.append(row)
     return out
