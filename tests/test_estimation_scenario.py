@@ -156,3 +156,14 @@ def test_the_example_runs():
     sc = load_scenario(ROOT / "examples" / "estimation.toml")
     _, res = run_scenario(sc)
     assert np.all(res.metrics["rms_estimation_error"] < 0.028)
+
+
+def test_the_mujoco_plant_runs_on_the_estimate():
+    pytest.importorskip("mujoco", reason="needs 'flatlab[mujoco]'")
+    text = (ROOT / "examples" / "paper_mujoco.toml").read_text().replace(
+        "duration = 15.0", "duration = 4.0")
+    sc = _load(text + SENSORS + "[estimator]\n")
+    _, res = run_scenario(sc)
+    # 10 Hz fixes of 2 cm: the estimate stays well inside the fixes' own 28 mm (RMS)
+    assert np.all(res.metrics["rms_estimation_error"] < 0.028)
+    assert np.all(np.isfinite(res.metrics["mean_nees"]))
