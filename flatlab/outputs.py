@@ -91,24 +91,40 @@ _COLUMNS = [
 ]
 
 
+#: With an estimator: the pose the law ran on and, with the EKF, its NEES (NaN without).
+_ESTIMATE_COLUMNS = [("x_est", "m"), ("y_est", "m"), ("theta_est", "rad"), ("nees", "1")]
+
+
+def _fields(result: FormationResult) -> list[tuple[str, str]]:
+    """The trajectory table's fields ``(name, unit)`` of ``result``."""
+    return _COLUMNS + (_ESTIMATE_COLUMNS if result.estimate is not None else [])
+
+
 def _columns(result: FormationResult, sl=slice(None)) -> list[np.ndarray]:
+    extra = []
+    if result.estimate is not None:
+        est = result.estimate[sl]
+        nees = (np.full(est.shape[:-1], np.nan) if result.nees is None else result.nees[sl])
+        extra = [est[..., 0], est[..., 1], est[..., 2], nees]
     return [result.state[sl, :, 0], result.state[sl, :, 1], result.state[sl, :, 2],
             result.state[sl, :, 3], result.reference[sl, :, 0, 0], result.reference[sl, :, 1, 0],
             result.error[sl, :, 0], result.error[sl, :, 1], result.inputs[sl, :, 0],
             result.inputs[sl, :, 1], result.wheel_speeds[sl, :, 0],
             result.wheel_speeds[sl, :, 1], result.distance_error[sl],
-            result.bearing_error[sl], result.guarded[sl].astype(float)]
+            result.bearing_error[sl], result.guarded[sl].astype(float)] + extra
 
 
 def _table(result: FormationResult) -> tuple[list[str], np.ndarray]:
     data = np.stack(_columns(result), axis=-1)  # (n, robots, columns)
-    header = ["t [s]"] + [f"{name}.{c} [{u}]" for name in result.names for c, u in _COLUMNS]
+    header = ["t [s]"] + [f"{name}.{c} [{u}]" for name in result.names
+                          for c, u in _fields(result)]
     return header, np.concatenate([result.t[:, None], data.reshape(len(result.t), -1)], axis=1)
 
 
 def _write_csv(result: FormationResult, path: Path, block: int = 1000) -> None:
     """The trajectory table, written a block of rows at a time (bounded memory)."""
-    header = ["t [s]"] + [f"{name}.{c} [{u}]" for name in result.names for c, u in _COLUMNS]
+    header = ["t [s]"] + [f"{name}.{c} [{u}]" for name in result.names
+                          for c, u in _fields(result)]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
@@ -121,8 +137,9 @@ def _write_csv(result: FormationResult, path: Path, block: int = 1000) -> None:
 
 def _write_npz(result: FormationResult, path: Path) -> None:
     """All recorded arrays of a large run (``names`` gives the robot axis)."""
-    arrays = {c: col for (c, _), col in zip(_COLUMNS, _columns(result), strict=True)}
-    units = np.array([f"{c} [{u}]" for c, u in _COLUMNS])
+    fields = _fields(result)
+    arrays = {c: col for (c, _), col in zip(fields, _columns(result), strict=True)}
+    units = np.array([f"{c} [{u}]" for c, u in fields])
     np.savez(path, t=result.t, names=np.array(result.names), units=units, **arrays)
 
 
@@ -153,24 +170,25 @@ def _write_netcdf(result: FormationResult, path: Path) -> None:
 
     text = h5py.string_dtype("utf-8")
     n, R = len(result.t), len(result.names)
+    fields = _fields(result)
     with h5netcdf.File(path, "w") as f:
-        f.dimensions = {"time": n, "robot": R, "field": len(_COLUMNS)}
+        f.dimensions = {"time": n, "robot": R, "field": len(fields)}
         f.attrs["title"] = "flatlab trajectories"
         f.attrs["source"] = "flatlab simulate"
         t = f.create_variable("time", ("time",), float, data=result.t)
         t.attrs["units"] = "s"
         f.create_variable("robot", ("robot",), text, data=np.array(result.names, dtype=object))
         f.create_variable("field", ("field",), text,
-                          data=np.array([c for c, _ in _COLUMNS], dtype=object))
+                          data=np.array([c for c, _ in fields], dtype=object))
         f.create_variable("unit", ("field",), text,
-                          data=np.array([u for _, u in _COLUMNS], dtype=object))
+                          data=np.array([u for _, u in fields], dtype=object))
         parent = f.create_variable("parent", ("robot",), np.int64, data=result.parent)
         parent.attrs["description"] = "index of the robot followed, -1 for the leader"
         var = f.create_variable("trajectories", ("time", "robot", "field"), float,
                                 chunks=(max(1, min(n, (1 << 17) // max(R, 1))), R,
-                                        len(_COLUMNS)))
+                                        len(fields)))
         var.attrs["description"] = "every field of every robot at the recorded samples"
-        block = max(1, (1 << 22) // max(1, R * len(_COLUMNS)))
+        block = max(1, (1 << 22) // max(1, R * len(fields)))
         for lo in range(0, n, block):
             sl = slice(lo, lo + block)
             var[sl] = np.stack(_columns(result, sl), axis=-1)

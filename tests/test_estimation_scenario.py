@@ -167,3 +167,21 @@ def test_the_mujoco_plant_runs_on_the_estimate():
     # 10 Hz fixes of 2 cm: the estimate stays well inside the fixes' own 28 mm (RMS)
     assert np.all(res.metrics["rms_estimation_error"] < 0.028)
     assert np.all(np.isfinite(res.metrics["mean_nees"]))
+
+
+@pytest.mark.parametrize("kind", ["ekf", "none"])
+def test_out_writes_the_estimate_beside_the_pose(tmp_path, kind):
+    import csv
+
+    path = tmp_path / "est.toml"
+    path.write_text(BASE + SENSORS + f"[estimator]\nkind = '{kind}'\n")
+    subprocess.run([sys.executable, "-m", "flatlab.cli", "simulate", str(path), "--out",
+                    str(tmp_path / "out")], capture_output=True, text=True, check=True)
+    rows = list(csv.reader(open(tmp_path / "out" / "trajectories.csv")))
+    head, data = rows[0], np.array(rows[1:], dtype=float)
+    for name in ("leader", "f1"):
+        x, xe = head.index(f"{name}.x [m]"), head.index(f"{name}.x_est [m]")
+        nees = data[:, head.index(f"{name}.nees [1]")]
+        # the estimate is near the pose (10 Hz fixes of 2 cm; the CSV rounds to 1e-9 m)
+        assert 0 < np.abs(data[:, x] - data[:, xe]).max() < 0.1
+        assert np.all(np.isnan(nees)) if kind == "none" else np.all(nees >= 0)

@@ -553,6 +553,12 @@ class FormationResult(TrackingResult):
         The step of the run, s, when the recorded samples are further apart.
     extras : dict
         What the plant reports besides the states (MuJoCo's ``"collisions"``).
+    estimate : ndarray or None
+        With an estimator (:mod:`flatlab.sim.estimation`): the pose ``(n, ..., robots, 3)``
+        the law ran on, at the recorded samples.
+    nees : ndarray or None
+        With the EKF: the normalised estimation error squared of that pose
+        ``(n, ..., robots)``.
     """
 
     names: tuple[str, ...] = ()
@@ -562,6 +568,8 @@ class FormationResult(TrackingResult):
     summary: dict | None = None
     dt: float | None = None
     extras: dict = field(default_factory=dict)
+    estimate: np.ndarray | None = None
+    nees: np.ndarray | None = None
 
     @cached_property
     def metrics(self) -> dict[str, np.ndarray]:

@@ -377,8 +377,6 @@ class RobustResult(FormationResult):
     trials: np.ndarray
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
     friction: np.ndarray | None = None
-    estimate: np.ndarray | None = None
-    nees: np.ndarray | None = None
 
     def trial(self, j: int, parent: np.ndarray) -> FormationResult:
         """Histories of the ``j``-th trial of this run as a :class:`FormationResult`.
@@ -400,6 +398,8 @@ class RobustResult(FormationResult):
             guarded=self.guarded[:, j], clipped=self.clipped[:, j], torques=self.torques[:, j],
             names=self.names, parent=parent, distance_error=self.distance_error[:, j],
             bearing_error=self.bearing_error[:, j],
+            estimate=None if self.estimate is None else self.estimate[:, j],
+            nees=None if self.nees is None else self.nees[:, j],
         )
 
 
