@@ -230,19 +230,21 @@ class Plant:
             return extended_rhs(x, inputs)
         return dynamic_rhs(x, self.torques(x, inputs), self._smooth)
 
-    def end_of_step(self, saturate_wheels: bool = False):
+    def end_of_step(self, saturate_wheels: bool = False, limit=None):
         """``project(x, h)`` for :func:`rk4`, or ``None`` when there is nothing to do.
 
         Dynamic plant with friction: the implicit stick-slip update of
         :func:`flatlab.models.stick_slip_friction` on the step's end speeds (the
         friction torque, held over the step, changes the speeds by ``dv`` and the
         pose by ``h dv / 2`` along the heading); then, with ``saturate_wheels``,
-        :meth:`speed_limit`.
+        ``limit`` (default :meth:`speed_limit`; a law with states of its own after the
+        plant's, :class:`FollowerFrameStage`, gives its own).
         """
         rough = self._smooth is not self.params
         if not (rough or saturate_wheels):
             return None
         p = self.params
+        limit = self.speed_limit if limit is None else limit
 
         def project(x: np.ndarray, h: float) -> np.ndarray:
             if rough:
@@ -255,7 +257,7 @@ class Plant:
                 x[..., 1] += 0.5 * h * dv * np.sin(x[..., 2])
                 x[..., 2] += 0.5 * h * dom
                 x[..., 3], x[..., 4] = v_new, om_new
-            return self.speed_limit(x) if saturate_wheels else x
+            return limit(x) if saturate_wheels else x
 
         return project
 
@@ -700,17 +702,20 @@ def integrate_formation(
     if dt is None:
         dt = FOLLOWER_FRAME_DT if formation.bearing_frame == "follower" else DEFAULT_DT
     t = time_grid(tr.duration if duration is None else duration, dt, tr.t0)
+    rho0 = formation.rho0
+    rho1 = formation.rho1
     if formation.bearing_frame == "follower" and formation.follower_frame_law == "complete":
         if law is not None or follower_law is not None:
             raise ValueError("bearing_frame = 'follower' with the complete law runs its own "
                              "flatness law (omega a controller state) with the formation's "
                              "gains; to pass a law, use follower_frame_law = 'frozen'")
-        return _simulate_follower_frame(formation, t, initial, plant, config)
-    x0 = formation_initial_state(formation, initial, plant.n_states)
+        stage = FollowerFrameStage(formation, plant, config)
+    else:
+        stage = formation_stage(formation, plant, config, rho0, rho1, law, follower_law)
+    n = plant.n_states
+    own = getattr(stage, "n_states", 0)  # the law's own states, after the plant's
+    x0 = formation_initial_state(formation, initial, n + own)
     nb = x0.ndim - 2  # batch dims
-    rho0 = formation.rho0
-    rho1 = formation.rho1
-    stage = formation_stage(formation, plant, config, rho0, rho1, law, follower_law)
     planned_frame = formation.reference == "planned" and formation.bearing_frame == "leader"
     fused = fuse and fusable(plant=plant.kind, reference=formation.reference,
                     bearing_frame=formation.bearing_frame,
@@ -739,14 +744,19 @@ def integrate_formation(
         else:
 
             def f(j, x):
-                return plant.rhs(x, stage(planned[j], theta_dd[j], x, None, sigma[j])[1])
+                out = stage(planned[j], theta_dd[j], x, None, sigma[j])
+                dx = plant.rhs(x[..., :n], out[1])
+                return np.concatenate([dx, out[4]], -1) if own else dx
 
+        limit = getattr(stage, "speed_limit", plant.speed_limit)  # the law's states too
         if config.saturate_wheels:
-            x0 = plant.speed_limit(x0)
-        X = rk4(f, x0, t, plant.end_of_step(config.saturate_wheels))
+            x0 = limit(x0)
+        X = rk4(f, x0, t, plant.end_of_step(config.saturate_wheels, limit))
         planned, theta_dd = planned[0::2], theta_dd[0::2]
     sigma = sigma[0::2]
     recorded = record_formation(formation, stage, planned, theta_dd, X, plant, recorded, sigma)
+    if own:  # the plant's state is recorded; the law's (a turn rate) is in the inputs
+        X = np.ascontiguousarray(X[..., :n])
     return formation_result(formation, t, X, plant, recorded)
 
 
@@ -801,7 +811,7 @@ def record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recor
         given = planned[b]
         if recorded is None:
             r, inputs[b], guarded[b], clipped[b] = stage(
-                given, theta_dd[b], X[b], None, None if direction is None else direction[b])
+                given, theta_dd[b], X[b], None, None if direction is None else direction[b])[:4]
         else:
             r = given
         if r is not given:  # references built from the state: one copy per trial
@@ -852,47 +862,63 @@ def planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.ndar
 _OMEGA_DOT_PER_OMEGA_MAX = 10.0
 
 
-def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
-                        limits: RobotParams | None = None):
-    """``law(x, lead, sigma)`` of a formation in the follower frame with the complete law.
+class FollowerFrameStage:
+    """The complete follower-frame law of a formation, a stage with a state of its own.
 
-    ``x`` is ``(..., robots, 5)`` = ``[x, y, theta, v, omega]`` (``omega`` the
-    followers' controller state), ``lead`` the leader's planned flag ``(..., 2, 3)``.
-    Returns ``(refs, u_bar, omega, omega_dot, guarded, clipped)``. ``sigma`` (the
-    plan's driving sign, broadcastable to ``x.shape[:-1]``) enables the start-up
-    guards: :func:`flatlab.tracking.direction_guard` for the leader and
-    :func:`flatlab.tracking.follower_frame_guard` for the followers (``guarded``
-    marks where the latter acted). With
-    ``config.saturate_wheels`` a follower's ``omega`` stops growing at
-    ``(v_max - |v|) / b`` and its ``u_bar`` is held where the wheels are at their
-    limit (``v_max = wheel_speed_max r`` of ``limits``, default ``model``), as the
-    slot law's :func:`flatlab.tracking.endogenous_inputs` does.
+    ``stage(planned, theta_dd, x, extra, direction)`` as :func:`formation_stage`'s, with
+    ``x`` ``(..., robots, 5)`` = ``[x, y, theta, v, omega]``: the kinematic plant's state
+    and, after it, the law's own (:attr:`n_states`), every follower's turn rate
+    ``omega`` (the leader's is unused). Returns ``(refs, inputs, guarded, clipped,
+    rates)``, ``rates`` ``(..., robots, 1)`` the law's ``omega'`` (0 for the leader),
+    the derivative of its state. Only the leader's planned flag ``planned[..., 0, :,
+    :]`` is read. ``direction`` (the plan's driving sign, broadcastable to
+    ``x.shape[:-1]``) enables the start-up guards:
+    :func:`flatlab.tracking.direction_guard` for the leader and
+    :func:`flatlab.tracking.follower_frame_guard` for the followers (``guarded`` marks
+    where the latter acted). With ``config.saturate_wheels`` a follower's ``omega``
+    stops growing at ``(v_max - |v|) / b`` and its ``u_bar`` is held where the wheels
+    are at their limit (``v_max = wheel_speed_max r`` of ``plant.params``), as the slot
+    law's :func:`flatlab.tracking.endogenous_inputs` does.
+
+    Raises ``ValueError`` on a plant other than the kinematic one.
     """
-    from ..tracking import follower_frame_guard, follower_frame_inputs
 
-    par = formation.parent
-    dist = np.nan_to_num(formation.distances)
-    bear = np.nan_to_num(formation.bearings)
-    rho0, rho1 = formation.rho0, formation.rho1
-    measured = formation.reference == "measured"
-    wmax = config.omega_max
-    wdmax = _OMEGA_DOT_PER_OMEGA_MAX * wmax
-    lim = model if limits is None else limits
-    v_max = lim.wheel_speed_max * lim.r
-    levels = formation.levels[1:]
+    #: The law's own states per robot, after the plant's (the followers' turn rate).
+    n_states = 1
 
-    def law(x, lead, sigma=None):
+    def __init__(self, formation, plant: Plant, config: ControllerConfig) -> None:
+        if plant.kind != "kinematic":
+            raise ValueError(
+                "bearing_frame = 'follower' with the complete law (omega a controller state) "
+                "runs on the kinematic plant; use plant 'kinematic' or follower_frame_law = "
+                "'frozen'"
+            )
+        self.config, self.model, self.params = config, plant.model, plant.params
+        self.parent, self.rho0, self.rho1 = formation.parent, formation.rho0, formation.rho1
+        self.dist, self.bear = np.nan_to_num(formation.distances), np.nan_to_num(formation.bearings)
+        self.measured = formation.reference == "measured"
+        self.levels = formation.levels[1:]
+
+    def __call__(self, planned, theta_dd, x, extra=None, direction=None):
+        from ..tracking import follower_frame_guard, follower_frame_inputs
+
+        config, model, lim, par = self.config, self.model, self.params, self.parent
+        rho0, rho1, dist, bear = self.rho0, self.rho1, self.dist, self.bear
+        wmax = config.omega_max
+        wdmax = _OMEGA_DOT_PER_OMEGA_MAX * wmax
+        v_max = lim.wheel_speed_max * lim.r
+        lead = planned[..., 0, :, :]
         shape = x.shape[:-1]
         refs = np.empty(shape + (2, 3))
         u, w, wd = np.empty(shape), np.empty(shape), np.zeros(shape)
         guarded, clipped = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
         inp, g, cl = tracking_inputs(x[..., 0, :4], lead, rho0[0], rho1[0], config, model, None,
-                                     None if sigma is None else sigma[..., 0])
+                                     None if direction is None else direction[..., 0])
         refs[..., 0, :, :] = lead
         u[..., 0], w[..., 0], guarded[..., 0], clipped[..., 0] = inp[..., 0], inp[..., 1], g, cl
-        for level in levels:
+        for level in self.levels:
             p = par[level]
-            if measured:  # the parent's actual flag: p, v e_theta, u e_theta + v omega e_perp
+            if self.measured:  # the parent's flag: p, v e_theta, u e_theta + v w e_perp
                 xp, up, wp = x[..., p, :], u[..., p], w[..., p]
                 vp, cp, sp = xp[..., 3], np.cos(xp[..., 2]), np.sin(xp[..., 2])
                 src = np.stack([np.stack([xp[..., 0], vp * cp, up * cp - vp * wp * sp], -1),
@@ -902,8 +928,8 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
             om = x[..., level, 4]
             uu, raw, ref = follower_frame_inputs(src, x[..., level, :4], om, dist[level],
                                                  bear[level], rho0[level], rho1[level])
-            if sigma is not None and config.keep_direction:  # the start-up guard
-                sig = np.broadcast_to(sigma, shape)[..., level]
+            if direction is not None and config.keep_direction:  # the start-up guard
+                sig = np.broadcast_to(direction, shape)[..., level]
                 uu, raw, guarded[..., level] = follower_frame_guard(
                     uu, raw, x[..., level, :4], om, dist[level], bear[level], sig, src[..., 1],
                     config)
@@ -920,68 +946,16 @@ def _follower_frame_law(formation, config: ControllerConfig, model: RobotParams,
             refs[..., level, :, :] = ref
             u[..., level], w[..., level], wd[..., level] = uu, om, wdc
             clipped[..., level] = (wdc != raw) | hold
-        return refs, u, w, wd, guarded, clipped
+        return refs, np.stack([u, w], -1), guarded, clipped, wd[..., None]
 
-    return law
-
-
-def _simulate_follower_frame(formation, t, initial, plant: Plant,
-                             config: ControllerConfig) -> FormationResult:
-    """:func:`integrate_formation` for ``bearing_frame="follower"`` with the complete law.
-
-    The followers' turn rate is a controller state (integrated from the law's
-    ``omega'``); the state recorded is the kinematic ``[x, y, theta, v]``, the
-    turn rates are in ``inputs[..., 1]``. Kinematic plant only.
-    """
-    if plant.kind != "kinematic":
-        raise ValueError(
-            "bearing_frame = 'follower' with the complete law (omega a controller state) runs "
-            "on the kinematic plant; use plant 'kinematic' or follower_frame_law = 'frozen'"
-        )
-    x0 = formation_initial_state(formation, initial, 5)
-    nb = x0.ndim - 2
-    th = half_step_grid(t)
-    lead = formation.planned_jets(th, 2)[:, 0]
-    lead = lead.reshape(lead.shape[:1] + (1,) * nb + lead.shape[1:])
-    sigma = guard_direction(formation.trajectory, th)
-    sigma = sigma.reshape(sigma.shape[:1] + (1,) * (nb + 1))
-    law = _follower_frame_law(formation, config, plant.model, plant.params)
-
-    def f(j, x):
-        _, u, w, wd, _, _ = law(x, lead[j], sigma[j])
-        v, heading = x[..., 3], x[..., 2]
-        return np.stack([v * np.cos(heading), v * np.sin(heading), w, u, wd], -1)
-
-    project = None
-    if config.saturate_wheels:  # the step's end speeds within the wheels' limit
-
-        v_max = plant.params.wheel_speed_max * plant.params.r
-
-        def project(x, h):
-            x = np.array(x, dtype=float)
-            x[..., 1:, :] = _clip_wheels(x[..., 1:, :], plant.params)  # followers: omega a state
-            x[..., 0, 3] = np.clip(x[..., 0, 3], -v_max, v_max)  # the leader's omega is an input
-            return x
-
-        x0 = project(x0, 0.0)
-    X = rk4(f, x0, t, project)
-    refs, u, w, _, guarded, clipped = law(X, lead[0::2], sigma[0::2])
-    X = np.ascontiguousarray(X[..., :4])  # the kinematic state; omega is in the inputs
-    derr, berr = formation.formation_errors(X)
-    return FormationResult(
-        t=t,
-        state=X,
-        inputs=np.stack([u, w], -1),
-        reference=refs,
-        error=refs[..., 0] - X[..., :2],
-        wheel_speeds=wheel_speeds(X[..., 3], w, plant.params),
-        guarded=guarded,
-        clipped=clipped,
-        names=formation.names,
-        parent=formation.parent,
-        distance_error=derr,
-        bearing_error=berr,
-    )
+    def speed_limit(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with the wheels within their limit: the followers' ``v`` and ``omega`` (the
+        law's state), the leader's ``v`` (its ``omega`` is an input)."""
+        p = self.params
+        x = np.array(x, dtype=float)
+        x[..., 1:, :] = _clip_wheels(x[..., 1:, :], p)
+        x[..., 0, 3] = np.clip(x[..., 0, 3], -p.wheel_speed_max * p.r, p.wheel_speed_max * p.r)
+        return x
 
 
 def formation_initial_state(formation, initial=None, n_states: int = 4) -> np.ndarray:

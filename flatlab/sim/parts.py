@@ -239,7 +239,10 @@ class ReferenceSource(Protocol):
     :func:`flatlab.simulate.formation_stage` builds it for a formation: planned slots
     (from the leader's plan) or measured ones (from the simulated parent), in the
     leader's or the follower's bearing frame, level by level; it returns
-    ``(refs, inputs, guarded, clipped)`` with the law applied to each level.
+    ``(refs, inputs, guarded, clipped)`` with the law applied to each level. A law with
+    states of its own (``n_states`` of them per robot, after the plant's in ``x``:
+    :class:`flatlab.sim.continuous.FollowerFrameStage`) returns their derivative fifth
+    and has a ``speed_limit(x)`` of the whole state.
     """
 
     def __call__(self, planned, theta_dd, x, extra=None, direction=None): ...
