@@ -33,10 +33,10 @@ from ..paths import guard_direction
 from ..tracking import ControllerConfig, FlatGains, tracking_inputs, tracking_with_velocity
 from ..trajectory import PolynomialTrajectory
 from .fused import (
-    SlotReferences,
     TableReferences,
     default_law,
     fusable,
+    fused_references,
     fused_rk4,
     recorded_law,
 )
@@ -465,20 +465,12 @@ def simulate_tracking(
     if fusable(plant=plant.kind, saturate_wheels=config.saturate_wheels,
                default=default_law(law, None, rho0, rho1, config)):
         R = len(trajs)
-        table = TableReferences(refs.reshape(len(refs), R, 2, -1)[..., :3],
-                                 np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2)),
-                                 np.arange(R))
-        X, inputs, raw = fused_rk4(x0.reshape(R, 4), t, table, np.broadcast_to(rho0, (R, 2)),
-                                    np.broadcast_to(rho1, (R, 2)), config, record_inputs=True,
-                                    direction=sigma.reshape(len(th), -1))
-        shape = (len(t),) + x0.shape[:-1]
-        X = X.reshape(shape + (4,))
-        recorded = recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
+        r0, r1 = np.broadcast_to(rho0, (R, 2)), np.broadcast_to(rho1, (R, 2))
+        table = TableReferences(refs.reshape(len(refs), R, 2, -1)[..., :3], r0, r1, np.arange(R))
+        X, recorded = _fused(x0, t, table, r0, r1, config, sigma.reshape(len(th), -1))
     else:
-        if config.saturate_wheels:
-            x0 = plant.speed_limit(x0)
-        X = rk4(closed_loop_rhs(plant, refs, rho0, rho1, config, sigma, law), x0, t,
-                plant.end_of_step(config.saturate_wheels))
+        X = _integrate(closed_loop_rhs(plant, refs, rho0, rho1, config, sigma, law), x0, t,
+                       plant, config)
         recorded = None if law is None else law(X, refs[0::2], None, sigma[0::2])
     return _record(plant, t, X, refs[0::2], rho0, rho1, config, recorded, sigma[0::2])
 
@@ -510,22 +502,16 @@ def _record(plant: Plant, t, X, refs, rho0, rho1, config, recorded=None,
     if recorded is None:
         recorded = tracking_inputs(X, refs, rho0, rho1, config, plant.model, None, direction)
     inputs, guarded, clipped = recorded
-    v = X[..., 3]
-    actual = np.stack([X[..., 0], X[..., 1]], -1)
-    error = refs[..., 0] - actual
     omega = inputs[..., 1] if plant.kind == "kinematic" else X[..., 4]
-    torques = plant.torques(X, inputs) if plant.kind == "dynamic" else None
-    return TrackingResult(
-        t=t,
-        state=X,
-        inputs=inputs,
-        reference=refs,
-        error=error,
-        wheel_speeds=wheel_speeds(v, omega, plant.params),
-        guarded=guarded,
-        clipped=clipped,
-        torques=torques,
-    )
+    return _result(TrackingResult, plant, t, X, refs, inputs, guarded, clipped,
+                   wheel_speeds(X[..., 3], omega, plant.params))
+
+
+def _result(cls, plant: Plant, t, X, refs, inputs, guarded, clipped, wheels, **more):
+    """A ``cls`` (:class:`TrackingResult`, or one with ``more``) of ``X`` and the law's doing."""
+    return cls(t=t, state=X, inputs=inputs, reference=refs, error=refs[..., 0] - X[..., :2],
+               wheel_speeds=wheels, guarded=guarded, clipped=clipped,
+               torques=plant.torques(X, inputs) if plant.kind == "dynamic" else None, **more)
 
 
 # --- formations -------------------------------------------------------------------------
@@ -748,10 +734,7 @@ def integrate_formation(
                 dx = plant.rhs(x[..., :n], out[1])
                 return np.concatenate([dx, out[4]], -1) if own else dx
 
-        limit = getattr(stage, "speed_limit", plant.speed_limit)  # the law's states too
-        if config.saturate_wheels:
-            x0 = limit(x0)
-        X = rk4(f, x0, t, plant.end_of_step(config.saturate_wheels, limit))
+        X = _integrate(f, x0, t, plant, config, getattr(stage, "speed_limit", None))
         planned, theta_dd = planned[0::2], theta_dd[0::2]
     sigma = sigma[0::2]
     recorded = record_formation(formation, stage, planned, theta_dd, X, plant, recorded, sigma)
@@ -763,21 +746,9 @@ def integrate_formation(
 def formation_result(formation, t, X, plant: Plant, recorded) -> FormationResult:
     """The :class:`FormationResult` of states ``X`` and what :func:`record_formation` returned."""
     refs, inputs, guarded, clipped, derr, berr, wheels = recorded
-    return FormationResult(
-        t=t,
-        state=X,
-        inputs=inputs,
-        reference=refs,
-        error=refs[..., 0] - X[..., :2],
-        wheel_speeds=wheels,
-        guarded=guarded,
-        clipped=clipped,
-        torques=plant.torques(X, inputs) if plant.kind == "dynamic" else None,
-        names=formation.names,
-        parent=formation.parent,
-        distance_error=derr,
-        bearing_error=berr,
-    )
+    return _result(FormationResult, plant, t, X, refs, inputs, guarded, clipped, wheels,
+                   names=formation.names, parent=formation.parent, distance_error=derr,
+                   bearing_error=berr)
 
 
 #: Samples x robots per block when recording a run: temporaries of this size are reused by
@@ -825,6 +796,32 @@ def record_formation(formation, stage, planned, theta_dd, X, plant: Plant, recor
     return refs, inputs, guarded, clipped, derr, berr, wheels
 
 
+def _integrate(f, x0: np.ndarray, t: np.ndarray, plant: Plant, config: ControllerConfig,
+               limit=None) -> np.ndarray:
+    """:func:`rk4` of ``f`` from ``x0`` with the plant's :meth:`~Plant.end_of_step`.
+
+    With ``config.saturate_wheels`` the start state too is within ``limit`` (default the
+    plant's :meth:`~Plant.speed_limit`).
+    """
+    if config.saturate_wheels:
+        x0 = (plant.speed_limit if limit is None else limit)(x0)
+    return rk4(f, x0, t, plant.end_of_step(config.saturate_wheels, limit))
+
+
+def _fused(x0: np.ndarray, t: np.ndarray, refs, rho0, rho1, config: ControllerConfig,
+           direction=None):
+    """States ``(n,) + x0.shape`` of the fused kernel and ``(inputs, guarded, clipped)``.
+
+    ``refs`` the kernel's references, ``rho0``, ``rho1`` ``(agents, 2)``, ``direction`` the
+    plan's driving sign ``(2 n - 1, 1 | agents)`` or ``None``.
+    """
+    X, inputs, raw = fused_rk4(x0.reshape(-1, 4), t, refs, rho0, rho1, config,
+                                record_inputs=True, direction=direction)
+    shape = (len(t),) + x0.shape[:-1]
+    X = X.reshape(shape + (4,))
+    return X, recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
+
+
 def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: ControllerConfig,
                      direction=None):
     """States ``(n, [batch,] robots, 4)`` of a planned, leader-frame formation (fused kernel).
@@ -832,22 +829,11 @@ def _fused_formation(formation, x0: np.ndarray, t: np.ndarray, config: Controlle
     Also returns ``(inputs, guarded, clipped)`` at every sample.
     """
     R = formation.n_robots
-    agents = x0.reshape(-1, 4)
-    robot = np.tile(np.arange(R), len(agents) // R)
-    rho0, rho1 = formation.rho0, formation.rho1
+    robot = np.tile(np.arange(R), x0.size // (4 * R))
     th = half_step_grid(t)
-    if formation.depth.max() <= 1:  # slots of the leader: affine in its heading's cos, sin
-        P, CS = formation._slot_basis(th, 3)
-        refs = SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(formation.distances),
-                               np.nan_to_num(formation.bearings), rho0, rho1, robot)
-    else:
-        refs = TableReferences(formation.planned_jets(th, 3)[..., :3], rho0, rho1, robot)
     sig = None if direction is None else np.asarray(direction).reshape(len(th), -1)[:, :1]
-    X, inputs, raw = fused_rk4(agents, t, refs, rho0[robot], rho1[robot], config,
-                                record_inputs=True, direction=sig)
-    shape = (len(t),) + x0.shape[:-1]
-    X = X.reshape(shape + (4,))
-    return X, recorded_law(X, inputs.reshape(shape + (2,)), raw.reshape(shape), config)
+    return _fused(x0, t, fused_references(formation, th, robot), formation.rho0[robot],
+                  formation.rho1[robot], config, sig)
 
 
 def planned_heading_accel(jets: np.ndarray, v_floor: float, stopping) -> np.ndarray:

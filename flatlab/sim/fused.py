@@ -260,6 +260,21 @@ class SlotReferences:
         return self.Wp, np.zeros((1, 1, 2))
 
 
+def fused_references(formation, th: np.ndarray, robot: np.ndarray, keep_positions: bool = False):
+    """The fused kernel's references of a planned, leader-frame formation on the grid ``th``.
+
+    ``robot`` the robot of every agent; ``keep_positions`` keeps the planned positions
+    (the compiled kernel's formation summaries need them; slots of the leader have them).
+    """
+    if formation.depth.max() <= 1:  # slots of the leader: affine in its heading's cos, sin
+        P, CS = formation._slot_basis(th, 3)
+        return SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(formation.distances),
+                              np.nan_to_num(formation.bearings), formation.rho0, formation.rho1,
+                              robot)
+    return TableReferences(formation.planned_jets(th, 3)[..., :3], formation.rho0,
+                           formation.rho1, robot, keep_positions)
+
+
 def fused_rk4(
     x0,
     t,

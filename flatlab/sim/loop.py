@@ -46,11 +46,10 @@ from .continuous import (
     time_grid,
 )
 from .fused import (
-    SlotReferences,
-    TableReferences,
     bearing_from_pseudo,
     default_law,
     fusable,
+    fused_references,
     kernel_backend,
     numba_run,
     recorded_indices,
@@ -229,11 +228,7 @@ class FusedBackend:
             return simulate_formation_streamed(
                 setup.formation, duration=setup.duration, dt=setup.dt, initial=initial,
                 plant=setup.continuous_plant, config=setup.config, every=every)
-        res = integrate_formation(
-            setup.formation, duration=setup.duration, dt=setup.dt, initial=initial,
-            plant=setup.continuous_plant, config=setup.config)
-        record_blocks(res, recorders)
-        return thin_result(res, every)
+        return _integrated(setup, initial, every, recorders, fuse=True)
 
 
 class ContinuousBackend:
@@ -248,12 +243,17 @@ class ContinuousBackend:
     def run(self, setup: Setup, initial, trials, every: int, record: bool, tick=None,
             recorders=()):
         """The run of ``setup`` (the arguments of :func:`run`)."""
-        res = integrate_formation(
-            setup.formation, duration=setup.duration, dt=setup.dt, initial=initial,
-            plant=setup.continuous_plant, config=setup.config, law=setup.law,
-            follower_law=setup.follower_law, fuse=False)
-        record_blocks(res, recorders)
-        return thin_result(res, every)
+        return _integrated(setup, initial, every, recorders, fuse=False)
+
+
+def _integrated(setup: Setup, initial, every: int, recorders, fuse: bool):
+    """:func:`~flatlab.sim.continuous.integrate_formation` of ``setup``, recorded and thinned."""
+    res = integrate_formation(
+        setup.formation, duration=setup.duration, dt=setup.dt, initial=initial,
+        plant=setup.continuous_plant, config=setup.config, law=setup.law,
+        follower_law=setup.follower_law, fuse=fuse)
+    record_blocks(res, recorders)
+    return thin_result(res, every)
 
 
 class SampledBackend:
@@ -445,10 +445,8 @@ def simulate_formation_streamed(
                     bearing_frame=formation.bearing_frame, saturate_wheels=config.saturate_wheels)
     x0 = formation_initial_state(formation, initial, plant.n_states)
     tr = formation.trajectory
-    steps = round(
-        (tr.duration if duration is None else duration) / (DEFAULT_DT if dt is None else dt)
-    )
-    numba = kernel_backend(None, formation.n_robots * steps) == "numba"
+    T, h = tr.duration if duration is None else duration, DEFAULT_DT if dt is None else dt
+    numba = kernel_backend(None, formation.n_robots * round(T / h)) == "numba"
     if not fused or x0.ndim != 2 or not numba:
         res = integrate_formation(
             formation, duration=duration, dt=dt, initial=initial, plant=plant, config=config
@@ -456,32 +454,10 @@ def simulate_formation_streamed(
         if res.state.ndim != 3:
             raise ValueError("simulate_formation_streamed runs one trial: initial (robots, 3|4)")
         return thin_result(res, every)
-    tr = formation.trajectory
-    t = time_grid(
-        tr.duration if duration is None else duration, DEFAULT_DT if dt is None else dt, tr.t0
-    )
+    t = time_grid(T, h, tr.t0)
     n, R = len(t), formation.n_robots
     th = half_step_grid(t)
-    robot = np.arange(R)
-    if formation.depth.max() <= 1:
-        P, CS = formation._slot_basis(th, 3)
-        refs = SlotReferences(
-            P[..., :3],
-            CS[..., :3],
-            np.nan_to_num(formation.distances),
-            np.nan_to_num(formation.bearings),
-            formation.rho0,
-            formation.rho1,
-            robot,
-        )
-    else:
-        refs = TableReferences(
-            formation.planned_jets(th, 3)[..., :3],
-            formation.rho0,
-            formation.rho1,
-            robot,
-            keep_positions=True,
-        )
+    refs = fused_references(formation, th, np.arange(R), keep_positions=True)
     keep = recorded_indices(n, every)
     X = np.empty((len(keep), R, 4))
     inputs = np.empty((len(keep), R, 2))
