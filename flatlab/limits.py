@@ -1114,8 +1114,9 @@ def check_linearized(sc, fm=None) -> None:
     Raises
     ------
     flatlab.scenario.ScenarioError
-        Naming ``controller.linearized.zeta`` (or ``g``, ``kv``) when the scenario sets it,
-        else the robot's gains that set the default; with the damping accepted at this
+        Naming ``controller.linearized.zeta`` (or ``g``) when the scenario sets it, else the
+        robot's gains that set the default; ``controller.linearized.kv`` (written or default)
+        when the speed loop alone is too fast; with the damping accepted at this
         ``dt`` and the largest stable ``dt``.
     """
     if sc.controller.law != "linearized":
@@ -1169,8 +1170,8 @@ def check_linearized(sc, fm=None) -> None:
         kv_bad, kv_limit = abs(rk4_factor(-k * dt)) > 1.0, 2.785 / dt
     else:
         kv_bad, kv_limit = first_order_radius(k * dt, nd) > 1.0, max_stable_gain(nd) / dt
-    if kv_bad:  # the speed loop alone: no damping helps
-        key = "controller.linearized.kv" if "kv" in opts else gains
+    if kv_bad:  # the speed loop alone: no damping helps; set kv (written or default)
+        key = "controller.linearized.kv"
     else:
         written = [q for q in ("zeta", "g", "speed") if q in opts]  # what sets zeta and a
         key = f"controller.linearized.{written[0]}" if written else gains

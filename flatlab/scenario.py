@@ -1743,7 +1743,7 @@ _RATE_OPTIONS = {"kx": 0, "kv": 0, "a1": 0, "a2": 0, "ktheta": 1, "ky": 2, "g": 
 
 
 def _check_law_rates(sc: Scenario, dt: float, model: str) -> None:
-    """Each gain of ``[controller.NAME]`` / ``[controller.desai]`` against the step ``dt``.
+    """Each rate gain of the baseline laws, written or default, against the step ``dt``.
 
     Each of these gains is the rate ``k`` of a first-order mode ``e' = -k e`` of its law's
     error loop (Kanayama's ``k_x``, the speed loops' ``k_v``, Desai's ``a_1``, ``a_2``) or
@@ -1751,30 +1751,86 @@ def _check_law_rates(sc: Scenario, dt: float, model: str) -> None:
     Such a mode decays under RK4 only while ``k dt < 2.785`` (the real-axis end of RK4's
     stability region) and, sampled and held, while ``k dt < 2``: a necessary condition,
     checked like the flatness gains so that the message names the gain, not ``dt``.
+
+    The gains not written in ``[controller.NAME]`` are judged too, at the values the law
+    itself derives from each robot's flatness gains (the law is built from its class with
+    the scenario's gains and read back: :func:`_law_gains`); a default that fails names the
+    option to set, with the default's value and the robot whose gains give it.
     """
+    import numpy as np
+
     from .laws import DEFAULT_SPEED
 
     bound = 2.785 if model == "kinematic" else 2.0
     how = "RK4 with the law in every stage" if model == "kinematic" else "sampled and held"
-    c = sc.controller
     dt_src = "dt" if sc.dt is not None else "dt (default)"
-    for label, opts in ((c.law, c.law_options), ("desai", c.desai_options)):
-        speed = opts.get("speed", DEFAULT_SPEED)
-        for key, value in opts.items():
+    for label, opts, law, robots in _law_gains(sc):
+        speed = getattr(law, "speed", opts.get("speed", DEFAULT_SPEED))
+        for key in law.OPTIONS:
             power = _RATE_OPTIONS.get(key)
             if power is None:
                 continue
-            rate = value if power == 0 else (value if power == 1 else math.sqrt(value)) * speed
+            values = np.broadcast_to(np.asarray(getattr(law, key), dtype=float), (len(robots),))
+            with np.errstate(all="ignore"):
+                rates = values if power == 0 else (
+                    values if power == 1 else np.sqrt(values)) * speed
+            worst = int(np.argmax(rates))
+            value, rate = float(values[worst]), float(rates[worst])
             if rate * dt < bound:
                 continue
             unit = ("1/s", "1/m", "1/m^2")[power]
             limit = bound / dt if power == 0 else (
                 bound / (dt * speed) if power == 1 else (bound / (dt * speed)) ** 2)
             via = "" if power == 0 else f" (rate {rate:.3g} 1/s at speed = {_fmt(speed)} m/s)"
-            _fail(f"controller.{label}.{key}", f"{_fmt(value)} {unit}{via} with {dt_src} = "
-                  f"{_fmt(dt)} s is faster than the discrete loop can follow ({how}: rate x dt "
-                  f"= {rate * dt:.3g}, stable only below {bound:g}); accepted: {key} < "
-                  f"{limit:.3g} {unit} at this dt, or a smaller dt")
+            if key in opts:
+                what, fix = f"{_fmt(value)} {unit}", f"{key} < {limit:.3g} {unit} at this dt"
+            else:
+                name, gains = robots[worst]
+                what = (f"not set: its default {value:.4g} {unit}, matched to the flatness gains "
+                        f"of {name!r} ({gains}),")
+                fix = f"set {key} < {limit:.3g} {unit} at this dt, slower {gains}"
+            _fail(f"controller.{label}.{key}", f"{what}{via} with {dt_src} = {_fmt(dt)} s is "
+                  f"faster than the discrete loop can follow ({how}: rate x dt = "
+                  f"{rate * dt:.3g}, stable only below {bound:g}); accepted: {fix}, or a "
+                  f"smaller dt")
+
+
+def _law_gains(sc: Scenario):
+    """``(label, options, law, robots)`` of each built-in baseline law the scenario runs.
+
+    The law is built from its class (:mod:`flatlab.laws`) on the gains of the robots it
+    drives (the tracking law: every robot, or the leader alone with ``follower_law =
+    "desai"``; Desai's: the followers), so its gains -- the options written, the rest its
+    defaults -- are the ones the run will use (``speed``: as written, else the class's
+    default; the defaults it sets scale with it so that the rates do not). ``robots`` lists
+    ``(name, gains key)`` in the order of the law's per-robot arrays. Plug-in laws are left
+    out (their gains are their own).
+    """
+    import numpy as np
+
+    from .laws import DesaiLaw, KanayamaLaw, LinearizedLaw
+    from .sim.parts import LawContext
+
+    c, f = sc.controller, sc.formation
+    every = [(sc.leader.name, "leader.gains", sc.leader.gains)] + [
+        (spec.name, follower_key(spec, i, "gains"), spec.gains)
+        for i, spec in enumerate(sc.followers)]
+
+    def context(robots, opts):
+        rho0 = np.array([[g.x[0], g.y[0]] for _, _, g in robots], dtype=float)
+        rho1 = np.array([[g.x[1], g.y[1]] for _, _, g in robots], dtype=float)
+        return LawContext(rho0, rho1, options=dict(opts))
+
+    builtin = {"kanayama": KanayamaLaw, "linearized": LinearizedLaw}
+    if c.law in builtin:
+        robots = every if f.follower_law != "desai" else every[:1]
+        law = builtin[c.law](context(robots, c.law_options))
+        yield c.law, c.law_options, law, [r[:2] for r in robots]
+    if f.follower_law == "desai" and sc.followers:
+        robots = every[1:]
+        law = DesaiLaw(context(robots, c.desai_options), [s.distance for s in sc.followers],
+                       [s.bearing for s in sc.followers])
+        yield "desai", c.desai_options, law, [r[:2] for r in robots]
 
 
 def follower_key(spec: FollowerSpec, index: int, key: str) -> str:

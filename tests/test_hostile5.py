@@ -314,8 +314,10 @@ def test_the_linearized_bound_on_the_dynamic_plant_and_its_defaults():
     fast = fast.replace("duration = 15.0 ", "duration = 15.0\ndt = 0.05 ", 1)
     with pytest.raises(ScenarioError) as err:
         check_resources(loads_scenario(fast, "lin.toml"))
-    assert err.value.key == "leader.gains"
-    assert "kv < 55.7 1/s at this dt (by default 4 omega_n" in str(err.value)
+    # the option to set is named, with its default's value (the default is checked as written)
+    assert err.value.key == "controller.linearized.kv"
+    assert "its default 80 1/s" in str(err.value) and "set kv < 55.7 1/s at this dt" in str(
+        err.value)
     check_resources(loads_scenario(linearized(), "lin.toml"))  # the paper's gains: fine
 
 
