@@ -743,15 +743,17 @@ def divergence(result, scene: float | None = None) -> dict | None:
 #: stopping) is a jump to it, not a motion it can follow. The examples turn by at most
 #: 0.023 rad per step, twenty times less.
 MAX_TURN_PER_STEP = 0.5
-#: :func:`check_plan` does not judge turns where the leader, within this share of a leg's
-#: time from a planned rest, is slower than :data:`REST_SPEEDS` times ``v_floor``: there the
-#: regularised heading near rest, not the motion, sets the slots' directions, and they move
-#: by next to nothing (the quintic timing law's speed at a tenth of a leg from its rest is
-#: 0.26 of its peak, so a leg's middle is always judged).
+#: :func:`check_plan` does not judge turns of a robot nobody follows where the leader, within
+#: this share of a leg's time from a planned rest, is slower than :data:`REST_SPEEDS` times
+#: ``v_floor``, while the robot's slot moves next to nothing (at most :data:`MAX_DASH` times
+#: what the leader may drive there): the regularised heading near rest, not the motion, sets
+#: the slots' directions (the quintic timing law's speed at a tenth of a leg from its rest is
+#: 0.26 of its peak, so a leg's middle is always judged). A slot that moves more is judged.
 REST_WINDOW = 0.1
 REST_SPEEDS = 3.0
-#: At most this many robot-samples are evaluated by :func:`check_plan` (beyond, the grid is
-#: coarser than ``dt`` and the turn rates are judged from the derivatives).
+#: At most this many robot-samples are evaluated by :func:`check_plan` on its grid (beyond,
+#: the grid is coarser than ``dt``; the intervals the derivatives cannot clear are sampled
+#: again every ``dt``, within as many robot-samples more).
 PLAN_SAMPLES = 2_000_000
 
 
@@ -836,7 +838,7 @@ def _plan_key(sc, fm, robot: int) -> tuple[str, str]:
 def check_plan(sc, fm=None) -> None:
     """Refuse a scenario whose plan leaves its geometry or asks a robot to jump.
 
-    Two checks on the planned references of every robot, before the run:
+    Three checks on the planned references of every robot, before the run:
 
     * the leader's plan stays within the scenario's own box (:func:`scenario_box`) widened by
       its diagonal (at least 1 m): a plan beyond is one that flew off (e.g. waypoint
@@ -844,7 +846,18 @@ def check_plan(sc, fm=None) -> None:
     * no robot's planned direction of travel turns by more than :data:`MAX_TURN_PER_STEP`
       rad in one step ``dt`` while it moves: not where a route turns back without a stop
       (the direction flips), nor where a slot on a chain too deep for the path's curvature
-      swings round.
+      swings round. With ``bearing_frame = "follower"`` a follower's slot hangs on its own
+      heading, which on its reference is a trailer of its parent (:func:`_follower_frame`):
+      that heading is what is judged;
+    * no robot's planned reference moves between two samples by more than
+      :data:`MAX_DASH` times the most its plan's own speeds allow (:func:`_judge`): near a
+      rest, where turns of direction are not judged, a slot that moves next to nothing may
+      turn freely, one that dashes off must not.
+
+    The plan is sampled every ``dt`` up to :data:`PLAN_SAMPLES` robot-samples; beyond, the
+    grid is coarser and every interval where the derivatives cannot rule out a turn past the
+    bound (:func:`_turn_bound`) is sampled again every ``dt``, within another
+    :data:`PLAN_SAMPLES` robot-samples: the check evaluates at most twice that many.
 
     Parameters
     ----------
@@ -860,7 +873,6 @@ def check_plan(sc, fm=None) -> None:
         ...), what the plan does and what is accepted.
     """
     from .errors import ScenarioError
-    from .paths import path_direction
 
     if fm is None:
         fm = _formation(sc)
@@ -887,99 +899,392 @@ def check_plan(sc, fm=None) -> None:
                             f"(x {lo[0]:.3g} .. {hi[0]:.3g}, y {lo[1]:.3g} .. {hi[1]:.3g} m, "
                             f"with a margin of {margin:.3g} m): the plan flies off; "
                             f"accepted: a plan within that box; {fix}")
+    own = fm.bearing_frame == "follower"
     n = int(min(max(math.ceil(T / dt - 1e-9), 1), max(PLAN_SAMPLES // fm.n_robots, 200)))
-    h = T / n
-    t = tr.t0 + h * np.arange(n + 1)
-    worst = np.zeros(fm.n_robots)  # largest turn per step of each robot, and when
-    when = np.zeros(fm.n_robots)
-    peak = np.zeros(fm.n_robots)
-    rests = np.asarray(getattr(tr, "rest_times", (tr.t0, tr.tf)), dtype=float)
-    parents = np.isin(np.arange(fm.n_robots), fm.parent)
-    legs = np.diff(rests)
-    for tb, cols, d1, d2 in _planned_derivatives(fm, t):
+    t = tr.t0 + (T / n) * np.arange(n + 1)
+    j = _Judged(fm, dt, margin + float(np.max(np.abs(np.concatenate([lo, hi])))))
+    flagged = []  # intervals of a coarse grid the derivatives cannot clear, and their bounds
+    blocks = _follower_frame(sc, fm, t) if own else _planned_derivatives(fm, t)
+    for tb, cols, F, d1, d2, heading in blocks:
+        deferred = j.judge(tb, cols, F, d1, d2, heading, coarse=n < T / dt * (1 - 1e-9))
+        if deferred is not None:
+            flagged.append(deferred)
+    if flagged:
+        _refine(fm, j, flagged, dt, own)
+    j.raise_if_bad(sc, ScenarioError)
+
+
+#: A planned reference may move between two samples by at most this many times its plan's
+#: peak speed times their spacing (:func:`check_plan`). A plan whose positions and
+#: derivatives agree never moves by more than its peak speed times the spacing (the mean
+#: value theorem; the peak sampled on the same grid, so within a few per cent); a slot whose
+#: position runs ahead of its own derivatives -- near a rest, where the parent's heading rate
+#: is regularised below ``v_floor`` but the slot hangs on the exact heading -- asks the robot
+#: for a dash it is nowhere else asked to drive. The examples move by at most 1.0 times.
+MAX_DASH = 2.0
+
+
+class _Judged:
+    """What :func:`check_plan` found so far, per robot: the worst turn and dash, and when."""
+
+    def __init__(self, fm, dt: float, scale: float) -> None:
+        tr = fm.trajectory
+        self.fm, self.tr, self.dt = fm, tr, dt
+        r = fm.n_robots
+        self.worst, self.when = np.zeros(r), np.zeros(r)
+        self.peak = np.zeros(r)  # planned speed, m/s
+        self.dash, self.dash_when = np.zeros(r), np.zeros(r)  # mean speed between samples
+        self.dash_step = np.zeros(r)  # the distance that speed moves in one step dt, m
+        self.rests = np.asarray(getattr(tr, "rest_times", (tr.t0, tr.tf)), dtype=float)
+        self.parents = np.isin(np.arange(r), fm.parent)
+        self.legs = np.diff(self.rests)
+        self.tol = 1e-12 * scale  # m: rounding of a position (scale: the largest, m)
+
+    def judge(self, tb, cols, F, d1, d2, heading, coarse: bool, pairs=None):
+        """Judge the pairs of neighbouring samples ``tb``; the turn bounds of a coarse grid.
+
+        ``heading`` (follower frame): ``(theta, theta', bound)``, the robots' trailer headings,
+        their rates and a bound on the rate between samples; else the direction of travel
+        ``F'`` is judged. ``pairs`` masks the pairs to judge (refinement: pieces of grid).
+        """
+        from .paths import path_direction
+
+        fm, tr, dt = self.fm, self.tr, self.dt
+        h = np.diff(tb)[:, None]
+        idx = np.arange(fm.n_robots)[cols]
         # Coming to (or leaving) a planned rest, once the leader is slower than a few v_floor,
         # the law's regularised 1/v sets the headings, not the motion: a slot there barely
         # moves, and a turn of its direction moves nothing, unless the robot is followed (its
-        # followers' slots swing round with its heading). Mid-leg nothing is excused.
-        j = np.clip(np.searchsorted(rests, tb) - 1, 0, len(legs) - 1)
-        gap = np.minimum(tb - rests[j], rests[j + 1] - tb)
+        # followers' slots swing round with its heading). Mid-leg nothing is excused; and
+        # what moves more than next to nothing is judged by the dash below, everywhere.
+        rests, legs = self.rests, self.legs
+        jj = np.clip(np.searchsorted(rests, tb) - 1, 0, len(legs) - 1)
+        gap = np.minimum(tb - rests[jj], rests[jj + 1] - tb)
         lead = np.hypot(*np.moveaxis(tr.flag(tb, 1)[..., 1], -1, 0))
-        resting = (gap < REST_WINDOW * legs[j]) & (lead < REST_SPEEDS * fm.v_floor)
-        away = ~resting[:, None] | parents[None, cols]
+        resting = (gap < REST_WINDOW * legs[jj]) & (lead < REST_SPEEDS * fm.v_floor)
+        away = ~resting[:, None] | self.parents[None, cols]
         away = away[1:] & away[:-1]
         with np.errstate(all="ignore"):
-            sign = path_direction(tr, tb)[:, None, None]
-            d1, d2 = d1 * sign, d2 * sign
             speed = np.hypot(d1[..., 0], d1[..., 1])
-            peak[cols] = np.fmax(peak[cols], np.nanmax(speed, axis=0))
-            cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
-            omega = np.abs(cross) / np.maximum(speed**2, fm.v_floor**2)
-            u = d1 / np.maximum(speed, 1e-300)[..., None]
-            cosang = np.clip(np.sum(u[1:] * u[:-1], axis=-1), -1.0, 1.0)
-            turn = np.arccos(cosang)  # (m - 1, robots) between neighbouring samples
-            moving = (speed[1:] > 1e-9 * peak[cols]) & (speed[:-1] > 1e-9 * peak[cols])
-            rate = np.maximum(omega[1:], omega[:-1])
-            if h <= dt * (1 + 1e-9):
+            self.peak[idx] = np.fmax(self.peak[idx], np.nanmax(speed, axis=0))
+            peak = self.peak[idx]
+            if heading is None:
+                sign = path_direction(tr, tb)[:, None, None]
+                if np.any(sign < 0):  # reversed legs: the direction of travel is -F'
+                    d1, d2 = d1 * sign, d2 * sign
+                cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+                omega = np.abs(cross) / np.maximum(speed**2, fm.v_floor**2)
+                u = d1 / np.maximum(speed, 1e-300)[..., None]
+                cosang = np.clip(np.sum(u[1:] * u[:-1], axis=-1), -1.0, 1.0)
+                turn = np.arccos(cosang)  # (m - 1, robots) between neighbouring samples
+                moving = (speed[1:] > 1e-9 * peak) & (speed[:-1] > 1e-9 * peak)
+                rate = np.maximum(omega[1:], omega[:-1])
+                bound = _turn_bound(speed, d2, h) if coarse else None  # (dv, v)
+            else:  # the follower frame: the robot's own heading, always judged
+                theta, omega, limit = heading
+                turn = np.abs(np.angle(np.exp(1j * np.diff(theta, axis=0))))
+                moving = np.ones(turn.shape, dtype=bool)
+                away = np.ones(turn.shape, dtype=bool)
+                rate = np.maximum(np.abs(omega[1:]), np.abs(omega[:-1]))
+                rate = rate if not coarse else np.maximum(rate, np.maximum(limit[1:], limit[:-1]))
+                bound = None
+            if not coarse:
                 per_step = turn * (dt / h)
-            else:  # a coarse grid: the derivatives, the mean rate between samples (at most
-                # the peak rate) and turns the derivatives do not explain (a flip); a turn
-                # shorter than the grid's spacing may pass unseen
+            else:  # a coarse grid: intervals the derivatives cannot clear are sampled again;
+                # the others turn at most at the mean rate between samples (or the peak rate)
                 jump = (turn > np.pi / 2) & (turn > 2 * rate * h)
                 per_step = np.where(jump, np.pi, np.maximum(rate, turn / h) * dt)
-            per_step = np.where(moving & away, per_step, 0.0)
+            # The excuse near a rest holds while the slot moves next to nothing: no more than
+            # the leader may drive there (REST_SPEEDS v_floor), twice over for the swing of
+            # the slot about the heading (the examples: 1.35 times). A slot that moves more
+            # there is judged as mid-leg: its turn is a turn the robot must drive.
+            dF = np.diff(F, axis=0)
+            moved = np.hypot(dF[..., 0], dF[..., 1])  # (m - 1, robots), m
+            if away.all():
+                ok = moving
+            else:
+                ok = moving & (away | (moved > MAX_DASH * REST_SPEEDS * fm.v_floor * h))
+            ok = ok if pairs is None else ok & pairs[:, None]
+            per_step = np.where(ok, per_step, 0.0)
             per_step[~np.isfinite(per_step)] = np.pi
+            gaps = h > 0 if pairs is None else (h > 0) & pairs[:, None]
+            dash = np.divide(moved, h, out=np.zeros_like(moved), where=gaps)  # m/s
+            dash[moved <= self.tol] = 0.0  # rounding of a position at rest
+            dash[np.isnan(dash)] = np.inf
+        deferred = None
+        if bound is not None:  # intervals the derivatives cannot clear: judged when sampled
+            dv, v = bound  # again (their coarse verdict kept for later)
+            over = ok & ~(dv <= v * math.sin(MAX_TURN_PER_STEP / 2))  # (nan: cannot clear)
+            rows = np.flatnonzero(np.any(over, axis=1))
+            if rows.size:
+                cone = np.where(over[rows], _cone(dv[rows], v[rows]), 0.0)
+                deferred = (tb[rows], tb[rows + 1], np.max(cone, axis=1),
+                            idx[np.any(over[rows], axis=0)], idx, per_step[rows].copy())
+                per_step[rows] = np.where(over[rows], 0.0, per_step[rows])
+        self._keep(idx, per_step, dash, tb)
+        return deferred
+
+    def _keep(self, idx, per_step, dash, tb) -> None:
+        arange = np.arange(per_step.shape[1])
         k = np.argmax(per_step, axis=0)
-        top = per_step[k, np.arange(per_step.shape[1])]
-        idx = np.arange(fm.n_robots)[cols]
-        better = top > worst[idx]
-        worst[idx[better]], when[idx[better]] = top[better], tb[k[better]] - tr.t0
-    over = np.flatnonzero(worst > MAX_TURN_PER_STEP)
-    if not over.size:
+        top = per_step[k, arange]
+        better = top > self.worst[idx]
+        self.worst[idx[better]], self.when[idx[better]] = top[better], tb[k[better]] - self.tr.t0
+        k = np.argmax(dash, axis=0)
+        top = dash[k, arange]
+        better = top > self.dash[idx]
+        self.dash[idx[better]] = top[better]
+        self.dash_when[idx[better]] = tb[k[better]] - self.tr.t0
+        self.dash_step[idx[better]] = top[better] * self.dt  # moved in one step dt
+
+    def raise_if_bad(self, sc, error) -> None:
+        fm, dt = self.fm, self.dt
+        over = np.flatnonzero(self.worst > MAX_TURN_PER_STEP)
+        dashing = np.flatnonzero(self.dash > MAX_DASH * self.peak)
+        if over.size:
+            robot = int(over[np.argmin(fm.depth[over])])  # the first link that fails
+            turn, t_bad = float(self.worst[robot]), float(self.when[robot])
+            name = fm.names[robot]
+            children = np.flatnonzero(fm.parent == robot)
+            swings = ""
+            own = fm.bearing_frame == "follower"  # there a slot hangs on its own heading
+            if robot and children.size and not own:  # its followers' slots swing round with it
+                swings = f", and the slot of {fm.names[children[0]]!r} with it"
+                robot = int(children[0])
+            key, fix = _plan_key(sc, fm, robot)
+            what = ("flips round (the route turns back without stopping)" if turn > 3.0 else
+                    f"turns by {turn:.3g} rad")
+            if own and robot:  # the trailer: a longer lever turns slower
+                what = (f"(hanging on its own heading, bearing_frame = 'follower') turns by "
+                        f"{turn:.3g} rad")
+                fix = ("use a longer distance or a bearing nearer 0 or pi (the heading turns at "
+                       "up to the parent's speed / (distance |cos(bearing)|)), a slower leader "
+                       "path, or bearing_frame = 'leader'")
+            raise error(sc.source, key, f"the planned reference of {name!r} {what} in one step "
+                        f"of dt = {_fmt_s(dt)} s at t = {t_bad:.4g} s{swings}: the robot would "
+                        f"be asked to jump; accepted: at most {MAX_TURN_PER_STEP:g} rad per "
+                        f"step; {fix}")
+        if dashing.size:
+            robot = int(dashing[np.argmin(fm.depth[dashing])])
+            name = fm.names[robot]
+            key, fix = _plan_key(sc, fm, robot)
+            lead_key = _plan_key(sc, fm, 0)
+            if fm.depth[robot] == 1 and lead_key[0].endswith(("_heading", "stop_at")):
+                key, fix = lead_key  # the leader's heading swings at low speed: its key
+            raise error(sc.source, key, f"the planned reference of {name!r} moves "
+                        f"{self.dash_step[robot]:.3g} m in one step of dt = {_fmt_s(dt)} s at "
+                        f"t = {self.dash_when[robot]:.4g} s ({self.dash[robot]:.3g} m/s), "
+                        f"faster than its plan drives anywhere ({self.peak[robot]:.3g} m/s at "
+                        f"most): the robot would be asked to jump; accepted: at most "
+                        f"{MAX_DASH:g} x that speed; {fix}")
+
+
+def _turn_bound(speed, d2, h):
+    """Where the turn of the direction of ``F'`` between neighbouring samples may pass the bound.
+
+    Over an interval of length ``h`` the velocity stays within ``dv = h (max |F''| at the
+    ends + |F''(t_k+1) - F''(t_k)|)`` of its value at either end (exact when ``F'''`` is
+    constant over the interval, i.e. a velocity quadratic in time there); while ``dv`` is
+    smaller than the speed ``v`` at an end, the direction stays within a cone of half-angle
+    ``asin(dv / v)`` around that end's, so no turn within the interval, in one step or
+    several, exceeds twice that. Returns ``(dv, v)``, ``v`` the larger end speed (the tighter
+    cone): the bound :func:`_cone` is ``2 asin(dv / v)``, ``pi`` where ``dv >= v`` (a rest or
+    a flip may lie between the samples), above :data:`MAX_TURN_PER_STEP` where ``dv > v
+    sin(MAX_TURN_PER_STEP / 2)``.
+    """
+    a = np.hypot(d2[..., 0], d2[..., 1])
+    dd = np.diff(d2, axis=0)
+    dv = h * (np.maximum(a[1:], a[:-1]) + np.hypot(dd[..., 0], dd[..., 1]))
+    return dv, np.maximum(speed[1:], speed[:-1])
+
+
+def _cone(dv, v):
+    """The bound of :func:`_turn_bound`, rad."""
+    with np.errstate(all="ignore"):
+        ratio = dv / v
+        return np.where(ratio < 1.0, 2.0 * np.arcsin(np.minimum(ratio, 1.0)), np.pi)
+
+
+def _refine(fm, judged: _Judged, flagged, dt: float, own: bool) -> None:
+    """Sample the intervals ``flagged`` by a coarse grid again, every ``dt``, and judge them.
+
+    Worst bound first, within :data:`PLAN_SAMPLES` robot-samples; intervals beyond that keep
+    the verdict of their end samples (as the coarse grid judges every other interval).
+    ``flagged``: :meth:`_Judged.judge`'s deferred intervals, ``(t0, t1, bound, robots
+    flagged, robots of the block, coarse verdicts)``.
+    """
+    t0 = np.concatenate([f[0] for f in flagged])
+    t1 = np.concatenate([f[1] for f in flagged])
+    worst = np.concatenate([f[2] for f in flagged])
+    t0, first = np.unique(t0, return_index=True)  # an interval shared by blocks: once
+    t1, worst = t1[first], worst[first]
+    who = np.unique(np.concatenate([f[3] for f in flagged]))
+    basis = fm.n_robots > 64 and np.max(fm.depth) <= 1  # slots evaluated one by one
+    robots = 1 if own else len(who) if basis else fm.n_robots  # the robots evaluated
+    per = np.maximum(np.ceil((t1 - t0) / dt - 1e-9).astype(int), 1) + 1
+    order = np.argsort(-worst, kind="stable")
+    take = np.sort(order[np.cumsum(per[order]) * robots <= PLAN_SAMPLES])
+    for f in flagged:  # beyond the budget: the coarse verdict
+        left = ~np.isin(f[0], t0[take])
+        if left.any():
+            rows = f[5][left]
+            judged._keep(f[4], rows, np.zeros_like(rows), f[0][left])
+    if not take.size:
         return
-    robot = int(over[np.argmin(fm.depth[over])])  # the first link that fails: the rest follow it
-    turn, t_bad = float(worst[robot]), float(when[robot])
-    name = fm.names[robot]
-    children = np.flatnonzero(fm.parent == robot)
-    swings = ""
-    if robot and children.size:  # its followers' slots swing round with it: blame the next link
-        swings = f", and the slot of {fm.names[children[0]]!r} with it"
-        robot = int(children[0])
-    key, fix = _plan_key(sc, fm, robot)
-    what = ("flips round (the route turns back without stopping)" if turn > 3.0 else
-            f"turns by {turn:.3g} rad")
-    raise ScenarioError(sc.source, key, f"the planned reference of {name!r} {what} in one step "
-                        f"of dt = {_fmt_s(dt)} s at t = {t_bad:.4g} s{swings}: the robot would be "
-                        f"asked to jump; accepted: at most {MAX_TURN_PER_STEP:g} rad per step; "
-                        f"{fix}")
+    pieces = [np.linspace(t0[i], t1[i], per[i]) for i in take]
+    t = np.concatenate(pieces)
+    piece = np.repeat(np.arange(len(pieces)), [len(p) for p in pieces])
+    if own:
+        flag = fm.trajectory.flag(t, 2)[:, None]  # the leader alone: (m, 1, 2, 3)
+        blocks = [(t, slice(0, 1), flag[..., 0], flag[..., 1], flag[..., 2], None)]
+    else:
+        blocks = _planned_derivatives(fm, t, robots=who if basis else None)
+    pos = 0  # where a block of time starts in t (neighbouring blocks share a sample)
+    for tb, cols, F, d1, d2, _ in blocks:
+        m = len(tb)
+        lo = 0 if m == len(t) else pos
+        pos += m - 1
+        seg = piece[lo:lo + m]
+        judged.judge(tb, cols, F, d1, d2, None, coarse=False, pairs=seg[1:] == seg[:-1])
 
 
-def _planned_derivatives(fm, t, size: int = 200_000):
-    """``(t_block, robots, F', F'')`` over ``t`` in blocks of about ``size`` robot-samples.
+def _planned_derivatives(fm, t, size: int = 200_000, robots=None):
+    """``(t_block, robots, F, F', F'', None)`` over ``t`` in blocks of about ``size`` robot-samples.
 
     Blocks of time (neighbouring blocks share a sample) with every robot; for many slots on
     the leader (depth 1), blocks of robots over all of ``t`` from the leader's basis
-    (:meth:`flatlab.formation.Formation._slot_basis`: each slot's flag is affine in it).
+    (:meth:`flatlab.formation.Formation._slot_basis`: each slot's flag is affine in it),
+    there of the indices ``robots`` only if given.
     """
     if fm.n_robots > 64 and np.max(fm.depth) <= 1:
         P, CS = fm._slot_basis(t, 2)  # (n, 2, 3) each
-        dist = np.nan_to_num(fm.distances)
-        bear = np.nan_to_num(fm.bearings)
+        which = np.arange(fm.n_robots) if robots is None else np.asarray(robots, dtype=int)
+        dist = np.nan_to_num(fm.distances)[which]
+        bear = np.nan_to_num(fm.bearings)[which]
         a, b = dist * np.cos(bear), dist * np.sin(bear)
         step = max(1, size // len(t))
-        for lo in range(0, fm.n_robots, step):
+        for lo in range(0, len(which), step):
             ra, rb = a[None, lo:lo + step], b[None, lo:lo + step]
             d = []
-            for m in (1, 2):
+            for m in (0, 1, 2):
                 x = P[:, 0, m, None] - ra * CS[:, 0, m, None] + rb * CS[:, 1, m, None]
                 y = P[:, 1, m, None] - rb * CS[:, 0, m, None] - ra * CS[:, 1, m, None]
                 d.append(np.stack([x, y], -1))
-            yield t, slice(lo, lo + step), d[0], d[1]
+            cols = slice(lo, lo + step) if robots is None else which[lo:lo + step]
+            yield t, cols, d[0], d[1], d[2], None
         return
     block = max(2, size // fm.n_robots)
     for lo in range(0, len(t) - 1, block - 1):
         tb = t[lo:lo + block]
         jets = fm.planned_jets(tb, 2)  # (m, robots, 2, 3)
-        yield tb, slice(None), jets[..., 1], jets[..., 2]
+        yield tb, slice(None), jets[..., 0], jets[..., 1], jets[..., 2], None
+
+
+def _follower_frame(sc, fm, t):
+    """The planned references with ``bearing_frame = "follower"``, as :func:`_planned_derivatives`.
+
+    A follower's slot hangs on its own heading ``theta``: ``p = p_j - l e(phi + theta)``
+    (eq. 10 read literally). On its reference the robot drives along ``theta``, so
+    ``p' . e_perp(theta) = 0``, which with ``p' = p_j' + l theta' (sin a, -cos a)``
+    (``a = phi + theta``) gives the heading's own law, a trailer of its parent::
+
+        theta' = (p_j' . e_perp(theta)) / (l cos(phi)) = |p_j'| sin(alpha - theta) / L
+
+    (``alpha`` the direction of ``p_j'``, ``L = l cos(phi)``; the zero dynamics of
+    :func:`flatlab.tracking.follower_frame_inputs`): with ``cos(phi) > 0`` the heading
+    settles behind the parent's motion, with ``cos(phi) < 0`` it swings round. It is
+    integrated from each robot's start heading (its ``initial``, else the one the run starts
+    it with) step by step: over a step the parent's direction moves on, then
+    ``tan((alpha - theta) / 2)`` decays by ``exp(-ds / L)`` (the exact solution for a fixed
+    direction, ``ds`` the parent's distance driven; stable for any step;
+    :func:`_trailer_offsets`). Yields the leader's plan, then each level's slots with their
+    headings ``(theta, theta', |p_j'| / |L|)``: on a grid coarser than ``dt`` each step's
+    turn is bounded by the last, the trailer's largest rate.
+    """
+    from .sim.continuous import formation_initial_state
+
+    tr = fm.trajectory
+    lead = tr.flag(t, 2)  # (n, 2, 3)
+    yield t, slice(0, 1), lead[:, None, :, 0], lead[:, None, :, 1], lead[:, None, :, 2], None
+    given = {f.name: f.initial for f in sc.followers if f.initial is not None}
+    theta0 = formation_initial_state(fm)[:, 2]
+    theta0 = np.array([given[nm][2] if nm in given else theta0[i]
+                       for i, nm in enumerate(fm.names)])
+    jets = {0: lead}
+    par = fm.parent
+    for level in fm.levels[1:]:
+        src = np.stack([jets[int(q)] for q in par[level]], axis=1)  # (n, k, 2, 3)
+        l_ref = fm.distances[level]
+        L = l_ref * np.cos(fm.bearings[level])
+        v1 = src[..., 1]  # (n, k, 2)
+        V = np.hypot(v1[..., 0], v1[..., 1])
+        alpha = np.arctan2(v1[..., 1], v1[..., 0])
+        ds = 0.5 * (V[1:] + V[:-1]) * np.diff(t)[:, None]
+        with np.errstate(all="ignore"):  # beyond e^-700 a step ends on the attractor anyway
+            decay = np.exp(np.clip(-ds / L, -700.0, 700.0))
+        theta = alpha - _trailer_offsets(alpha[0] - theta0[level], np.diff(alpha, axis=0),
+                                         decay)
+        e = np.stack([np.cos(theta), np.sin(theta)], -1)
+        nrm = np.stack([-e[..., 1], e[..., 0]], -1)
+        with np.errstate(all="ignore"):
+            w = np.sum(v1 * nrm, axis=-1) / L
+            wd = (np.sum(src[..., 2] * nrm, axis=-1) - np.sum(v1 * e, axis=-1) * w) / L
+            limit = V / np.abs(L)
+        a = fm.bearings[level] + theta
+        ca, sa = np.cos(a), np.sin(a)
+        side = np.stack([sa, -ca], -1)
+        off = np.stack([ca, sa], -1)
+        ll = l_ref[:, None]
+        p = src[..., 0] - ll * off
+        p1 = v1 + (ll * w[..., None]) * side
+        p2 = src[..., 2] + (ll * wd[..., None]) * side + (ll * (w * w)[..., None]) * off
+        out = np.stack([p, p1, p2], -1)  # (n, k, 2, 3)
+        for i, r in enumerate(level):
+            jets[int(r)] = out[:, i]
+        yield t, level, p, p1, p2, (theta, w, limit)
+
+
+def _trailer_offsets(delta0, turn, decay):
+    """``delta = alpha - theta`` of :func:`_follower_frame`'s trailers at every sample.
+
+    Step ``k`` turns ``delta`` by the parent's turn ``turn[k]``, then scales
+    ``tan(delta / 2)`` by ``decay[k]``: both are linear maps of ``(sin, cos)(delta / 2)``
+    (a rotation by ``turn / 2``, then ``diag(decay, 1)``), so ``delta`` after ``k`` steps is
+    the product of ``k`` 2 x 2 matrices applied to the start: all products at once by a
+    prefix scan (``log2(n)`` vectorised passes, each product rescaled, since only the
+    direction of the vector counts).
+
+    Parameters
+    ----------
+    delta0 : ndarray, shape (k,)
+    turn, decay : ndarray, shape (n - 1, k)
+
+    Returns
+    -------
+    ndarray, shape (n, k)
+    """
+    h = 0.5 * np.nan_to_num(turn)
+    c, s = np.cos(h), np.sin(h)
+    e = np.nan_to_num(decay, nan=1.0)
+    big = np.maximum(e, 1.0)  # each map scaled to entries within 1 (only its direction counts)
+    m = [e / big * c, e / big * s, -s / big, c / big]  # [[a, b], [c, d]] of each step's map
+    shift = 1
+    while shift < len(h):
+        a, b, cc, d = (x[shift:] for x in m)
+        a0, b0, c0, d0 = (x[:-shift] for x in m)  # the maps before: applied first
+        prod = [a * a0 + b * c0, a * b0 + b * d0, cc * a0 + d * c0, cc * b0 + d * d0]
+        with np.errstate(all="ignore"):
+            size = np.maximum.reduce([np.abs(x) for x in prod])
+            size = np.where(size > 0, size, 1.0)
+        for x, y in zip(m, prod, strict=True):
+            x[shift:] = y / size
+        shift *= 2
+    x0, y0 = np.sin(0.5 * delta0), np.cos(0.5 * delta0)
+    a, b, cc, d = m
+    out = np.empty((len(h) + 1, len(delta0)))
+    out[0] = delta0
+    out[1:] = 2.0 * np.arctan2(a * x0 + b * y0, cc * x0 + d * y0)
+    return out
 
 
 def _fmt_s(x: float) -> str:
@@ -1140,7 +1445,7 @@ def check_linearized(sc, fm=None) -> None:
     n = int(min(max(math.ceil(T / dt - 1e-9), 1), max(PLAN_SAMPLES // fm.n_robots, 200)))
     t = tr.t0 + (T / n) * np.arange(n + 1)
     a_max = np.zeros(fm.n_robots)
-    for _, cols, d1, d2 in _planned_derivatives(fm, t):
+    for _, cols, _, d1, d2, _ in _planned_derivatives(fm, t):
         with np.errstate(all="ignore"):
             v2 = d1[..., 0] ** 2 + d1[..., 1] ** 2
             cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
