@@ -71,6 +71,7 @@ __all__ = [
     "planned_scene_size",
     "divergence",
     "MAX_TURN_PER_STEP",
+    "MAX_DASH",
     "linearized_radius",
     "check_linearized",
     "scenario_box",
