@@ -186,6 +186,12 @@ class Formation:
         drops them (the earlier approximation, kept for comparison: it does not
         converge from Table 2's start). The complete law needs
         ``|cos(bearing)| >= FOLLOWER_FRAME_MIN_COS`` for every follower.
+    rest_feedforward : bool
+        The robots' law keeps its reference's turn rate below ``v_floor`` (the flatness
+        law's default, :class:`flatlab.tracking.ControllerConfig`): the planned headings
+        the slots are built on are then regularised only far below ``v_floor``
+        (:attr:`heading_floor`). False: at ``v_floor``, as a robot whose law fades its turn
+        there really turns (the other laws).
     """
 
     trajectory: PolynomialTrajectory
@@ -196,11 +202,15 @@ class Formation:
     leader_name: str = "leader"
     v_floor: float = 0.01
     follower_frame_law: str = "complete"
+    rest_feedforward: bool = True
     _order: tuple[int, ...] = field(init=False, repr=False)
     _ends_moving: tuple[bool, bool] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "followers", tuple(self.followers))
+        if not isinstance(self.rest_feedforward, bool | np.bool_):
+            raise ValueError(
+                f"rest_feedforward must be True or False, got {self.rest_feedforward!r}")
         if self.bearing_frame not in BEARING_FRAMES:
             raise ValueError(
                 f"bearing_frame must be one of {BEARING_FRAMES}, got {self.bearing_frame!r}"
@@ -404,7 +414,8 @@ class Formation:
     def heading_floor(self) -> float:
         """Speed (m/s) below which the planned headings' rates are regularised.
 
-        ``FEEDFORWARD_FLOOR**2 v_floor`` (1e-8 m/s by default). The tracking law keeps its
+        ``FEEDFORWARD_FLOOR**2 v_floor`` (1e-8 m/s by default; ``v_floor`` without
+        :attr:`rest_feedforward`). The tracking law keeps its
         reference's turn rate as feed-forward down to ``FEEDFORWARD_FLOOR v_floor``
         (:func:`flatlab.tracking.reference_turn_rate`), so a robot on its plan turns with
         it until then, and the slots of the robots that follow it are built on that
@@ -416,7 +427,7 @@ class Formation:
         """
         from .tracking import FEEDFORWARD_FLOOR
 
-        return FEEDFORWARD_FLOOR**2 * self.v_floor
+        return FEEDFORWARD_FLOOR**2 * self.v_floor if self.rest_feedforward else self.v_floor
 
     @property
     def _chained(self) -> bool:

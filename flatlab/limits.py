@@ -1306,6 +1306,7 @@ def _formation(sc):
          for f in sc.followers],
         bearing_frame=sc.formation.bearing_frame, reference=sc.formation.reference,
         leader_name=sc.leader.name, v_floor=sc.controller.v_floor,
+        rest_feedforward=sc.controller.feedforward,
         follower_frame_law="complete" if sc.plant.model == "kinematic" else "frozen")
 
 

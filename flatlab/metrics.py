@@ -66,6 +66,11 @@ def robot_summaries(result, trial: int | None = None) -> list[dict]:
     return robot_rows(result.names, result.parent, metrics, pose)
 
 
+def _turn_floor(formation) -> float:
+    """Speed below which the robots' law fades its reference's turn rate, m/s."""
+    return formation.v_floor * (FEEDFORWARD_FLOOR if formation.rest_feedforward else 1.0)
+
+
 def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:
     """Peak wheel speed (rad/s) each robot's *plan* asks for, shape (robots,).
 
@@ -100,7 +105,7 @@ def planned_wheel_speeds(formation, params, samples: int = 1501) -> np.ndarray:
     d1, d2 = jets[..., 1], jets[..., 2]
     v2 = d1[..., 0] ** 2 + d1[..., 1] ** 2
     cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
-    omega = cross / np.maximum(v2, (FEEDFORWARD_FLOOR * formation.v_floor) ** 2)
+    omega = cross / np.maximum(v2, _turn_floor(formation) ** 2)
     wheels = wheel_speeds(np.sqrt(v2), omega, params)
     return np.nan_to_num(np.abs(wheels), nan=np.inf).max(axis=(0, -1))
 
@@ -168,7 +173,7 @@ def _planned_wheel_speeds_of_slots(formation, params, t, block: int = 256) -> np
     c1, c2 = CS[:, 0, 1, None], CS[:, 0, 2, None]  # (n, 1)
     s1, s2 = CS[:, 1, 1, None], CS[:, 1, 2, None]
     px1, px2, py1, py2 = P[:, 0, 1, None], P[:, 0, 2, None], P[:, 1, 1, None], P[:, 1, 2, None]
-    vf2 = (FEEDFORWARD_FLOOR * formation.v_floor) ** 2
+    vf2 = _turn_floor(formation) ** 2
     peak = np.empty(formation.n_robots)
     for lo in range(0, formation.n_robots, block):
         ra, rb = a[None, lo:lo + block], b[None, lo:lo + block]

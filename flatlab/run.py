@@ -65,6 +65,7 @@ def scenario_formation(sc) -> Formation:
         reference=sc.formation.reference,
         leader_name=sc.leader.name,
         v_floor=sc.controller.v_floor,
+        rest_feedforward=sc.controller.feedforward,
         # the complete follower-frame law runs on the kinematic plant; the dynamic plant's
         # simulator evaluates the follower frame with the frozen approximation
         follower_frame_law="complete" if sc.plant.model == "kinematic" else "frozen",

@@ -524,6 +524,11 @@ class ControllerSpec:
     law_options: Mapping[str, float] = field(default_factory=dict)
     desai_options: Mapping[str, float] = field(default_factory=dict)
 
+    @property
+    def feedforward(self) -> bool:
+        """The law keeps its reference's turn rate at rest: the flatness law, not switched off."""
+        return self.rest_feedforward and self.law == "flatness"
+
     def __post_init__(self) -> None:
         from .limits import MAX_V_FLOOR, MIN_SPEED
 

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from checks import refused, run_cli
 from scenarios import ONE_FOLLOWER
 
 import flatlab.limits
 import flatlab.run
-from flatlab.cli import main
 from flatlab.errors import ScenarioError
 from flatlab.laws import SPEED_LOOP_RATIO
 from flatlab.limits import check_plan, divergence
@@ -25,34 +25,9 @@ from flatlab.scenario import loads_scenario
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
+run = run_cli  # (exit code, stdout, stderr) of flatlab in this process
 
 
-def refused(capsys, tmp_path, text, key, *fragments, name="bad.toml"):
-    """``flatlab simulate`` on ``text``: exit 2, one line naming ``key``, the run never started."""
-    path = tmp_path / name
-    path.write_text(text)
-    rc, out, err = run(capsys, "simulate", path)
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert rc == 2 and out == "", (rc, out, err)
-    assert len(lines) == 1 and "Traceback" not in err, err
-    assert lines[0].startswith(f"flatlab: error: {path}: {key}: "), lines[0]
-    for f in fragments:
-        assert f in lines[0], (f, lines[0])
-    return lines[0]
-
-
-@pytest.fixture
-def no_run(monkeypatch):
-    """Fail the test if a scenario reaches the simulation."""
-
-    def never(*a, **k):
-        raise AssertionError("the run started")
-
-    monkeypatch.setattr(flatlab.run, "run_scenario", never)
 
 
 # --- the baseline laws' default gains against dt ----------------------------------------------
@@ -132,10 +107,16 @@ FGAINS = "gains = { x = [3.0, 2.0], y = [8.0, 5.0] }\n"
 
 
 def turning_start(heading: float, distance: float | None = 0.5, frame: str = "leader",
-                  duration: float = 10.0) -> str:
-    """A 1 m rest-to-rest leader that starts facing ``heading`` and one follower behind it."""
+                  duration: float = 10.0, feedforward: bool = False) -> str:
+    """A 1 m rest-to-rest leader that starts facing ``heading`` and one follower behind it.
+
+    Without ``feedforward`` the law fades its turn below ``v_floor`` (``[controller]
+    rest_feedforward = false``) and the slots are planned on headings regularised there,
+    as the robots then turn: the case where a slot can dash near a rest.
+    """
+    ff = "" if feedforward else "[controller]\nrest_feedforward = false\n"
     text = (f"duration = {duration}\ndt = 0.01\n[leader]\nstart = [0, 0]\ngoal = [1, 0]\n"
-            f"start_heading = {heading}\n{GAINS}[formation]\nbearing_frame = \"{frame}\"\n")
+            f"start_heading = {heading}\n{GAINS}{ff}[formation]\nbearing_frame = \"{frame}\"\n")
     if distance is None:
         return text
     return text + f'[[followers]]\nname = "f1"\ndistance = {distance}\nbearing = 0.0\n{FGAINS}'
@@ -169,6 +150,21 @@ def test_a_slot_that_dashes_off_near_a_rest_is_refused(capsys, tmp_path, no_run,
     t = np.arange(0.0, 10.0 + 1e-9, 0.01)
     p = fm.planned_jets(t, 0)[:, 1, :, 0]
     assert np.max(np.hypot(*np.diff(p, axis=0).T)) == pytest.approx(0.037, abs=5e-4)  # 3 digits
+
+
+def test_with_the_feedforward_the_same_start_plans_its_slot_without_a_dash():
+    # with the law's rest feed-forward (the default) the slots are built on the exact heading
+    # down to 1e-8 m/s: the slot swings round with the leader instead of hanging and dashing,
+    # and between two samples it moves no further than its own derivatives say (the mean
+    # value theorem: at most its peak speed x dt, up to the peak being sampled on the grid)
+    sc = loads_scenario(turning_start(3.0, feedforward=True))
+    check_plan(sc)
+    fm = flatlab.limits._formation(sc)
+    t = np.arange(0.0, 10.0 + 1e-9, 0.01)
+    jets = fm.planned_jets(t, 1)[:, 1]
+    step = np.hypot(*np.diff(jets[..., 0], axis=0).T)
+    peak = np.hypot(*jets[..., 1].T).max()
+    assert step.max() <= 1.01 * peak * 0.01
 
 
 def test_near_a_rest_a_slot_may_turn_freely_only_while_it_barely_moves():
