@@ -40,3 +40,14 @@ def _no_forced_progress(monkeypatch):
     """The suite's own environment decides nothing: a test that wants progress lines sets
     FLATLAB_PROGRESS itself (a developer's FLATLAB_PROGRESS=1 would add lines to stderr)."""
     monkeypatch.delenv("FLATLAB_PROGRESS", raising=False)
+
+
+@pytest.fixture
+def no_run(monkeypatch):
+    """Fail the test if a scenario reaches the simulation."""
+    import flatlab.run
+
+    def never(*a, **k):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(flatlab.run, "run_scenario", never)

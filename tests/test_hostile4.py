@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 import pytest
+from checks import refused, run_cli
 from scenarios import ONE_FOLLOWER, follower, leader
 
 import flatlab.run
-from flatlab.cli import main
 from flatlab.errors import ScenarioError, control_characters, escape_controls
 from flatlab.limits import (
     MAX_COORDINATE,
@@ -30,34 +30,9 @@ GAINS = "gains = { x = [2.0, 1.0], y = [9.0, 6.0] }\n"
 FGAINS = "gains = { x = [3.0, 2.0], y = [8.0, 5.0] }\n"
 
 
-def run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
+run = run_cli  # (exit code, stdout, stderr) of flatlab in this process
 
 
-def refused(capsys, tmp_path, text, key, *fragments, name="bad.toml"):
-    """``flatlab simulate`` on ``text``: exit 2, one line naming ``key``, the run never started."""
-    path = tmp_path / name
-    path.write_text(text)
-    rc, out, err = run(capsys, "simulate", path)
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert rc == 2 and out == "", (rc, out, err)
-    assert len(lines) == 1 and "Traceback" not in err, err
-    assert lines[0].startswith(f"flatlab: error: {path}: {key}: "), lines[0]
-    for f in fragments:
-        assert f in lines[0], (f, lines[0])
-    return lines[0]
-
-
-@pytest.fixture
-def no_run(monkeypatch):
-    """Fail the test if a scenario reaches the simulation."""
-
-    def never(*a, **k):
-        raise AssertionError("the run started")
-
-    monkeypatch.setattr(flatlab.run, "run_scenario", never)
 
 
 def route(body: str, duration: float = 10.0, followers: str = "") -> str:
