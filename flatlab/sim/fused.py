@@ -490,13 +490,12 @@ def _fused_chunk(
             mul(dx, s, out=t1)
             sub(t2, t1, out=t2)
             mul(v, v, out=t1)
-            slow = (t1 < vf2) if rates is not None else None
-            if slow is not None and slow.any():  # below v_floor: feed-forward + regularised
+            slow = None
+            if rates is not None and t1.min() < vf2:  # below v_floor: feed-forward + regularised
+                slow = t1 < vf2
                 ff = rates(j)[slow]
                 vs = v[slow]
                 perp_s = t2[slow]
-            else:
-                slow = None
             mul(t2, v, out=t2)
             np.maximum(t1, vf2, out=t1)
             div(t2, t1, out=om)
