@@ -806,6 +806,11 @@ class Scenario:
         plant only).
     noise : NoiseSpec, default NoiseSpec()
         Pose measurement noise (dynamic plant only).
+    sensors : SensorsSpec or None, default None
+        Pose fixes, odometry and gyro the law's estimate is made from (``[sensors]``;
+        dynamic and MuJoCo plants).
+    estimator : EstimatorSpec or None, default None
+        What the law runs on (``[estimator]``; needs ``sensors``).
     monte_carlo : MonteCarloSpec or None, default None
         A Monte Carlo sweep over the perturbations (dynamic plant only).
     settle : float, default 0.0
