@@ -369,14 +369,15 @@ class Formation:
             # One heading per distinct parent (a level often has a single one: the leader).
             up, inv = np.unique(par[level], return_inverse=True)
             src = np.stack([full[q] for q in up], axis=-3)
-            theta = heading_jet(
-                src[..., 0, :],
-                src[..., 1, :],
-                v_floor=self.heading_floor,
-                stopping=stopping[..., None],
-                rest_tol=self._rest_tol,
-                rest_limits=self._chained,
-            )
+            with np.errstate(all="ignore"):  # exact rates: 0/0 at rest, replaced by its limit
+                theta = heading_jet(
+                    src[..., 0, :],
+                    src[..., 1, :],
+                    v_floor=self.heading_floor,
+                    stopping=stopping[..., None],
+                    rest_tol=self._rest_tol,
+                    rest_limits=self._chained,
+                )
             if self._chained:
                 _near_rest_headings(theta, src, tc, n, self.v_floor)
             theta[..., 0] += reverse[..., None]
@@ -414,20 +415,19 @@ class Formation:
     def heading_floor(self) -> float:
         """Speed (m/s) below which the planned headings' rates are regularised.
 
-        ``FEEDFORWARD_FLOOR**2 v_floor`` (1e-8 m/s by default; ``v_floor`` without
-        :attr:`rest_feedforward`). The tracking law keeps its
+        0 (exact rates; at rest their limits) with :attr:`rest_feedforward`, else
+        ``v_floor``. The tracking law keeps its
         reference's turn rate as feed-forward down to ``FEEDFORWARD_FLOOR v_floor``
         (:func:`flatlab.tracking.reference_turn_rate`), so a robot on its plan turns with
         it until then, and the slots of the robots that follow it are built on that
         heading. Where a heading is regularised, a slot's direction of travel swings to
-        its parent's (by ``atan(kappa l)`` on a curve of curvature ``kappa``): that
-        happens a thousand times slower than the followers' feed-forward floor, where
-        their law no longer follows their slot's turn rate, instead of asking them to
-        spin on the spot.
+        its parent's (by ``atan(kappa l)`` on a curve of curvature ``kappa``) within the
+        last instants before rest: near the followers' feed-forward floor that asked them
+        to spin on the spot, and at 1e-8 m/s it made the slots' flags so steep that an
+        adaptive integrator (``solve_ivp``, python-control) crawled through them. With
+        exact rates the slots keep their direction to rest.
         """
-        from .tracking import FEEDFORWARD_FLOOR
-
-        return FEEDFORWARD_FLOOR**2 * self.v_floor if self.rest_feedforward else self.v_floor
+        return 0.0 if self.rest_feedforward else self.v_floor
 
     @property
     def _chained(self) -> bool:
@@ -524,14 +524,15 @@ class Formation:
         t = np.asarray(t, dtype=float).reshape(-1)
         n = t.size
         tc, stopping, lead = self._leader_flag(t, order, with_rests=True)
-        theta = heading_jet(
-            lead[..., 0, :],
-            lead[..., 1, :],
-            v_floor=self.heading_floor,
-            stopping=stopping,
-            rest_tol=self._rest_tol,
-            rest_limits=self._chained,
-        )
+        with np.errstate(all="ignore"):  # exact rates: 0/0 at rest, replaced by its limit
+            theta = heading_jet(
+                lead[..., 0, :],
+                lead[..., 1, :],
+                v_floor=self.heading_floor,
+                stopping=stopping,
+                rest_tol=self._rest_tol,
+                rest_limits=self._chained,
+            )
         if self._chained:
             _near_rest_headings(theta, lead, tc, n, self.v_floor)
         theta, lead, tc = theta[:n], lead[:n], tc[:n]

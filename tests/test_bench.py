@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import flatlab.sim.continuous as sim  # the continuous schedule, where the fused kernel is chosen
+import flatlab.sim.fused as fused  # the fused kernel itself
 from flatlab import bench, cli, paper
 from flatlab.flatness import state_to_flat
 from flatlab.formation import Follower, Formation
@@ -223,12 +224,12 @@ def test_fused_kernel_is_independent_of_chunks_and_threads(backend):
     x0 = formation_initial_state(fm, init)
     t = time_grid(2.0, 0.01)
     P, CS = fm._slot_basis(half_step_grid(t), 3)
-    refs = sim.SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
+    refs = fused.SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
                                np.nan_to_num(fm.bearings), fm.rho0, fm.rho1, np.arange(9))
     cfg = ControllerConfig(v_floor=fm.v_floor)
-    one = sim.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=1, backend=backend)
+    one = fused.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=1, backend=backend)
     for workers, chunk in ((1, 2), (2, 8192), (3, 2)):
-        other = sim.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=workers, chunk=chunk,
+        other = fused.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, cfg, workers=workers, chunk=chunk,
                                backend=backend)
         np.testing.assert_array_equal(other, one)
     # and it is the general path's integration
@@ -243,9 +244,9 @@ def test_fused_kernel_leaves_its_input_alone():
     before = x0.copy()
     t = time_grid(1.0, 0.01)
     P, CS = fm._slot_basis(half_step_grid(t), 3)
-    refs = sim.SlotReferences(P[..., :3], CS[..., :3], np.zeros(1), np.zeros(1), fm.rho0,
+    refs = fused.SlotReferences(P[..., :3], CS[..., :3], np.zeros(1), np.zeros(1), fm.rho0,
                                fm.rho1, np.arange(1))
-    X = sim.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, ControllerConfig(), chunk=1)
+    X = fused.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, ControllerConfig(), chunk=1)
     np.testing.assert_array_equal(x0, before)  # a one-agent chunk once integrated in place
     np.testing.assert_array_equal(X[0], before)
 
@@ -256,10 +257,10 @@ def test_fused_kernel_reports_a_blow_up():
     x0[0, 3] = np.inf
     t = time_grid(0.1, 0.01)
     P, CS = fm._slot_basis(half_step_grid(t), 3)
-    refs = sim.SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
+    refs = fused.SlotReferences(P[..., :3], CS[..., :3], np.nan_to_num(fm.distances),
                                np.nan_to_num(fm.bearings), fm.rho0, fm.rho1, np.arange(3))
     with pytest.raises(FloatingPointError, match="non-finite"), np.errstate(all="ignore"):
-        sim.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, ControllerConfig())
+        fused.fused_rk4(x0, t, refs, fm.rho0, fm.rho1, ControllerConfig())
 
 
 def test_slot_basis_gives_the_planned_slots():
