@@ -126,9 +126,8 @@ def _final_heading_error(fm, res) -> np.ndarray:
     """Each robot's final heading minus its reference's last direction of travel, rad.
 
     The direction at the last sample where the reference still moves faster than twice
-    the feed-forward's floor (2e-5 m/s): closer to rest the planned headings are
-    regularised (:attr:`flatlab.formation.Formation.heading_floor`) and a slot's direction
-    swings to its parent's there. After that sample a quintic rest-to-rest timing drives
+    the feed-forward's floor (2e-5 m/s): closer to rest the law no longer turns with its
+    reference (``FEEDFORWARD_FLOOR``). After that sample a quintic rest-to-rest timing drives
     ``L (Delta / T)^3 10`` more, with ``30 (L / T) (Delta / T)^2 = 2e-5``: under 1 um for
     these plans, so the plan turns by less than its curvature (< 3 / m) times that.
     """
