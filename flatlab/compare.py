@@ -22,7 +22,6 @@ cutting its command (``clipped``), s; and the wall time per step (varies run to 
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -31,7 +30,7 @@ import numpy as np
 from .formation import Follower, Formation
 from .laws import formation_follower_law, formation_law
 from .params import RobotParams
-from .tracking import FEEDFORWARD_FLOOR, ControllerConfig
+from .tracking import ControllerConfig
 
 __all__ = [
     "Case",
@@ -226,9 +225,7 @@ def run_case(
     """
     from .sim.loop import Setup, run
 
-    # only the flatness law turns with its reference below v_floor: the other laws' slots are
-    # planned on headings regularised there, as those robots turn (Formation.rest_feedforward)
-    fm = dataclasses.replace(case.formation, rest_feedforward=law == "flatness")
+    fm = case.formation
     config = ControllerConfig(v_floor=fm.v_floor)
     tl = formation_law(law, fm, config, RobotParams(), options)
     fl = formation_follower_law(follower_law, fm, config, RobotParams())
@@ -246,16 +243,16 @@ def run_case(
     return res, time.perf_counter() - start
 
 
-def planned_headings(formation: Formation, t: float, samples: int = 4001,
-                     floor: float | None = None) -> np.ndarray:
+def planned_headings(formation: Formation, t: float, samples: int = 4001) -> np.ndarray:
     """Each robot's planned heading as it comes to rest at time ``t`` (rad).
 
     The direction of each robot's planned motion at the last instant up to ``t`` where its
-    planned speed is at least ``floor`` (turned by pi where the leader's plan is driven
-    backwards there). Below that speed the law no longer turns a robot to follow its
-    reference's direction (the baseline laws' turn fades below ``v_floor``, the flatness
-    law's rest feed-forward below ``FEEDFORWARD_FLOOR v_floor``), so this is the heading a
-    robot that tracks its plan parks with.
+    planned speed is at least the formation's ``v_floor`` (turned by pi where the leader's
+    plan is driven backwards there). Below that speed no law here turns a robot to follow
+    its reference's direction any more (the flatness law's turn fades with ``v``), and
+    the planned slots stop rotating with the leader's heading near rest
+    (:meth:`flatlab.formation.Formation.planned_jets`), so this is the heading a robot
+    that tracks its plan parks with.
 
     Parameters
     ----------
@@ -263,8 +260,6 @@ def planned_headings(formation: Formation, t: float, samples: int = 4001,
     t : float
     samples : int
         Times sampled on ``[t0, t]``.
-    floor : float, optional
-        m/s; default the formation's ``v_floor``.
 
     Returns
     -------
@@ -276,7 +271,7 @@ def planned_headings(formation: Formation, t: float, samples: int = 4001,
     ts = np.linspace(tr.t0, min(max(t, tr.t0), tr.tf), samples)
     d1 = formation.planned_jets(ts, 1)[..., 1]  # (n, robots, 2)
     speed = np.hypot(d1[..., 0], d1[..., 1])
-    fast = speed >= (formation.v_floor if floor is None else floor)
+    fast = speed >= formation.v_floor
     last = np.where(fast.any(0), len(ts) - 1 - np.argmax(fast[::-1], axis=0), 0)
     robots = np.arange(d1.shape[1])
     v = d1[last, robots]
@@ -284,8 +279,7 @@ def planned_headings(formation: Formation, t: float, samples: int = 4001,
     return (h + np.pi) % (2 * np.pi) - np.pi
 
 
-def case_metrics(case: Case, res, seconds: float | None = None, *,
-                 law: str = "flatness") -> dict[str, float]:
+def case_metrics(case: Case, res, seconds: float | None = None) -> dict[str, float]:
     """The table row of one run (see the module docstring).
 
     Parameters
@@ -294,9 +288,6 @@ def case_metrics(case: Case, res, seconds: float | None = None, *,
     res : flatlab.simulate.FormationResult
     seconds : float, optional
         Wall time of the run: adds ``us_per_step``.
-    law : str
-        The run's tracking law: the final heading is judged against the plan's direction
-        where that law stops turning with it (:func:`planned_headings`).
 
     Returns
     -------
@@ -306,9 +297,7 @@ def case_metrics(case: Case, res, seconds: float | None = None, *,
     t = res.t
     h = np.diff(t)
     fol = slice(1, None)
-    fm = case.formation
-    floor = fm.v_floor * (FEEDFORWARD_FLOOR if law == "flatness" else 1.0)
-    head = planned_headings(fm, fm.trajectory.tf, floor=floor)
+    head = planned_headings(case.formation, case.formation.trajectory.tf)
     dth = np.abs((res.state[-1, :, 2] - head + np.pi) % (2 * np.pi) - np.pi)
     u = res.inputs
     omega = u[..., 1] if res.torques is None else res.state[..., 4]
@@ -353,7 +342,7 @@ def compare_case(case: Case, *, plant: str = "kinematic", dt: float = 0.02, law_
     rows, results = {}, {}
     for label, law, follower in law_sets:
         res, sec = run_case(case, law, follower, plant=plant, dt=dt)
-        rows[label] = case_metrics(case, res, sec, law=law)
+        rows[label] = case_metrics(case, res, sec)
         results[label] = res
     return rows, results
 

@@ -202,7 +202,7 @@ class Formation:
     leader_name: str = "leader"
     v_floor: float = 0.01
     follower_frame_law: str = "complete"
-    rest_feedforward: bool = True
+    rest_feedforward: bool = False
     _order: tuple[int, ...] = field(init=False, repr=False)
     _ends_moving: tuple[bool, bool] = field(init=False, repr=False, compare=False)
 
@@ -415,19 +415,21 @@ class Formation:
     def heading_floor(self) -> float:
         """Speed (m/s) below which the planned headings' rates are regularised.
 
-        0 (exact rates; at rest their limits) with :attr:`rest_feedforward`, else
-        ``v_floor``. The tracking law keeps its
-        reference's turn rate as feed-forward down to ``FEEDFORWARD_FLOOR v_floor``
-        (:func:`flatlab.tracking.reference_turn_rate`), so a robot on its plan turns with
-        it until then, and the slots of the robots that follow it are built on that
-        heading. Where a heading is regularised, a slot's direction of travel swings to
-        its parent's (by ``atan(kappa l)`` on a curve of curvature ``kappa``) within the
-        last instants before rest: near the followers' feed-forward floor that asked them
-        to spin on the spot, and at 1e-8 m/s it made the slots' flags so steep that an
-        adaptive integrator (``solve_ivp``, python-control) crawled through them. With
-        exact rates the slots keep their direction to rest.
+        ``v_floor`` (the default), or with :attr:`rest_feedforward`
+        ``FEEDFORWARD_FLOOR**2 v_floor`` (1e-8 m/s): the tracking law then keeps its
+        reference's turn rate down to ``FEEDFORWARD_FLOOR v_floor``
+        (:func:`flatlab.tracking.reference_turn_rate`), and the slots of the robots that
+        follow are built on a heading that turns with the plan until then. Where a
+        heading is regularised a slot's direction swings to its parent's (by
+        ``atan(kappa l)`` on a curve of curvature ``kappa``) in the last instants before
+        rest; at 1e-8 m/s that is where the followers' feed-forward has long faded (at
+        1e-5 m/s it asked them to spin on the spot), but the slots' flags are steep
+        there: an adaptive integrator with tight tolerances (``solve_ivp``,
+        python-control) crawls through them, which is why the option is off by default.
         """
-        return 0.0 if self.rest_feedforward else self.v_floor
+        from .tracking import FEEDFORWARD_FLOOR
+
+        return FEEDFORWARD_FLOOR**2 * self.v_floor if self.rest_feedforward else self.v_floor
 
     @property
     def _chained(self) -> bool:

@@ -492,9 +492,10 @@ class ControllerSpec:
         Turn-rate limit, rad/s, in (0, inf]; ``inf`` means unlimited.
     saturate_wheels : bool, default False
         Clip commanded wheel speeds to ``RobotParams.wheel_speed_max``.
-    rest_feedforward : bool, default True
+    rest_feedforward : bool, default False
         Below ``v_floor`` the flatness law keeps its reference's turn rate as
-        feed-forward (:class:`flatlab.tracking.ControllerConfig`).
+        feed-forward (:class:`flatlab.tracking.ControllerConfig`), on slots planned
+        for it (:attr:`flatlab.formation.Formation.rest_feedforward`).
     variant : {"pd", "pid"}, default "pd"
         ``"pd"``: the paper's law, eq. (27); ``"pid"``: with integral action
         ``ki * integral(F_d - F) dt`` per flat output (dynamic plant only).
@@ -516,7 +517,7 @@ class ControllerSpec:
     v_floor: float = 0.01
     omega_max: float = 5.0
     saturate_wheels: bool = False
-    rest_feedforward: bool = True
+    rest_feedforward: bool = False
     variant: Literal["pd", "pid"] = "pd"
     integral: tuple[float, float] = (1.0, 1.0)
     integral_limit: float = 2.0

@@ -31,7 +31,9 @@ and 2 mrad, every stop on a curve). So below ``v_floor`` the law splits
 
     omega = omega_d + (delta . e_perp - v omega_d) v / v_floor^2
 
-(:func:`reference_turn_rate`; ``config.rest_feedforward``, on by default). At
+(:func:`reference_turn_rate`; ``config.rest_feedforward``, off by default: an option
+while the planned slots it needs, exact almost to rest, make adaptive integrators such as
+``solve_ivp`` crawl near rest; flatlab's fixed-step RK4 and sampled loops are unaffected). At
 ``|v| = v_floor`` it equals ``(delta . e_perp) / v``, so the law is continuous and
 unchanged above; with zero error it is exactly ``omega_d`` at every speed, so a
 robot on its reference stays on it through a rest. ``omega_d`` is itself
@@ -291,9 +293,10 @@ class ControllerConfig:
         the direction the flat law wants to accelerate in.
     rest_feedforward : bool
         Below ``v_floor``, keep the reference's turn rate as feed-forward (see
-        the module docstring; default True). False gives the regularised law
-        alone: robots then lag their reference's heading while they come to
-        rest.
+        the module docstring; default False: the regularised law alone, with
+        which robots lag their reference's heading while they come to rest).
+        Use it with a formation planned for it
+        (``Formation(rest_feedforward=True)``).
     """
 
     v_floor: float = 0.01
@@ -302,7 +305,7 @@ class ControllerConfig:
     keep_direction: bool = True
     startup_rate: float = 2.0
     turn_gain: float = 2.0
-    rest_feedforward: bool = True
+    rest_feedforward: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.rest_feedforward, bool | np.bool_):

@@ -114,7 +114,7 @@ def turning_start(heading: float, distance: float | None = 0.5, frame: str = "le
     rest_feedforward = false``) and the slots are planned on headings regularised there,
     as the robots then turn: the case where a slot can dash near a rest.
     """
-    ff = "" if feedforward else "[controller]\nrest_feedforward = false\n"
+    ff = f"[controller]\nrest_feedforward = {str(feedforward).lower()}\n"
     text = (f"duration = {duration}\ndt = 0.01\n[leader]\nstart = [0, 0]\ngoal = [1, 0]\n"
             f"start_heading = {heading}\n{GAINS}{ff}[formation]\nbearing_frame = \"{frame}\"\n")
     if distance is None:

@@ -33,7 +33,7 @@ from flatlab.tracking import (
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 VF = 0.01
-NO_CLIP = ControllerConfig(v_floor=VF, omega_max=math.inf)
+NO_CLIP = ControllerConfig(v_floor=VF, omega_max=math.inf, rest_feedforward=True)
 EPS = np.finfo(float).eps
 
 
@@ -152,7 +152,8 @@ def _ends(fm, duration, **kw):
     out = {}
     for ff in (True, False):
         cfg = ControllerConfig(v_floor=fm.v_floor, rest_feedforward=ff)
-        res = run(Setup(fm, duration=duration, dt=0.01, config=cfg, **kw))
+        planned = dataclasses.replace(fm, rest_feedforward=ff)  # slots planned for the law
+        res = run(Setup(planned, duration=duration, dt=0.01, config=cfg, **kw))
         out[ff] = (res.error[-1], _final_heading_error(fm, res))
     return out
 
@@ -173,7 +174,7 @@ CASES = {
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_robots_on_curved_plans_end_on_their_references(case):
-    fm = CASES[case]()
+    fm = dataclasses.replace(CASES[case](), rest_feedforward=True)
     ends = _ends(fm, fm.trajectory.duration + 2.0)
     err, head = np.hypot(*ends[True][0].T), ends[True][1]
     # Every robot starts on its plan, so what is left at rest is RK4's global error at
@@ -191,8 +192,11 @@ def test_robots_on_curved_plans_end_on_their_references(case):
 
 
 def test_the_circle_example_ends_on_its_slots():
-    sc = load_scenario(EXAMPLES / "circle.toml")
-    setup = build_setup(sc)
+    from flatlab.scenario import loads_scenario
+
+    text = (EXAMPLES / "circle.toml").read_text()
+    setup = build_setup(loads_scenario(text.replace("[formation]", "[controller]\n"
+                                                    "rest_feedforward = true\n[formation]")))
     res = run(setup)
     err = np.hypot(*res.error[-1].T)
     # The followers start 0.25 m off (right) and converge by t = 20 s; coming to rest they
@@ -200,15 +204,15 @@ def test_the_circle_example_ends_on_its_slots():
     assert np.all(err < 1e-6), err
     assert np.all(np.abs(res.distance_error[-1]) < 1e-6)
     assert np.all(np.abs(res.bearing_error[-1]) < 1e-5)
-    off = run(dataclasses.replace(setup, config=dataclasses.replace(
-        setup.config, rest_feedforward=False)))
+    off = run(build_setup(load_scenario(EXAMPLES / "circle.toml")))  # the default: off
     assert np.hypot(*off.error[-1].T)[1:].min() > 1e-6
 
 
 @pytest.mark.parametrize("case", ["circle", "chain on a circle"])
 def test_the_backends_agree_with_the_feedforward(case, monkeypatch):
-    fm = CASES[case]()
-    setup = Setup(fm, duration=fm.trajectory.duration + 1.0, dt=0.01)
+    fm = dataclasses.replace(CASES[case](), rest_feedforward=True)
+    setup = Setup(fm, duration=fm.trajectory.duration + 1.0, dt=0.01,
+                  config=ControllerConfig(v_floor=fm.v_floor, rest_feedforward=True))
     ref = run(setup, backend="continuous")
     backends = ["numpy"]
     try:
@@ -231,10 +235,11 @@ def test_the_scenario_key():
     from flatlab.errors import ScenarioError
     from flatlab.scenario import loads_scenario
 
-    on = build_setup(loads_scenario(base))
-    off = build_setup(loads_scenario(base.replace('[formation]', '[controller]\n'
-                                                  'rest_feedforward = false\n[formation]')))
+    off = build_setup(loads_scenario(base))
+    on = build_setup(loads_scenario(base.replace('[formation]', '[controller]\n'
+                                                 'rest_feedforward = true\n[formation]')))
     assert on.config.rest_feedforward and not off.config.rest_feedforward
+    assert on.formation.rest_feedforward and not off.formation.rest_feedforward
     with pytest.raises(ScenarioError) as err:
         loads_scenario(base.replace('[formation]', '[controller]\nrest_feedforward = 1\n'
                                     '[formation]'))
