@@ -152,9 +152,10 @@ def _first_frame_size(html: str) -> tuple[int, int]:
     import io
     import re
 
-    m = re.search(r"data:image/png;base64,([A-Za-z0-9+/=\\n]+)", html)
+    # the player's JavaScript strings break the base64 text with a backslash and a newline
+    m = re.search(r"data:image/png;base64,([A-Za-z0-9+/=\\\n]+)", html)
     assert m, "no embedded PNG frame"
-    data = base64.b64decode(m.group(1).replace("\\n", ""))
+    data = base64.b64decode(re.sub(r"[\\\n]", "", m.group(1)))
     return Image.open(io.BytesIO(data)).size
 
 
